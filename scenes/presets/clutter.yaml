@@ -1,0 +1,13 @@
+# The boundary-detection paper's harsh cases: objects close together, touching, leaning on and
+# occluding each other from the camera. Classes may repeat.
+scene: table
+classes: [cube, sphere, lego_toy, teapot, cup, jug, bowl, box, cylinder, box_small]
+num_objects: 7
+exact: true
+repeats: true
+layout: clutter
+cluster_radius: 0.11  # m, half-length of the cluster along the camera's viewing direction
+tilted_fraction: 0.3  # share of objects dropped in a random orientation so they lean
+random_arms: true
+random_lights: true
+camera: {width: 640, height: 480, fy: 429.6, near: 0.4, far: 7.0}

@@ -1,0 +1,11 @@
+# Objects of the seven thesis classes spread over the two boards of the shelf.
+scene: shelf
+classes: [cube, sphere, lego_toy, teapot, cup, jug, bowl]
+num_objects: 6
+exact: false
+repeats: true
+layout: spread
+min_gap: 0.02
+random_arms: true
+random_lights: true
+camera: {width: 640, height: 480, fy: 429.6, near: 0.4, far: 7.0}

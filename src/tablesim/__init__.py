@@ -1,0 +1,17 @@
+"""tablesim: synthetic RGB-D tabletop data, a Gymnasium robot environment and an evaluated perception stack."""
+
+from tablesim._gl import select_backend as _select_backend
+
+_select_backend()
+
+__version__ = "0.1.0"
+
+from tablesim.errors import (  # noqa: E402
+    AssetError,
+    ConfigError,
+    LayoutError,
+    RenderError,
+    TablesimError,
+)
+
+__all__ = ["AssetError", "ConfigError", "LayoutError", "RenderError", "TablesimError", "__version__"]

@@ -1,0 +1,31 @@
+"""Exceptions raised by tablesim on bad input.
+
+Every message says what was expected and what was found, so a user can fix the input without reading code.
+"""
+
+from __future__ import annotations
+
+
+class TablesimError(Exception):
+    """Base class of every error tablesim raises on purpose."""
+
+
+class ConfigError(TablesimError, ValueError):
+    """A preset, option or argument is unknown or out of range."""
+
+
+class AssetError(TablesimError):
+    """A mesh, scene or robot file is missing or broken."""
+
+
+class LayoutError(TablesimError):
+    """No valid object layout could be sampled (e.g. more objects than the table can hold)."""
+
+
+class RenderError(TablesimError):
+    """The renderer could not start (no GL backend) or was given inconsistent input."""
+
+
+def unknown(kind: str, name: object, valid) -> ConfigError:
+    """Build the error for an unknown name: ``unknown('class', 'mug', names)``."""
+    return ConfigError(f"unknown {kind} {name!r}; expected one of: {', '.join(sorted(map(str, valid)))}")

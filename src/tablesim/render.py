@@ -1,0 +1,243 @@
+"""MuJoCo offscreen renderer -> ``Frame`` (rgb, metric depth, instance ids, amodal masks, ground truth).
+
+One ``Renderer`` owns one GL context and is reused across samples and models: MuJoCo's render context only
+holds the model's assets (meshes, textures), so it is rebuilt only when those change (``compose`` adds all
+meshes of a preset's classes, so one context serves a whole dataset).
+
+Passes per frame:
+- colour + depth: one ``mjr_render`` with shadows; colour and depth buffers are read together;
+  depth is linearised to planar z in metres and set to 0 outside the sensor range [near, far].
+- ids: a segmentation render; each pixel's geom maps to an instance id (0 = background).
+- amodal: objects are split into layers whose projected boxes do not overlap; each layer is one more
+  segmentation render with every other geom hidden (model alpha 0), giving full silhouettes.
+All images are flipped once so row 0 is the top row.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+
+import mujoco
+import numpy as np
+
+from tablesim.errors import RenderError
+from tablesim.frame import Frame, ObjectState
+from tablesim.geometry import mask_bbox, project, transform
+
+def _gl_context(width: int, height: int):
+    from tablesim._gl import GL_HELP, select_backend
+
+    import importlib
+
+    backend = select_backend()
+    try:
+        module = importlib.import_module(f"mujoco.{backend}")
+        ctx = module.GLContext(width, height)
+        ctx.make_current()
+    except Exception as exc:  # noqa: BLE001 - any GL start-up failure gets the same advice
+        raise RenderError(GL_HELP.format(backend=backend, error=exc)) from exc
+    return ctx
+
+
+def _asset_key(model: mujoco.MjModel) -> str:
+    """Digest of everything a render context uploads: meshes, textures, materials, buffer sizes."""
+    h = hashlib.sha1()
+    for arr in (model.mesh_vert, model.mesh_face, model.mesh_vertadr, model.tex_data, model.mat_rgba):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    g = model.vis.global_
+    h.update(np.array([model.nhfield, model.nskin, model.nflex, g.offwidth, g.offheight,
+                       model.vis.quality.shadowsize, model.ntex]).tobytes())
+    return h.hexdigest()
+
+
+class Renderer:
+    """Offscreen renderer of a ``Scene``'s head camera at ``width`` x ``height`` pixels."""
+
+    def __init__(self, width: int, height: int, max_geom: int = 4000):
+        self.width, self.height = int(width), int(height)
+        self._max_geom = max_geom
+        self._gl = _gl_context(self.width, self.height)
+        self._ctx = None
+        self._key = None
+        self._scene = None
+        self._opt = mujoco.MjvOption()
+        self._cam = mujoco.MjvCamera()
+        self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._viewport = mujoco.MjrRect(0, 0, self.width, self.height)
+        self._rgb = np.empty((self.height, self.width, 3), np.uint8)
+        self._depth = np.empty((self.height, self.width), np.float32)
+        self.timings: dict[str, float] = {}
+
+    # ------------------------------------------------------------------ low level
+    def _bind(self, model: mujoco.MjModel) -> None:
+        g = model.vis.global_
+        if g.offwidth < self.width or g.offheight < self.height:
+            raise RenderError(
+                f"expected the model's offscreen buffer to hold {self.width}x{self.height}, "
+                f"found {g.offwidth}x{g.offheight} (set <visual><global offwidth offheight>)"
+            )
+        key = _asset_key(model)
+        if key != self._key:
+            self._gl.make_current()
+            if self._ctx is not None:
+                self._ctx.free()
+            self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100.value)
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+            self._scene = mujoco.MjvScene(model, maxgeom=self._max_geom)
+            self._key = key
+
+    def _draw(self, model, data, camera_id: int, segment: bool) -> None:
+        self._cam.fixedcamid = camera_id
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segment
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segment
+        mujoco.mjv_updateScene(model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjr_render(self._viewport, self._scene, self._ctx)
+
+    def _read_segmentation(self, geom_to_instance: np.ndarray) -> np.ndarray:
+        """(H, W) int32 instance ids of the last segmentation draw (flipped to row 0 = top)."""
+        mujoco.mjr_readPixels(self._rgb, None, self._viewport, self._ctx)
+        seg = self._rgb.astype(np.int32)
+        segid = seg[..., 0] + (seg[..., 1] << 8) + (seg[..., 2] << 16)  # scene geom index + 1, 0 = none
+        lut = np.zeros(self._scene.ngeom + 1, np.int32)
+        for i in range(self._scene.ngeom):
+            g = self._scene.geoms[i]
+            if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and 0 <= g.objid < len(geom_to_instance):
+                lut[g.segid + 1] = geom_to_instance[g.objid]
+        return np.flipud(lut[np.clip(segid, 0, len(lut) - 1)])
+
+    # ------------------------------------------------------------------ passes
+    def render_rgbd(self, model, data, camera_id: int, near: float, far: float) -> tuple[np.ndarray, np.ndarray]:
+        """Colour (H, W, 3) uint8 and depth (H, W) float32 planar z in metres (0 outside [near, far])."""
+        self._bind(model)
+        self._draw(model, data, camera_id, segment=False)
+        mujoco.mjr_readPixels(self._rgb, self._depth, self._viewport, self._ctx)
+        rgb = np.flipud(self._rgb).copy()
+        depth = np.flipud(self._linear_depth(model, self._depth))
+        depth[(depth < near) | (depth > far)] = 0.0
+        return rgb, np.ascontiguousarray(depth)
+
+    @staticmethod
+    def _linear_depth(model, buf: np.ndarray) -> np.ndarray:
+        """OpenGL depth buffer values in [0, 1] -> planar z in metres (MuJoCo's projection)."""
+        extent = model.stat.extent
+        zn, zf = model.vis.map.znear * extent, model.vis.map.zfar * extent
+        return (zn / (1.0 - buf.astype(np.float64) * (1.0 - zn / zf))).astype(np.float32)
+
+    def render_ids(self, model, data, camera_id: int, geom_to_instance: np.ndarray) -> np.ndarray:
+        """(H, W) int32 visible instance ids (0 = background)."""
+        self._bind(model)
+        self._draw(model, data, camera_id, segment=True)
+        return self._read_segmentation(geom_to_instance)
+
+    def render_amodal(self, model, data, camera_id, geom_to_instance, layers) -> np.ndarray:
+        """(n, H, W) bool full silhouettes; ``layers`` lists instance ids drawn together (non-overlapping)."""
+        n = int(geom_to_instance.max(initial=0))
+        out = np.zeros((n, self.height, self.width), bool)
+        alpha = model.geom_rgba[:, 3].copy()
+        try:
+            for layer in layers:
+                shown = np.isin(geom_to_instance, layer)
+                model.geom_rgba[:, 3] = np.where(shown, alpha, 0.0)
+                ids = self.render_ids(model, data, camera_id, geom_to_instance)
+                for i in layer:
+                    out[i - 1] = ids == i
+        finally:
+            model.geom_rgba[:, 3] = alpha
+        return out
+
+    # ------------------------------------------------------------------ frames
+    def render(self, scene, amodal: bool = True) -> Frame:
+        """Render ``scene`` (a ``tablesim.scene.Scene``) from its head camera into a ``Frame``."""
+        intr = scene.intrinsics
+        if (intr.width, intr.height) != (self.width, self.height):
+            raise RenderError(
+                f"expected a scene camera of {self.width}x{self.height} for this renderer, "
+                f"found {intr.width}x{intr.height}"
+            )
+        model, data = scene.model, scene.data
+        mujoco.mj_forward(model, data)
+        cam = scene.camera()
+        g2i = np.zeros(model.ngeom, np.int32)
+        g2i[scene.object_geoms] = np.arange(1, len(scene.objects) + 1)
+        t0 = time.perf_counter()
+        rgb, depth = self.render_rgbd(model, data, scene.camera_id, cam.near, cam.far)
+        t1 = time.perf_counter()
+        ids = self.render_ids(model, data, scene.camera_id, g2i)
+        t2 = time.perf_counter()
+        poses = [scene.T_world_obj(o) for o in scene.objects]
+        T_cam = [cam.T_cam_world @ T for T in poses]
+        full = None
+        if amodal:
+            layers = amodal_layers([o.cls.model_points for o in scene.objects], T_cam, cam.K, intr.shape)
+            full = self.render_amodal(model, data, scene.camera_id, g2i, layers)
+        t3 = time.perf_counter()
+        self.timings = {"rgb+depth": t1 - t0, "ids": t2 - t1, "amodal": t3 - t2}
+        objects = tuple(_object_state(o, Tw, Tc, ids, full) for o, Tw, Tc in zip(scene.objects, poses, T_cam))
+        return Frame(rgb, depth, ids, cam, objects, full)
+
+    def close(self) -> None:
+        if self._ctx is not None:
+            self._ctx.free()
+            self._ctx = None
+        if self._gl is not None:
+            self._gl.free()
+            self._gl = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def amodal_layers(model_points, T_cam_obj, K, shape, pad: int = 3) -> list[list[int]]:
+    """Greedy grouping of instance ids (1..n) into layers whose projected boxes (padded) do not overlap.
+
+    ``model_points``: per object (m, 3) model points; ``T_cam_obj``: per object 4x4; ``shape``: (H, W).
+    An object behind the camera gets a full-image box.
+    """
+    H, W = shape
+    boxes = []
+    for pts, T in zip(model_points, T_cam_obj):
+        p = transform(T, pts)
+        if np.any(p[:, 2] <= 1e-6):
+            boxes.append((0, 0, W, H))
+            continue
+        uv = project(K, p)
+        lo, hi = uv.min(0) - pad, uv.max(0) + pad
+        boxes.append((lo[0], lo[1], hi[0], hi[1]))
+    layers: list[list[int]] = []
+    layer_boxes: list[list[tuple]] = []
+    for i, b in enumerate(boxes, start=1):
+        for layer, lb in zip(layers, layer_boxes):
+            if all(b[2] < c[0] or c[2] < b[0] or b[3] < c[1] or c[3] < b[1] for c in lb):
+                layer.append(i)
+                lb.append(b)
+                break
+        else:
+            layers.append([i])
+            layer_boxes.append([b])
+    return layers
+
+
+def _object_state(o, T_world_obj, T_cam_obj, ids, amodal) -> ObjectState:
+    visible = ids == o.instance_id
+    n_vis = int(visible.sum())
+    full = amodal[o.instance_id - 1] if amodal is not None else visible
+    n_all = int(full.sum())
+    return ObjectState(
+        instance_id=o.instance_id,
+        label=o.cls.name,
+        category_id=o.cls.category_id,
+        name=o.name,
+        T_world_obj=T_world_obj,
+        T_cam_obj=T_cam_obj,
+        rgba=o.rgba,
+        hue=o.hue,
+        px_count_all=n_all,
+        px_count_visib=n_vis,
+        visib_fract=n_vis / n_all if n_all else 0.0,
+        bbox_obj=mask_bbox(full),
+        bbox_visib=mask_bbox(visible),
+    )

@@ -1,0 +1,592 @@
+"""Compose tabletop scenes with ``mujoco.MjSpec``: base world + sampled objects, hues, lights, arm poses.
+
+A scene is drawn from a ``Preset`` (``scenes/presets/*.yaml``) and a ``numpy.random.Generator``:
+
+1. choose the objects (classes, count), their unique hues (``sample_hues``) and the light;
+2. lay them out on the furniture's ``workspace`` sites: ``spread`` (no overlaps, stable resting poses, uniform
+   yaw; the thesis) or ``clutter`` (a tight cluster along the camera's line of sight, some dropped tilted, so
+   they touch, lean and occlude; the boundary-detection paper's harsh cases);
+3. compose and compile the model, put the arms in random joint poses clear of furniture and objects;
+4. let physics settle (bounded time) and redraw the whole sample when an object fell off its board, left
+   the camera's view, ended on the robot or did not come to rest.
+
+Frames: world z up; ``T_world_obj`` maps model points (metres, model frame at the bounding-box centre)
+into the world. Each object is one body with a free joint and one mesh geom at the body origin, so the
+body pose is the model pose (MuJoCo re-centres mesh vertices but moves the geom frame to compensate).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import yaml
+
+from tablesim import paths
+from tablesim.catalog import Catalog, ObjectClass, load_catalog
+from tablesim.errors import AssetError, ConfigError, LayoutError, unknown
+from tablesim.geometry import (
+    R_GL_CV,
+    Camera,
+    CameraIntrinsics,
+    hsv255_to_rgb,
+    hue_distance,
+    make_pose,
+    mat_to_quat,
+    quat_to_mat,
+    rgb_to_hsv255,
+    rot_z,
+    transform,
+)
+
+ROBOT_ROOT = "robot"
+CAMERA_NAME = "head_camera"
+ARM_JOINTS = tuple(f"{side}_{j}" for side in ("left", "right") for j in ("s0", "s1", "e0", "e1", "w0", "w1", "w2"))
+GRIPPERS = ("left_gripper", "right_gripper")
+SURFACE_SITES = {"table": ("workspace",), "shelf": ("workspace_0", "workspace_1")}
+
+#: Hue margin (degrees) kept from every saturated background colour, and the saturation (0..255) above
+#: which a background colour counts as having a hue at all (greys, whites and blacks do not).
+HUE_MARGIN_DEG = 15.0
+BACKGROUND_MIN_SATURATION = 40.0
+SV_RANGE = (120, 180)  # the thesis' rule for saturation and value, of 255
+
+#: Object contact: sliding, torsional and rolling friction (condim 6 so spheres and cylinders stop rolling).
+OBJECT_FRICTION = (0.9, 0.005, 0.0005)
+SPAWN_LIFT = 0.002  # m above the support when spawned
+REST_LIN_VEL = 0.005  # m/s: an object slower than this (and REST_ANG_VEL) is at rest
+REST_ANG_VEL = 0.05  # rad/s
+
+
+# --------------------------------------------------------------------------------------------- presets
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A layout recipe; see ``scenes/presets/*.yaml`` for the documented fields."""
+
+    name: str
+    scene: str = "table"
+    classes: tuple[str, ...] = ()
+    num_objects: int = 7
+    exact: bool = False
+    repeats: bool = False
+    layout: str = "spread"
+    min_gap: float = 0.02
+    cluster_radius: float = 0.11
+    tilted_fraction: float = 0.3
+    random_arms: bool = True
+    random_lights: bool = True
+    camera: dict = field(default_factory=lambda: {"width": 640, "height": 480, "fy": 429.6})
+    settle_time: float = 3.0
+    max_redraws: int = 25
+
+    def __post_init__(self):
+        if self.scene not in SURFACE_SITES:
+            raise unknown("scene", self.scene, SURFACE_SITES)
+        if self.layout not in ("spread", "clutter"):
+            raise unknown("layout", self.layout, ("spread", "clutter"))
+        if not isinstance(self.num_objects, int) or self.num_objects < 1:
+            raise ConfigError(f"expected num_objects >= 1, found {self.num_objects!r}")
+        if not self.classes:
+            raise ConfigError(f"preset {self.name!r}: expected a non-empty list of classes, found none")
+        if not self.repeats and self.exact and self.num_objects > len(self.classes):
+            raise ConfigError(
+                f"preset {self.name!r}: {self.num_objects} objects without repeats need as many classes, "
+                f"found {len(self.classes)}: {', '.join(self.classes)}"
+            )
+
+    def intrinsics(self) -> CameraIntrinsics:
+        c = self.camera
+        w, h = int(c.get("width", 640)), int(c.get("height", 480))
+        fy = float(c.get("fy", 0.895 * h))
+        fx = float(c.get("fx", fy))
+        cx, cy = float(c.get("cx", (w - 1) / 2)), float(c.get("cy", (h - 1) / 2))
+        if abs(fx - fy) > 1e-9 or abs(cx - (w - 1) / 2) > 1e-9 or abs(cy - (h - 1) / 2) > 1e-9:
+            raise ConfigError(
+                "expected a camera with fx == fy and the principal point at the image centre "
+                f"((W-1)/2, (H-1)/2) = ({(w - 1) / 2}, {(h - 1) / 2}); found fx={fx}, fy={fy}, cx={cx}, cy={cy}"
+            )
+        return CameraIntrinsics.centred(w, h, fy)
+
+    @property
+    def sensor_range(self) -> tuple[float, float]:
+        return float(self.camera.get("near", 0.4)), float(self.camera.get("far", 7.0))
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in (paths.scenes_dir() / "presets").glob("*.yaml"))
+
+
+def load_preset(name_or_path: str | Path, **overrides) -> Preset:
+    """A ``Preset`` by name (``thesis``, ``clutter``, ``grasp4``, ``shelf``) or from a YAML file path.
+
+    ``overrides`` replace fields (e.g. ``num_objects=3``); ``camera`` overrides merge into the camera dict.
+    """
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        path = paths.scenes_dir() / "presets" / f"{name_or_path}.yaml"
+        if not path.is_file():
+            raise unknown("preset", name_or_path, preset_names())
+    if not path.is_file():
+        raise ConfigError(f"expected a preset YAML file at {path}, found none")
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"preset file {path} is not valid YAML: {exc}") from exc
+    known = {f.name for f in fields(Preset)}
+    bad = sorted(set(raw) - known)
+    if bad:
+        raise ConfigError(f"preset file {path}: unknown keys {bad}; expected some of {sorted(known - {'name'})}")
+    raw["classes"] = tuple(raw.get("classes", ()))
+    preset = Preset(name=path.stem, **raw)
+    camera = {**preset.camera, **overrides.pop("camera", {})}
+    return replace(preset, camera=camera, **overrides)
+
+
+# ------------------------------------------------------------------------------------------- surfaces
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A horizontal board objects may be placed on: centre (3,) at the top surface, yaw axes, half sizes."""
+
+    name: str
+    centre: np.ndarray
+    axes: np.ndarray  # (2, 2): columns are the site's x and y axes in world xy
+    half: np.ndarray  # (2,) half extents in m
+
+    @property
+    def area(self) -> float:
+        return float(4.0 * self.half[0] * self.half[1])
+
+    def to_world(self, uv: np.ndarray) -> np.ndarray:
+        """World xy of local board coordinates ``uv`` (..., 2) in metres from the centre."""
+        return self.centre[:2] + uv @ self.axes.T
+
+
+def scene_path(scene: str) -> Path:
+    path = paths.scenes_dir() / f"{scene}.xml"
+    if not path.is_file():
+        raise AssetError(f"expected the base scene file {path}, found none")
+    return path
+
+
+@functools.lru_cache(maxsize=8)
+def _base_info(path: str) -> tuple[tuple[Surface, ...], np.ndarray]:
+    """Surfaces of a base scene and its head camera position (world, m)."""
+    try:
+        model = mujoco.MjModel.from_xml_path(path)
+    except ValueError as exc:
+        raise AssetError(f"could not load scene file {path}: {exc}") from exc
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    surfaces = []
+    for name in SURFACE_SITES[Path(path).stem]:
+        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
+        if sid < 0:
+            raise AssetError(f"scene file {path}: expected a site named {name!r}, found none")
+        R = data.site_xmat[sid].reshape(3, 3)
+        surfaces.append(Surface(name, data.site_xpos[sid].copy(), R[:2, :2].copy(), model.site_size[sid, :2].copy()))
+    cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME)
+    if cid < 0:
+        raise AssetError(f"scene file {path}: expected a camera named {CAMERA_NAME!r}, found none")
+    return tuple(surfaces), data.cam_xpos[cid].copy()
+
+
+# ----------------------------------------------------------------------------------------------- hues
+
+
+def background_hues(model: mujoco.MjModel, exclude_geoms=()) -> np.ndarray:
+    """Hues (degrees) of the saturated colours of geoms and materials not in ``exclude_geoms``."""
+    keep = np.ones(model.ngeom, bool)
+    keep[list(exclude_geoms)] = False
+    colours = [model.geom_rgba[keep, :3]]
+    if model.nmat:
+        colours.append(model.mat_rgba[:, :3])
+    hsv = rgb_to_hsv255(np.concatenate(colours))
+    return np.unique(np.round(hsv[hsv[:, 1] >= BACKGROUND_MIN_SATURATION, 0], 3))
+
+
+def hue_margin(n: int) -> float:
+    """Margin kept from background hues: ``HUE_MARGIN_DEG``, shrunk for many objects to stay feasible."""
+    return min(HUE_MARGIN_DEG, 90.0 / n)
+
+
+def sample_hues(n: int, background: np.ndarray, rng: np.random.Generator, tries: int = 500) -> np.ndarray:
+    """N hues (degrees) split evenly around the circle from a random start, all ``hue_margin(n)`` away
+    from every background hue (the thesis rule; the start is redrawn until that holds)."""
+    margin = hue_margin(n)
+    for _ in range(tries):
+        hues = (rng.uniform(0.0, 360.0) + np.arange(n) * 360.0 / n) % 360.0
+        if len(background) == 0 or hue_distance(hues[:, None], background[None, :]).min() >= margin:
+            return hues
+    raise LayoutError(
+        f"could not find {n} hues {margin:.1f} deg away from the background hues {background.round(1).tolist()}"
+    )
+
+
+def sample_colours(hues: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """RGBA (n, 4) in [0, 1] for ``hues``; saturation and value uniform in ``SV_RANGE`` (of 255)."""
+    sv = rng.integers(SV_RANGE[0], SV_RANGE[1] + 1, size=(len(hues), 2))
+    rgb = hsv255_to_rgb(np.column_stack([hues, sv]))
+    return np.column_stack([rgb, np.ones(len(hues))])
+
+
+# -------------------------------------------------------------------------------------------- layouts
+
+
+@dataclass(frozen=True)
+class Placement:
+    """How an object starts: its class, initial ``T_world_obj`` and the surface index it belongs to."""
+
+    cls: ObjectClass
+    T_world_obj: np.ndarray
+    surface: int
+
+
+def _footprint(cls: ObjectClass, R: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    """For the object rotated by ``R``: footprint centre offset (2,), footprint radius, bottom and top z
+    of the rotated model (m, relative to the model origin)."""
+    P = cls.vertices @ R.T
+    c = (P[:, :2].min(0) + P[:, :2].max(0)) / 2.0
+    return c, float(np.linalg.norm(P[:, :2] - c, axis=1).max()), float(P[:, 2].min()), float(P[:, 2].max())
+
+
+def _rest_rotation(cls: ObjectClass, rng: np.random.Generator) -> np.ndarray:
+    """A stable resting orientation (drawn by its probability) turned by a uniform yaw."""
+    k = rng.choice(len(cls.stable_probs), p=cls.stable_probs)
+    return rot_z(rng.uniform(-math.pi, math.pi)) @ cls.stable_poses[k][:3, :3]
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """Uniform random rotation (normalized Gaussian quaternion)."""
+    q = rng.normal(size=4)
+    return quat_to_mat(q / np.linalg.norm(q))
+
+
+def layout_spread(classes, surfaces, rng, gap: float, tries: int = 300) -> list[Placement]:
+    """Stable poses at non-overlapping positions (footprint circles ``gap`` apart) on the surfaces."""
+    rotations = [_rest_rotation(c, rng) for c in classes]
+    feet = [_footprint(c, R) for c, R in zip(classes, rotations)]
+    need = sum(math.pi * (r + gap / 2) ** 2 for _, r, _, _ in feet)
+    room = sum(s.area for s in surfaces)
+    if need > 0.6 * room:
+        raise LayoutError(
+            f"{len(classes)} objects need about {need:.3f} m^2 of board without overlaps, but the workspace "
+            f"holds {room:.3f} m^2 (at most 60 % can be filled); use fewer objects"
+        )
+    weights = np.array([s.area for s in surfaces]) / room
+    placed: list[tuple[int, np.ndarray, float]] = []  # (surface, xy, radius)
+    out = []
+    for cls, R, (c, r, zmin, _) in zip(classes, rotations, feet):
+        for _ in range(tries):
+            k = int(rng.choice(len(surfaces), p=weights))
+            s = surfaces[k]
+            if np.any(s.half <= r):
+                continue
+            xy = s.to_world(rng.uniform(-(s.half - r), s.half - r))
+            if all(k != k2 or np.linalg.norm(xy - xy2) >= r + r2 + gap for k2, xy2, r2 in placed):
+                break
+        else:
+            raise LayoutError(
+                f"could not place {len(classes)} objects without overlaps on {room:.3f} m^2 of workspace "
+                f"after {tries} tries for {cls.name!r}; use fewer objects"
+            )
+        placed.append((k, xy, r))
+        pos = np.array([*(xy - c), s.centre[2] - zmin + SPAWN_LIFT])
+        out.append(Placement(cls, make_pose(R, pos), k))
+    return out
+
+
+def layout_clutter(classes, surfaces, rng, camera_pos, radius: float, tilted: float) -> list[Placement]:
+    """A tight cluster stretched along the camera's line of sight; objects stacked in z where their
+    footprints overlap so nothing starts inside anything, some tilted so they lean after the drop."""
+    s = surfaces[int(rng.integers(len(surfaces)))]
+    k = next(i for i, t in enumerate(surfaces) if t is s)
+    margin = np.maximum(s.half - radius - 0.04, 0.0)
+    centre = s.to_world(rng.uniform(-margin, margin))
+    view = centre - camera_pos[:2]
+    view /= np.linalg.norm(view)
+    across = np.array([-view[1], view[0]])
+    out, columns = [], []  # columns: (xy, radius, top z)
+    for cls in classes:
+        R = _random_rotation(rng) if rng.uniform() < tilted else _rest_rotation(cls, rng)
+        c, r, zmin, zmax = _footprint(cls, R)
+        for _ in range(50):
+            xy = centre + rng.uniform(-radius, radius) * view + rng.uniform(-0.6, 0.6) * radius * across
+            if all(np.linalg.norm(xy - xy2) >= 0.5 * (r + r2) for xy2, r2, _ in columns):
+                break
+        floor = s.centre[2]
+        for xy2, r2, top in columns:
+            if np.linalg.norm(xy - xy2) < r + r2:
+                floor = max(floor, top + 0.004)
+        z = floor - zmin + SPAWN_LIFT
+        columns.append((xy, r, z + zmax))
+        out.append(Placement(cls, make_pose(R, np.array([*(xy - c), z])), k))
+    return out
+
+
+# --------------------------------------------------------------------------------------------- scenes
+
+
+@dataclass(frozen=True, eq=False)
+class SceneObject:
+    """One object instance of a composed scene (ids index the compiled ``MjModel``)."""
+
+    instance_id: int
+    cls: ObjectClass
+    name: str
+    rgba: tuple[float, float, float, float]
+    hue: float
+    surface: int
+    body_id: int
+    geom_id: int
+    qpos_adr: int
+    dof_adr: int
+
+
+class Scene:
+    """A compiled scene: ``model``, ``data``, its objects, camera and board surfaces.
+
+    ``timings`` holds the seconds spent composing (incl. compile and arm sampling) and settling.
+    """
+
+    def __init__(self, model, data, objects, preset: Preset, surfaces):
+        self.model, self.data = model, data
+        self.objects: tuple[SceneObject, ...] = tuple(objects)
+        self.preset = preset
+        self.surfaces: tuple[Surface, ...] = tuple(surfaces)
+        self.intrinsics = preset.intrinsics()
+        self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME)
+        root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_ROOT)
+        if root < 0:
+            raise AssetError(f"expected a robot root body named {ROBOT_ROOT!r} in the scene, found none")
+        self.robot_geoms = np.flatnonzero(model.body_rootid[model.geom_bodyid] == root)
+        self.object_geoms = np.array([o.geom_id for o in self.objects], dtype=int)
+        self.timings: dict[str, float] = {}
+
+    def camera(self) -> Camera:
+        """The head camera at the current state: intrinsics, ``T_world_cam`` (OpenCV frame), sensor range."""
+        R = self.data.cam_xmat[self.camera_id].reshape(3, 3) @ R_GL_CV
+        near, far = self.preset.sensor_range
+        return Camera(self.intrinsics, make_pose(R, self.data.cam_xpos[self.camera_id]), near, far)
+
+    def T_world_obj(self, obj: SceneObject) -> np.ndarray:
+        return make_pose(self.data.xmat[obj.body_id].reshape(3, 3), self.data.xpos[obj.body_id])
+
+    def object_speeds(self) -> np.ndarray:
+        """(n, 2) linear (m/s) and angular (rad/s) speed of each object."""
+        v = np.array([self.data.qvel[o.dof_adr : o.dof_adr + 6] for o in self.objects]).reshape(-1, 6)
+        return np.column_stack([np.linalg.norm(v[:, :3], axis=1), np.linalg.norm(v[:, 3:], axis=1)])
+
+    def at_rest(self) -> bool:
+        s = self.object_speeds()
+        return bool(np.all(s[:, 0] < REST_LIN_VEL) and np.all(s[:, 1] < REST_ANG_VEL))
+
+    def settle(self, max_time: float, chunk: float = 0.1) -> bool:
+        """Step physics until every object is at rest twice in a row or ``max_time`` s pass; True if at rest."""
+        steps = max(1, round(chunk / self.model.opt.timestep))
+        calm = 0
+        while self.data.time < max_time and calm < 2:
+            mujoco.mj_step(self.model, self.data, nstep=steps)
+            calm = calm + 1 if self.at_rest() else 0
+        return calm >= 2
+
+    def robot_contacts(self, others: np.ndarray) -> int:
+        """Number of active contacts between a robot geom and a geom in ``others``."""
+        robot = np.isin(np.arange(self.model.ngeom), self.robot_geoms)
+        other = np.isin(np.arange(self.model.ngeom), others)
+        n = 0
+        for con in self.data.contact[: self.data.ncon]:
+            g1, g2 = con.geom
+            n += int((robot[g1] and other[g2]) or (robot[g2] and other[g1]))
+        return n
+
+    def problems(self) -> list[str]:
+        """Why this settled scene is not a valid sample (empty when it is)."""
+        out = []
+        cam = self.camera()
+        K, T_cam_world = cam.K, cam.T_cam_world
+        W, H = self.intrinsics.width, self.intrinsics.height
+        for o in self.objects:
+            T = self.T_world_obj(o)
+            if T[2, 3] < self.surfaces[o.surface].centre[2]:
+                out.append(f"{o.name} fell off its board")
+                continue
+            p = transform(T_cam_world, T[None, :3, 3])[0]
+            u, v = K[0, 0] * p[0] / p[2] + K[0, 2], K[1, 1] * p[1] / p[2] + K[1, 2]
+            if not (cam.near < p[2] < cam.far and 0 <= u <= W - 1 and 0 <= v <= H - 1):
+                out.append(f"{o.name} is out of the camera's view")
+        non_robot = np.setdiff1d(np.arange(self.model.ngeom), self.robot_geoms)
+        if self.robot_contacts(self.object_geoms) or self.robot_contacts(np.setdiff1d(non_robot, self.object_geoms)):
+            out.append("the robot touches an object or the furniture")
+        return out
+
+
+def _choose_classes(preset: Preset, catalog: Catalog, rng: np.random.Generator) -> list[ObjectClass]:
+    pool = [catalog.get(name) for name in preset.classes]
+    n_max = preset.num_objects if preset.repeats else min(preset.num_objects, len(pool))
+    n = n_max if preset.exact else int(rng.integers(1, n_max + 1))
+    idx = rng.choice(len(pool), size=n, replace=preset.repeats)
+    return [pool[i] for i in idx]
+
+
+def _light_params(rng: np.random.Generator) -> dict:
+    """Key light direction (elevation 35–80 deg, any azimuth) and intensities."""
+    az, el = rng.uniform(-math.pi, math.pi), rng.uniform(math.radians(35), math.radians(80))
+    direction = -np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    return {"dir": direction, "key": rng.uniform(0.45, 0.85), "fill": rng.uniform(0.1, 0.35)}
+
+
+def compose(preset: Preset, placements, colours, lights: dict | None, catalog: Catalog) -> mujoco.MjModel:
+    """Compile the base scene plus one free body and mesh geom per placement (named ``obj_01`` ...).
+
+    The meshes of all the preset's classes are added (sorted by name), used or not, so every model of a
+    preset has the same assets and one render context serves them all."""
+    spec = mujoco.MjSpec.from_file(str(scene_path(preset.scene)))
+    intr = preset.intrinsics()
+    cam = spec.camera(CAMERA_NAME)
+    if cam is None:
+        raise AssetError(f"scene {preset.scene!r}: expected a camera named {CAMERA_NAME!r}, found none")
+    cam.fovy = math.degrees(intr.fovy)
+    spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, intr.width)
+    spec.visual.global_.offheight = max(spec.visual.global_.offheight, intr.height)
+    if lights is not None:
+        _apply_lights(spec, lights)
+    for cls in (catalog.get(name) for name in sorted(set(preset.classes))):
+        spec.add_mesh(name=f"mesh_{cls.name}", uservert=cls.vertices.ravel(), userface=cls.faces.ravel())
+    for i, (p, rgba) in enumerate(zip(placements, colours), start=1):
+        body = spec.worldbody.add_body(name=f"obj_{i:02d}", pos=p.T_world_obj[:3, 3], quat=mat_to_quat(p.T_world_obj[:3, :3]))
+        body.add_freejoint(name=f"obj_{i:02d}_free")
+        body.add_geom(
+            name=f"obj_{i:02d}_{p.cls.name}",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=f"mesh_{p.cls.name}",
+            rgba=list(rgba),
+            condim=6,
+            friction=list(OBJECT_FRICTION),
+            density=400.0,
+            group=2,
+        )
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        raise AssetError(f"could not compile scene {preset.scene!r} with {len(placements)} objects: {exc}") from exc
+
+
+def _apply_lights(spec: mujoco.MjSpec, lights: dict) -> None:
+    key, fill = spec.light("key_light"), spec.light("fill_light")
+    if key is not None:
+        key.dir = lights["dir"]
+        key.diffuse = [lights["key"]] * 3
+    if fill is not None:
+        fill.diffuse = [lights["fill"]] * 3
+
+
+def _arm_ranges(model) -> list[tuple[int, int, float, float]]:
+    """(qpos address, actuator id, low, high) for every arm joint and gripper finger actuator."""
+    out = []
+    for name in ARM_JOINTS:
+        j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        a = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+        if j < 0 or a < 0:
+            raise AssetError(f"expected arm joint and actuator {name!r} in the robot model, found none")
+        lo, hi = model.jnt_range[j]
+        out.append((int(model.jnt_qposadr[j]), a, float(lo), float(hi)))
+    return out
+
+
+def pose_arms(scene: Scene, rng: np.random.Generator | None, tries: int = 200) -> None:
+    """Put the arms in random joint poses (within 90 % of each range) clear of furniture and objects, and
+    hold them there with the position actuators. With ``rng=None`` the ``home`` keyframe is used."""
+    m, d = scene.model, scene.data
+    key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
+    if key >= 0:
+        mujoco.mj_resetDataKeyframe(m, d, key)
+    base_qpos = d.qpos.copy()
+    _place_objects_qpos(scene, base_qpos)
+    ranges = _arm_ranges(m)
+    others = np.setdiff1d(np.arange(m.ngeom), scene.robot_geoms)
+    for _ in range(tries if rng is not None else 1):
+        d.qpos[:] = base_qpos
+        for adr, act, lo, hi in ranges:
+            if rng is not None:
+                mid, half = (lo + hi) / 2, 0.45 * (hi - lo)
+                d.qpos[adr] = rng.uniform(mid - half, mid + half)
+            d.ctrl[act] = d.qpos[adr]
+        mujoco.mj_forward(m, d)
+        if scene.robot_contacts(others) == 0:
+            return
+    raise LayoutError(f"could not find arm poses clear of the scene in {tries} tries")
+
+
+def _place_objects_qpos(scene: Scene, qpos: np.ndarray) -> None:
+    """Write the objects' spawn poses (body poses of the compiled model) into ``qpos``."""
+    for o in scene.objects:
+        qpos[o.qpos_adr : o.qpos_adr + 3] = scene.model.body_pos[o.body_id]
+        qpos[o.qpos_adr + 3 : o.qpos_adr + 7] = scene.model.body_quat[o.body_id]
+
+
+def _scene_objects(model, placements, colours, hues) -> list[SceneObject]:
+    objs = []
+    for i, (p, rgba, hue) in enumerate(zip(placements, colours, hues), start=1):
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj_{i:02d}")
+        j = model.body_jntadr[b]
+        objs.append(
+            SceneObject(
+                i, p.cls, f"obj_{i:02d}_{p.cls.name}", tuple(float(x) for x in rgba), float(hue), p.surface, b,
+                int(model.body_geomadr[b]), int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j]),
+            )
+        )
+    return objs
+
+
+def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None = None) -> Scene:
+    """One attempt: choose, lay out, compose, pose the arms. Not settled yet."""
+    catalog = catalog or load_catalog()
+    surfaces, cam_pos = _base_info(str(scene_path(preset.scene)))
+    classes = _choose_classes(preset, catalog, rng)
+    if preset.layout == "spread":
+        placements = layout_spread(classes, surfaces, rng, preset.min_gap)
+    else:
+        placements = layout_clutter(classes, surfaces, rng, cam_pos, preset.cluster_radius, preset.tilted_fraction)
+    lights = _light_params(rng) if preset.random_lights else None
+    bg = _background_hues_of(preset.scene)
+    hues = sample_hues(len(placements), bg, rng)
+    colours = sample_colours(hues, rng)
+    model = compose(preset, placements, colours, lights, catalog)
+    data = mujoco.MjData(model)
+    scene = Scene(model, data, _scene_objects(model, placements, colours, hues), preset, surfaces)
+    pose_arms(scene, rng if preset.random_arms else None)
+    return scene
+
+
+@functools.lru_cache(maxsize=8)
+def _background_hues_of(scene: str) -> np.ndarray:
+    return background_hues(mujoco.MjModel.from_xml_path(str(scene_path(scene))))
+
+
+def sample_scene(preset: Preset | str, rng: np.random.Generator, catalog: Catalog | None = None) -> Scene:
+    """A settled, valid scene drawn from ``preset`` with ``rng``; redraws until valid (``preset.max_redraws``)."""
+    preset = load_preset(preset) if isinstance(preset, str) else preset
+    reasons: list[str] = []
+    t_compose = t_settle = 0.0
+    for _ in range(preset.max_redraws):
+        t0 = time.perf_counter()
+        scene = draw_scene(preset, rng, catalog)
+        t1 = time.perf_counter()
+        rested = scene.settle(preset.settle_time)
+        t_compose, t_settle = t_compose + t1 - t0, t_settle + time.perf_counter() - t1
+        reasons = scene.problems() + ([] if rested else ["objects did not come to rest"])
+        if not reasons:
+            scene.timings = {"compose": t_compose, "settle": t_settle}
+            return scene
+    raise LayoutError(
+        f"could not draw a valid {preset.name!r} scene in {preset.max_redraws} draws; last: {'; '.join(reasons)}"
+    )

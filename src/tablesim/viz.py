@@ -1,0 +1,98 @@
+"""Pictures for people: depth colour maps, instance overlays, pose axes and contact sheets (PNG)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tablesim.frame import Frame
+from tablesim.geometry import project, transform
+
+AXIS_COLOURS = ((255, 40, 40), (40, 220, 40), (60, 110, 255))  # x red, y green, z blue (RGB)
+
+
+def colorize_depth(depth: np.ndarray, lo: float | None = None, hi: float | None = None) -> np.ndarray:
+    """(H, W, 3) uint8 turbo colour map of a depth image in metres; 0 (no measurement) is black."""
+    valid = depth > 0
+    if not valid.any():
+        return np.zeros(depth.shape + (3,), np.uint8)
+    lo = float(depth[valid].min()) if lo is None else lo
+    hi = float(depth[valid].max()) if hi is None else hi
+    scaled = np.clip((depth - lo) / max(hi - lo, 1e-6), 0, 1)
+    img = cv2.applyColorMap((255 * (1 - scaled)).astype(np.uint8), cv2.COLORMAP_TURBO)[..., ::-1]
+    img[~valid] = 0
+    return np.ascontiguousarray(img)
+
+
+def _palette(n: int) -> np.ndarray:
+    """N distinct RGB colours (golden-angle hues)."""
+    hsv = np.stack([(np.arange(n) * 137.508 / 2) % 180, np.full(n, 200), np.full(n, 255)], 1).astype(np.uint8)
+    return cv2.cvtColor(hsv[None], cv2.COLOR_HSV2RGB)[0]
+
+
+def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.45) -> None:
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
+
+
+def draw_instances(frame: Frame, alpha: float = 0.55) -> np.ndarray:
+    """RGB with each visible instance tinted, its amodal outline and its label at the mask's box."""
+    img = frame.rgb.astype(np.float32)
+    colours = _palette(len(frame.objects) + 1)
+    for o in frame.objects:
+        m = frame.instances == o.instance_id
+        img[m] = (1 - alpha) * img[m] + alpha * colours[o.instance_id]
+    img = img.astype(np.uint8)
+    for o in frame.objects:
+        if frame.amodal is not None:
+            contours, _ = cv2.findContours(frame.amodal[o.instance_id - 1].astype(np.uint8), cv2.RETR_EXTERNAL,
+                                           cv2.CHAIN_APPROX_NONE)
+            cv2.drawContours(img, contours, -1, tuple(int(c) for c in colours[o.instance_id]), 1)
+        x, y, w, h = o.bbox_visib if o.px_count_visib else o.bbox_obj
+        _text(img, f"{o.instance_id}:{o.label} {o.visib_fract:.2f}", (x, max(12, y - 3)))
+    return img
+
+
+def draw_axes(rgb: np.ndarray, K: np.ndarray, T_cam_obj_list, lengths, thickness: int = 2) -> np.ndarray:
+    """Project each pose's x, y, z axes (``lengths`` in m) onto a copy of ``rgb``."""
+    img = rgb.copy()
+    for T, length in zip(T_cam_obj_list, lengths):
+        pts = transform(T, np.vstack([np.zeros(3), np.eye(3) * length]))
+        if np.any(pts[:, 2] <= 0.01):
+            continue
+        uv = np.round(project(K, pts)).astype(int)
+        for k, colour in enumerate(AXIS_COLOURS):
+            cv2.line(img, tuple(uv[0]), tuple(uv[k + 1]), colour, thickness, cv2.LINE_AA)
+    return img
+
+
+def contact_sheet(frame: Frame, axis_lengths) -> np.ndarray:
+    """2x2 sheet: RGB | colour-mapped depth / instance overlay | GT pose axes, each titled."""
+    K = frame.camera.K
+    tiles = [
+        ("rgb", frame.rgb),
+        ("depth (m, black = none)", colorize_depth(frame.depth)),
+        ("instances (visible, amodal outline, visib fract)", draw_instances(frame)),
+        ("GT poses (x red, y green, z blue)", draw_axes(frame.rgb, K, [o.T_cam_obj for o in frame.objects],
+                                                        axis_lengths)),
+    ]
+    valid = frame.depth[frame.depth > 0]
+    if valid.size:
+        tiles[1] = (f"depth {valid.min():.2f}-{valid.max():.2f} m (black = none)", tiles[1][1])
+    out = []
+    for title, img in tiles:
+        img = np.ascontiguousarray(img)
+        _text(img, title, (8, 20), 0.55)
+        out.append(img)
+    return np.vstack([np.hstack(out[:2]), np.hstack(out[2:])])
+
+
+def write_png(path: str | Path, rgb: np.ndarray) -> Path:
+    """Write an RGB uint8 image as PNG (creating the folder)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), np.ascontiguousarray(rgb[..., ::-1])):
+        raise OSError(f"could not write {path}")
+    return path
