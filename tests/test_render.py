@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 import trimesh
-from conftest import SMALL_CAMERA, rasterize, small_preset
 
+from conftest import SMALL_CAMERA, rasterize, small_preset
 from tablesim.geometry import backproject, invert, mask_bbox, project, transform
 from tablesim.render import Renderer
 from tablesim.scene import sample_scene
@@ -88,7 +88,7 @@ def test_visible_depth_lies_on_the_model_surface(thesis_frame, clutter_frame, th
             if mask.sum() < 15:
                 continue
             pts = transform(invert(o.T_cam_obj), backproject(f.depth, f.camera.K, mask))
-            mesh = cat.get(o.label).trimesh
+            mesh = cat.get(o.label).mesh
             _, dist, _ = trimesh.proximity.closest_point(mesh, pts)
             assert dist.mean() < 2e-3, f"{o.label}: mean distance {dist.mean() * 1000:.2f} mm"
 

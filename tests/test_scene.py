@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
-from conftest import small_preset
 
+from conftest import small_preset
 from tablesim import paths
 from tablesim.errors import AssetError, ConfigError, LayoutError
 from tablesim.geometry import hue_distance, rgb_to_hsv255
@@ -101,7 +101,7 @@ def test_arms_are_random_and_held():
     q1 = np.array([s1.data.qpos[a] for a, *_ in ranges])
     q2 = np.array([s2.data.qpos[a] for a, *_ in ranges])
     assert np.abs(q1 - q2).max() > 0.1
-    for (adr, act, lo, hi), q in zip(ranges, q1):
+    for (_adr, act, lo, hi), q in zip(ranges, q1):
         assert lo <= q <= hi and s1.data.ctrl[act] == q
 
 

@@ -3,7 +3,8 @@
     python tools/bench_render.py [--preset thesis] [--samples 20] [--width 640 --height 480] [--no-write]
 
 Stages: compose (choose, lay out, MjSpec compile, arm poses; summed over redraws), settle (physics until at
-rest; summed over redraws), rgb+depth (one pass, read together), ids (segmentation pass), amodal (extra
+rest; summed over redraws), rgb (colour pass with shadows), ids+depth (one segmentation pass, ids and
+depth buffers read together), amodal (extra
 segmentation passes, one per layer of non-overlapping objects). For reference it also times MuJoCo's own
 ``mujoco.Renderer`` doing separate rgb, depth and segmentation renders of the same scenes. Writes the table
 with the command and the machine to ``docs/benchmarks.md`` (section "Rendering floor").
@@ -60,8 +61,10 @@ def machine() -> str:
                 break
     except OSError:
         pass
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, MuJoCo {mujoco.__version__}, "
-            f"MUJOCO_GL={os.environ.get('MUJOCO_GL')}")
+    return (
+        f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, MuJoCo {mujoco.__version__}, "
+        f"MUJOCO_GL={os.environ.get('MUJOCO_GL')}"
+    )
 
 
 def run(preset_name: str, samples: int, width: int, height: int) -> tuple[dict[str, list[float]], dict]:
@@ -86,18 +89,24 @@ def table(times: dict[str, list[float]]) -> str:
     lines = ["| stage | mean ms | median ms | samples |", "|---|---:|---:|---:|"]
     total = 0.0
     for k, v in times.items():
-        lines.append(f"| {k} | {1000 * statistics.fmean(v):.1f} | {1000 * statistics.median(v):.1f} | {len(v)} |")
+        lines.append(
+            f"| {k} | {1000 * statistics.fmean(v):.1f} | {1000 * statistics.median(v):.1f} | {len(v)} |"
+        )
         if not k.startswith("bare"):
             total += statistics.fmean(v)
-    render = sum(statistics.fmean(times[k]) for k in ("rgb+depth", "ids", "amodal"))
+    render = sum(statistics.fmean(times[k]) for k in ("rgb", "ids+depth", "amodal"))
     lines.append(f"| **total per sample** | {1000 * total:.1f} | | |")
-    lines.append(f"| render only (rgb+depth, ids, amodal) | {1000 * render:.1f} | | |")
+    lines.append(f"| render only (rgb, ids+depth, amodal) | {1000 * render:.1f} | | |")
     return "\n".join(lines)
 
 
 def write_section(text: str) -> Path:
     path = ROOT / "docs" / "benchmarks.md"
-    body = path.read_text() if path.exists() else "# Benchmarks\n\nEvery number here comes from a command in `tools/`.\n"
+    body = (
+        path.read_text()
+        if path.exists()
+        else "# Benchmarks\n\nEvery number here comes from a command in `tools/`.\n"
+    )
     if SECTION in body:
         start = body.index(SECTION)
         nxt = body.find("\n## ", start + len(SECTION))
@@ -124,7 +133,7 @@ def main(argv=None) -> int:
         f"{SECTION}\n\n`{cmd.strip()}` — preset `{args.preset}`, {args.width}x{args.height}, {args.samples} samples "
         f"(mean {objs:.1f} objects), seed 0, on {machine()}.\n\n{table(times)}\n\n"
         "`bare *` rows are MuJoCo's own `mujoco.Renderer` on the same scenes (first 5 samples), one mode per "
-        "render, for reference. Our colour and depth come from one pass, read together.\n"
+        "render, for reference. Our ids and depth come from one segmentation pass, read together.\n"
     )
     print(text)
     if not args.no_write:

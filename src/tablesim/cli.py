@@ -1,6 +1,6 @@
 """The ``tablesim`` console script.
 
-    tablesim show --preset thesis --seed 0 --out preview.png
+tablesim show --preset thesis --seed 0 --out preview.png
 """
 
 from __future__ import annotations
@@ -30,12 +30,16 @@ def _cmd_show(args: argparse.Namespace) -> int:
         frame = renderer.render(scene)
     sheet = contact_sheet(frame, [0.5 * o.cls.diameter for o in scene.objects])
     path = write_png(args.out, sheet)
-    print(f"wrote {path} ({preset.name}, seed {args.seed}, {len(frame.objects)} objects, "
-          f"{time.perf_counter() - t0:.2f} s)")
+    print(
+        f"wrote {path} ({preset.name}, seed {args.seed}, {len(frame.objects)} objects, "
+        f"{time.perf_counter() - t0:.2f} s)"
+    )
     for o in frame.objects:
         t = o.T_cam_obj[:3, 3]
-        print(f"  {o.instance_id:2d} {o.label:10s} hue {o.hue:5.1f}  visib {o.visib_fract:.2f}  "
-              f"t_cam = ({t[0]:+.3f}, {t[1]:+.3f}, {t[2]:.3f}) m")
+        print(
+            f"  {o.instance_id:2d} {o.label:10s} hue {o.hue:5.1f}  visib {o.visib_fract:.2f}  "
+            f"t_cam = ({t[0]:+.3f}, {t[1]:+.3f}, {t[2]:.3f}) m"
+        )
     return 0
 
 

@@ -5,9 +5,9 @@ holds the model's assets (meshes, textures), so it is rebuilt only when those ch
 meshes of a preset's classes, so one context serves a whole dataset).
 
 Passes per frame:
-- colour + depth: one ``mjr_render`` with shadows; colour and depth buffers are read together;
-  depth is linearised to planar z in metres and set to 0 outside the sensor range [near, far].
-- ids: a segmentation render; each pixel's geom maps to an instance id (0 = background).
+- colour: one ``mjr_render`` with lights and shadows.
+- ids + depth: one segmentation render; each pixel's geom maps to an instance id (0 = background), and the
+  depth buffer read with it is linearised to planar z in metres, 0 outside the sensor range [near, far].
 - amodal: objects are split into layers whose projected boxes do not overlap; each layer is one more
   segmentation render with every other geom hidden (model alpha 0), giving full silhouettes.
 All images are flipped once so row 0 is the top row.
@@ -25,16 +25,20 @@ from tablesim.errors import RenderError
 from tablesim.frame import Frame, ObjectState
 from tablesim.geometry import mask_bbox, project, transform
 
-def _gl_context(width: int, height: int):
-    from tablesim._gl import GL_HELP, select_backend
 
+def _gl_context(width: int, height: int):
     import importlib
+    import warnings
+
+    from tablesim._gl import GL_HELP, select_backend
 
     backend = select_backend()
     try:
-        module = importlib.import_module(f"mujoco.{backend}")
-        ctx = module.GLContext(width, height)
-        ctx.make_current()
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # GLFW reports a missing display only as a warning
+            module = importlib.import_module(f"mujoco.{backend}")
+            ctx = module.GLContext(width, height)
+            ctx.make_current()
     except Exception as exc:  # noqa: BLE001 - any GL start-up failure gets the same advice
         raise RenderError(GL_HELP.format(backend=backend, error=exc)) from exc
     return ctx
@@ -46,8 +50,19 @@ def _asset_key(model: mujoco.MjModel) -> str:
     for arr in (model.mesh_vert, model.mesh_face, model.mesh_vertadr, model.tex_data, model.mat_rgba):
         h.update(np.ascontiguousarray(arr).tobytes())
     g = model.vis.global_
-    h.update(np.array([model.nhfield, model.nskin, model.nflex, g.offwidth, g.offheight,
-                       model.vis.quality.shadowsize, model.ntex]).tobytes())
+    h.update(
+        np.array(
+            [
+                model.nhfield,
+                model.nskin,
+                model.nflex,
+                g.offwidth,
+                g.offheight,
+                model.vis.quality.shadowsize,
+                model.ntex,
+            ]
+        ).tobytes()
+    )
     return h.hexdigest()
 
 
@@ -84,6 +99,7 @@ class Renderer:
                 self._ctx.free()
             self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100.value)
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+            self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
             self._scene = mujoco.MjvScene(model, maxgeom=self._max_geom)
             self._key = key
 
@@ -91,12 +107,15 @@ class Renderer:
         self._cam.fixedcamid = camera_id
         self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segment
         self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segment
-        mujoco.mjv_updateScene(model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjv_updateScene(
+            model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene
+        )
         mujoco.mjr_render(self._viewport, self._scene, self._ctx)
 
-    def _read_segmentation(self, geom_to_instance: np.ndarray) -> np.ndarray:
-        """(H, W) int32 instance ids of the last segmentation draw (flipped to row 0 = top)."""
-        mujoco.mjr_readPixels(self._rgb, None, self._viewport, self._ctx)
+    def _read_segmentation(self, geom_to_instance: np.ndarray, depth: np.ndarray | None = None) -> np.ndarray:
+        """(H, W) int32 instance ids of the last segmentation draw (flipped to row 0 = top); also reads the
+        raw depth buffer into ``depth`` when given."""
+        mujoco.mjr_readPixels(self._rgb, depth, self._viewport, self._ctx)
         seg = self._rgb.astype(np.int32)
         segid = seg[..., 0] + (seg[..., 1] << 8) + (seg[..., 2] << 16)  # scene geom index + 1, 0 = none
         lut = np.zeros(self._scene.ngeom + 1, np.int32)
@@ -107,22 +126,33 @@ class Renderer:
         return np.flipud(lut[np.clip(segid, 0, len(lut) - 1)])
 
     # ------------------------------------------------------------------ passes
-    def render_rgbd(self, model, data, camera_id: int, near: float, far: float) -> tuple[np.ndarray, np.ndarray]:
-        """Colour (H, W, 3) uint8 and depth (H, W) float32 planar z in metres (0 outside [near, far])."""
+    def render_rgb(self, model, data, camera_id: int) -> np.ndarray:
+        """Colour (H, W, 3) uint8 with lights and shadows."""
         self._bind(model)
         self._draw(model, data, camera_id, segment=False)
-        mujoco.mjr_readPixels(self._rgb, self._depth, self._viewport, self._ctx)
-        rgb = np.flipud(self._rgb).copy()
+        mujoco.mjr_readPixels(self._rgb, None, self._viewport, self._ctx)
+        return np.flipud(self._rgb).copy()
+
+    def render_ids_depth(self, model, data, camera_id, geom_to_instance, near: float, far: float):
+        """Visible instance ids (H, W) int32 (0 = background) and depth (H, W) float32 planar z in metres,
+        0 outside [near, far], from one segmentation draw (flat shading, so depth is exact per pixel)."""
+        self._bind(model)
+        self._draw(model, data, camera_id, segment=True)
+        ids = self._read_segmentation(geom_to_instance, self._depth)
         depth = np.flipud(self._linear_depth(model, self._depth))
         depth[(depth < near) | (depth > far)] = 0.0
-        return rgb, np.ascontiguousarray(depth)
+        return ids, np.ascontiguousarray(depth)
 
     @staticmethod
     def _linear_depth(model, buf: np.ndarray) -> np.ndarray:
-        """OpenGL depth buffer values in [0, 1] -> planar z in metres (MuJoCo's projection)."""
+        """Reversed-Z depth buffer values (1 at the near plane, 0 at the far one) -> planar z in metres.
+
+        MuJoCo's projection with near n and far f gives buf = n (f - z) / (z (f - n)), so
+        z = f n / (n + buf (f - n)).
+        """
         extent = model.stat.extent
-        zn, zf = model.vis.map.znear * extent, model.vis.map.zfar * extent
-        return (zn / (1.0 - buf.astype(np.float64) * (1.0 - zn / zf))).astype(np.float32)
+        n, f = float(model.vis.map.znear * extent), float(model.vis.map.zfar * extent)
+        return (f * n / (n + buf.astype(np.float64) * (f - n))).astype(np.float32)
 
     def render_ids(self, model, data, camera_id: int, geom_to_instance: np.ndarray) -> np.ndarray:
         """(H, W) int32 visible instance ids (0 = background)."""
@@ -161,9 +191,9 @@ class Renderer:
         g2i = np.zeros(model.ngeom, np.int32)
         g2i[scene.object_geoms] = np.arange(1, len(scene.objects) + 1)
         t0 = time.perf_counter()
-        rgb, depth = self.render_rgbd(model, data, scene.camera_id, cam.near, cam.far)
+        rgb = self.render_rgb(model, data, scene.camera_id)
         t1 = time.perf_counter()
-        ids = self.render_ids(model, data, scene.camera_id, g2i)
+        ids, depth = self.render_ids_depth(model, data, scene.camera_id, g2i, cam.near, cam.far)
         t2 = time.perf_counter()
         poses = [scene.T_world_obj(o) for o in scene.objects]
         T_cam = [cam.T_cam_world @ T for T in poses]
@@ -172,7 +202,7 @@ class Renderer:
             layers = amodal_layers([o.cls.model_points for o in scene.objects], T_cam, cam.K, intr.shape)
             full = self.render_amodal(model, data, scene.camera_id, g2i, layers)
         t3 = time.perf_counter()
-        self.timings = {"rgb+depth": t1 - t0, "ids": t2 - t1, "amodal": t3 - t2}
+        self.timings = {"rgb": t1 - t0, "ids+depth": t2 - t1, "amodal": t3 - t2}
         objects = tuple(_object_state(o, Tw, Tc, ids, full) for o, Tw, Tc in zip(scene.objects, poses, T_cam))
         return Frame(rgb, depth, ids, cam, objects, full)
 

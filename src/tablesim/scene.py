@@ -38,6 +38,7 @@ from tablesim.geometry import (
     hue_distance,
     make_pose,
     mat_to_quat,
+    project,
     quat_to_mat,
     rgb_to_hsv255,
     rot_z,
@@ -46,7 +47,9 @@ from tablesim.geometry import (
 
 ROBOT_ROOT = "robot"
 CAMERA_NAME = "head_camera"
-ARM_JOINTS = tuple(f"{side}_{j}" for side in ("left", "right") for j in ("s0", "s1", "e0", "e1", "w0", "w1", "w2"))
+ARM_JOINTS = tuple(
+    f"{side}_{j}" for side in ("left", "right") for j in ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
+)
 GRIPPERS = ("left_gripper", "right_gripper")
 SURFACE_SITES = {"table": ("workspace",), "shelf": ("workspace_0", "workspace_1")}
 
@@ -61,6 +64,8 @@ OBJECT_FRICTION = (0.9, 0.005, 0.0005)
 SPAWN_LIFT = 0.002  # m above the support when spawned
 REST_LIN_VEL = 0.005  # m/s: an object slower than this (and REST_ANG_VEL) is at rest
 REST_ANG_VEL = 0.05  # rad/s
+SHADOW_CLIP = 3.0  # x extent: the key light's shadow map covers the floor in view too (no acne there)
+ARM_CAMERA_CLEARANCE = 0.6  # m: no arm part in the camera's view closer than this
 
 
 # --------------------------------------------------------------------------------------------- presets
@@ -142,7 +147,9 @@ def load_preset(name_or_path: str | Path, **overrides) -> Preset:
     known = {f.name for f in fields(Preset)}
     bad = sorted(set(raw) - known)
     if bad:
-        raise ConfigError(f"preset file {path}: unknown keys {bad}; expected some of {sorted(known - {'name'})}")
+        raise ConfigError(
+            f"preset file {path}: unknown keys {bad}; expected some of {sorted(known - {'name'})}"
+        )
     raw["classes"] = tuple(raw.get("classes", ()))
     preset = Preset(name=path.stem, **raw)
     camera = {**preset.camera, **overrides.pop("camera", {})}
@@ -192,7 +199,9 @@ def _base_info(path: str) -> tuple[tuple[Surface, ...], np.ndarray]:
         if sid < 0:
             raise AssetError(f"scene file {path}: expected a site named {name!r}, found none")
         R = data.site_xmat[sid].reshape(3, 3)
-        surfaces.append(Surface(name, data.site_xpos[sid].copy(), R[:2, :2].copy(), model.site_size[sid, :2].copy()))
+        surfaces.append(
+            Surface(name, data.site_xpos[sid].copy(), R[:2, :2].copy(), model.site_size[sid, :2].copy())
+        )
     cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME)
     if cid < 0:
         raise AssetError(f"scene file {path}: expected a camera named {CAMERA_NAME!r}, found none")
@@ -270,21 +279,45 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     return quat_to_mat(q / np.linalg.norm(q))
 
 
-def layout_spread(classes, surfaces, rng, gap: float, tries: int = 300) -> list[Placement]:
-    """Stable poses at non-overlapping positions (footprint circles ``gap`` apart) on the surfaces."""
+def layout_spread(
+    classes, surfaces, rng, gap: float, tries: int = 200, restarts: int = 30
+) -> list[Placement]:
+    """Stable poses at non-overlapping positions (footprint circles ``gap`` apart) on the surfaces.
+
+    Objects are placed largest first by rejection sampling; when one finds no room the whole layout restarts.
+    """
     rotations = [_rest_rotation(c, rng) for c in classes]
     feet = [_footprint(c, R) for c, R in zip(classes, rotations)]
     need = sum(math.pi * (r + gap / 2) ** 2 for _, r, _, _ in feet)
     room = sum(s.area for s in surfaces)
-    if need > 0.6 * room:
+    if need > 0.5 * room:
         raise LayoutError(
             f"{len(classes)} objects need about {need:.3f} m^2 of board without overlaps, but the workspace "
-            f"holds {room:.3f} m^2 (at most 60 % can be filled); use fewer objects"
+            f"holds {room:.3f} m^2 (at most half can be filled); use fewer objects"
         )
-    weights = np.array([s.area for s in surfaces]) / room
-    placed: list[tuple[int, np.ndarray, float]] = []  # (surface, xy, radius)
-    out = []
-    for cls, R, (c, r, zmin, _) in zip(classes, rotations, feet):
+    order = sorted(range(len(classes)), key=lambda i: -feet[i][1])
+    for _ in range(restarts):
+        spots = _place_discs([feet[i][1] for i in order], surfaces, rng, gap, tries)
+        if spots is not None:
+            break
+    else:
+        raise LayoutError(
+            f"could not place {len(classes)} objects without overlaps on {room:.3f} m^2 of workspace "
+            f"in {restarts} attempts; use fewer objects"
+        )
+    out: list[Placement | None] = [None] * len(classes)
+    for i, (k, xy) in zip(order, spots):
+        c, _, zmin, _ = feet[i]
+        pos = np.array([*(xy - c), surfaces[k].centre[2] - zmin + SPAWN_LIFT])
+        out[i] = Placement(classes[i], make_pose(rotations[i], pos), k)
+    return out
+
+
+def _place_discs(radii, surfaces, rng, gap: float, tries: int):
+    """(surface index, world xy) for discs of ``radii`` inside the surfaces, ``gap`` apart; None if stuck."""
+    weights = np.array([s.area for s in surfaces]) / sum(s.area for s in surfaces)
+    placed: list[tuple[int, np.ndarray, float]] = []
+    for r in radii:
         for _ in range(tries):
             k = int(rng.choice(len(surfaces), p=weights))
             s = surfaces[k]
@@ -292,16 +325,11 @@ def layout_spread(classes, surfaces, rng, gap: float, tries: int = 300) -> list[
                 continue
             xy = s.to_world(rng.uniform(-(s.half - r), s.half - r))
             if all(k != k2 or np.linalg.norm(xy - xy2) >= r + r2 + gap for k2, xy2, r2 in placed):
+                placed.append((k, xy, r))
                 break
         else:
-            raise LayoutError(
-                f"could not place {len(classes)} objects without overlaps on {room:.3f} m^2 of workspace "
-                f"after {tries} tries for {cls.name!r}; use fewer objects"
-            )
-        placed.append((k, xy, r))
-        pos = np.array([*(xy - c), s.centre[2] - zmin + SPAWN_LIFT])
-        out.append(Placement(cls, make_pose(R, pos), k))
-    return out
+            return None
+    return [(k, xy) for k, xy, _ in placed]
 
 
 def layout_clutter(classes, surfaces, rng, camera_pos, radius: float, tilted: float) -> list[Placement]:
@@ -369,6 +397,11 @@ class Scene:
             raise AssetError(f"expected a robot root body named {ROBOT_ROOT!r} in the scene, found none")
         self.robot_geoms = np.flatnonzero(model.body_rootid[model.geom_bodyid] == root)
         self.object_geoms = np.array([o.geom_id for o in self.objects], dtype=int)
+        names = [
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or ""
+            for b in model.geom_bodyid[self.robot_geoms]
+        ]
+        self.arm_geoms = self.robot_geoms[[n.startswith(("left_", "right_")) for n in names]]
         self.timings: dict[str, float] = {}
 
     def camera(self) -> Camera:
@@ -423,9 +456,8 @@ class Scene:
             u, v = K[0, 0] * p[0] / p[2] + K[0, 2], K[1, 1] * p[1] / p[2] + K[1, 2]
             if not (cam.near < p[2] < cam.far and 0 <= u <= W - 1 and 0 <= v <= H - 1):
                 out.append(f"{o.name} is out of the camera's view")
-        non_robot = np.setdiff1d(np.arange(self.model.ngeom), self.robot_geoms)
-        if self.robot_contacts(self.object_geoms) or self.robot_contacts(np.setdiff1d(non_robot, self.object_geoms)):
-            out.append("the robot touches an object or the furniture")
+        if self.robot_contacts(np.arange(self.model.ngeom)):
+            out.append("the robot touches an object, the furniture or itself")
         return out
 
 
@@ -438,8 +470,8 @@ def _choose_classes(preset: Preset, catalog: Catalog, rng: np.random.Generator) 
 
 
 def _light_params(rng: np.random.Generator) -> dict:
-    """Key light direction (elevation 35–80 deg, any azimuth) and intensities."""
-    az, el = rng.uniform(-math.pi, math.pi), rng.uniform(math.radians(35), math.radians(80))
+    """Key light direction (elevation 50–85 deg, any azimuth; lower ones alias in the shadow map) and intensities."""
+    az, el = rng.uniform(-math.pi, math.pi), rng.uniform(math.radians(50), math.radians(85))
     direction = -np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
     return {"dir": direction, "key": rng.uniform(0.45, 0.85), "fill": rng.uniform(0.1, 0.35)}
 
@@ -460,9 +492,16 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
     if lights is not None:
         _apply_lights(spec, lights)
     for cls in (catalog.get(name) for name in sorted(set(preset.classes))):
-        spec.add_mesh(name=f"mesh_{cls.name}", uservert=cls.vertices.ravel(), userface=cls.faces.ravel())
+        spec.add_mesh(
+            name=f"mesh_{cls.name}",
+            uservert=cls.vertices.ravel(),
+            userface=cls.faces.ravel(),
+            inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT,  # hollow shapes: the default overweighs them
+        )
     for i, (p, rgba) in enumerate(zip(placements, colours), start=1):
-        body = spec.worldbody.add_body(name=f"obj_{i:02d}", pos=p.T_world_obj[:3, 3], quat=mat_to_quat(p.T_world_obj[:3, :3]))
+        body = spec.worldbody.add_body(
+            name=f"obj_{i:02d}", pos=p.T_world_obj[:3, 3], quat=mat_to_quat(p.T_world_obj[:3, :3])
+        )
         body.add_freejoint(name=f"obj_{i:02d}_free")
         body.add_geom(
             name=f"obj_{i:02d}_{p.cls.name}",
@@ -477,12 +516,17 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
     try:
         return spec.compile()
     except ValueError as exc:
-        raise AssetError(f"could not compile scene {preset.scene!r} with {len(placements)} objects: {exc}") from exc
+        raise AssetError(
+            f"could not compile scene {preset.scene!r} with {len(placements)} objects: {exc}"
+        ) from exc
 
 
 def _apply_lights(spec: mujoco.MjSpec, lights: dict) -> None:
     key, fill = spec.light("key_light"), spec.light("fill_light")
     if key is not None:
+        # aim the (directional) key light's shadow map at the scene centre, or shadows alias off-centre
+        key.pos = np.asarray(spec.stat.center) - 3.0 * lights["dir"]
+        spec.visual.map.shadowclip = max(spec.visual.map.shadowclip, SHADOW_CLIP)
         key.dir = lights["dir"]
         key.diffuse = [lights["key"]] * 3
     if fill is not None:
@@ -512,7 +556,7 @@ def pose_arms(scene: Scene, rng: np.random.Generator | None, tries: int = 200) -
     base_qpos = d.qpos.copy()
     _place_objects_qpos(scene, base_qpos)
     ranges = _arm_ranges(m)
-    others = np.setdiff1d(np.arange(m.ngeom), scene.robot_geoms)
+    everything = np.arange(m.ngeom)  # arms must not touch furniture, objects, the torso or each other
     for _ in range(tries if rng is not None else 1):
         d.qpos[:] = base_qpos
         for adr, act, lo, hi in ranges:
@@ -521,9 +565,29 @@ def pose_arms(scene: Scene, rng: np.random.Generator | None, tries: int = 200) -
                 d.qpos[adr] = rng.uniform(mid - half, mid + half)
             d.ctrl[act] = d.qpos[adr]
         mujoco.mj_forward(m, d)
-        if scene.robot_contacts(others) == 0:
+        if scene.robot_contacts(everything) == 0 and not arms_block_camera(scene):
             return
     raise LayoutError(f"could not find arm poses clear of the scene in {tries} tries")
+
+
+def arms_block_camera(scene: Scene, clearance: float = ARM_CAMERA_CLEARANCE, border: float = 0.1) -> bool:
+    """True when the centre of an arm geom closer than ``clearance`` metres to the camera projects inside
+    the image less a ``border`` fraction on each side: an arm right in front of the head hides much of the
+    table. Shoulders at the image's edge and arms farther away stay, as background the thesis wants."""
+    cam = scene.camera()
+    p = transform(cam.T_cam_world, scene.data.geom_xpos[scene.arm_geoms])
+    near = (p[:, 2] > 0.02) & (p[:, 2] < clearance)
+    if not near.any():
+        return False
+    uv = project(cam.K, p[near])
+    W, H = scene.intrinsics.width, scene.intrinsics.height
+    inside = (
+        (uv[:, 0] > border * W)
+        & (uv[:, 0] < (1 - border) * W)
+        & (uv[:, 1] > border * H)
+        & (uv[:, 1] < (1 - border) * H)
+    )
+    return bool(inside.any())
 
 
 def _place_objects_qpos(scene: Scene, qpos: np.ndarray) -> None:
@@ -540,8 +604,16 @@ def _scene_objects(model, placements, colours, hues) -> list[SceneObject]:
         j = model.body_jntadr[b]
         objs.append(
             SceneObject(
-                i, p.cls, f"obj_{i:02d}_{p.cls.name}", tuple(float(x) for x in rgba), float(hue), p.surface, b,
-                int(model.body_geomadr[b]), int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j]),
+                i,
+                p.cls,
+                f"obj_{i:02d}_{p.cls.name}",
+                tuple(float(x) for x in rgba),
+                float(hue),
+                p.surface,
+                b,
+                int(model.body_geomadr[b]),
+                int(model.jnt_qposadr[j]),
+                int(model.jnt_dofadr[j]),
             )
         )
     return objs
@@ -555,7 +627,9 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
     if preset.layout == "spread":
         placements = layout_spread(classes, surfaces, rng, preset.min_gap)
     else:
-        placements = layout_clutter(classes, surfaces, rng, cam_pos, preset.cluster_radius, preset.tilted_fraction)
+        placements = layout_clutter(
+            classes, surfaces, rng, cam_pos, preset.cluster_radius, preset.tilted_fraction
+        )
     lights = _light_params(rng) if preset.random_lights else None
     bg = _background_hues_of(preset.scene)
     hues = sample_hues(len(placements), bg, rng)

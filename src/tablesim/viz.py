@@ -32,9 +32,12 @@ def _palette(n: int) -> np.ndarray:
     return cv2.cvtColor(hsv[None], cv2.COLOR_HSV2RGB)[0]
 
 
-def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.45) -> None:
-    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
-    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
+def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.4) -> None:
+    """White text on a dark box, bottom-left corner at ``org`` (in place)."""
+    (w, h), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    x, y = org
+    cv2.rectangle(img, (x - 2, y - h - 3), (x + w + 2, y + base), (20, 20, 20), -1)
+    cv2.putText(img, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
 
 
 def draw_instances(frame: Frame, alpha: float = 0.55) -> np.ndarray:
@@ -47,11 +50,12 @@ def draw_instances(frame: Frame, alpha: float = 0.55) -> np.ndarray:
     img = img.astype(np.uint8)
     for o in frame.objects:
         if frame.amodal is not None:
-            contours, _ = cv2.findContours(frame.amodal[o.instance_id - 1].astype(np.uint8), cv2.RETR_EXTERNAL,
-                                           cv2.CHAIN_APPROX_NONE)
+            contours, _ = cv2.findContours(
+                frame.amodal[o.instance_id - 1].astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
+            )
             cv2.drawContours(img, contours, -1, tuple(int(c) for c in colours[o.instance_id]), 1)
         x, y, w, h = o.bbox_visib if o.px_count_visib else o.bbox_obj
-        _text(img, f"{o.instance_id}:{o.label} {o.visib_fract:.2f}", (x, max(12, y - 3)))
+        _text(img, f"{o.instance_id} {o.label} {o.visib_fract:.2f}", (x, max(12, y - 3)))
     return img
 
 
@@ -75,15 +79,17 @@ def contact_sheet(frame: Frame, axis_lengths) -> np.ndarray:
         ("rgb", frame.rgb),
         ("depth (m, black = none)", colorize_depth(frame.depth)),
         ("instances (visible, amodal outline, visib fract)", draw_instances(frame)),
-        ("GT poses (x red, y green, z blue)", draw_axes(frame.rgb, K, [o.T_cam_obj for o in frame.objects],
-                                                        axis_lengths)),
+        (
+            "GT poses (x red, y green, z blue)",
+            draw_axes(frame.rgb, K, [o.T_cam_obj for o in frame.objects], axis_lengths),
+        ),
     ]
     valid = frame.depth[frame.depth > 0]
     if valid.size:
         tiles[1] = (f"depth {valid.min():.2f}-{valid.max():.2f} m (black = none)", tiles[1][1])
     out = []
     for title, img in tiles:
-        img = np.ascontiguousarray(img)
+        img = img.copy()  # never draw on the frame's own arrays
         _text(img, title, (8, 20), 0.55)
         out.append(img)
     return np.vstack([np.hstack(out[:2]), np.hstack(out[2:])])
