@@ -145,3 +145,11 @@ def test_too_many_objects_for_the_table():
 def test_bad_camera_is_rejected():
     with pytest.raises(ConfigError, match="fx == fy"):
         load_preset("thesis", camera={"fx": 400.0, "fy": 429.6}).intrinsics()
+
+
+def test_upright_objects_stand_upright_after_settling():
+    p = small_preset("thesis", num_objects=7, exact=True, upright=1.0)
+    scene = sample_scene(p, sample_rng(3, 0))
+    for o in scene.objects:
+        z_axis = scene.T_world_obj(o)[:3, 2]
+        assert z_axis[2] > 0.95, f"{o.cls.name} tilted: model z = {z_axis.round(3)}"

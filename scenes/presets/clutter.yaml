@@ -8,6 +8,7 @@ repeats: true
 layout: clutter
 cluster_radius: 0.11  # m, half-length of the cluster along the camera's viewing direction
 tilted_fraction: 0.3  # share of objects dropped in a random orientation so they lean
+upright: 0.3          # share of the untilted objects set upright; the rest rest as dropped
 random_arms: true
 random_lights: true
 camera: {width: 640, height: 480, fy: 429.6, near: 0.4, far: 7.0}

@@ -5,6 +5,7 @@ num_objects: 6
 exact: false
 repeats: true
 layout: spread
+upright: 0.7          # share of objects set upright; the rest rest as dropped (stable-pose probabilities)
 min_gap: 0.02
 random_arms: true
 random_lights: true

@@ -6,6 +6,7 @@ num_objects: 7
 exact: false          # draw 1..num_objects objects per sample
 repeats: false        # each class at most once per sample
 layout: spread
+upright: 0.5          # share of objects set upright; the rest rest as dropped (stable-pose probabilities)
 min_gap: 0.02         # m between object footprints
 random_arms: true
 random_lights: true

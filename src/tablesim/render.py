@@ -75,6 +75,7 @@ class Renderer:
         self._gl = _gl_context(self.width, self.height)
         self._ctx = None
         self._key = None
+        self._model = None  # last model bound (its asset key is self._key)
         self._scene = None
         self._opt = mujoco.MjvOption()
         self._cam = mujoco.MjvCamera()
@@ -92,9 +93,12 @@ class Renderer:
                 f"expected the model's offscreen buffer to hold {self.width}x{self.height}, "
                 f"found {g.offwidth}x{g.offheight} (set <visual><global offwidth offheight>)"
             )
+        self._gl.make_current()  # another renderer (ours or MuJoCo's) may have made its context current
+        if model is self._model:
+            return
+        self._model = model
         key = _asset_key(model)
         if key != self._key:
-            self._gl.make_current()
             if self._ctx is not None:
                 self._ctx.free()
             self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100.value)
@@ -210,6 +214,7 @@ class Renderer:
         if self._ctx is not None:
             self._ctx.free()
             self._ctx = None
+            self._model = None
         if self._gl is not None:
             self._gl.free()
             self._gl = None

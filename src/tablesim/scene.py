@@ -85,6 +85,7 @@ class Preset:
     min_gap: float = 0.02
     cluster_radius: float = 0.11
     tilted_fraction: float = 0.3
+    upright: float = 0.0
     random_arms: bool = True
     random_lights: bool = True
     camera: dict = field(default_factory=lambda: {"width": 640, "height": 480, "fy": 429.6})
@@ -267,9 +268,13 @@ def _footprint(cls: ObjectClass, R: np.ndarray) -> tuple[np.ndarray, float, floa
     return c, float(np.linalg.norm(P[:, :2] - c, axis=1).max()), float(P[:, 2].min()), float(P[:, 2].max())
 
 
-def _rest_rotation(cls: ObjectClass, rng: np.random.Generator) -> np.ndarray:
-    """A stable resting orientation (drawn by its probability) turned by a uniform yaw."""
-    k = rng.choice(len(cls.stable_probs), p=cls.stable_probs)
+def _rest_rotation(cls: ObjectClass, rng: np.random.Generator, upright: float = 0.0) -> np.ndarray:
+    """A stable resting orientation turned by a uniform yaw: with probability ``upright`` the pose closest
+    to upright (model z up), otherwise one drawn by its drop probability."""
+    if rng.uniform() < upright:
+        k = int(np.argmax([np.trace(T[:3, :3]) for T in cls.stable_poses]))
+    else:
+        k = rng.choice(len(cls.stable_probs), p=cls.stable_probs)
     return rot_z(rng.uniform(-math.pi, math.pi)) @ cls.stable_poses[k][:3, :3]
 
 
@@ -280,13 +285,13 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
 
 
 def layout_spread(
-    classes, surfaces, rng, gap: float, tries: int = 200, restarts: int = 30
+    classes, surfaces, rng, gap: float, upright: float = 0.0, tries: int = 200, restarts: int = 30
 ) -> list[Placement]:
     """Stable poses at non-overlapping positions (footprint circles ``gap`` apart) on the surfaces.
 
     Objects are placed largest first by rejection sampling; when one finds no room the whole layout restarts.
     """
-    rotations = [_rest_rotation(c, rng) for c in classes]
+    rotations = [_rest_rotation(c, rng, upright) for c in classes]
     feet = [_footprint(c, R) for c, R in zip(classes, rotations)]
     need = sum(math.pi * (r + gap / 2) ** 2 for _, r, _, _ in feet)
     room = sum(s.area for s in surfaces)
@@ -332,7 +337,9 @@ def _place_discs(radii, surfaces, rng, gap: float, tries: int):
     return [(k, xy) for k, xy, _ in placed]
 
 
-def layout_clutter(classes, surfaces, rng, camera_pos, radius: float, tilted: float) -> list[Placement]:
+def layout_clutter(
+    classes, surfaces, rng, camera_pos, radius: float, tilted: float, upright: float = 0.0
+) -> list[Placement]:
     """A tight cluster stretched along the camera's line of sight; objects stacked in z where their
     footprints overlap so nothing starts inside anything, some tilted so they lean after the drop."""
     s = surfaces[int(rng.integers(len(surfaces)))]
@@ -344,7 +351,7 @@ def layout_clutter(classes, surfaces, rng, camera_pos, radius: float, tilted: fl
     across = np.array([-view[1], view[0]])
     out, columns = [], []  # columns: (xy, radius, top z)
     for cls in classes:
-        R = _random_rotation(rng) if rng.uniform() < tilted else _rest_rotation(cls, rng)
+        R = _random_rotation(rng) if rng.uniform() < tilted else _rest_rotation(cls, rng, upright)
         c, r, zmin, zmax = _footprint(cls, R)
         for _ in range(50):
             xy = centre + rng.uniform(-radius, radius) * view + rng.uniform(-0.6, 0.6) * radius * across
@@ -625,10 +632,10 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
     surfaces, cam_pos = _base_info(str(scene_path(preset.scene)))
     classes = _choose_classes(preset, catalog, rng)
     if preset.layout == "spread":
-        placements = layout_spread(classes, surfaces, rng, preset.min_gap)
+        placements = layout_spread(classes, surfaces, rng, preset.min_gap, preset.upright)
     else:
         placements = layout_clutter(
-            classes, surfaces, rng, cam_pos, preset.cluster_radius, preset.tilted_fraction
+            classes, surfaces, rng, cam_pos, preset.cluster_radius, preset.tilted_fraction, preset.upright
         )
     lights = _light_params(rng) if preset.random_lights else None
     bg = _background_hues_of(preset.scene)
