@@ -155,3 +155,12 @@ def test_missing_gl_backend_names_the_packages():
     )
     r = _python(code, MUJOCO_GL="glfw")
     assert "libegl1" in r.stdout and "glfw" in r.stdout, r.stdout + r.stderr
+
+
+def test_interleaved_renderers_each_render_their_own_scene(renderer, thesis_scene, clutter_scene):
+    first = renderer.render(thesis_scene, amodal=False)
+    with Renderer(SMALL_CAMERA["width"], SMALL_CAMERA["height"]) as other:
+        theirs = other.render(clutter_scene, amodal=False)
+        again = renderer.render(thesis_scene, amodal=False)
+    assert not np.array_equal(theirs.rgb, first.rgb)
+    assert np.array_equal(again.rgb, first.rgb) and np.array_equal(again.instances, first.instances)

@@ -9,9 +9,10 @@ __version__ = "0.1.0"
 from tablesim.errors import (  # noqa: E402
     AssetError,
     ConfigError,
+    DatasetError,
     LayoutError,
     RenderError,
     TablesimError,
 )
 
-__all__ = ["AssetError", "ConfigError", "LayoutError", "RenderError", "TablesimError", "__version__"]
+__all__ = ["AssetError", "ConfigError", "DatasetError", "LayoutError", "RenderError", "TablesimError", "__version__"]

@@ -43,6 +43,22 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from tablesim.dataset.generate import GenerateConfig, format_summary, generate
+
+    camera = {k: v for k, v in (("width", args.width), ("height", args.height), ("fy", args.fy)) if v}
+    cfg = GenerateConfig(
+        num=args.num, preset=args.preset, seed=args.seed, split=args.split,
+        formats=tuple(f.strip() for f in args.format.split(",") if f.strip()), noise=args.noise,
+        keep_clean_depth=args.keep_clean_depth, polygons=args.polygons, shard_size=args.shard_size, camera=camera,
+    )
+    result = generate(args.out, cfg, workers=args.workers, backend=args.backend, ray_address=args.ray_address,
+                      resume=args.resume, show_progress=not args.quiet)
+    print(format_summary(result))
+    print(f"wrote {args.out}/dataset.json and {args.out}/{result['files']['preview']}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tablesim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -56,6 +72,27 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--fy", type=float, default=None, help="focal length in pixels (fx = fy)")
     show.add_argument("--out", default="preview.png")
     show.set_defaults(func=_cmd_show)
+
+    gen = sub.add_parser("generate", help="generate a COCO + BOP dataset (deterministic, parallel, resumable)")
+    gen.add_argument("--out", required=True, help="output folder (new or empty, or an interrupted run with --resume)")
+    gen.add_argument("--num", type=int, default=100, help="number of samples (default: a 100-sample demo)")
+    gen.add_argument("--preset", default="thesis")
+    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--workers", type=int, default=1)
+    gen.add_argument("--split", default="train=0.85,val=0.15")
+    gen.add_argument("--format", default="coco,bop", help="comma-separated: coco, bop")
+    gen.add_argument("--noise", default="none", help="depth noise model: none, kinect, thesis, heavy")
+    gen.add_argument("--keep-clean-depth", action="store_true", help="also store the noise-free depth")
+    gen.add_argument("--polygons", action="store_true", help="COCO segmentation as polygons instead of RLE")
+    gen.add_argument("--backend", default="process", help="process (this machine) or ray (a Ray cluster)")
+    gen.add_argument("--ray-address", default=None, help="address of an existing Ray cluster (default: local)")
+    gen.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    gen.add_argument("--shard-size", type=int, default=10, help="samples per work unit")
+    gen.add_argument("--width", type=int, default=None)
+    gen.add_argument("--height", type=int, default=None)
+    gen.add_argument("--fy", type=float, default=None)
+    gen.add_argument("--quiet", action="store_true", help="no progress bar")
+    gen.set_defaults(func=_cmd_generate)
     return parser
 
 

@@ -22,6 +22,10 @@ class LayoutError(TablesimError):
     """No valid object layout could be sampled (e.g. more objects than the table can hold)."""
 
 
+class DatasetError(TablesimError):
+    """A dataset file is missing, truncated, corrupt or inconsistent."""
+
+
 class RenderError(TablesimError):
     """The renderer could not start (no GL backend) or was given inconsistent input."""
 

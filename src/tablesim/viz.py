@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from tablesim.frame import Frame
-from tablesim.geometry import project, transform
+from tablesim.geometry import mask_bbox, project, transform
 
 AXIS_COLOURS = ((255, 40, 40), (40, 220, 40), (60, 110, 255))  # x red, y green, z blue (RGB)
 
@@ -40,23 +40,44 @@ def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.4) 
     cv2.putText(img, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
 
 
-def draw_instances(frame: Frame, alpha: float = 0.55) -> np.ndarray:
-    """RGB with each visible instance tinted, its amodal outline and its label at the mask's box."""
-    img = frame.rgb.astype(np.float32)
-    colours = _palette(len(frame.objects) + 1)
-    for o in frame.objects:
-        m = frame.instances == o.instance_id
-        img[m] = (1 - alpha) * img[m] + alpha * colours[o.instance_id]
+def overlay_masks(rgb: np.ndarray, masks, labels, outlines=None, alpha: float = 0.55, title: str | None = None):
+    """RGB (H, W, 3) uint8 with each mask tinted, an optional outline per mask (e.g. its amodal mask) and its
+    label at the top-left of the mask (or of its outline when nothing is visible)."""
+    img = rgb.astype(np.float32)
+    colours = _palette(len(masks) + 1)[1:]
+    for m, c in zip(masks, colours):
+        img[m] = (1 - alpha) * img[m] + alpha * c
     img = img.astype(np.uint8)
-    for o in frame.objects:
-        if frame.amodal is not None:
-            contours, _ = cv2.findContours(
-                frame.amodal[o.instance_id - 1].astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
-            )
-            cv2.drawContours(img, contours, -1, tuple(int(c) for c in colours[o.instance_id]), 1)
-        x, y, w, h = o.bbox_visib if o.px_count_visib else o.bbox_obj
-        _text(img, f"{o.instance_id} {o.label} {o.visib_fract:.2f}", (x, max(12, y - 3)))
+    for k, (m, c, label) in enumerate(zip(masks, colours, labels)):
+        box_mask = m
+        if outlines is not None:
+            contours, _ = cv2.findContours(outlines[k].astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+            cv2.drawContours(img, contours, -1, tuple(int(x) for x in c), 1)
+            box_mask = m if m.any() else outlines[k]
+        x, y, _, _ = mask_bbox(box_mask)
+        _text(img, label, (x, max(12, y - 3)))
+    if title:
+        _text(img, title, (8, 20), 0.55)
     return img
+
+
+def draw_instances(frame: Frame, alpha: float = 0.55) -> np.ndarray:
+    """RGB with each visible instance tinted, its amodal outline and its label with visible fraction."""
+    ids = [o.instance_id for o in frame.objects]
+    masks = [frame.instances == i for i in ids]
+    outlines = [frame.amodal[i - 1] for i in ids] if frame.amodal is not None else None
+    labels = [f"{o.instance_id} {o.label} {o.visib_fract:.2f}" for o in frame.objects]
+    return overlay_masks(frame.rgb, masks, labels, outlines, alpha)
+
+
+def tile(images, columns: int) -> np.ndarray:
+    """Grid of equally sized RGB images, row by row; empty cells are black."""
+    if not images:
+        raise ValueError("expected at least one image to tile, found none")
+    rows = -(-len(images) // columns)
+    blank = np.zeros_like(images[0])
+    cells = list(images) + [blank] * (rows * columns - len(images))
+    return np.vstack([np.hstack(cells[r * columns : (r + 1) * columns]) for r in range(rows)])
 
 
 def draw_axes(rgb: np.ndarray, K: np.ndarray, T_cam_obj_list, lengths, thickness: int = 2) -> np.ndarray:

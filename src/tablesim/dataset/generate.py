@@ -1,0 +1,348 @@
+"""Deterministic, sharded, resumable dataset generation on local processes or a Ray cluster.
+
+Sample ``i`` depends only on ``(seed, i)``: its scene is drawn from ``sample_rng(seed, i)`` and its sensor
+noise from ``noise_rng(seed, i)``, so the files are byte-identical whatever the number of workers and the
+backend. Indices are cut into shards of ``shard_size``; a worker renders a shard's samples and writes each
+sample's files, then its record (atomically, last). The merge then reads the records in index order and
+writes the COCO and BOP annotation files, the preview and ``dataset.json``.
+
+Resume: a run writes its config to ``records/config.json`` first; ``resume=True`` checks the config is the
+same and skips samples whose record exists, so an interrupted run finishes into the same bytes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from tablesim import __version__
+from tablesim.dataset.layout import (
+    BOP_DIR,
+    COCO_DIR,
+    RECORDS_DIR,
+    parse_split,
+    sample_paths,
+    split_ranges,
+)
+from tablesim.errors import ConfigError, DatasetError
+from tablesim.io import read_json, write_json
+
+FORMATS = ("coco", "bop")
+BACKENDS = ("process", "ray")
+CONFIG_FILE = f"{RECORDS_DIR}/config.json"
+MANIFEST = "dataset.json"
+PREVIEW = "preview.png"
+VISIB_BINS = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0000001)
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """Everything that decides a dataset's bytes (workers and backend do not)."""
+
+    num: int = 100
+    preset: str = "thesis"
+    seed: int = 0
+    split: str = "train=0.85,val=0.15"
+    formats: tuple[str, ...] = FORMATS
+    noise: str = "none"
+    keep_clean_depth: bool = False
+    polygons: bool = False
+    shard_size: int = 10
+    camera: dict = field(default_factory=dict)  # overrides of the preset camera (width, height, fy)
+
+    def __post_init__(self):
+        if not isinstance(self.num, int) or self.num < 1:
+            raise ConfigError(f"expected --num >= 1, found {self.num!r}")
+        if self.shard_size < 1:
+            raise ConfigError(f"expected a shard size >= 1, found {self.shard_size}")
+        bad = [f for f in self.formats if f not in FORMATS]
+        if bad or not self.formats:
+            raise ConfigError(f"expected formats from {', '.join(FORMATS)}, found {', '.join(self.formats) or 'none'}")
+        parse_split(self.split)
+        from tablesim.sensors import DEPTH_NOISE_MODELS
+
+        if self.noise not in DEPTH_NOISE_MODELS:
+            raise ConfigError(f"unknown noise model {self.noise!r}; expected one of: {', '.join(DEPTH_NOISE_MODELS)}")
+
+    def as_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["formats"] = list(self.formats)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> GenerateConfig:
+        d = dict(d)
+        d["formats"] = tuple(d.get("formats", FORMATS))
+        return cls(**d)
+
+    def ranges(self) -> dict[str, range]:
+        return split_ranges(self.num, parse_split(self.split))
+
+    def shards(self) -> list[range]:
+        return [range(s, min(s + self.shard_size, self.num)) for s in range(0, self.num, self.shard_size)]
+
+
+def noise_rng(seed: int, index: int) -> np.random.Generator:
+    """The sensor-noise stream of sample ``index``: independent of the scene stream ``sample_rng``."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), int(index), 1]))
+
+
+# ------------------------------------------------------------------------------------------- workers
+
+_WORKER: dict = {}  # per process: the renderer and preset, reused across shards
+
+
+def _worker_state(cfg: GenerateConfig):
+    from tablesim.render import Renderer
+    from tablesim.scene import load_preset
+
+    key = (cfg.preset, json.dumps(cfg.camera, sort_keys=True))
+    if _WORKER.get("key") != key:
+        preset = load_preset(cfg.preset, camera=dict(cfg.camera))
+        intr = preset.intrinsics()
+        if "renderer" in _WORKER:
+            _WORKER["renderer"].close()
+        _WORKER.update(key=key, preset=preset, renderer=Renderer(intr.width, intr.height))
+    return _WORKER["preset"], _WORKER["renderer"]
+
+
+def render_sample(root: Path, cfg: GenerateConfig, index: int) -> dict:
+    """Draw, render and write sample ``index``; returns its record."""
+    from tablesim.dataset.sample import write_sample
+    from tablesim.scene import sample_scene
+    from tablesim.seeding import sample_rng
+    from tablesim.sensors import apply_depth_noise
+
+    preset, renderer = _worker_state(cfg)
+    scene = sample_scene(preset, sample_rng(cfg.seed, index))
+    frame = renderer.render(scene)
+    depth = apply_depth_noise(frame.depth, frame.camera.K, cfg.noise, noise_rng(cfg.seed, index))
+    paths = sample_paths(index, cfg.ranges())
+    return write_sample(root, frame, paths, depth, keep_clean_depth=cfg.keep_clean_depth)
+
+
+def run_shard(root: str, cfg_dict: dict, indices: list[int]) -> int:
+    """Render the samples of one shard that have no record yet; returns how many it rendered.
+
+    Plain arguments (str, dict, list) so the same function runs in a spawned process or as a Ray task.
+    """
+    cfg, root_path = GenerateConfig.from_dict(cfg_dict), Path(root)
+    ranges = cfg.ranges()
+    done = 0
+    for i in indices:
+        if not (root_path / sample_paths(i, ranges).record).is_file():
+            render_sample(root_path, cfg, i)
+            done += 1
+    return done
+
+
+def _init_process_worker() -> None:
+    os.environ.setdefault("LP_NUM_THREADS", "1")  # llvmpipe threads contend across workers
+
+
+def _run_processes(root: Path, cfg: GenerateConfig, shards, workers: int, progress) -> None:
+    if workers == 1:
+        for shard in shards:
+            run_shard(str(root), cfg.as_dict(), list(shard))
+            progress(len(shard))
+        return
+    ctx = get_context("spawn")  # never fork after a GL context exists
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_process_worker) as pool:
+        futures = {pool.submit(run_shard, str(root), cfg.as_dict(), list(s)): len(s) for s in shards}
+        for fut in as_completed(futures):
+            fut.result()
+            progress(futures[fut])
+
+
+def _run_ray(root: Path, cfg: GenerateConfig, shards, workers: int, address: str | None, progress) -> None:
+    try:
+        import ray
+    except ImportError as exc:
+        raise ConfigError("the Ray backend needs Ray: pip install 'tablesim[ray]'") from exc
+    started = not ray.is_initialized()
+    if started:
+        kwargs = {"address": address} if address else {"num_cpus": workers}
+        ray.init(include_dashboard=False, log_to_driver=False, **kwargs)
+    try:
+        task = ray.remote(num_cpus=1, runtime_env={"env_vars": {"LP_NUM_THREADS": "1"}})(run_shard)
+        pending = {task.remote(str(root), cfg.as_dict(), list(s)): len(s) for s in shards}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                ray.get(ref)
+                progress(pending.pop(ref))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+# --------------------------------------------------------------------------------------------- merge
+
+
+def load_records(root: Path, cfg: GenerateConfig) -> list[dict]:
+    ranges = cfg.ranges()
+    records = []
+    for i in range(cfg.num):
+        path = root / sample_paths(i, ranges).record
+        if not path.is_file():
+            raise DatasetError(f"expected the record of sample {i} at {path}, found none (run with --resume)")
+        records.append(read_json(path))
+    return records
+
+
+def merge(root: Path, cfg: GenerateConfig, records: list[dict]) -> dict:
+    """Write the annotation files, the preview and the manifest from the records; return the manifest."""
+    from tablesim.catalog import load_catalog
+    from tablesim.dataset import bop, coco
+
+    catalog = load_catalog()
+    by_split: dict[str, list[dict]] = {name: [] for name in cfg.ranges()}
+    for r in records:
+        by_split[r["split"]].append(r)
+    files: dict = {"bop_root": BOP_DIR if "bop" in cfg.formats else None, "coco": {}}
+    for split, recs in by_split.items():
+        if "coco" in cfg.formats and recs:
+            path = f"{COCO_DIR}/{split}.json"
+            info = {"description": f"tablesim {cfg.preset} {split}", "version": __version__, "seed": cfg.seed}
+            coco.write_coco(root / path, coco.build_coco(recs, catalog, root, cfg.polygons, info))
+            files["coco"][split] = path
+        if "bop" in cfg.formats:
+            for scene_id in sorted({r["scene_id"] for r in recs}):
+                bop.write_scene(root / BOP_DIR, split, scene_id, [r for r in recs if r["scene_id"] == scene_id])
+    if "bop" in cfg.formats:
+        bop.write_models(root / BOP_DIR, catalog)
+        bop.write_camera(root / BOP_DIR, records[0])
+    write_preview(root, records[:6])
+    manifest = {
+        "tablesim_version": __version__,
+        "config": cfg.as_dict(),
+        "seed": cfg.seed,
+        "counts": summarize(records),
+        "files": {**files, "preview": PREVIEW},
+    }
+    write_json(root / MANIFEST, manifest, indent=2)
+    return manifest
+
+
+def summarize(records: list[dict]) -> dict:
+    """Samples per split, instances per class (all / visible), annotations, visibility histogram."""
+    per_split = Counter(r["split"] for r in records)
+    per_class = Counter(o["label"] for r in records for o in r["objects"])
+    visible = Counter(o["label"] for r in records for o in r["objects"] if o["px_count_visib"] > 0)
+    visib = [o["visib_fract"] for r in records for o in r["objects"]]
+    hist, _ = np.histogram(visib, bins=VISIB_BINS)
+    return {
+        "samples": len(records),
+        "per_split": dict(sorted(per_split.items())),
+        "instances_per_class": dict(sorted(per_class.items())),
+        "visible_instances_per_class": dict(sorted(visible.items())),
+        "visib_fract_histogram": {
+            f"{lo:.1f}-{min(hi, 1.0):.1f}": int(n) for lo, hi, n in zip(VISIB_BINS[:-1], VISIB_BINS[1:], hist)
+        },
+    }
+
+
+def write_preview(root: Path, records: list[dict]) -> Path:
+    """A grid of samples with their visible masks, labels and amodal outlines, read back from the files."""
+    from tablesim.io import read_png
+    from tablesim.viz import overlay_masks, tile, write_png
+
+    tiles = []
+    for r in records:
+        rgb = read_png(root / r["rgb"], "rgb")
+        masks = [read_png(root / o["mask_visib"], "gray") > 0 for o in r["objects"]]
+        outlines = [read_png(root / o["mask"], "gray") > 0 for o in r["objects"]]
+        labels = [f"{o['instance_id']} {o['label']} {o['visib_fract']:.2f}" for o in r["objects"]]
+        tiles.append(overlay_masks(rgb, masks, labels, outlines, title=f"#{r['index']} {r['split']}"))
+    return write_png(root / PREVIEW, tile(tiles, columns=3))
+
+
+# ---------------------------------------------------------------------------------------------- main
+
+
+def _prepare(root: Path, cfg: GenerateConfig, resume: bool) -> None:
+    config_path = root / CONFIG_FILE
+    if config_path.is_file():
+        if not resume:
+            what = "a finished dataset" if (root / MANIFEST).is_file() else "an interrupted run"
+            raise ConfigError(f"{root} already holds {what}; pass --resume to continue it or choose a new --out")
+        old = read_json(config_path)
+        if old != cfg.as_dict():
+            diff = {k: (old.get(k), v) for k, v in cfg.as_dict().items() if old.get(k) != v}
+            raise ConfigError(f"--resume with a different config than the run in {root}: {diff} (old, new)")
+    elif root.exists() and any(root.iterdir()):
+        raise ConfigError(f"expected --out to be a new or empty folder, found {root} with other files")
+    else:
+        write_json(config_path, cfg.as_dict(), indent=2)
+
+
+def generate(out: str | Path, cfg: GenerateConfig, workers: int = 1, backend: str = "process",
+             ray_address: str | None = None, resume: bool = False, show_progress: bool = True) -> dict:
+    """Generate (or finish) the dataset ``cfg`` under ``out``; returns the manifest plus run statistics."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; expected one of: {', '.join(BACKENDS)}")
+    if workers < 1:
+        raise ConfigError(f"expected --workers >= 1, found {workers}")
+    from tablesim.scene import load_preset
+
+    load_preset(cfg.preset, camera=dict(cfg.camera)).intrinsics()  # fail early on a bad preset or camera
+    root = Path(out)
+    _prepare(root, cfg, resume)
+    ranges = cfg.ranges()
+    todo = [s for s in cfg.shards() if not all((root / sample_paths(i, ranges).record).is_file() for i in s)]
+    t0 = time.perf_counter()
+    with _progress(cfg.num, sum(len(s) for s in todo), show_progress) as progress:
+        if backend == "ray":
+            _run_ray(root, cfg, todo, workers, ray_address, progress)
+        else:
+            _run_processes(root, cfg, todo, workers, progress)
+    t_render = time.perf_counter() - t0
+    manifest = merge(root, cfg, load_records(root, cfg))
+    return {**manifest, "run": {"seconds": time.perf_counter() - t0, "render_seconds": t_render,
+                                "workers": workers, "backend": backend, "rendered_shards": len(todo)}}
+
+
+class _progress:
+    """tqdm bar over samples (samples/s and ETA), counting samples already done by an earlier run."""
+
+    def __init__(self, total: int, todo: int, enabled: bool):
+        self.total, self.todo, self.enabled, self.bar = total, todo, enabled, None
+
+    def __enter__(self):
+        if self.enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total, initial=self.total - self.todo, unit="sample", dynamic_ncols=True)
+        return self
+
+    def __call__(self, n: int) -> None:
+        if self.bar is not None:
+            self.bar.update(n)
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def format_summary(result: dict) -> str:
+    """Closing summary: samples, instances per class, visibility histogram, time."""
+    c, run = result["counts"], result.get("run", {})
+    lines = [f"samples: {c['samples']} ({', '.join(f'{k} {v}' for k, v in c['per_split'].items())})"]
+    lines.append("instances per class (visible / all):")
+    for label, n in c["instances_per_class"].items():
+        lines.append(f"  {label:10s} {c['visible_instances_per_class'].get(label, 0):6d} / {n}")
+    lines.append("visible fraction: " + "  ".join(f"{k}: {v}" for k, v in c["visib_fract_histogram"].items()))
+    if run:
+        rate = c["samples"] / run["render_seconds"] if run["render_seconds"] > 0 else float("inf")
+        lines.append(f"time: {run['seconds']:.1f} s ({rate:.1f} samples/s rendering, {run['workers']} "
+                     f"{run['backend']} worker(s))")
+    return "\n".join(lines)

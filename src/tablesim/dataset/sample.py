@@ -1,0 +1,89 @@
+"""One sample on disk: its image files in the BOP tree and its record (plain JSON, the merge's input).
+
+A record (``records/{index:07d}.json``) holds everything the COCO and BOP annotation files need, so the
+merge never re-reads images::
+
+    {"index", "split", "split_index", "scene_id", "im_id", "width", "height",
+     "rgb", "depth", "depth_clean" (or null): paths relative to the dataset root,
+     "cam_K": 9 floats (row-major, px), "depth_scale": mm per depth PNG unit, "T_world_cam": 16 floats (m),
+     "objects": [{"gt_id", "instance_id", "label", "category_id", "name", "hue", "rgba",
+                  "T_cam_obj", "T_world_obj": 16 floats each (m, row-major),
+                  "px_count_all", "px_count_visib", "px_count_valid", "visib_fract",
+                  "bbox_obj", "bbox_visib": [x, y, w, h] px,
+                  "mask", "mask_visib": paths, "rle_visib": COCO compressed RLE {"size": [H, W], "counts": str}}]}
+
+``px_count_valid`` counts amodal-mask pixels with a depth measurement (BOP's definition), on the depth as
+written (after any noise). The record is written last and atomically: its presence means the sample is done.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from pycocotools import mask as mask_utils
+
+from tablesim.dataset.layout import DEPTH_SCALE, SamplePaths
+from tablesim.frame import Frame
+from tablesim.io import write_json, write_png
+
+
+def depth_to_png(depth_m: np.ndarray, depth_scale: float = DEPTH_SCALE) -> np.ndarray:
+    """(H, W) float32 metres -> uint16 PNG values with ``value * depth_scale = mm`` (0 stays 0)."""
+    units = np.round(depth_m.astype(np.float64) * 1000.0 / depth_scale)
+    return np.clip(units, 0, np.iinfo(np.uint16).max).astype(np.uint16)
+
+
+def png_to_depth(values: np.ndarray, depth_scale: float = DEPTH_SCALE) -> np.ndarray:
+    """uint16 depth PNG values -> (H, W) float32 metres."""
+    return (values.astype(np.float64) * depth_scale / 1000.0).astype(np.float32)
+
+
+def encode_rle(mask: np.ndarray) -> dict:
+    """COCO compressed RLE of an (H, W) bool mask, JSON-ready (``counts`` as str)."""
+    rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
+    return {"size": [int(s) for s in rle["size"]], "counts": rle["counts"].decode("ascii")}
+
+
+def _flat(T: np.ndarray) -> list[float]:
+    return [float(x) for x in np.asarray(T, dtype=np.float64).ravel()]
+
+
+def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray | None = None,
+                 keep_clean_depth: bool = False) -> dict:
+    """Write a frame's images and masks under ``root`` and return its record (also written, last).
+
+    ``depth`` is the depth to store (e.g. after sensor noise); the frame's clean depth by default.
+    """
+    depth = frame.depth if depth is None else depth
+    write_png(root / paths.rgb, frame.rgb)
+    write_png(root / paths.depth, depth_to_png(depth))
+    clean = None
+    if keep_clean_depth:
+        clean = paths.depth_clean()
+        write_png(root / clean, depth_to_png(frame.depth))
+    objects = []
+    for o in frame.objects:
+        gt = o.instance_id - 1
+        visible, full = frame.visible_mask(o.instance_id), frame.amodal_mask(o.instance_id)
+        write_png(root / paths.mask(gt), full)
+        write_png(root / paths.mask_visib(gt), visible)
+        objects.append({
+            "gt_id": gt, "instance_id": o.instance_id, "label": o.label, "category_id": o.category_id,
+            "name": o.name, "hue": round(float(o.hue), 6), "rgba": [round(float(c), 6) for c in o.rgba],
+            "T_cam_obj": _flat(o.T_cam_obj), "T_world_obj": _flat(o.T_world_obj),
+            "px_count_all": o.px_count_all, "px_count_visib": o.px_count_visib,
+            "px_count_valid": int((full & (depth > 0)).sum()), "visib_fract": float(o.visib_fract),
+            "bbox_obj": list(o.bbox_obj), "bbox_visib": list(o.bbox_visib),
+            "mask": paths.mask(gt), "mask_visib": paths.mask_visib(gt), "rle_visib": encode_rle(visible),
+        })
+    intr = frame.camera.intrinsics
+    record = {
+        "index": paths.index, "split": paths.split, "split_index": paths.split_index,
+        "scene_id": paths.scene_id, "im_id": paths.im_id, "width": intr.width, "height": intr.height,
+        "rgb": paths.rgb, "depth": paths.depth, "depth_clean": clean,
+        "cam_K": _flat(frame.camera.K), "depth_scale": DEPTH_SCALE, "T_world_cam": _flat(frame.camera.T_world_cam),
+        "depth_range": [frame.camera.near, frame.camera.far], "objects": objects,
+    }
+    write_json(root / paths.record, record)
+    return record

@@ -1,0 +1,81 @@
+"""File IO with atomic writes and clear errors: PNG (8/16-bit) and JSON.
+
+Every writer writes a temporary file beside the target and renames it, so a crash never leaves a file that
+looks complete. Every reader raises ``DatasetError`` naming the file when it is missing, truncated or corrupt.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tablesim.errors import DatasetError
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    """PNG bytes of an (H, W) uint8/uint16 or (H, W, 3) uint8 RGB image (deterministic)."""
+    if image.dtype == bool:
+        image = image.astype(np.uint8) * 255
+    if image.ndim == 3:
+        image = np.ascontiguousarray(image[..., ::-1])  # OpenCV stores BGR
+    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 3])
+    if not ok:
+        raise DatasetError(f"could not encode a PNG of shape {image.shape} and dtype {image.dtype}")
+    return buf.tobytes()
+
+
+def write_png(path: str | Path, image: np.ndarray) -> Path:
+    return atomic_write_bytes(path, encode_png(image))
+
+
+def read_png(path: str | Path, expect: str = "any") -> np.ndarray:
+    """Read a PNG: ``expect`` 'rgb' -> (H, W, 3) uint8 RGB, 'gray' -> (H, W) uint8, 'depth' -> (H, W) uint16."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"expected an image file at {path}, found none")
+    data = np.frombuffer(path.read_bytes(), np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None:
+        raise DatasetError(f"{path}: expected a readable PNG, found a corrupt or truncated file ({data.size} bytes)")
+    wanted = {"rgb": (3, np.uint8), "gray": (2, np.uint8), "depth": (2, np.uint16)}.get(expect)
+    if wanted and (image.ndim != wanted[0] or image.dtype != wanted[1]):
+        raise DatasetError(
+            f"{path}: expected a {expect} PNG ({wanted[0]}-d {np.dtype(wanted[1]).name}), "
+            f"found shape {image.shape} {image.dtype}"
+        )
+    return np.ascontiguousarray(image[..., ::-1]) if image.ndim == 3 else image
+
+
+def write_json(path: str | Path, obj, indent: int | None = None) -> Path:
+    text = json.dumps(obj, indent=indent, sort_keys=False, separators=None if indent else (",", ":"))
+    return atomic_write_bytes(path, text.encode())
+
+
+def read_json(path: str | Path):
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"expected a JSON file at {path}, found none")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{path}: expected valid JSON, found a corrupt or truncated file ({exc})") from exc

@@ -1,0 +1,114 @@
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import SMALL_CAMERA
+
+from tablesim.dataset.generate import GenerateConfig, generate
+from tablesim.errors import ConfigError
+
+CFG = GenerateConfig(num=8, preset="clutter", seed=3, shard_size=3, split="train=0.75,val=0.25",
+                     camera=dict(SMALL_CAMERA))
+
+
+def tree_hashes(root: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def one_worker(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gen1")
+    result = generate(out, CFG, workers=1, show_progress=False)
+    return out, result
+
+
+def test_manifest_and_layout(one_worker):
+    out, result = one_worker
+    manifest = json.loads((out / "dataset.json").read_text())
+    assert manifest["config"] == CFG.as_dict() and manifest["seed"] == 3
+    assert manifest["counts"]["per_split"] == {"train": 6, "val": 2}
+    assert manifest["files"]["coco"] == {"train": "coco/train.json", "val": "coco/val.json"}
+    assert manifest["files"]["bop_root"] == "bop"
+    assert (out / "preview.png").stat().st_size > 1000
+    assert sum(manifest["counts"]["instances_per_class"].values()) == 8 * 7  # clutter: exactly 7 objects
+    assert not list(out.rglob("*.tmp")), "no temporary files may remain"
+    assert len(list((out / "bop" / "train" / "000000" / "rgb").glob("*.png"))) == 6
+
+
+def test_two_workers_give_the_same_bytes(one_worker, tmp_path):
+    out, _ = one_worker
+    generate(tmp_path / "gen2", CFG, workers=2, show_progress=False)
+    assert tree_hashes(tmp_path / "gen2") == tree_hashes(out)
+
+
+def test_ray_backend_gives_the_same_bytes(one_worker, tmp_path):
+    pytest.importorskip("ray")
+    out, _ = one_worker
+    generate(tmp_path / "ray", CFG, workers=2, backend="ray", show_progress=False)
+    assert tree_hashes(tmp_path / "ray") == tree_hashes(out)
+
+
+def _generate_cmd(out: Path, *extra: str) -> list[str]:
+    c = CFG
+    return [sys.executable, "-m", "tablesim.cli", "generate", "--out", str(out), "--num", str(c.num), "--preset",
+            c.preset, "--seed", str(c.seed), "--shard-size", str(c.shard_size), "--split", c.split,
+            "--width", str(c.camera["width"]), "--height", str(c.camera["height"]), "--fy", str(c.camera["fy"]),
+            "--quiet", *extra]
+
+
+def test_resume_after_a_kill_gives_the_same_bytes(one_worker, tmp_path):
+    out, _ = one_worker
+    target = tmp_path / "killed"
+    proc = subprocess.Popen(_generate_cmd(target), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(list((target / "records").glob("0*.json"))) < 3:
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (target / "dataset.json").exists(), "killed too late to test resuming"
+    with pytest.raises(ConfigError, match="--resume"):
+        generate(target, CFG, show_progress=False)
+    result = generate(target, CFG, resume=True, show_progress=False)
+    assert result["run"]["rendered_shards"] < len(CFG.shards())
+    for tmp in target.rglob("*.tmp"):  # a kill may leave a temporary file; it is never taken for a real one
+        tmp.unlink()
+    assert tree_hashes(target) == tree_hashes(out)
+
+
+def test_cli_generate_writes_the_same_dataset(one_worker, tmp_path):
+    out, _ = one_worker
+    r = subprocess.run(_generate_cmd(tmp_path / "cli"), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "instances per class" in r.stdout and "visible fraction" in r.stdout
+    assert tree_hashes(tmp_path / "cli") == tree_hashes(out)
+
+
+def test_bad_options_are_clear_errors(one_worker, tmp_path):
+    out, _ = one_worker
+    with pytest.raises(ConfigError, match="already holds a finished dataset"):
+        generate(out, CFG, show_progress=False)
+    with pytest.raises(ConfigError, match="different config"):
+        generate(out, GenerateConfig(**{**CFG.as_dict(), "seed": 4, "formats": ("coco", "bop")}), resume=True,
+                 show_progress=False)
+    with pytest.raises(ConfigError, match="split"):
+        GenerateConfig(split="train=0.5,val=0.2")
+    with pytest.raises(ConfigError, match="formats"):
+        GenerateConfig(formats=("coco", "yolo"))
+    with pytest.raises(ConfigError, match="noise"):
+        GenerateConfig(noise="laser")
+    with pytest.raises(ConfigError, match="unknown preset"):
+        generate(tmp_path / "x", GenerateConfig(preset="nope"), show_progress=False)
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="new or empty"):
+        generate(tmp_path / "busy", CFG, show_progress=False)
