@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import SMALL_CAMERA
 
+from conftest import SMALL_CAMERA
 from tablesim.dataset.generate import GenerateConfig, generate
 from tablesim.errors import ConfigError
 
