@@ -1,4 +1,4 @@
-# tablesim: `make demo` sets everything up and renders a preview; `make test` sets up and runs the tests.
+# tablesim: `make demo` sets everything up and generates the demo dataset; `make test` sets up and runs the tests.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -18,6 +18,8 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 demo: $(STAMP)
+	rm -rf data/demo
+	$(BIN)/tablesim generate --out data/demo --workers 2
 	$(BIN)/tablesim show --preset thesis --seed 0 --out data/preview.png
 
 test: $(STAMP)

@@ -100,16 +100,17 @@ def table(times: dict[str, list[float]]) -> str:
     return "\n".join(lines)
 
 
-def write_section(text: str) -> Path:
+def write_section(text: str, section: str = SECTION) -> Path:
+    """Replace (or append) the ``section`` of docs/benchmarks.md with ``text``."""
     path = ROOT / "docs" / "benchmarks.md"
     body = (
         path.read_text()
         if path.exists()
         else "# Benchmarks\n\nEvery number here comes from a command in `tools/`.\n"
     )
-    if SECTION in body:
-        start = body.index(SECTION)
-        nxt = body.find("\n## ", start + len(SECTION))
+    if section in body:
+        start = body.index(section)
+        nxt = body.find("\n## ", start + len(section))
         body = body[:start] + text + (body[nxt:] if nxt >= 0 else "\n")
     else:
         body = body.rstrip("\n") + "\n\n" + text

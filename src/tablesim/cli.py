@@ -59,6 +59,12 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_check(args: argparse.Namespace) -> int:
+    from tablesim.dataset.check import run_check
+
+    return run_check(args.dir)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tablesim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -93,6 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--fy", type=float, default=None)
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
     gen.set_defaults(func=_cmd_generate)
+
+    check = sub.add_parser("check", help="validate a dataset; prints each problem with its file, exit 1 if any")
+    check.add_argument("dir")
+    check.set_defaults(func=_cmd_check)
     return parser
 
 
