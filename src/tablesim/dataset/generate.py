@@ -307,8 +307,9 @@ def generate(out: str | Path, cfg: GenerateConfig, workers: int = 1, backend: st
             _run_processes(root, cfg, todo, workers, progress)
     t_render = time.perf_counter() - t0
     manifest = merge(root, cfg, load_records(root, cfg))
-    return {**manifest, "run": {"seconds": time.perf_counter() - t0, "render_seconds": t_render,
-                                "workers": workers, "backend": backend, "rendered_shards": len(todo)}}
+    run = {"seconds": time.perf_counter() - t0, "render_seconds": t_render, "workers": workers,
+           "backend": backend, "rendered_shards": len(todo), "rendered_samples": progress.count}
+    return {**manifest, "run": run}
 
 
 class _progress:
@@ -316,6 +317,7 @@ class _progress:
 
     def __init__(self, total: int, todo: int, enabled: bool):
         self.total, self.todo, self.enabled, self.bar = total, todo, enabled, None
+        self.count = 0  # samples handled in this run
 
     def __enter__(self):
         if self.enabled:
@@ -325,6 +327,7 @@ class _progress:
         return self
 
     def __call__(self, n: int) -> None:
+        self.count += n
         if self.bar is not None:
             self.bar.update(n)
 
@@ -342,7 +345,7 @@ def format_summary(result: dict) -> str:
         lines.append(f"  {label:10s} {c['visible_instances_per_class'].get(label, 0):6d} / {n}")
     lines.append("visible fraction: " + "  ".join(f"{k}: {v}" for k, v in c["visib_fract_histogram"].items()))
     if run:
-        rate = c["samples"] / run["render_seconds"] if run["render_seconds"] > 0 else float("inf")
+        rate = run["rendered_samples"] / run["render_seconds"] if run["render_seconds"] > 0 else float("inf")
         lines.append(f"time: {run['seconds']:.1f} s ({rate:.1f} samples/s rendering, {run['workers']} "
                      f"{run['backend']} worker(s))")
     return "\n".join(lines)
