@@ -130,3 +130,29 @@ def test_noisy_depth_is_stored_and_the_clean_one_kept(tmp_path):
     diff = np.abs(noisy - clean)[both]
     assert both.mean() > 0.5 and 0 < np.median(diff) < 0.03
     assert (noisy == 0).sum() > (clean == 0).sum(), "kinect drops pixels at edges and grazing angles"
+
+
+def test_reader_gives_back_what_was_rendered(one_worker):
+    import numpy as np
+
+    from tablesim.dataset.coco import load_coco
+    from tablesim.dataset.reader import DatasetReader
+    from tablesim.io import read_json
+
+    out, _ = one_worker
+    reader = DatasetReader(out)
+    assert reader.splits == ["train", "val"]
+    val = reader.split("val")
+    assert len(val) == 2 and len(reader.split("train")) == 6
+    coco = load_coco(out / "coco" / "val.json")
+    for sample in val:
+        rec = read_json(out / "records" / f"{sample.image_id - 1:07d}.json")
+        assert rec["split"] == "val" and rec["im_id"] == sample.im_id
+        assert sample.image_id in coco.imgs and coco.imgs[sample.image_id]["file_name"] == rec["rgb"]
+        assert np.allclose(sample.camera.K.ravel(), rec["cam_K"])
+        assert np.allclose(sample.camera.T_world_cam.ravel(), rec["T_world_cam"], atol=1e-6)
+        for gt, obj in zip(sample.gts, rec["objects"], strict=True):
+            assert gt.label == obj["label"] and gt.instance_id == obj["instance_id"]
+            assert np.allclose(gt.T_cam_obj.ravel(), obj["T_cam_obj"], atol=1e-6)
+            assert gt.mask_visib.sum() == obj["px_count_visib"] and gt.mask.sum() == obj["px_count_all"]
+        assert sample.depth.dtype == np.float32 and sample.depth.max() < 7.0

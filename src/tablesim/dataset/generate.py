@@ -226,6 +226,7 @@ def merge(root: Path, cfg: GenerateConfig, records: list[dict]) -> dict:
         "tablesim_version": __version__,
         "config": cfg.as_dict(),
         "seed": cfg.seed,
+        "sensor_range": records[0]["depth_range"],
         "counts": summarize(records),
         "files": {**files, "preview": PREVIEW},
     }

@@ -1,0 +1,146 @@
+"""Read a generated dataset back: one ``Sample`` per image, with its RGB-D data, camera and ground truth.
+
+Only the published files are read (``dataset.json``, the BOP tree, the COCO split files for image ids), not the
+``records/`` work log, so a dataset copied without it still loads. Units are converted back to tablesim's:
+metres, 4x4 poses ``T_cam_obj`` (OpenCV camera frame).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from tablesim.dataset import bop
+from tablesim.dataset.generate import MANIFEST
+from tablesim.dataset.layout import BOP_DIR, parse_split, split_ranges
+from tablesim.errors import DatasetError
+from tablesim.geometry import Camera, CameraIntrinsics, invert, make_pose
+from tablesim.io import read_json, read_png
+
+MM = 1e-3
+
+
+@dataclass(frozen=True, eq=False)
+class GroundTruth:
+    """One object instance of a sample: ``gt_id`` (BOP) = ``instance_id - 1``."""
+
+    gt_id: int
+    label: str
+    category_id: int
+    T_cam_obj: np.ndarray = field(repr=False)
+    visib_fract: float
+    mask_visib: np.ndarray = field(repr=False)  # (H, W) bool
+    mask: np.ndarray = field(repr=False)  # (H, W) bool, amodal
+
+    @property
+    def instance_id(self) -> int:
+        return self.gt_id + 1
+
+
+@dataclass(frozen=True, eq=False)
+class Sample:
+    """One image of a split: rgb (H, W, 3) uint8, depth (H, W) float32 m (0 = none), camera, ground truth."""
+
+    split: str
+    scene_id: int
+    im_id: int
+    image_id: int  # the COCO image id (= sample index + 1)
+    rgb: np.ndarray = field(repr=False)
+    depth: np.ndarray = field(repr=False)
+    camera: Camera
+    gts: tuple[GroundTruth, ...]
+
+
+class DatasetReader:
+    """A generated dataset at ``root``: ``reader.splits``, ``len(reader.split(name))``, iterate samples."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        self.manifest = read_json(self.root / MANIFEST)
+        missing = [k for k in ("files", "config", "counts", "sensor_range") if k not in self.manifest]
+        if missing:
+            raise DatasetError(f"{self.root / MANIFEST}: expected a tablesim manifest, missing keys {missing}")
+        if not self.manifest["files"].get("bop_root"):
+            raise DatasetError(f"{self.root}: reading needs the BOP files; this dataset was written without them")
+        self.bop_root = self.root / BOP_DIR
+
+    @property
+    def splits(self) -> list[str]:
+        return list(_split_ranges(self.manifest))
+
+    @cached_property
+    def catalog(self):
+        from tablesim.catalog import load_catalog
+
+        return load_catalog()
+
+    def split(self, name: str) -> SplitReader:
+        if name not in self.splits:
+            raise DatasetError(f"{self.root}: expected a split in {self.splits}, found {name!r}")
+        return SplitReader(self, name)
+
+
+class SplitReader:
+    """The images of one split in (scene_id, im_id) order."""
+
+    def __init__(self, reader: DatasetReader, split: str):
+        self.reader, self.split = reader, split
+        split_dir = reader.bop_root / split
+        self.scene_ids = sorted(int(p.name) for p in split_dir.iterdir() if p.is_dir() and p.name.isdigit())
+        self._scenes = {s: _SceneFiles(bop.scene_dir(reader.bop_root, split, s)) for s in self.scene_ids}
+        self.keys = [(s, i) for s in self.scene_ids for i in sorted(self._scenes[s].camera)]
+        start = _split_ranges(reader.manifest)[split].start
+        self._image_ids = {k: start + n + 1 for n, k in enumerate(self.keys)}
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def __iter__(self) -> Iterator[Sample]:
+        for k in range(len(self)):
+            yield self[k]
+
+    def __getitem__(self, k: int) -> Sample:
+        scene_id, im_id = self.keys[k]
+        files = self._scenes[scene_id]
+        cam = files.camera[im_id]
+        K = cam["cam_K"]
+        rgb = read_png(files.dir / "rgb" / f"{im_id:06d}.png", "rgb")
+        depth = bop.load_depth_mm(files.dir / "depth" / f"{im_id:06d}.png", cam["depth_scale"]) * MM
+        H, W = depth.shape
+        intr = CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+        T_cam_world = make_pose(cam["cam_R_w2c"], cam["cam_t_w2c"].ravel() * MM)
+        near, far = self.reader.manifest["sensor_range"]
+        camera = Camera(intr, invert(T_cam_world), near, far)
+        gts = tuple(self._gt(files, im_id, g, gt) for g, gt in enumerate(files.gt[im_id]))
+        return Sample(self.split, scene_id, im_id, self._image_ids[(scene_id, im_id)], rgb,
+                      depth.astype(np.float32), camera, gts)
+
+    def _gt(self, files, im_id: int, gt_id: int, gt: dict) -> GroundTruth:
+        cls = self.reader.catalog.by_id(int(gt["obj_id"]))
+        info = files.gt_info[im_id][gt_id]
+        stem = f"{im_id:06d}_{gt_id:06d}.png"
+        return GroundTruth(
+            gt_id=gt_id, label=cls.name, category_id=cls.category_id,
+            T_cam_obj=make_pose(gt["cam_R_m2c"], gt["cam_t_m2c"].ravel() * MM),
+            visib_fract=float(info["visib_fract"]),
+            mask_visib=read_png(files.dir / "mask_visib" / stem, "gray") > 0,
+            mask=read_png(files.dir / "mask" / stem, "gray") > 0,
+        )
+
+
+class _SceneFiles:
+    def __init__(self, scene: Path):
+        self.dir = scene
+        self.camera = bop.load_scene_camera(scene / "scene_camera.json")
+        self.gt = bop.load_scene_gt(scene / "scene_gt.json")
+        self.gt_info = bop.load_scene_gt_info(scene / "scene_gt_info.json")
+
+
+def _split_ranges(manifest: dict) -> dict[str, range]:
+    """Sample index range of each split, as the generator assigned them (contiguous, in config order)."""
+    cfg = manifest["config"]
+    return split_ranges(cfg["num"], parse_split(cfg["split"]))
