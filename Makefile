@@ -20,6 +20,7 @@ setup: $(STAMP)
 demo: $(STAMP)
 	rm -rf data/demo
 	$(BIN)/tablesim generate --out data/demo --workers 2
+	$(BIN)/tablesim check data/demo
 	$(BIN)/tablesim show --preset thesis --seed 0 --out data/preview.png
 
 test: $(STAMP)

@@ -62,7 +62,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 def _cmd_check(args: argparse.Namespace) -> int:
     from tablesim.dataset.check import run_check
 
-    return run_check(args.dir)
+    return run_check(args.dir, args.max_problems)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -102,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     check = sub.add_parser("check", help="validate a dataset; prints each problem with its file, exit 1 if any")
     check.add_argument("dir")
+    check.add_argument("--max-problems", type=int, default=None, help="stop after this many problems")
     check.set_defaults(func=_cmd_check)
     return parser
 

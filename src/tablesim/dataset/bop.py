@@ -428,7 +428,8 @@ def load_scene_gt(path: str | Path) -> dict[int, list[dict]]:
             where = f"image {im_id}, gt {gt_id}"
             if not isinstance(gt, dict) or any(k not in gt for k in ("obj_id", "cam_R_m2c", "cam_t_m2c")):
                 raise DatasetError(f"{path}: expected obj_id, cam_R_m2c and cam_t_m2c in {where}, found {gt!r}")
-            gt["obj_id"] = int(gt["obj_id"])
+            if not isinstance(gt["obj_id"], int) or isinstance(gt["obj_id"], bool):
+                raise DatasetError(f"{path}: expected an integer obj_id in {where}, found {gt['obj_id']!r}")
             gt["cam_R_m2c"] = _array(gt["cam_R_m2c"], (3, 3), path, f"cam_R_m2c of {where}")
             gt["cam_t_m2c"] = _array(gt["cam_t_m2c"], (3, 1), path, f"cam_t_m2c of {where}")
     return content

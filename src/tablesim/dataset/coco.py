@@ -205,12 +205,16 @@ def _check_coco(data, path: Path) -> None:
             if not isinstance(entry, dict) or any(r not in entry for r in required):
                 found = sorted(entry) if isinstance(entry, dict) else type(entry).__name__
                 raise DatasetError(f"{path}: expected {key}[{k}] to have keys {list(required)}, found {found}")
+            if not isinstance(entry["id"], int) or isinstance(entry["id"], bool):
+                raise DatasetError(f"{path}: expected an integer id in {key}[{k}], found {entry['id']!r}")
             ids.append(entry["id"])
         if len(set(ids)) != len(ids):
             raise DatasetError(f"{path}: expected unique {key} ids, found repeats")
     image_ids = {im["id"] for im in data["images"]}
     category_ids = {c["id"] for c in data["categories"]}
     for ann in data["annotations"]:
+        if not all(isinstance(ann[k], int) for k in ("image_id", "category_id")):
+            raise DatasetError(f"{path}: expected integer image_id and category_id in annotation {ann['id']}")
         if ann["image_id"] not in image_ids or ann["category_id"] not in category_ids:
             raise DatasetError(
                 f"{path}: expected annotation {ann['id']} to name a listed image and category, "

@@ -62,6 +62,10 @@ class GenerateConfig:
     def __post_init__(self):
         if not isinstance(self.num, int) or self.num < 1:
             raise ConfigError(f"expected --num >= 1, found {self.num!r}")
+        if not isinstance(self.preset, str) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"expected a preset name and a seed >= 0, found {self.preset!r}, {self.seed!r}")
+        if not isinstance(self.polygons, bool) or not isinstance(self.keep_clean_depth, bool):
+            raise ConfigError("expected polygons and keep_clean_depth to be true or false")
         if self.shard_size < 1:
             raise ConfigError(f"expected a shard size >= 1, found {self.shard_size}")
         bad = [f for f in self.formats if f not in FORMATS]
@@ -126,6 +130,8 @@ def render_sample(root: Path, cfg: GenerateConfig, index: int) -> dict:
     scene = sample_scene(preset, sample_rng(cfg.seed, index))
     frame = renderer.render(scene)
     depth = apply_depth_noise(frame.depth, frame.camera.K, cfg.noise, noise_rng(cfg.seed, index))
+    cam = frame.camera
+    depth[(depth < cam.near) | (depth > cam.far)] = 0.0  # noise may push values out of the sensor range
     paths = sample_paths(index, cfg.ranges())
     return write_sample(root, frame, paths, depth, keep_clean_depth=cfg.keep_clean_depth)
 
@@ -217,7 +223,8 @@ def merge(root: Path, cfg: GenerateConfig, records: list[dict]) -> dict:
             files["coco"][split] = path
         if "bop" in cfg.formats:
             for scene_id in sorted({r["scene_id"] for r in recs}):
-                bop.write_scene(root / BOP_DIR, split, scene_id, [r for r in recs if r["scene_id"] == scene_id])
+                scene_recs = [r for r in recs if r["scene_id"] == scene_id]
+                bop.write_scene(root / BOP_DIR, split, scene_id, scene_recs, coco.coco_categories(catalog))
     if "bop" in cfg.formats:
         bop.write_models(root / BOP_DIR, catalog)
         bop.write_camera(root / BOP_DIR, records[0])
