@@ -13,7 +13,6 @@ import trimesh
 from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 
-from conftest import SMALL_CAMERA, rasterize
 from tablesim.catalog import load_catalog
 from tablesim.dataset import bop, coco
 from tablesim.dataset.layout import BOP_DIR, COCO_DIR, parse_split, sample_paths, split_ranges
@@ -21,6 +20,8 @@ from tablesim.dataset.sample import write_sample
 from tablesim.errors import DatasetError
 from tablesim.geometry import mask_bbox
 from tablesim.io import read_png
+
+from conftest import SMALL_CAMERA, rasterize
 
 NUM = 3
 SPLIT = "train=0.67,val=0.33"  # train: samples 0, 1; val: sample 2

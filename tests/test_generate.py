@@ -9,9 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from conftest import SMALL_CAMERA
 from tablesim.dataset.generate import GenerateConfig, generate
 from tablesim.errors import ConfigError
+
+from conftest import SMALL_CAMERA
 
 CFG = GenerateConfig(num=8, preset="clutter", seed=3, shard_size=3, split="train=0.75,val=0.25",
                      camera=dict(SMALL_CAMERA))

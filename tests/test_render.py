@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from conftest import SMALL_CAMERA, rasterize, small_preset
 from tablesim.geometry import backproject, invert, mask_bbox, project, transform
 from tablesim.render import Renderer
 from tablesim.scene import sample_scene
 from tablesim.seeding import sample_rng
+
+from conftest import SMALL_CAMERA, rasterize, small_preset
 
 
 @pytest.fixture(scope="module")

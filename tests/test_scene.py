@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 
-from conftest import small_preset
 from tablesim import paths
 from tablesim.errors import AssetError, ConfigError, LayoutError
 from tablesim.geometry import hue_distance, rgb_to_hsv255
@@ -17,6 +16,8 @@ from tablesim.scene import (
     sample_scene,
 )
 from tablesim.seeding import sample_rng
+
+from conftest import small_preset
 
 
 def test_presets_load():

@@ -65,6 +65,34 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return run_check(args.dir, args.max_problems)
 
 
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError as exc:
+        raise TablesimError(f"expected comma-separated numbers, found {text!r}") from exc
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from tablesim.eval.harness import EvalConfig, evaluate
+
+    cfg = EvalConfig(
+        data=args.data, split=args.split, segmenter=args.segmenter, refine=args.refine,
+        pose=tuple(p.strip() for p in args.pose.split(",") if p.strip()), tracker=args.tracker,
+        track_seconds=_floats(args.track_seconds), noise=args.noise, augment=args.augment,
+        offsets=_floats(args.offset), seed=args.seed, limit=args.limit, check=not args.skip_check,
+    )
+    report = evaluate(cfg, args.out, workers=args.workers, show_progress=not args.quiet)
+    seg = report["segmentation"]
+    print(f"detection rate {seg['detection_rate']:.2f} %, error rate {seg['error_rate']:.2f} %, "
+          f"mask mAP {seg['mask_ap']['mAP']:.3f}, mean IoU {seg['iou']['mean']:.3f}")
+    for stage, sc in report["pose"].items():
+        m = sc["mean"]
+        print(f"{stage}: t {m['t_auc']:.1f}" + (f", ADD-S AUC {m['adds_auc']:.1f}, <2cm {m['lt_2cm']:.1f}"
+                                                  if m["adds_auc"] is not None else ""))
+    print(f"wrote {args.out}/report.md, report.json, curves.png, instances.csv")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tablesim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -99,6 +127,25 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--fy", type=float, default=None)
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
     gen.set_defaults(func=_cmd_generate)
+
+    ev = sub.add_parser("evaluate", help="run perception stages on a dataset split and score them")
+    ev.add_argument("--data", required=True, help="a dataset written by tablesim generate")
+    ev.add_argument("--split", default="val")
+    ev.add_argument("--segmenter", default="gt", help="gt, degraded (later: color, learned)")
+    ev.add_argument("--refine", default="none", help="none (later: don)")
+    ev.add_argument("--pose", default="mask", help="comma-separated pose stages: mask (later: mesh)")
+    ev.add_argument("--tracker", default="none", help="none (later: particle, gaussian)")
+    ev.add_argument("--track-seconds", default="1,3")
+    ev.add_argument("--noise", default="none", help="test-time depth noise: none, kinect, thesis, heavy")
+    ev.add_argument("--augment", default="none", help="test-time RGB augmentation: none, flip, medium, heavy")
+    ev.add_argument("--offset", default="0", help="mask-pose bias offsets in m, e.g. -0.01,0,0.02 (Table 4.4)")
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--limit", type=int, default=None, help="only the first N images")
+    ev.add_argument("--workers", type=int, default=1)
+    ev.add_argument("--skip-check", action="store_true", help="do not run tablesim check on the dataset first")
+    ev.add_argument("--quiet", action="store_true")
+    ev.add_argument("--out", required=True, help="report folder")
+    ev.set_defaults(func=_cmd_evaluate)
 
     check = sub.add_parser("check", help="validate a dataset; prints each problem with its file, exit 1 if any")
     check.add_argument("dir")

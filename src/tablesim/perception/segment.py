@@ -32,11 +32,12 @@ class GroundTruthSegmenter:
 
 class DegradedSegmenter:
     """Ground truth eroded by ``erode_px`` with a boundary that wanders by up to ``noise_px`` (seeded by the
-    ``rng`` passed per call), plus mild blob-shaped holes at the border; instances that vanish are dropped."""
+    ``rng`` passed per call); both are pixels at 640 px image width and scale with the image width. Instances
+    left with fewer than ``min_pixels`` are dropped."""
 
     needs_truth = True
 
-    def __init__(self, erode_px: int = 3, noise_px: int = 2, min_pixels: int = 20):
+    def __init__(self, erode_px: float = 3.0, noise_px: float = 2.0, min_pixels: int = 5):
         if erode_px < 0 or noise_px < 0:
             raise ConfigError(f"expected non-negative erosion and noise, found {erode_px}, {noise_px}")
         self.erode_px, self.noise_px, self.min_pixels = erode_px, noise_px, min_pixels
@@ -46,9 +47,10 @@ class DegradedSegmenter:
         m = mask.astype(np.uint8)
         dist = cv2.distanceTransform(m, cv2.DIST_L2, 3)  # distance to the background, px
         H, W = mask.shape
+        scale = W / 640.0
         coarse = rng.uniform(-1.0, 1.0, size=(max(2, H // 8), max(2, W // 8))).astype(np.float32)
         field = cv2.resize(coarse, (W, H), interpolation=cv2.INTER_CUBIC)
-        return dist > self.erode_px + self.noise_px * field
+        return dist > scale * (self.erode_px + self.noise_px * field)
 
     def __call__(self, rgb, depth, camera, truth=None, rng=None) -> list[Detection]:
         if truth is None:

@@ -1,0 +1,238 @@
+"""``tablesim evaluate``: run perception stages on a generated split and score them against the exact truth.
+
+Per image (read back from the files by ``DatasetReader``): optional test-time depth noise and RGB augmentation
+(seeded by ``(seed, image_id)``), the segmenter, the one-to-one matching of detections to the visible ground
+truth (IoU >= 0.5, ``metrics.match_detections``), then every pose stage on the detections. Ground-truth objects
+with no visible pixel are not counted (nothing can see them). As in the thesis, pose scores use only detected
+objects; the detection rate says how many those are.
+
+Stages that do not exist yet are refused with the issue that will bring them. Under a geometric test-time
+augmentation the image no longer matches the ground-truth poses, so only segmentation is scored then.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from tablesim.errors import ConfigError, DatasetError
+
+PLANNED_STAGES = {
+    "refine": ("don", "issue 7 (edge refinement)"),
+    "pose": ("mesh", "issue 8 (mesh pose)"),
+    "tracker": ("particle/gaussian", "issue 9 (tracking)"),
+}
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """What to run and on which data; ``offsets`` (m) sweep the mask pose's bias offset (thesis Table 4.4)."""
+
+    data: str
+    split: str = "val"
+    segmenter: str = "gt"
+    refine: str = "none"
+    pose: tuple[str, ...] = ("mask",)
+    tracker: str = "none"
+    track_seconds: tuple[float, ...] = (1.0, 3.0)
+    noise: str = "none"
+    augment: str = "none"
+    offsets: tuple[float, ...] = (0.0,)
+    seed: int = 0
+    limit: int | None = None
+    check: bool = True
+
+    def __post_init__(self):
+        from tablesim.perception.segment import make_segmenter
+        from tablesim.sensors import AUGMENT_PRESETS, DEPTH_NOISE_MODELS
+
+        make_segmenter(self.segmenter)
+        if self.refine != "none":
+            raise ConfigError(f"--refine {self.refine!r} is not available yet ({PLANNED_STAGES['refine'][1]})")
+        bad = [p for p in self.pose if p != "mask"]
+        if bad:
+            raise ConfigError(f"--pose {bad[0]!r} is not available yet ({PLANNED_STAGES['pose'][1]}); use mask")
+        if self.tracker != "none":
+            raise ConfigError(f"--tracker {self.tracker!r} is not available yet ({PLANNED_STAGES['tracker'][1]})")
+        if self.noise not in DEPTH_NOISE_MODELS:
+            raise ConfigError(f"unknown noise model {self.noise!r}; expected one of: {', '.join(DEPTH_NOISE_MODELS)}")
+        if self.augment not in AUGMENT_PRESETS:
+            raise ConfigError(f"unknown augmentation {self.augment!r}; expected one of: {', '.join(AUGMENT_PRESETS)}")
+
+    @property
+    def pose_scored(self) -> bool:
+        return self.augment == "none"
+
+    def stages(self) -> list[tuple[str, float]]:
+        """(stage name, offset) for every pose stage: ``mask_pose`` or ``mask_pose+0.020`` in a sweep."""
+        if not self.pose_scored or "mask" not in self.pose:
+            return []
+        if self.offsets == (0.0,):
+            return [("mask_pose", 0.0)]
+        return [(f"mask_pose{o:+.3f}", o) for o in self.offsets]
+
+
+@dataclass
+class ImageResult:
+    """What one image contributes: per-instance rows, COCO results and GT entries, timings."""
+
+    rows: list[dict] = field(default_factory=list)
+    results: list[dict] = field(default_factory=list)
+    gt_annotations: list[dict] = field(default_factory=list)
+    image: dict = field(default_factory=dict)
+    poses: dict[str, list[dict]] = field(default_factory=dict)
+    n_gt: int = 0
+    n_matched: int = 0
+    n_wrong: int = 0
+    n_detections: int = 0
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+def _prepare_inputs(cfg: EvalConfig, sample):
+    """(rgb, depth, visible GT list) after the configured test-time noise and augmentation."""
+    from tablesim.sensors import apply_depth_noise, augmentation
+
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, sample.image_id]))
+    depth = sample.depth
+    if cfg.noise != "none":
+        depth = apply_depth_noise(depth, sample.camera.K, cfg.noise, rng)
+        depth[(depth < sample.camera.near) | (depth > sample.camera.far)] = 0.0
+    gts = [g for g in sample.gts if g.mask_visib.any()]
+    rgb = sample.rgb
+    if cfg.augment != "none":
+        from dataclasses import replace
+
+        rgb, masks, depth = augmentation(cfg.augment)(rgb, [g.mask_visib for g in gts], depth, rng=rng)
+        gts = [replace(g, mask_visib=m) for g, m in zip(gts, masks) if m.any()]
+    return rgb, depth, gts, rng
+
+
+def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog) -> ImageResult:
+    from tablesim.eval import metrics
+    from tablesim.perception.pose import MaskPose
+
+    out = ImageResult()
+    rgb, depth, gts, rng = _prepare_inputs(cfg, sample)
+    t0 = time.perf_counter()
+    detections = segmenter(rgb, depth, sample.camera, truth=gts, rng=rng)
+    out.seconds["segment"] = time.perf_counter() - t0
+    H, W = depth.shape
+    out.image = {"id": sample.image_id, "width": W, "height": H, "file_name": f"{sample.scene_id}/{sample.im_id}"}
+    for g in gts:
+        out.gt_annotations.append({
+            "image_id": sample.image_id, "category_id": g.category_id, "iscrowd": 0,
+            "segmentation": metrics.encode_mask(g.mask_visib), "area": int(g.mask_visib.sum()),
+            "bbox": _bbox(g.mask_visib),
+        })
+    out.results = metrics.coco_results({sample.image_id: detections})
+    m = metrics.match_detections([g.mask_visib for g in gts], [g.label for g in gts], [d.mask for d in detections],
+                                 [d.label for d in detections], [d.score for d in detections])
+    out.n_gt, out.n_matched, out.n_wrong, out.n_detections = m.n_gt, m.n_matched, m.n_wrong_class, m.n_detections
+    gt_iou = m.gt_iou
+    base = {"image_id": sample.image_id, "scene_id": sample.scene_id, "im_id": sample.im_id}
+    for g_idx, g in enumerate(gts):
+        out.rows.append({**base, "instance_id": g.instance_id, "label": g.label, "stage": "segmentation",
+                         "detected": bool(m.gt_to_det[g_idx] >= 0), "iou": float(gt_iou[g_idx])})
+    for stage, offset in cfg.stages():
+        t1 = time.perf_counter()
+        estimates = MaskPose(offset)(detections, depth, sample.camera)
+        out.seconds[stage] = time.perf_counter() - t1
+        by_det = {e.detection: e for e in estimates}
+        out.poses[stage] = [_bop_pose(sample, e, out.seconds[stage] / max(1, len(estimates))) for e in estimates]
+        for g_idx, g in enumerate(gts):
+            d = int(m.gt_to_det[g_idx])
+            row = {**base, "instance_id": g.instance_id, "label": g.label, "stage": stage, "detected": d >= 0,
+                   "iou": float(gt_iou[g_idx])}
+            est = by_det.get(d)
+            if est is not None and est.status == "ok":
+                row.update(_pose_errors(est, g, catalog.get(g.label).model_points))
+            out.rows.append(row)
+    return out
+
+
+def _bbox(mask: np.ndarray) -> list[int]:
+    from tablesim.geometry import mask_bbox
+
+    return list(mask_bbox(mask))
+
+
+def _pose_errors(est, gt, pts) -> dict:
+    from tablesim.eval import metrics
+
+    R_e, t_e = est.T_cam_obj[:3, :3], est.T_cam_obj[:3, 3]
+    R_g, t_g = gt.T_cam_obj[:3, :3], gt.T_cam_obj[:3, 3]
+    e = metrics.pose_errors_batch(R_e[None], t_e[None], R_g[None], t_g[None], pts)
+    row = {"t_err_m": float(e["translation_error"][0]), "adds_t_m": float(e["adds_position_only"][0])}
+    if est.has_rotation:
+        row.update(adds_m=float(e["adds"][0]), add_m=float(e["add"][0]), r_err_deg=float(e["rotation_error_deg"][0]),
+                   adds_r_m=float(e["adds_rotation_only"][0]))
+    return row
+
+
+def _bop_pose(sample, est, seconds: float) -> dict:
+    R, t = est.T_cam_obj[:3, :3], est.T_cam_obj[:3, 3] * 1000.0
+    return {"scene_id": sample.scene_id, "im_id": sample.im_id, "obj_id": est.category_id, "score": est.score,
+            "R": " ".join(f"{x:.9g}" for x in R.ravel()), "t": " ".join(f"{x:.6f}" for x in t), "time": seconds}
+
+
+def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
+    from tablesim.catalog import load_catalog
+    from tablesim.dataset.reader import DatasetReader
+    from tablesim.perception.segment import make_segmenter
+
+    split = DatasetReader(cfg.data).split(cfg.split)
+    segmenter, catalog = make_segmenter(cfg.segmenter), load_catalog()
+    return [evaluate_image(cfg, split[k], segmenter, catalog) for k in indices]
+
+
+def validate(cfg: EvalConfig):
+    """Fail before any long work: the dataset must load, have the split, and pass ``tablesim check``."""
+    from tablesim.dataset.reader import DatasetReader
+
+    root = Path(cfg.data)
+    if not (root / "dataset.json").is_file():
+        raise DatasetError(f"expected a tablesim dataset (with dataset.json) at {root}, found none")
+    if cfg.check:
+        from tablesim.dataset.check import check_dataset
+
+        problems = check_dataset(root, max_problems=10)
+        if problems:
+            listed = "\n  ".join(str(p) for p in problems)
+            raise DatasetError(f"{root} fails `tablesim check` ({len(problems)}+ problems), e.g.:\n  {listed}")
+    return DatasetReader(root).split(cfg.split)
+
+
+def evaluate(cfg: EvalConfig, out: str | Path, workers: int = 1, show_progress: bool = True) -> dict:
+    """Run and score ``cfg``; write the report files into ``out``; return the report dict."""
+    from tablesim.eval.report import build_report, write_report
+
+    split = validate(cfg)
+    n = len(split) if cfg.limit is None else min(cfg.limit, len(split))
+    chunks = [list(range(s, min(s + 8, n))) for s in range(0, n, 8)]
+    results: list[ImageResult] = []
+    t0 = time.perf_counter()
+    bar = _bar(n, show_progress)
+    if workers == 1:
+        for c in chunks:
+            results.extend(_evaluate_chunk(cfg, c))
+            bar.update(len(c))
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            for c, res in zip(chunks, pool.map(_evaluate_chunk, [cfg] * len(chunks), chunks)):
+                results.extend(res)
+                bar.update(len(c))
+    bar.close()
+    report = build_report(cfg, results, time.perf_counter() - t0)
+    write_report(Path(out), cfg, report, results)
+    return report
+
+
+def _bar(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="image", disable=not enabled, dynamic_ncols=True)

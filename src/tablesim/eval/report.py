@@ -1,0 +1,213 @@
+"""Evaluation reports: ``report.json``, ``report.md`` (tables laid out like the thesis' Tables 4.3/4.4 and the
+paper's Tables 1/2), ``curves.png`` (accuracy against threshold, thesis Fig. 4.4), ``instances.csv`` and
+``poses_STAGE.csv`` (BOP challenge results format: scene_id, im_id, obj_id, score, R, t in mm, time).
+
+Per-class scores are over the detected instances of the class; a stage's "mean" is the mean of its per-class
+values (the thesis' "mean" row); "all" pools every instance. Percentages are 0..100; a score over no instance
+is null. Position-only stages (the mask pose) have t scores only, and their "< 2 cm" is on position-only ADD-S.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from tablesim.io import write_json
+
+
+def _clean(x):
+    """JSON-ready: NaN -> None, numpy scalars -> Python, recursively."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return None if math.isnan(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def _scores(rows: list[dict]) -> dict:
+    from tablesim.eval.metrics import adds_auc, fraction_below
+
+    det = [r for r in rows if r["detected"] and "adds_t_m" in r]
+    out = {"n": len(det), "t_auc": adds_auc([r["adds_t_m"] for r in det]) if det else math.nan}
+    if det and "adds_m" in det[0]:
+        out.update(adds_auc=adds_auc([r["adds_m"] for r in det]), lt_2cm=fraction_below([r["adds_m"] for r in det]),
+                   r_auc=adds_auc([r["adds_r_m"] for r in det]))
+    else:
+        out.update(adds_auc=math.nan, r_auc=math.nan,
+                   lt_2cm=fraction_below([r["adds_t_m"] for r in det]) if det else math.nan)
+    return out
+
+
+def _pose_section(rows: list[dict], classes: list[str]) -> dict:
+    per_class = {c: _scores([r for r in rows if r["label"] == c]) for c in classes}
+    keys = ("adds_auc", "lt_2cm", "t_auc", "r_auc")
+    mean = {k: _nanmean([per_class[c][k] for c in classes]) for k in keys}
+    return {"mean": mean, "all": _scores(rows), "per_class": per_class}
+
+
+def _nanmean(values) -> float:
+    v = [x for x in values if not math.isnan(x)]
+    return float(np.mean(v)) if v else math.nan
+
+
+def build_report(cfg, results, seconds: float) -> dict:
+    from tablesim.catalog import load_catalog
+    from tablesim.dataset.coco import coco_categories
+    from tablesim.eval.metrics import coco_ap
+
+    catalog = load_catalog()
+    rows = [r for res in results for r in res.rows]
+    seg_rows = [r for r in rows if r["stage"] == "segmentation"]
+    classes = [c.name for c in catalog if any(r["label"] == c.name for r in seg_rows)]
+    n_gt, n_matched = sum(r.n_gt for r in results), sum(r.n_matched for r in results)
+    n_wrong = sum(r.n_wrong for r in results)
+    gt = {"images": [r.image for r in results], "categories": coco_categories(catalog),
+          "annotations": [{**a, "id": k} for k, a in enumerate((a for r in results for a in r.gt_annotations), 1)]}
+    ap = coco_ap(gt, [x for r in results for x in r.results], "segm")
+    iou_per_class = {c: _nanmean([r["iou"] for r in seg_rows if r["label"] == c and r["detected"]]) for c in classes}
+    segmentation = {
+        "detection_rate": 100.0 * n_matched / n_gt if n_gt else math.nan,
+        "error_rate": 100.0 * n_wrong / n_matched if n_matched else math.nan,
+        "n_gt": n_gt, "n_detected": n_matched, "n_wrong_class": n_wrong,
+        "n_detections": sum(r.n_detections for r in results),
+        "mask_ap": {"mAP": ap["mAP"], "AP50": ap["AP50"], "AP75": ap["AP75"],
+                    "per_class": {c: ap["per_class"].get(c, math.nan) for c in classes}},
+        "iou": {"mean": _nanmean(list(iou_per_class.values())), "per_class": iou_per_class},
+    }
+    pose = {stage: _pose_section([r for r in rows if r["stage"] == stage], classes) for stage, _ in cfg.stages()}
+    timing = {}
+    for stage in ["segment", *(s for s, _ in cfg.stages())]:
+        secs = [r.seconds[stage] for r in results if stage in r.seconds]
+        n_obj = sum(r.n_detections for r in results)
+        timing[stage] = {"mean_s": float(np.mean(secs)) if secs else math.nan,
+                         "per_object_s": float(np.sum(secs)) / n_obj if n_obj else math.nan}
+    config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()}
+    return _clean({"config": config, "images": len(results), "seconds": seconds, "classes": classes,
+                   "segmentation": segmentation, "pose": pose, "timing": timing})
+
+
+def _fmt(x, digits: int = 1) -> str:
+    return "–" if x is None else f"{x:.{digits}f}"
+
+
+def markdown(report: dict, cfg) -> str:
+    seg, classes = report["segmentation"], report["classes"]
+    lines = [
+        f"# Evaluation: `{cfg.data}` split `{cfg.split}`",
+        "",
+        f"{report['images']} images; segmenter `{cfg.segmenter}`, refine `{cfg.refine}`, depth noise `{cfg.noise}`, "
+        f"augmentation `{cfg.augment}`, seed {cfg.seed}; {report['seconds']:.1f} s.",
+        "",
+        "## Segmentation (paper Tables 1 and 2; thesis detection and error rate)",
+        "",
+        f"detection rate {_fmt(seg['detection_rate'], 2)} %, error rate {_fmt(seg['error_rate'], 2)} % "
+        f"({seg['n_detected']} of {seg['n_gt']} visible objects detected, {seg['n_wrong_class']} with a wrong "
+        f"class; {seg['n_detections']} detections). Mask AP: mAP {_fmt(seg['mask_ap']['mAP'], 3)}, "
+        f"AP50 {_fmt(seg['mask_ap']['AP50'], 3)}, AP75 {_fmt(seg['mask_ap']['AP75'], 3)}.",
+        "",
+        "| class | IoU | mask AP |",
+        "|---|---:|---:|",
+    ]
+    for c in classes:
+        lines.append(f"| {c} | {_fmt(seg['iou']['per_class'][c], 3)} | {_fmt(seg['mask_ap']['per_class'][c], 3)} |")
+    lines.append(f"| mean | {_fmt(seg['iou']['mean'], 3)} | {_fmt(seg['mask_ap']['mAP'], 3)} |")
+    if report["pose"]:
+        stages = list(report["pose"])
+        lines += ["", "## Pose: position (t) and orientation (R) AUC of ADD-S, % (thesis Table 4.3, upper)", ""]
+        head, rule = ["class"], ["---"]
+        for s in stages:
+            has_r = report["pose"][s]["all"]["r_auc"] is not None
+            head += [f"{s} t"] + ([f"{s} R"] if has_r else [])
+            rule += ["---:"] * (2 if has_r else 1)
+        lines += ["| " + " | ".join(head) + " |", "|" + "|".join(rule) + "|"]
+        for c in [*classes, "mean"]:
+            cells = [c]
+            for s in stages:
+                sc = report["pose"][s]["mean"] if c == "mean" else report["pose"][s]["per_class"][c]
+                cells.append(_fmt(sc["t_auc"]))
+                if report["pose"][s]["all"]["r_auc"] is not None:
+                    cells.append(_fmt(sc["r_auc"]))
+            lines.append("| " + " | ".join(cells) + " |")
+        full = [s for s in stages if report["pose"][s]["all"]["adds_auc"] is not None]
+        if full:
+            lines += ["", "## Pose: ADD-S AUC and < 2 cm, % (thesis Table 4.3, lower)", "",
+                      "| class | " + " | ".join(f"{s} AUC | {s} <2cm" for s in full) + " |",
+                      "|---|" + "---:|" * (2 * len(full))]
+            for c in [*classes, "mean"]:
+                cells = [c]
+                for s in full:
+                    sc = report["pose"][s]["mean"] if c == "mean" else report["pose"][s]["per_class"][c]
+                    cells += [_fmt(sc["adds_auc"]), _fmt(sc["lt_2cm"])]
+                lines.append("| " + " | ".join(cells) + " |")
+        if len(full) < len(stages):
+            lines += ["", "Position-only stages (" + ", ".join(s for s in stages if s not in full) + ") have t "
+                      "scores only; their < 2 cm on position-only ADD-S is in report.json."]
+        if len(cfg.offsets) > 1:
+            lines += ["", "## Bias offset sweep: mean t score, % (thesis Table 4.4)", "", "| offset | mask t |",
+                      "|---:|---:|"]
+            for stage, off in cfg.stages():
+                lines.append(f"| {off:+.3f} m | {_fmt(report['pose'][stage]['mean']['t_auc'])} |")
+    lines += ["", "## Timing", "", "| stage | mean s / image | s / object |", "|---|---:|---:|"]
+    for s, t in report["timing"].items():
+        lines.append(f"| {s} | {_fmt(t['mean_s'], 4)} | {_fmt(t['per_object_s'], 5)} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_curves(path: Path, report: dict, results) -> Path | None:
+    """Accuracy (% of detected instances) against the ADD-S threshold (m) per stage (thesis Fig. 4.4)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tablesim.eval.metrics import accuracy_curve
+
+    fig, ax = plt.subplots(figsize=(6, 4.2), dpi=120)
+    for stage, sc in report["pose"].items():
+        key = "adds_m" if sc["all"]["adds_auc"] is not None else "adds_t_m"
+        errs = [r[key] for res in results for r in res.rows if r["stage"] == stage and key in r]
+        if not errs:
+            continue
+        th, acc = accuracy_curve(errs, 0.1)
+        auc = sc["all"]["adds_auc"] if key == "adds_m" else sc["all"]["t_auc"]
+        kind = "ADD-S" if key == "adds_m" else "position-only ADD-S"
+        ax.plot(th * 100, acc, label=f"{stage} ({kind}, AUC {auc:.1f})")
+    ax.set(xlabel="threshold (cm)", ylabel="accuracy (%)", xlim=(0, 10), ylim=(0, 100.5),
+           title="accuracy-threshold curve (all classes)")
+    ax.grid(alpha=0.3)
+    if ax.lines:
+        ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+INSTANCE_FIELDS = ("image_id", "scene_id", "im_id", "instance_id", "label", "stage", "detected", "adds_m", "add_m",
+                   "adds_t_m", "adds_r_m", "t_err_m", "r_err_deg", "iou")
+
+
+def write_report(out: Path, cfg, report: dict, results) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "report.json", report, indent=2)
+    (out / "report.md").write_text(markdown(report, cfg))
+    plot_curves(out / "curves.png", report, results)
+    with open(out / "instances.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=INSTANCE_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        for res in results:
+            w.writerows(res.rows)
+    for stage in report["pose"]:
+        with open(out / f"poses_{stage}.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=("scene_id", "im_id", "obj_id", "score", "R", "t", "time"))
+            w.writeheader()
+            for res in results:
+                w.writerows(res.poses.get(stage, []))

@@ -1,0 +1,103 @@
+import csv
+import json
+import shutil
+
+import pytest
+
+from tablesim.dataset.generate import GenerateConfig, generate
+from tablesim.errors import ConfigError, DatasetError
+from tablesim.eval.harness import EvalConfig, evaluate
+
+from conftest import SMALL_CAMERA
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("evalds") / "ds"
+    generate(out, GenerateConfig(num=6, preset="clutter", seed=5, shard_size=3, split="train=0.5,val=0.5",
+                                 camera=dict(SMALL_CAMERA)), show_progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def gt_report(dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    return out, evaluate(EvalConfig(data=str(dataset), split="val"), out, show_progress=False)
+
+
+def test_ground_truth_segmenter_scores_perfectly(gt_report):
+    _, report = gt_report
+    seg = report["segmentation"]
+    assert seg["detection_rate"] == 100.0 and seg["error_rate"] == 0.0
+    assert seg["mask_ap"]["mAP"] == pytest.approx(1.0) and seg["iou"]["mean"] == 1.0
+    assert report["images"] == 3 and seg["n_gt"] > 0
+
+
+def test_mask_pose_is_scored_as_position_only(gt_report):
+    _, report = gt_report
+    stage = report["pose"]["mask_pose"]
+    assert 0 < stage["mean"]["t_auc"] < 100 and stage["mean"]["adds_auc"] is None
+    assert stage["mean"]["r_auc"] is None and 0 <= stage["mean"]["lt_2cm"] <= 100
+    assert set(stage["per_class"]) == set(report["classes"])
+
+
+def test_report_files(gt_report):
+    out, report = gt_report
+    assert json.loads((out / "report.json").read_text())["segmentation"]["n_gt"] == report["segmentation"]["n_gt"]
+    md = (out / "report.md").read_text()
+    assert "Table 4.3" in md and "detection rate 100.00 %" in md
+    assert (out / "curves.png").stat().st_size > 5000
+    rows = list(csv.DictReader(open(out / "instances.csv")))
+    assert len(rows) == 2 * report["segmentation"]["n_gt"]  # segmentation + mask_pose rows
+    assert {r["stage"] for r in rows} == {"segmentation", "mask_pose"}
+    poses = list(csv.DictReader(open(out / "poses_mask_pose.csv")))
+    assert len(poses) == report["segmentation"]["n_detections"]
+    assert len(poses[0]["R"].split()) == 9 and len(poses[0]["t"].split()) == 3
+    assert float(poses[0]["t"].split()[2]) > 400  # mm
+
+
+def test_degraded_segmenter_loses_boundary_pixels(dataset, tmp_path):
+    report = evaluate(EvalConfig(data=str(dataset), segmenter="degraded"), tmp_path, show_progress=False)
+    seg = report["segmentation"]
+    assert seg["detection_rate"] > 80 and 0.3 < seg["iou"]["mean"] < 0.95
+
+
+def test_offset_sweep_and_workers_agree(dataset, tmp_path, gt_report):
+    cfg = EvalConfig(data=str(dataset), offsets=(0.0, 0.02), check=False)
+    one = evaluate(cfg, tmp_path / "one", show_progress=False)
+    two = evaluate(cfg, tmp_path / "two", workers=2, show_progress=False)
+    assert set(one["pose"]) == {"mask_pose+0.000", "mask_pose+0.020"}
+    assert one["pose"] == two["pose"] and one["segmentation"] == two["segmentation"]
+    assert one["pose"]["mask_pose+0.000"]["mean"] == gt_report[1]["pose"]["mask_pose"]["mean"]
+    assert "Table 4.4" in (tmp_path / "one" / "report.md").read_text()
+
+
+def test_test_time_noise_is_seeded(dataset, tmp_path):
+    a = evaluate(EvalConfig(data=str(dataset), noise="heavy", check=False), tmp_path / "a", show_progress=False)
+    b = evaluate(EvalConfig(data=str(dataset), noise="heavy", check=False), tmp_path / "b", show_progress=False)
+    assert a["pose"] == b["pose"]
+
+
+def test_augmentation_scores_segmentation_only(dataset, tmp_path):
+    report = evaluate(EvalConfig(data=str(dataset), augment="flip", check=False), tmp_path, show_progress=False)
+    assert report["pose"] == {} and report["segmentation"]["detection_rate"] == 100.0
+
+
+def test_unavailable_stages_and_bad_input_are_refused_early(dataset, tmp_path):
+    with pytest.raises(ConfigError, match="issue 8"):
+        EvalConfig(data=str(dataset), pose=("mesh",))
+    with pytest.raises(ConfigError, match="issue 9"):
+        EvalConfig(data=str(dataset), tracker="particle")
+    with pytest.raises(ConfigError, match="issue 6"):
+        EvalConfig(data=str(dataset), segmenter="learned")
+    with pytest.raises(ConfigError, match="issue 7"):
+        EvalConfig(data=str(dataset), refine="don")
+    with pytest.raises(DatasetError, match="split"):
+        evaluate(EvalConfig(data=str(dataset), split="test"), tmp_path / "x", show_progress=False)
+    with pytest.raises(DatasetError, match="dataset.json"):
+        evaluate(EvalConfig(data=str(tmp_path)), tmp_path / "y", show_progress=False)
+    broken = tmp_path / "broken"
+    shutil.copytree(dataset, broken)
+    next((broken / "bop" / "val").rglob("mask_visib/*.png")).unlink()
+    with pytest.raises(DatasetError, match="fails `tablesim check`"):
+        evaluate(EvalConfig(data=str(broken)), tmp_path / "z", show_progress=False)
