@@ -37,7 +37,6 @@ outward unit normal of the face each point lies on.
 from __future__ import annotations
 
 import functools
-import json
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +47,7 @@ from scipy.spatial import ConvexHull
 from scipy.spatial.distance import pdist
 
 from tablesim.errors import AssetError, unknown
+from tablesim.io import read_json
 from tablesim.paths import assets_dir
 
 CATALOG_FILE = "catalog.json"
@@ -195,12 +195,7 @@ def _load_cached(root: Path) -> Catalog:
 
 
 def _read_json(path: Path):
-    if not path.is_file():
-        raise AssetError(f"expected the file {path}, found none; regenerate it with tools/make_meshes.py")
-    try:
-        return json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise AssetError(f"expected valid JSON in {path}, found a parse error: {error}") from error
+    return read_json(path, AssetError, "; regenerate it with tools/make_meshes.py")
 
 
 def _field(record, key: str, path: Path, where: str):

@@ -71,11 +71,12 @@ def write_json(path: str | Path, obj, indent: int | None = None) -> Path:
     return atomic_write_bytes(path, text.encode())
 
 
-def read_json(path: str | Path):
+def read_json(path: str | Path, error: type[Exception] = DatasetError, hint: str = ""):
+    """Parsed JSON of ``path``; ``error`` (with ``hint`` appended) names the file when it is missing or corrupt."""
     path = Path(path)
     if not path.is_file():
-        raise DatasetError(f"expected a JSON file at {path}, found none")
+        raise error(f"expected the file {path}, found none{hint}")
     try:
         return json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: expected valid JSON, found a corrupt or truncated file ({exc})") from exc
+        raise error(f"expected valid JSON in {path}, found a corrupt or truncated file ({exc}){hint}") from exc
