@@ -89,7 +89,7 @@ def test_unavailable_stages_and_bad_input_are_refused_early(dataset, tmp_path):
     with pytest.raises(ConfigError, match="issue 9"):
         EvalConfig(data=str(dataset), tracker="particle")
     with pytest.raises(ConfigError, match="issue 6"):
-        EvalConfig(data=str(dataset), segmenter="learned")
+        EvalConfig(data=str(dataset), segmenter="learned")  # issue 6
     with pytest.raises(ConfigError, match="issue 7"):
         EvalConfig(data=str(dataset), refine="don")
     with pytest.raises(DatasetError, match="split"):
@@ -101,3 +101,27 @@ def test_unavailable_stages_and_bad_input_are_refused_early(dataset, tmp_path):
     next((broken / "bop" / "val").rglob("mask_visib/*.png")).unlink()
     with pytest.raises(DatasetError, match="fails `tablesim check`"):
         evaluate(EvalConfig(data=str(broken)), tmp_path / "z", show_progress=False)
+
+
+def test_colour_segmenter_finds_the_hue_unique_objects(dataset, tmp_path):
+    report = evaluate(EvalConfig(data=str(dataset), segmenter="color", check=False), tmp_path, show_progress=False)
+    seg = report["segmentation"]
+    assert seg["detection_rate"] >= 85 and seg["error_rate"] == 0.0 and seg["iou"]["mean"] > 0.8
+
+
+def test_colour_segmenter_splits_one_hue_among_instances():
+    import cv2
+    import numpy as np
+
+    from tablesim.dataset.reader import GroundTruth
+    from tablesim.perception.segment import ColorSegmenter
+
+    rgb = np.full((60, 100, 3), 128, np.uint8)
+    cv2.circle(rgb, (25, 30), 10, (200, 40, 40), -1)  # two red discs: hue 0
+    cv2.circle(rgb, (75, 30), 10, (200, 40, 40), -1)
+    truth = [GroundTruth(i, "sphere", 2, np.eye(4), 1.0, np.zeros((60, 100), bool), np.zeros((60, 100), bool), 0.0)
+             for i in range(2)]
+    dets = ColorSegmenter()(rgb, None, None, truth=truth)
+    assert len(dets) == 2
+    centres = sorted(np.argwhere(d.mask).mean(axis=0)[1] for d in dets)
+    assert abs(centres[0] - 25) < 1.5 and abs(centres[1] - 75) < 1.5

@@ -35,6 +35,7 @@ class GroundTruth:
     visib_fract: float
     mask_visib: np.ndarray = field(repr=False)  # (H, W) bool
     mask: np.ndarray = field(repr=False)  # (H, W) bool, amodal
+    hue: float | None = None  # degrees, from the COCO annotation (None when the object has none: not visible)
 
     @property
     def instance_id(self) -> int:
@@ -95,6 +96,7 @@ class SplitReader:
         self.keys = [(s, i) for s in self.scene_ids for i in sorted(self._scenes[s].camera)]
         start = _split_ranges(reader.manifest)[split].start
         self._image_ids = {k: start + n + 1 for n, k in enumerate(self.keys)}
+        self._hues = _coco_hues(reader.root, reader.manifest["files"].get("coco", {}).get(split))
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -115,11 +117,12 @@ class SplitReader:
         T_cam_world = make_pose(cam["cam_R_w2c"], cam["cam_t_w2c"].ravel() * MM)
         near, far = self.reader.manifest["sensor_range"]
         camera = Camera(intr, invert(T_cam_world), near, far)
-        gts = tuple(self._gt(files, im_id, g, gt) for g, gt in enumerate(files.gt[im_id]))
-        return Sample(self.split, scene_id, im_id, self._image_ids[(scene_id, im_id)], rgb,
-                      depth.astype(np.float32), camera, gts)
+        image_id = self._image_ids[(scene_id, im_id)]
+        hues = self._hues
+        gts = tuple(self._gt(files, im_id, g, gt, hues.get((image_id, g))) for g, gt in enumerate(files.gt[im_id]))
+        return Sample(self.split, scene_id, im_id, image_id, rgb, depth.astype(np.float32), camera, gts)
 
-    def _gt(self, files, im_id: int, gt_id: int, gt: dict) -> GroundTruth:
+    def _gt(self, files, im_id: int, gt_id: int, gt: dict, hue: float | None) -> GroundTruth:
         cls = self.reader.catalog.by_id(int(gt["obj_id"]))
         info = files.gt_info[im_id][gt_id]
         stem = f"{im_id:06d}_{gt_id:06d}.png"
@@ -129,6 +132,7 @@ class SplitReader:
             visib_fract=float(info["visib_fract"]),
             mask_visib=read_png(files.dir / "mask_visib" / stem, "gray") > 0,
             mask=read_png(files.dir / "mask" / stem, "gray") > 0,
+            hue=hue,
         )
 
 
@@ -138,6 +142,14 @@ class _SceneFiles:
         self.camera = bop.load_scene_camera(scene / "scene_camera.json")
         self.gt = bop.load_scene_gt(scene / "scene_gt.json")
         self.gt_info = bop.load_scene_gt_info(scene / "scene_gt_info.json")
+
+
+def _coco_hues(root: Path, coco_path: str | None) -> dict[tuple[int, int], float]:
+    """(image_id, gt_id) -> hue in degrees, from a COCO split file's extra annotation fields."""
+    if not coco_path:
+        return {}
+    data = read_json(root / coco_path)
+    return {(a["image_id"], a["gt_id"]): float(a["hue"]) for a in data.get("annotations", []) if "hue" in a}
 
 
 def _split_ranges(manifest: dict) -> dict[str, range]:

@@ -2,6 +2,7 @@
 
 - ``GroundTruthSegmenter``: the renderer's exact visible masks (the oracle upper bound); it is given the
   sample's ground truth through ``truth=`` (it ``needs_truth``).
+- ``ColorSegmenter``: the thesis' colour-threshold proof of concept, given the scene's hue-to-label map.
 - ``DegradedSegmenter``: ground-truth masks eroded by a few pixels with a noisy boundary (seeded), imitating a
   low-resolution mask head such as Mask R-CNN's 28x28 one; the edge-refinement stage is measured with it.
 """
@@ -64,8 +65,66 @@ class DegradedSegmenter:
         return out
 
 
-SEGMENTERS = {"gt": GroundTruthSegmenter, "degraded": DegradedSegmenter}
-PLANNED = {"color": "issue 6 (colour baseline)", "learned": "issue 6 (learned RGB-D network)"}
+class ColorSegmenter:
+    """The thesis' proof of concept (Sec. 3.3): pixels whose hue lies within ``hue_tol`` degrees of an object's
+    known hue (saturation and value above a floor, so shadows and greys are skipped), closed, holes filled,
+    the largest blobs kept; K-means on pixel coordinates splits one hue among several instances.
+
+    A baseline, not a real-world method: it needs the scene's hue-to-label map, which it takes from the
+    ground truth passed as ``truth`` (each entry's ``hue``, ``label``, ``category_id``).
+    """
+
+    needs_truth = True
+
+    def __init__(self, hue_tol: float = 8.0, min_saturation: int = 60, min_value: int = 30, min_pixels: int = 10):
+        self.hue_tol, self.min_s, self.min_v, self.min_pixels = hue_tol, min_saturation, min_value, min_pixels
+
+    def hue_mask(self, hsv: np.ndarray, hue: float) -> np.ndarray:
+        """(H, W) bool pixels of ``hue`` (degrees) in an OpenCV HSV image (H in 0..179, S and V in 0..255)."""
+        d = np.abs(hsv[..., 0].astype(np.float32) * 2.0 - hue) % 360.0
+        near = np.minimum(d, 360.0 - d) <= self.hue_tol
+        m = near & (hsv[..., 1] >= self.min_s) & (hsv[..., 2] >= self.min_v)
+        m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+        contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        filled = np.zeros_like(m)
+        cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
+        return filled.astype(bool)
+
+    def split(self, mask: np.ndarray, k: int) -> list[np.ndarray]:
+        """Split ``mask`` into ``k`` instances by K-means on pixel coordinates (deterministic start)."""
+        v, u = np.nonzero(mask)
+        if k <= 1 or len(u) < k:
+            return [mask]
+        pts = np.column_stack([u, v]).astype(np.float32)
+        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.1)
+        cv2.setRNGSeed(0)
+        _, labels, _ = cv2.kmeans(pts, k, None, criteria, 3, cv2.KMEANS_PP_CENTERS)
+        out = []
+        for j in range(k):
+            m = np.zeros_like(mask)
+            sel = labels.ravel() == j
+            m[v[sel], u[sel]] = True
+            out.append(m)
+        return out
+
+    def __call__(self, rgb, depth, camera, truth=None, rng=None) -> list[Detection]:
+        if truth is None:
+            raise ConfigError("the colour segmenter needs the scene's hue-to-label map (truth=...)")
+        hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
+        groups: dict[tuple, list] = {}
+        for g in truth:
+            if g.hue is not None:
+                groups.setdefault((round(g.hue, 3), g.label, g.category_id), []).append(g)
+        out = []
+        for (hue, label, cid), members in groups.items():
+            for m in self.split(self.hue_mask(hsv, hue), len(members)):
+                if m.sum() >= self.min_pixels:
+                    out.append(Detection(label, cid, 1.0, m))
+        return out
+
+
+SEGMENTERS = {"gt": GroundTruthSegmenter, "degraded": DegradedSegmenter, "color": ColorSegmenter}
+PLANNED = {"learned": "issue 6 (learned RGB-D network)"}
 
 
 def make_segmenter(name: str):
