@@ -125,3 +125,19 @@ def test_colour_segmenter_splits_one_hue_among_instances():
     assert len(dets) == 2
     centres = sorted(np.argwhere(d.mask).mean(axis=0)[1] for d in dets)
     assert abs(centres[0] - 25) < 1.5 and abs(centres[1] - 75) < 1.5
+
+
+def test_an_outside_results_file_is_scored_and_checked(dataset, tmp_path):
+    from tablesim.eval.harness import evaluate_results
+    from tablesim.io import read_json, write_json
+
+    gt = read_json(dataset / "coco" / "val.json")
+    results = [{"image_id": a["image_id"], "category_id": a["category_id"], "segmentation": a["segmentation"],
+                "score": 1.0} for a in gt["annotations"]]
+    write_json(tmp_path / "res.json", results)
+    report = evaluate_results(dataset, "val", tmp_path / "res.json", tmp_path / "out")
+    assert report["segmentation"]["mask_ap"]["mAP"] == pytest.approx(1.0)
+    results[0]["image_id"] = 999
+    write_json(tmp_path / "bad.json", results)
+    with pytest.raises(ConfigError, match="image_id 999"):
+        evaluate_results(dataset, "val", tmp_path / "bad.json", tmp_path / "out")

@@ -73,7 +73,12 @@ def _floats(text: str) -> tuple[float, ...]:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from tablesim.eval.harness import EvalConfig, evaluate
+    from tablesim.eval.harness import EvalConfig, evaluate, evaluate_results
+
+    if args.results:
+        ap = evaluate_results(args.data, args.split, args.results, args.out)["segmentation"]["mask_ap"]
+        print(f"mask mAP {ap['mAP']:.3f}, AP50 {ap['AP50']:.3f}, AP75 {ap['AP75']:.3f}; wrote {args.out}/report.json")
+        return 0
 
     cfg = EvalConfig(
         data=args.data, split=args.split, segmenter=args.segmenter, refine=args.refine,
@@ -144,6 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--workers", type=int, default=1)
     ev.add_argument("--skip-check", action="store_true", help="do not run tablesim check on the dataset first")
     ev.add_argument("--quiet", action="store_true")
+    ev.add_argument("--results", default=None, help="score this COCO results file instead of running stages")
     ev.add_argument("--out", required=True, help="report folder")
     ev.set_defaults(func=_cmd_evaluate)
 

@@ -236,3 +236,25 @@ def _bar(total: int, enabled: bool):
     from tqdm import tqdm
 
     return tqdm(total=total, unit="image", disable=not enabled, dynamic_ncols=True)
+
+
+def evaluate_results(data: str | Path, split: str, results: str | Path, out: str | Path, iou_type: str = "segm"):
+    """Score a COCO results file (e.g. from an outside segmenter) against a split's COCO ground truth:
+    writes ``report.json`` with ``{"segmentation": {"mask_ap": ...}}``; a result naming an image or category
+    the split does not have is a ConfigError before any scoring."""
+    from tablesim.eval.metrics import coco_ap
+    from tablesim.eval.report import _clean
+    from tablesim.io import read_json, write_json
+
+    root = Path(data)
+    manifest = read_json(root / "dataset.json")
+    coco_files = manifest.get("files", {}).get("coco", {})
+    if split not in coco_files:
+        raise DatasetError(f"{root}: expected a COCO file for split {split!r}, found splits {sorted(coco_files)}")
+    res = read_json(results, ConfigError)
+    ap = coco_ap(str(root / coco_files[split]), res, iou_type)
+    report = _clean({"config": {"data": str(data), "split": split, "results": str(results), "iou_type": iou_type},
+                     "segmentation": {"mask_ap" if iou_type == "segm" else "bbox_ap": ap}})
+    Path(out).mkdir(parents=True, exist_ok=True)
+    write_json(Path(out) / "report.json", report, indent=2)
+    return report
