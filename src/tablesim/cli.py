@@ -52,8 +52,13 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         formats=tuple(f.strip() for f in args.format.split(",") if f.strip()), noise=args.noise,
         keep_clean_depth=args.keep_clean_depth, polygons=args.polygons, shard_size=args.shard_size, camera=camera,
     )
-    result = generate(args.out, cfg, workers=args.workers, backend=args.backend, ray_address=args.ray_address,
-                      resume=args.resume, show_progress=not args.quiet)
+    try:
+        result = generate(args.out, cfg, workers=args.workers, backend=args.backend, ray_address=args.ray_address,
+                          resume=args.resume, show_progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished samples are kept; continue with the same command plus --resume "
+              f"(tablesim generate --out {args.out} ... --resume)", file=sys.stderr)
+        return 130
     print(format_summary(result))
     print(f"wrote {args.out}/dataset.json and {args.out}/{result['files']['preview']}")
     return 0
