@@ -90,8 +90,8 @@ def test_unavailable_stages_and_bad_input_are_refused_early(dataset, tmp_path):
         EvalConfig(data=str(dataset), tracker="particle")
     with pytest.raises(ConfigError, match="issue 6"):
         EvalConfig(data=str(dataset), segmenter="learned")  # issue 6
-    with pytest.raises(ConfigError, match="issue 7"):
-        EvalConfig(data=str(dataset), refine="don")
+    with pytest.raises(ConfigError, match="unknown refinement"):
+        EvalConfig(data=str(dataset), refine="magic")
     with pytest.raises(DatasetError, match="split"):
         evaluate(EvalConfig(data=str(dataset), split="test"), tmp_path / "x", show_progress=False)
     with pytest.raises(DatasetError, match="dataset.json"):
@@ -141,3 +141,12 @@ def test_an_outside_results_file_is_scored_and_checked(dataset, tmp_path):
     write_json(tmp_path / "bad.json", results)
     with pytest.raises(ConfigError, match="image_id 999"):
         evaluate_results(dataset, "val", tmp_path / "bad.json", tmp_path / "out")
+
+
+def test_edge_refinement_recovers_degraded_boundaries(dataset, tmp_path):
+    base = evaluate(EvalConfig(data=str(dataset), segmenter="degraded", check=False), tmp_path / "a",
+                    show_progress=False)
+    refined = evaluate(EvalConfig(data=str(dataset), segmenter="degraded", refine="don", check=False),
+                       tmp_path / "b", show_progress=False)
+    assert refined["segmentation"]["iou"]["mean"] > base["segmentation"]["iou"]["mean"]
+    assert "refine" in refined["timing"]

@@ -23,7 +23,6 @@ import numpy as np
 from tablesim.errors import ConfigError, DatasetError
 
 PLANNED_STAGES = {
-    "refine": ("don", "issue 7 (edge refinement)"),
     "pose": ("mesh", "issue 8 (mesh pose)"),
     "tracker": ("particle/gaussian", "issue 9 (tracking)"),
 }
@@ -52,8 +51,8 @@ class EvalConfig:
         from tablesim.sensors import AUGMENT_PRESETS, DEPTH_NOISE_MODELS
 
         make_segmenter(self.segmenter)
-        if self.refine != "none":
-            raise ConfigError(f"--refine {self.refine!r} is not available yet ({PLANNED_STAGES['refine'][1]})")
+        if self.refine not in ("none", "don"):
+            raise ConfigError(f"unknown refinement {self.refine!r}; expected one of: none, don")
         bad = [p for p in self.pose if p != "mask"]
         if bad:
             raise ConfigError(f"--pose {bad[0]!r} is not available yet ({PLANNED_STAGES['pose'][1]}); use mask")
@@ -112,7 +111,7 @@ def _prepare_inputs(cfg: EvalConfig, sample):
     return rgb, depth, gts, rng
 
 
-def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog) -> ImageResult:
+def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None) -> ImageResult:
     from tablesim.eval import metrics
     from tablesim.perception.pose import MaskPose
 
@@ -121,6 +120,10 @@ def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog) -> ImageResult:
     t0 = time.perf_counter()
     detections = segmenter(rgb, depth, sample.camera, truth=gts, rng=rng)
     out.seconds["segment"] = time.perf_counter() - t0
+    if refiner is not None:
+        t1 = time.perf_counter()
+        detections = refiner.refine(detections, depth, sample.camera).detections
+        out.seconds["refine"] = time.perf_counter() - t1
     H, W = depth.shape
     out.image = {"id": sample.image_id, "width": W, "height": H, "file_name": f"{sample.scene_id}/{sample.im_id}"}
     for g in gts:
@@ -187,7 +190,12 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
 
     split = DatasetReader(cfg.data).split(cfg.split)
     segmenter, catalog = make_segmenter(cfg.segmenter), load_catalog()
-    return [evaluate_image(cfg, split[k], segmenter, catalog) for k in indices]
+    refiner = None
+    if cfg.refine == "don":
+        from tablesim.perception.refine import DonRefiner
+
+        refiner = DonRefiner()
+    return [evaluate_image(cfg, split[k], segmenter, catalog, refiner) for k in indices]
 
 
 def validate(cfg: EvalConfig):

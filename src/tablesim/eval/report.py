@@ -84,8 +84,10 @@ def build_report(cfg, results, seconds: float) -> dict:
     }
     pose = {stage: _pose_section([r for r in rows if r["stage"] == stage], classes) for stage, _ in cfg.stages()}
     timing = {}
-    for stage in ["segment", *(s for s, _ in cfg.stages())]:
+    for stage in ["segment", "refine", *(s for s, _ in cfg.stages())]:
         secs = [r.seconds[stage] for r in results if stage in r.seconds]
+        if not secs:
+            continue
         n_obj = sum(r.n_detections for r in results)
         timing[stage] = {"mean_s": float(np.mean(secs)) if secs else math.nan,
                          "per_object_s": float(np.sum(secs)) / n_obj if n_obj else math.nan}
