@@ -16,3 +16,7 @@ from tablesim.errors import (  # noqa: E402
 )
 
 __all__ = ["AssetError", "ConfigError", "DatasetError", "LayoutError", "RenderError", "TablesimError", "__version__"]
+
+from tablesim.envs import register_envs as _register_envs  # noqa: E402
+
+_register_envs()

@@ -103,6 +103,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_env_demo(args: argparse.Namespace) -> int:
+    from tablesim.envs.demo import run_env_demo
+
+    result = run_env_demo(args.policy, episodes=args.episodes, out=args.out, seed=args.seed,
+                          width=args.width, height=args.height, max_steps=args.max_steps)
+    print(f"wrote {result['path']} ({result['frames']} frames; successes: {result['successes']})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tablesim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -157,6 +166,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--results", default=None, help="score this COCO results file instead of running stages")
     ev.add_argument("--out", required=True, help="report folder")
     ev.set_defaults(func=_cmd_evaluate)
+
+    demo = sub.add_parser("env-demo", help="run a policy in tablesim/TableTop-v0 and write a GIF (head | overview)")
+    demo.add_argument("--policy", choices=["random", "scripted"], default="scripted")
+    demo.add_argument("--episodes", type=int, default=1)
+    demo.add_argument("--out", default="demo.gif")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--width", type=int, default=320)
+    demo.add_argument("--height", type=int, default=240)
+    demo.add_argument("--max-steps", type=int, default=100)
+    demo.set_defaults(func=_cmd_env_demo)
 
     check = sub.add_parser("check", help="validate a dataset; prints each problem with its file, exit 1 if any")
     check.add_argument("dir")

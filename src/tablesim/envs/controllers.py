@@ -31,6 +31,7 @@ JOINT_STEP = 0.05  # rad per control step at |action| = 1 (joint_delta)
 JOINT_LEAD = 2.0  # joint targets stay within JOINT_LEAD * step of the measured joint (no wind-up when blocked)
 EE_POS_STEP = 0.02  # m per control step and axis at |action| = 1 (ee_delta)
 EE_YAW_STEP = 0.15  # rad per control step at |action| = 1 (ee_delta)
+EE_MAX_LEAD = 0.04  # m: commanded grip-site position at most this far from where the joint targets put it
 IK_MAX_JOINT_STEP = 0.15  # rad: largest change of a joint target in one ee_delta control step
 IK_ITERS = 25
 IK_DAMPING = 0.05  # damped least squares lambda (m / rad)
@@ -150,7 +151,7 @@ def down_rotation(R: np.ndarray) -> np.ndarray:
         x = -R[:, 1].copy()
         x[2] = 0.0
     yaw = np.arctan2(x[1], x[0])
-    return rot_z(yaw) @ DOWN
+    return rot_z(yaw - np.pi / 2) @ DOWN  # DOWN's x axis points along world +y (yaw pi/2)
 
 
 # ----------------------------------------------------------------------------------------- controllers
@@ -183,10 +184,11 @@ class EEDeltaController:
     """``ee_delta``: action (10,) = per arm [dx, dy, dz, dyaw, gripper] in [-1, 1].
 
     Translation steps are ``pos_step`` m (world axes), yaw steps ``yaw_step`` rad about world z. The
-    commanded position is always the forward kinematics of the current joint targets plus the step (so a
-    blocked arm does not wind up); the commanded orientation is kept between steps and only turned by
-    yaw. With ``orientation="down"`` it starts with the approach axis straight down (the yaw closest to the
-    arm's pose at reset), with ``"keep"`` at the grip site's orientation at reset.
+    commanded grip-site pose is kept between steps (so IK residuals do not accumulate into drift); the
+    commanded position stays within ``EE_MAX_LEAD`` m of the forward kinematics of the joint targets, so an
+    arm held back by a joint limit or an obstacle does not wind up. With ``orientation="down"`` the command
+    starts with the approach axis straight down (the yaw closest to the arm's pose at reset), with
+    ``"keep"`` at the grip site's orientation at reset.
     """
 
     name = "ee_delta"
@@ -198,16 +200,18 @@ class EEDeltaController:
         self.pos_step, self.yaw_step, self.orientation = float(pos_step), float(yaw_step), orientation
         self.arms: tuple[ArmIndex, ...] = ()
         self.R_cmd: list[np.ndarray] = []
+        self.p_cmd: list[np.ndarray] = []
         self._scratch = None
 
     def reset(self, model, data) -> None:
         self.arms = tuple(arm_index(model, s) for s in SIDES)
         self._scratch = mujoco.MjData(model)
         self._scratch.qpos[:] = data.qpos
-        self.R_cmd = []
+        self.R_cmd, self.p_cmd = [], []
         for arm in self.arms:
-            _, R = forward(model, self._scratch, arm, data.ctrl[arm.act])
+            p, R = forward(model, self._scratch, arm, data.ctrl[arm.act])
             self.R_cmd.append(down_rotation(R) if self.orientation == "down" else R)
+            self.p_cmd.append(p)
 
     def apply(self, model, data, action: np.ndarray) -> None:
         """Solve IK for each arm's stepped grip-site pose; write joint and gripper targets to ``data.ctrl``."""
@@ -215,9 +219,10 @@ class EEDeltaController:
         for k, (arm, b) in enumerate(zip(self.arms, np.split(a, 2))):
             q0 = data.ctrl[arm.act].copy()
             pos, _ = forward(model, self._scratch, arm, q0)
+            lead = self.p_cmd[k] + self.pos_step * b[:3] - pos
+            self.p_cmd[k] = pos + lead * min(1.0, EE_MAX_LEAD / max(np.linalg.norm(lead), 1e-12))
             self.R_cmd[k] = rot_z(self.yaw_step * b[3]) @ self.R_cmd[k]
-            q = dls_ik(model, self._scratch, arm, q0, pos + self.pos_step * b[:3], self.R_cmd[k],
-                       max_step=IK_MAX_JOINT_STEP)
+            q = dls_ik(model, self._scratch, arm, q0, self.p_cmd[k], self.R_cmd[k], max_step=IK_MAX_JOINT_STEP)
             data.ctrl[arm.act] = q
             data.ctrl[arm.gripper_act] = gripper_target(b[4])
 
@@ -227,6 +232,31 @@ CONTROLLERS = {"joint_delta": JointDeltaController, "ee_delta": EEDeltaControlle
 
 def make_controller(control_mode: str, **kwargs):
     """The controller of ``control_mode`` (``joint_delta`` or ``ee_delta``)."""
+    from tablesim.envs.tasks import _construct
+
     if control_mode not in CONTROLLERS:
         raise unknown("control_mode", control_mode, CONTROLLERS)
-    return CONTROLLERS[control_mode](**kwargs)
+    return _construct(CONTROLLERS[control_mode], f"control_mode {control_mode!r}", kwargs)
+
+
+# ----------------------------------------------------------------------------------------- ready pose
+
+READY_SITE = (0.5, 0.55, 1.0)  # m: left grip site of the ready pose (right arm mirrored in y), gripper down
+READY_SEED = (0.0, 0.0, -0.5, 0.0, 0.5, 0.0, 0.0)  # rad added to the home pose (left; mirrored for the right)
+
+
+def ready_pose(model: mujoco.MjModel, side: str) -> np.ndarray:
+    """Arm joints (7,) rad of the ``ready`` pose: grip site at ``READY_SITE`` (y mirrored for the right arm),
+    approach axis down, elbow bent away from the singular stretched ``home`` keyframe, so Cartesian steps in
+    every direction are well conditioned from the first step."""
+    data = mujoco.MjData(model)
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+    if key >= 0:
+        mujoco.mj_resetDataKeyframe(model, data, key)
+    arm = arm_index(model, side)
+    sign = 1.0 if side == "left" else -1.0
+    q0 = data.qpos[arm.qpos].copy()
+    _, R = forward(model, data, arm, q0)
+    seed = q0 + np.array(READY_SEED) * np.array([sign, 1, sign, 1, sign, 1, sign])
+    target = np.array(READY_SITE) * [1.0, sign, 1.0]
+    return dls_ik(model, data, arm, seed, target, down_rotation(R), iters=300)

@@ -1,0 +1,115 @@
+"""``tablesim env-demo``: run a policy in ``tablesim/TableTop-v0`` and write a GIF of the head camera beside an
+overview camera.
+
+    run_env_demo("scripted", episodes=1, out="demo.gif", seed=0)
+
+The head camera image is the env's own ``rgb`` observation; the overview is MuJoCo's renderer with a free
+camera looking at the robot and table from the front-right. Frames are written with Pillow (GIF only; an
+``.mp4`` path needs ``pip install imageio[ffmpeg]``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from tablesim.errors import ConfigError, unknown
+
+POLICIES = ("random", "scripted")
+OVERVIEW = {"lookat": (0.55, 0.0, 0.85), "distance": 2.3, "azimuth": 200.0, "elevation": -28.0}
+
+
+def _overview_camera():
+    import mujoco
+
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = OVERVIEW["lookat"]
+    cam.distance, cam.azimuth, cam.elevation = OVERVIEW["distance"], OVERVIEW["azimuth"], OVERVIEW["elevation"]
+    return cam
+
+
+def _make_policy(policy: str, env, seed: int):
+    from tablesim.envs.policies import RandomPolicy, ScriptedGraspPolicy
+
+    if policy == "scripted":
+        return ScriptedGraspPolicy(env.catalog)
+    return RandomPolicy(env.action_space, seed)
+
+
+def record_episode(env, policy, seed: int, max_steps: int) -> tuple[list[np.ndarray], dict]:
+    """Frames (H, 2W, 3) uint8 (head camera | overview) of one episode and its last info."""
+    import mujoco
+
+    obs, info = env.reset(seed=seed)
+    policy.reset()
+    H, W = obs["rgb"].shape[:2]
+    overview = mujoco.Renderer(env.scene.model, H, W)
+    cam = _overview_camera()
+    frames = []
+    try:
+        for step in range(max_steps + 1):
+            overview.update_scene(env.scene.data, camera=cam)
+            frames.append(np.concatenate([obs["rgb"], overview.render()], axis=1))
+            if step == max_steps:
+                break
+            obs, _, terminated, truncated, info = env.step(policy(obs, info))
+            if terminated or truncated:
+                overview.update_scene(env.scene.data, camera=cam)
+                frames.append(np.concatenate([obs["rgb"], overview.render()], axis=1))
+                break
+    finally:
+        overview.close()
+    return frames, info
+
+
+def write_gif(path: Path, frames: list[np.ndarray], fps: float) -> Path:
+    """Write ``frames`` ((H, W, 3) uint8) as a looping GIF at ``fps`` frames per second."""
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
+    return path
+
+
+def run_env_demo(
+    policy: str = "scripted",
+    episodes: int = 1,
+    out: str | Path = "demo.gif",
+    seed: int = 0,
+    width: int = 320,
+    height: int = 240,
+    max_steps: int = 100,
+    preset: str = "thesis",
+) -> dict:
+    """Run ``episodes`` of ``policy`` (``random`` | ``scripted``) in a ``pick`` env with ``ee_delta`` control
+    from seeds ``seed, seed + 1, ...`` and write them, one after the other, to the GIF ``out``.
+
+    Returns ``{"path": Path, "frames": int, "successes": [bool, ...]}``."""
+    if policy not in POLICIES:
+        raise unknown("policy", policy, POLICIES)
+    out = Path(out)
+    if out.suffix.lower() != ".gif":
+        raise ConfigError(
+            f"expected an output path ending in .gif, found {out.name!r} (MP4 needs `pip install imageio[ffmpeg]`, "
+            "which tablesim does not use)"
+        )
+    if episodes < 1:
+        raise ConfigError(f"expected episodes >= 1, found {episodes}")
+    from tablesim.envs.tabletop import TableTopEnv
+
+    env = TableTopEnv(preset=preset, obs_mode="rgbd", control_mode="ee_delta", task="pick", width=width,
+                      height=height, max_episode_steps=max_steps, visibility=False)
+    frames, successes = [], []
+    try:
+        pol = _make_policy(policy, env, seed)
+        for k in range(episodes):
+            ep, info = record_episode(env, pol, seed + k, max_steps)
+            frames += ep
+            successes.append(bool(info.get("success", False)))
+    finally:
+        env.close()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_gif(out, frames, env.metadata["render_fps"])
+    return {"path": out, "frames": len(frames), "successes": successes}
