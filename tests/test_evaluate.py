@@ -84,8 +84,8 @@ def test_augmentation_scores_segmentation_only(dataset, tmp_path):
 
 
 def test_unavailable_stages_and_bad_input_are_refused_early(dataset, tmp_path):
-    with pytest.raises(ConfigError, match="issue 8"):
-        EvalConfig(data=str(dataset), pose=("mesh",))
+    with pytest.raises(ConfigError, match="unknown pose stage"):
+        EvalConfig(data=str(dataset), pose=("pnp",))
     with pytest.raises(ConfigError, match="issue 9"):
         EvalConfig(data=str(dataset), tracker="particle")
     with pytest.raises(ConfigError, match="issue 6"):
@@ -150,3 +150,12 @@ def test_edge_refinement_recovers_degraded_boundaries(dataset, tmp_path):
                        tmp_path / "b", show_progress=False)
     assert refined["segmentation"]["iou"]["mean"] > base["segmentation"]["iou"]["mean"]
     assert "refine" in refined["timing"]
+
+
+def test_mesh_pose_stage_scores_full_poses(dataset, tmp_path):
+    report = evaluate(EvalConfig(data=str(dataset), pose=("mask", "mesh"), check=False), tmp_path,
+                      show_progress=False)
+    mesh = report["pose"]["mesh_pose"]["mean"]
+    assert mesh["adds_auc"] is not None and mesh["r_auc"] is not None
+    assert mesh["t_auc"] >= report["pose"]["mask_pose"]["mean"]["t_auc"] - 5
+    assert (tmp_path / "poses_mesh_pose.csv").is_file()

@@ -152,7 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--split", default="val")
     ev.add_argument("--segmenter", default="gt", help="gt, degraded (later: color, learned)")
     ev.add_argument("--refine", default="none", help="none (later: don)")
-    ev.add_argument("--pose", default="mask", help="comma-separated pose stages: mask (later: mesh)")
+    ev.add_argument("--pose", default="mask", help="comma-separated pose stages: mask, mask_ray, mesh")
     ev.add_argument("--tracker", default="none", help="none (later: particle, gaussian)")
     ev.add_argument("--track-seconds", default="1,3")
     ev.add_argument("--noise", default="none", help="test-time depth noise: none, kinect, thesis, heavy")

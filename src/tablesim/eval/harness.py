@@ -23,9 +23,37 @@ import numpy as np
 from tablesim.errors import ConfigError, DatasetError
 
 PLANNED_STAGES = {
-    "pose": ("mesh", "issue 8 (mesh pose)"),
     "tracker": ("particle/gaussian", "issue 9 (tracking)"),
 }
+
+
+POSE_KINDS = {"mask": "mask_pose", "mask_ray": "mask_pose_ray", "mesh": "mesh_pose"}
+
+
+def make_pose_estimators(kinds, catalog) -> dict:
+    """One estimator per pose kind: ``mask`` (thesis centroid), ``mask_ray`` (centroid + per-class ray
+    shift), ``mesh`` (rigid CPD + ICP to the class model)."""
+    from tablesim.perception.pose import MaskPose, MeshPose
+
+    out = {}
+    for k in kinds:
+        if k == "mesh":
+            out[k] = MeshPose(catalog=catalog)
+            out[k].warmup()
+        else:
+            out[k] = MaskPose(bias="ray_class" if k == "mask_ray" else "none", catalog=catalog)
+    return out
+
+
+def shifted(est, offset: float):
+    """``est`` with its translation moved ``offset`` m along the viewing ray (away from the camera if > 0)."""
+    if offset == 0.0 or est.status == "too_few_points":
+        return est
+    from dataclasses import replace
+
+    T = est.T_cam_obj.copy()
+    T[:3, 3] += offset * T[:3, 3] / np.linalg.norm(T[:3, 3])
+    return replace(est, T_cam_obj=T)
 
 
 @dataclass(frozen=True)
@@ -53,9 +81,9 @@ class EvalConfig:
         make_segmenter(self.segmenter)
         if self.refine not in ("none", "don"):
             raise ConfigError(f"unknown refinement {self.refine!r}; expected one of: none, don")
-        bad = [p for p in self.pose if p != "mask"]
+        bad = [p for p in self.pose if p not in POSE_KINDS]
         if bad:
-            raise ConfigError(f"--pose {bad[0]!r} is not available yet ({PLANNED_STAGES['pose'][1]}); use mask")
+            raise ConfigError(f"unknown pose stage {bad[0]!r}; expected some of: {', '.join(POSE_KINDS)}")
         if self.tracker != "none":
             raise ConfigError(f"--tracker {self.tracker!r} is not available yet ({PLANNED_STAGES['tracker'][1]})")
         if self.noise not in DEPTH_NOISE_MODELS:
@@ -67,13 +95,14 @@ class EvalConfig:
     def pose_scored(self) -> bool:
         return self.augment == "none"
 
-    def stages(self) -> list[tuple[str, float]]:
-        """(stage name, offset) for every pose stage: ``mask_pose`` or ``mask_pose+0.020`` in a sweep."""
-        if not self.pose_scored or "mask" not in self.pose:
+    def stages(self) -> list[tuple[str, str, float]]:
+        """(stage name, pose kind, offset) for every pose stage: ``mesh_pose``, or ``mesh_pose+0.020`` in an
+        offset sweep (the translation shifted by the offset along the viewing ray, thesis Table 4.4)."""
+        if not self.pose_scored:
             return []
         if self.offsets == (0.0,):
-            return [("mask_pose", 0.0)]
-        return [(f"mask_pose{o:+.3f}", o) for o in self.offsets]
+            return [(POSE_KINDS[k], k, 0.0) for k in self.pose]
+        return [(f"{POSE_KINDS[k]}{o:+.3f}", k, o) for k in self.pose for o in self.offsets]
 
 
 @dataclass
@@ -111,9 +140,8 @@ def _prepare_inputs(cfg: EvalConfig, sample):
     return rgb, depth, gts, rng
 
 
-def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None) -> ImageResult:
+def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None, estimators=None) -> ImageResult:
     from tablesim.eval import metrics
-    from tablesim.perception.pose import MaskPose
 
     out = ImageResult()
     rgb, depth, gts, rng = _prepare_inputs(cfg, sample)
@@ -137,22 +165,26 @@ def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None) ->
                                  [d.label for d in detections], [d.score for d in detections])
     out.n_gt, out.n_matched, out.n_wrong, out.n_detections = m.n_gt, m.n_matched, m.n_wrong_class, m.n_detections
     gt_iou = m.gt_iou
-    base = {"image_id": sample.image_id, "scene_id": sample.scene_id, "im_id": sample.im_id}
+    ids = {"image_id": sample.image_id, "scene_id": sample.scene_id, "im_id": sample.im_id}
     for g_idx, g in enumerate(gts):
-        out.rows.append({**base, "instance_id": g.instance_id, "label": g.label, "stage": "segmentation",
+        out.rows.append({**ids, "instance_id": g.instance_id, "label": g.label, "stage": "segmentation",
                          "detected": bool(m.gt_to_det[g_idx] >= 0), "iou": float(gt_iou[g_idx])})
-    for stage, offset in cfg.stages():
-        t1 = time.perf_counter()
-        estimates = MaskPose(offset)(detections, depth, sample.camera)
-        out.seconds[stage] = time.perf_counter() - t1
+    estimators = estimators if estimators is not None else make_pose_estimators(cfg.pose, catalog)
+    base: dict[str, tuple[list, float]] = {}
+    for stage, kind, offset in cfg.stages():
+        if kind not in base:
+            t1 = time.perf_counter()
+            base[kind] = (estimators[kind](detections, depth, sample.camera), time.perf_counter() - t1)
+        estimates = [shifted(e, offset) for e in base[kind][0]]
+        out.seconds[stage] = base[kind][1]
         by_det = {e.detection: e for e in estimates}
         out.poses[stage] = [_bop_pose(sample, e, out.seconds[stage] / max(1, len(estimates))) for e in estimates]
         for g_idx, g in enumerate(gts):
             d = int(m.gt_to_det[g_idx])
-            row = {**base, "instance_id": g.instance_id, "label": g.label, "stage": stage, "detected": d >= 0,
+            row = {**ids, "instance_id": g.instance_id, "label": g.label, "stage": stage, "detected": d >= 0,
                    "iou": float(gt_iou[g_idx])}
             est = by_det.get(d)
-            if est is not None and est.status == "ok":
+            if est is not None and est.status != "too_few_points":  # "did_not_converge" still has a pose
                 row.update(_pose_errors(est, g, catalog.get(g.label).model_points))
             out.rows.append(row)
     return out
@@ -195,7 +227,8 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
         from tablesim.perception.refine import DonRefiner
 
         refiner = DonRefiner()
-    return [evaluate_image(cfg, split[k], segmenter, catalog, refiner) for k in indices]
+    estimators = make_pose_estimators(cfg.pose, catalog) if cfg.pose_scored else {}
+    return [evaluate_image(cfg, split[k], segmenter, catalog, refiner, estimators) for k in indices]
 
 
 def validate(cfg: EvalConfig):

@@ -82,9 +82,9 @@ def build_report(cfg, results, seconds: float) -> dict:
                     "per_class": {c: ap["per_class"].get(c, math.nan) for c in classes}},
         "iou": {"mean": _nanmean(list(iou_per_class.values())), "per_class": iou_per_class},
     }
-    pose = {stage: _pose_section([r for r in rows if r["stage"] == stage], classes) for stage, _ in cfg.stages()}
+    pose = {stage: _pose_section([r for r in rows if r["stage"] == stage], classes) for stage, *_ in cfg.stages()}
     timing = {}
-    for stage in ["segment", "refine", *(s for s, _ in cfg.stages())]:
+    for stage in ["segment", "refine", *(s for s, *_ in cfg.stages())]:
         secs = [r.seconds[stage] for r in results if stage in r.seconds]
         if not secs:
             continue
@@ -153,10 +153,14 @@ def markdown(report: dict, cfg) -> str:
             lines += ["", "Position-only stages (" + ", ".join(s for s in stages if s not in full) + ") have t "
                       "scores only; their < 2 cm on position-only ADD-S is in report.json."]
         if len(cfg.offsets) > 1:
-            lines += ["", "## Bias offset sweep: mean t score, % (thesis Table 4.4)", "", "| offset | mask t |",
-                      "|---:|---:|"]
-            for stage, off in cfg.stages():
-                lines.append(f"| {off:+.3f} m | {_fmt(report['pose'][stage]['mean']['t_auc'])} |")
+            kinds = list(dict.fromkeys(k for _, k, _ in cfg.stages()))
+            cols = [(k, "t") for k in kinds] + [(k, "R") for k in kinds if k == "mesh"]
+            lines += ["", "## Bias offset sweep: mean t (and R) score, % (thesis Table 4.4)", "",
+                      "| offset | " + " | ".join(f"{k} {m}" for k, m in cols) + " |", "|---:|" + "---:|" * len(cols)]
+            by = {(k, o): name for name, k, o in cfg.stages()}
+            for off in cfg.offsets:
+                cells = [_fmt(report["pose"][by[k, off]]["mean"]["t_auc" if m == "t" else "r_auc"]) for k, m in cols]
+                lines.append(f"| {off:+.3f} m | " + " | ".join(cells) + " |")
     lines += ["", "## Timing", "", "| stage | mean s / image | s / object |", "|---|---:|---:|"]
     for s, t in report["timing"].items():
         lines.append(f"| {s} | {_fmt(t['mean_s'], 4)} | {_fmt(t['per_object_s'], 5)} |")

@@ -1,0 +1,290 @@
+"""Batched rigid registration of model point sets to observed point clouds: coherent point drift and ICP.
+
+One implementation runs on numpy (float64) or torch (CPU or GPU); every function works on a batch of B
+independent problems padded to common sizes, with 0/1 weights marking the real entries:
+
+- ``X`` (B, N, 3) observed points, ``xw`` (B, N) their weights;
+- ``Y`` (B, M, 3) model points in the model frame, ``Yn`` (B, M, 3) their outward normals, ``yw`` (B, M);
+- ``R`` (B, 3, 3), ``t`` (B, 3): model-to-camera transforms ``x ~ R y + t``.
+
+Rigid CPD with the scale fixed at 1 (Myronenko & Song, "Point Set Registration: Coherent Point Drift", TPAMI
+2010, Fig. 2 with s = 1). The GMM centroids are the posed model points ``R y_m + t`` with priors ``pi_m``
+(uniform over the model points visible under the current pose: front-facing normals), plus a uniform outlier
+component of weight ``w``. E-step::
+
+    P_mn = pi_m exp(-|x_n - R y_m - t|^2 / 2s2) / (sum_k pi_k exp(-|x_n - R y_k - t|^2 / 2s2) + c),
+    c    = (2 pi s2)^(3/2) w / (1 - w) / N            (pi sums to 1; the paper's M/N with pi_m = 1/M)
+
+M-step (minimise ``Q = 1/(2 s2) sum P_mn |x_n - R y_m - t|^2 + 3/2 N_P log s2`` with ``N_P = sum P_mn``)::
+
+    mu_x = X^T P^T 1 / N_P,  mu_y = Y^T P 1 / N_P,  Xh = X - mu_x,  Yh = Y - mu_y
+    A = Xh^T P^T Yh = U S V^T,  R = U diag(1, 1, det(U V^T)) V^T,  t = mu_x - R mu_y
+    s2 = (tr(Xh^T d(P^T 1) Xh) - 2 tr(A^T R) + tr(Yh^T d(P 1) Yh)) / (3 N_P)
+
+The paper's ``s2 = (tr(Xh^T d(P^T 1) Xh) - s tr(A^T R)) / (3 N_P)`` substitutes the optimal scale
+``s = tr(A^T R) / tr(Yh^T d(P1) Yh)``; with s fixed at 1 that substitution is invalid and the full expansion of
+``sum P |Xh_n - R Yh_m|^2`` above must be used (dropping the model term underestimates s2 and freezes the EM early).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+S2_FLOOR = 1e-7  # m^2, (0.3 mm)^2: the variance never goes below this
+
+
+class Backend:
+    """The few array operations the registration needs, for numpy or torch."""
+
+    def __init__(self, lib: str = "numpy", device: str | None = None, dtype: str = "float64"):
+        self.lib = lib
+        if lib == "numpy":
+            self.xp = np
+            self.dtype = np.dtype(dtype)
+            self.device = "cpu"
+        elif lib == "torch":
+            import torch
+
+            self.xp = torch
+            self.dtype = getattr(torch, dtype)
+            self.device = device or ("cuda" if torch.cuda.is_available() else "cpu")
+        else:
+            raise ValueError(f"expected backend 'numpy' or 'torch', found {lib!r}")
+
+    def asarray(self, a):
+        if self.lib == "numpy":
+            return np.asarray(a, dtype=self.dtype)
+        if isinstance(a, self.xp.Tensor):
+            return a.to(device=self.device, dtype=self.dtype)
+        return self.xp.as_tensor(np.asarray(a), dtype=self.dtype, device=self.device)
+
+    def asindex(self, a):
+        if self.lib == "numpy":
+            return np.asarray(a, dtype=np.int64)
+        return self.xp.as_tensor(np.asarray(a), dtype=self.xp.int64, device=self.device)
+
+    def numpy(self, a) -> np.ndarray:
+        if self.lib == "numpy":
+            return np.asarray(a)
+        return a.detach().cpu().numpy()
+
+    def eye(self, B: int):
+        e = self.asarray(np.eye(3))
+        return e[None].repeat(B, 1, 1) if self.lib == "torch" else np.repeat(e[None], B, axis=0)
+
+    def min(self, a, axis: int):
+        return a.min(axis=axis) if self.lib == "numpy" else a.min(dim=axis).values
+
+    def clip_min(self, a, lo: float):
+        return np.maximum(a, lo) if self.lib == "numpy" else a.clamp(min=lo)
+
+    def cross(self, a, b):
+        return np.cross(a, b) if self.lib == "numpy" else self.xp.linalg.cross(a, b)
+
+    def stack(self, arrays, axis: int):
+        return np.stack(arrays, axis=axis) if self.lib == "numpy" else self.xp.stack(arrays, dim=axis)
+
+    def gather_rows(self, a, idx):
+        """a (B, M, k), idx (B, N) -> (B, N, k)."""
+        if self.lib == "numpy":
+            return np.take_along_axis(a, idx[:, :, None], axis=1)
+        return self.xp.gather(a, 1, idx[:, :, None].expand(-1, -1, a.shape[2]))
+
+    def exp_(self, a):
+        return np.exp(a, out=a) if self.lib == "numpy" else a.exp_()
+
+    def concat(self, arrays, axis: int):
+        return np.concatenate(arrays, axis=axis) if self.lib == "numpy" else self.xp.cat(arrays, dim=axis)
+
+    def where(self, c, a, b):
+        return self.xp.where(c, a, b)
+
+
+# ---------------------------------------------------------------------------------------------------- helpers
+
+
+def posed(bk: Backend, Y, R, t):
+    """(B, M, 3) model points under the transforms."""
+    return Y @ R.swapaxes(1, 2) + t[:, None, :]
+
+
+def sq_dists(bk: Backend, X, Q):
+    """(B, M, N) squared distances between posed model points Q (B, M, 3) and observations X (B, N, 3)."""
+    d = (Q * Q).sum(axis=2)[:, :, None] + (X * X).sum(axis=2)[:, None, :] - 2.0 * (Q @ X.swapaxes(1, 2))
+    return bk.clip_min(d, 0.0)
+
+
+def front_facing(bk: Backend, Q, Yn, R, yw, eye):
+    """(B, M) 0/1: the posed model points whose normal faces the camera centre ``eye`` (B, 3), times ``yw``."""
+    n = Yn @ R.swapaxes(1, 2)
+    f = (n * (Q - eye[:, None, :])).sum(axis=2) < 0
+    return f * yw
+
+
+def proper_rotation(bk: Backend, A):
+    """Closest rotations U diag(1, 1, det(U V^T)) V^T to the (B, 3, 3) matrices A (Kabsch/Umeyama)."""
+    U, _, Vh = bk.xp.linalg.svd(A)
+    d = bk.xp.linalg.det(U @ Vh)
+    ones = d * 0 + 1
+    D = bk.stack([ones, ones, d], axis=1)
+    return (U * D[:, None, :]) @ Vh
+
+
+def rodrigues(bk: Backend, w):
+    """(B, 3, 3) rotations exp([w]x) of rotation vectors w (B, 3)."""
+    theta = bk.xp.sqrt((w * w).sum(axis=1))
+    small = theta < 1e-12
+    th = bk.where(small, theta * 0 + 1.0, theta)
+    k = w / th[:, None]
+    z = k[:, 0] * 0
+    Kx = bk.stack([bk.stack([z, -k[:, 2], k[:, 1]], 1), bk.stack([k[:, 2], z, -k[:, 0]], 1),
+                   bk.stack([-k[:, 1], k[:, 0], z], 1)], 1)
+    s = bk.where(small, z, bk.xp.sin(th))[:, None, None]
+    c = bk.where(small, z, 1.0 - bk.xp.cos(th))[:, None, None]
+    return bk.eye(len(w)) + s * Kx + c * (Kx @ Kx)
+
+
+def _zeros_eye(bk: Backend, X, eye):
+    return X[:, 0, :] * 0 if eye is None else eye
+
+
+# ---------------------------------------------------------------------------------------------------- CPD
+
+
+def initial_variance(bk: Backend, X, xw, Q, pi):
+    """The paper's initial s2: mean squared distance over all weighted (model, observation) pairs / 3."""
+    D = sq_dists(bk, X, Q)
+    W = pi[:, :, None] * xw[:, None, :]
+    return (D * W).sum(axis=(1, 2)) / (3.0 * bk.clip_min(W.sum(axis=(1, 2)), 1e-12))
+
+
+def cpd_rigid(bk: Backend, X, xw, Y, Yn, yw, R, t, w: float = 0.1, iters: int = 20, s2=None,
+              visibility: bool = True, eye=None):
+    """Batched rigid CPD with fixed scale (module docstring). Returns ``(R, t, s2)``.
+
+    ``visibility``: the mixture priors are uniform over the model points that face the camera (at ``eye``,
+    (B, 3), default the origin) under the current pose, recomputed each iteration; otherwise uniform over all
+    (textbook CPD). The posterior matrix P is never formed: with ``E = pi exp(-D / 2 s2)`` and
+    ``r_n = xw_n / (sum_m E_mn + c)``, ``P 1 = E r``, ``P^T 1 = r * sum_m E_mn`` and ``P X = E (r X)``.
+    """
+    eye = _zeros_eye(bk, X, eye)
+    xp = bk.xp
+    Nn = bk.clip_min(xw.sum(axis=1), 1.0)
+    XX = (X * X).sum(axis=2)
+    for _ in range(iters):
+        Q = posed(bk, Y, R, t)
+        vis = front_facing(bk, Q, Yn, R, yw, eye) if visibility else yw
+        vis = bk.where((vis.sum(axis=1) > 3)[:, None], vis, yw)  # never let the model vanish
+        pi = vis / bk.clip_min(vis.sum(axis=1), 1.0)[:, None]
+        if s2 is None:
+            s2 = initial_variance(bk, X, xw, Q, pi)
+        inv = 1.0 / (2.0 * s2)
+        with np.errstate(divide="ignore"):
+            a = xp.log(pi) - (Q * Q).sum(axis=2) * inv[:, None]  # (B, M), -inf where invisible
+        E = Q @ X.swapaxes(1, 2)
+        E *= (2.0 * inv)[:, None, None]
+        E += a[:, :, None]
+        E -= (XX * inv[:, None])[:, None, :]
+        E = bk.exp_(E)
+        c = (2.0 * math.pi * s2) ** 1.5 * (w / (1.0 - w)) / Nn
+        S = E.sum(axis=1)  # (B, N)
+        r = xw / (S + c[:, None])
+        P1 = (E @ r[:, :, None])[:, :, 0]  # (B, M)
+        Pt1 = r * S  # (B, N)
+        PX = E @ (X * r[:, :, None])  # (B, M, 3)
+        NP = bk.clip_min(P1.sum(axis=1), 1e-12)
+        mu_x = (Pt1[:, :, None] * X).sum(axis=1) / NP[:, None]
+        mu_y = (P1[:, :, None] * Y).sum(axis=1) / NP[:, None]
+        A = PX.swapaxes(1, 2) @ Y - NP[:, None, None] * (mu_x[:, :, None] * mu_y[:, None, :])
+        R = proper_rotation(bk, A)
+        t = mu_x - (R @ mu_y[:, :, None])[:, :, 0]
+        Xh2 = (Pt1 * ((X - mu_x[:, None, :]) ** 2).sum(axis=2)).sum(axis=1)
+        Yh2 = (P1 * ((Y - mu_y[:, None, :]) ** 2).sum(axis=2)).sum(axis=1)
+        trAR = (A * R).sum(axis=(1, 2))
+        s2 = bk.clip_min((Xh2 - 2.0 * trAR + Yh2) / (3.0 * NP), S2_FLOOR)
+    return R, t, s2
+
+
+# ---------------------------------------------------------------------------------------------------- ICP
+
+
+def nearest_visible(bk: Backend, X, Q, vis):
+    """Index (B, N) of the nearest visible posed model point to each observation, and the distance (B, N)."""
+    E = Q @ X.swapaxes(1, 2)
+    E *= -2.0
+    E += ((Q * Q).sum(axis=2) + (1.0 - vis) * 1e6)[:, :, None]
+    j = E.argmin(axis=1)
+    q = bk.gather_rows(Q, j)
+    d = bk.xp.sqrt(((X - q) ** 2).sum(axis=2))
+    return j, q, d
+
+
+def icp_point_to_plane(bk: Backend, X, xw, Y, Yn, yw, R, t, iters: int = 10, max_dist: float = 0.01,
+                       min_dist: float = 0.003, visibility: bool = True, eye=None):
+    """Batched point-to-plane ICP: each observation to its nearest visible posed model point, residual along
+    that point's normal, weights ``1 / (1 + (d / tau)^2)`` cut at ``3 tau``, ``tau`` shrinking from
+    ``max_dist`` to ``min_dist``. Returns ``(R, t, step)``, ``step`` (B,) the norm of the last update
+    (rotation vector in rad and translation in m)."""
+    eye = _zeros_eye(bk, X, eye)
+    step = None
+    for it in range(iters):
+        tau = max_dist * (min_dist / max_dist) ** (it / max(1, iters - 1))
+        Q = posed(bk, Y, R, t)
+        vis = front_facing(bk, Q, Yn, R, yw, eye) if visibility else yw
+        j, q, d = nearest_visible(bk, X, Q, vis)
+        n = bk.gather_rows(Yn @ R.swapaxes(1, 2), j)
+        wgt = xw * (d < 3.0 * tau) / (1.0 + (d / tau) ** 2)
+        r = ((X - q) * n).sum(axis=2)  # (B, N)
+        J = bk.concat([bk.cross(q, n), n], 2)
+        H = (J * wgt[:, :, None]).swapaxes(1, 2) @ J
+        # Levenberg damping relative to H's scale: keeps the step finite along a symmetry's null direction
+        lam = 1e-4 * (H * bk.asarray(np.eye(6))[None]).sum(axis=(1, 2)) / 6.0 + 1e-12
+        H = H + lam[:, None, None] * bk.asarray(np.eye(6))[None]
+        g = (J * (wgt * r)[:, :, None]).sum(axis=1)[:, :, None]
+        xi = bk.xp.linalg.solve(H, g)[:, :, 0]
+        dR = rodrigues(bk, xi[:, :3])
+        R = dR @ R
+        t = (dR @ t[:, :, None])[:, :, 0] + xi[:, 3:]
+        step = bk.xp.sqrt((xi * xi).sum(axis=1))
+    return R, t, step
+
+
+# ---------------------------------------------------------------------------------------------------- scores
+
+
+def fit_scores(bk: Backend, X, xw, Y, Yn, yw, R, t, depth, K, tau: float = 0.005, free_tol: float = 0.01,
+               eye=None, lateral: float = 0.015):
+    """Per problem: ``(inlier fraction of observations within tau of the visible model's surface (point to
+    plane of the nearest visible model point, which must lie within ``lateral``), fraction of visible
+    model points that violate free space)``. A posed visible model point violates free space when the depth
+    image, at the pixel it projects to, measures a surface more than ``free_tol`` behind it (the camera would
+    have seen the model there instead). ``depth`` (H, W) backend array, ``K`` 3x3 numpy; ``eye`` (B, 3) the
+    camera centre in the coordinates of X and Y (default the origin: X in the camera frame)."""
+    eye = _zeros_eye(bk, X, eye)
+    Q = posed(bk, Y, R, t)
+    vis = front_facing(bk, Q, Yn, R, yw, eye)
+    j, q, d = nearest_visible(bk, X, Q, vis)
+    n = bk.gather_rows(Yn @ R.swapaxes(1, 2), j)
+    d_plane = ((X - q) * n).sum(axis=2).abs() if bk.lib == "torch" else np.abs(((X - q) * n).sum(axis=2))
+    Nn = bk.clip_min(xw.sum(axis=1), 1.0)
+    inl = (xw * ((d_plane < tau) & (d < lateral))).sum(axis=1) / Nn
+    if depth is None:
+        return inl, inl * 0
+    H, W = depth.shape
+    Q = Q - eye[:, None, :]
+    z = bk.clip_min(Q[:, :, 2], 1e-3)
+    u = Q[:, :, 0] / z * float(K[0, 0]) + float(K[0, 2])
+    v = Q[:, :, 1] / z * float(K[1, 1]) + float(K[1, 2])
+    if bk.lib == "torch":
+        ui, vi = bk.xp.round(u).long(), bk.xp.round(v).long()
+    else:
+        ui, vi = np.rint(u).astype(np.int64), np.rint(v).astype(np.int64)
+    inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
+    ui, vi = bk.where(inside, ui, ui * 0), bk.where(inside, vi, vi * 0)
+    zo = depth.reshape(-1)[vi * W + ui]
+    viol = inside & (zo > 0) & (zo > z + free_tol)
+    nv = bk.clip_min(vis.sum(axis=1), 1.0)
+    violation = (vis * viol).sum(axis=1) / nv
+    return inl, violation
