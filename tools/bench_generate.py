@@ -31,6 +31,14 @@ from tablesim.seeding import sample_rng  # noqa: E402
 from bench_render import machine, write_section  # noqa: E402
 
 SECTION = "## Dataset generation"
+NOTES = """
+Notes. The floor and the 1-worker run render in this process, where Mesa's llvmpipe uses its default of one
+rasterizer thread per core, so a single worker already keeps part of the second core busy; parallel workers
+run with `LP_NUM_THREADS=1` each. That is why 2 workers give about 1.6x, not 2x, on a 2-core machine, and why
+2 workers beat the single-process floor. Per sample, the 1-worker run adds PNG encoding of rgb, 16-bit depth
+and two masks per object, the record and the merge to the floor. Memory is RSS only; other work sharing the
+machine changes the memory run's duration, not its RSS.
+"""
 
 
 def floor_seconds(preset_name: str, num: int, seed: int) -> float:
@@ -126,6 +134,7 @@ def main(argv=None) -> int:
         + f"\n\n2 workers vs 1: {speedup:.2f}x. A thesis-size run of 50,000 samples takes about "
         f"{per_core_50k:.1f} core-hours here ({50_000 * two / 3600:.1f} h on these 2 cores with 2 workers).\n"
         + mem_text
+        + NOTES
     )
     print(text)
     if not args.no_write:

@@ -100,8 +100,12 @@ def table(times: dict[str, list[float]]) -> str:
     return "\n".join(lines)
 
 
-def write_section(text: str, section: str = SECTION) -> Path:
-    """Replace (or append) the ``section`` of docs/benchmarks.md with ``text``."""
+def write_section(text: str, section: str | None = None) -> Path:
+    """Replace (or append) a section of docs/benchmarks.md with ``text``; the section is named by ``section``
+    or, by default, by the text's own first line (its ``## ...`` heading)."""
+    section = section or text.splitlines()[0]
+    if not section.startswith("## "):
+        raise ValueError(f"expected a section heading like '## Name', found {section!r}")
     path = ROOT / "docs" / "benchmarks.md"
     body = (
         path.read_text()
