@@ -154,3 +154,23 @@ def test_upright_objects_stand_upright_after_settling():
     for o in scene.objects:
         z_axis = scene.T_world_obj(o)[:3, 2]
         assert z_axis[2] > 0.95, f"{o.cls.name} tilted: model z = {z_axis.round(3)}"
+
+
+def test_an_arm_can_reach_over_the_board_as_background():
+    import mujoco
+
+    from tablesim.kinematics import arm_index
+
+    p = small_preset("thesis", num_objects=2, exact=True, arm_in_view=1.0)
+    scene = draw_scene(p, sample_rng(4, 0))
+    m, d = scene.model, scene.data
+    mujoco.mj_forward(m, d)
+    board = scene.surfaces[0]
+    heights = []
+    for side in ("left", "right"):
+        site = d.site_xpos[arm_index(m, side).site]
+        local = np.abs((site[:2] - board.centre[:2]) @ board.axes)
+        if np.all(local <= board.half):
+            heights.append(site[2] - board.centre[2])
+    assert heights and 0.1 < max(heights) < 0.37, "one gripper hangs above the board"
+    assert scene.robot_contacts(np.arange(m.ngeom)) == 0

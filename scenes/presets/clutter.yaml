@@ -10,5 +10,6 @@ cluster_radius: 0.11  # m, half-length of the cluster along the camera's viewing
 tilted_fraction: 0.3  # share of objects dropped in a random orientation so they lean
 upright: 0.3          # share of the untilted objects set upright; the rest rest as dropped
 random_arms: true
+arm_in_view: 0.4     # share of samples with one arm reaching over the board (IK), as background
 random_lights: true
 camera: {width: 640, height: 480, fy: 429.6, near: 0.4, far: 7.0}

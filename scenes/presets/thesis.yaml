@@ -9,5 +9,6 @@ layout: spread
 upright: 0.5          # share of objects set upright; the rest rest as dropped (stable-pose probabilities)
 min_gap: 0.02         # m between object footprints
 random_arms: true
+arm_in_view: 0.4     # share of samples with one arm reaching over the board (IK), as background
 random_lights: true
 camera: {width: 640, height: 480, fy: 429.6, near: 0.4, far: 7.0}

@@ -44,12 +44,10 @@ from tablesim.geometry import (
     rot_z,
     transform,
 )
+from tablesim.kinematics import ARM_JOINTS
 
 ROBOT_ROOT = "robot"
 CAMERA_NAME = "head_camera"
-ARM_JOINTS = tuple(
-    f"{side}_{j}" for side in ("left", "right") for j in ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
-)
 GRIPPERS = ("left_gripper", "right_gripper")
 SURFACE_SITES = {"table": ("workspace",), "shelf": ("workspace_0", "workspace_1")}
 
@@ -86,6 +84,7 @@ class Preset:
     cluster_radius: float = 0.11
     tilted_fraction: float = 0.3
     upright: float = 0.0
+    arm_in_view: float = 0.0
     random_arms: bool = True
     random_lights: bool = True
     camera: dict = field(default_factory=lambda: {"width": 640, "height": 480, "fy": 429.6})
@@ -555,8 +554,12 @@ def _arm_ranges(model) -> list[tuple[int, int, float, float]]:
 
 def pose_arms(scene: Scene, rng: np.random.Generator | None, tries: int = 200) -> None:
     """Put the arms in random joint poses (within 90 % of each range) clear of furniture and objects, and
-    hold them there with the position actuators. With ``rng=None`` the ``home`` keyframe is used."""
+    hold them there with the position actuators. With ``rng=None`` the ``home`` keyframe is used. With
+    probability ``preset.arm_in_view`` one arm instead reaches over the board (``reach_over_board``), so arms
+    also appear in front of the objects, as background a segmenter must learn to ignore."""
     m, d = scene.model, scene.data
+    reach = rng is not None and rng.uniform() < scene.preset.arm_in_view
+    scratch = mujoco.MjData(m) if reach else None
     key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
     if key >= 0:
         mujoco.mj_resetDataKeyframe(m, d, key)
@@ -566,15 +569,36 @@ def pose_arms(scene: Scene, rng: np.random.Generator | None, tries: int = 200) -
     everything = np.arange(m.ngeom)  # arms must not touch furniture, objects, the torso or each other
     for _ in range(tries if rng is not None else 1):
         d.qpos[:] = base_qpos
-        for adr, act, lo, hi in ranges:
+        for adr, _act, lo, hi in ranges:
             if rng is not None:
                 mid, half = (lo + hi) / 2, 0.45 * (hi - lo)
                 d.qpos[adr] = rng.uniform(mid - half, mid + half)
+        if reach and not reach_over_board(scene, rng, scratch):
+            continue
+        for adr, act, _, _ in ranges:
             d.ctrl[act] = d.qpos[adr]
         mujoco.mj_forward(m, d)
         if scene.robot_contacts(everything) == 0 and not arms_block_camera(scene):
             return
     raise LayoutError(f"could not find arm poses clear of the scene in {tries} tries")
+
+
+def reach_over_board(scene: Scene, rng: np.random.Generator, scratch, tolerance: float = 0.02) -> bool:
+    """Move one arm (in ``scene.data.qpos``) so its grip site hangs 12–35 cm above a random point of a board,
+    pointing down with a random yaw, by damped least squares IK from its current joints; False if the IK
+    misses by more than ``tolerance`` m (unreachable point)."""
+    from tablesim.kinematics import DOWN, arm_index, dls_ik, forward
+
+    arm = arm_index(scene.model, "left" if rng.uniform() < 0.5 else "right")
+    s = scene.surfaces[int(rng.integers(len(scene.surfaces)))]
+    target = np.array([*s.to_world(rng.uniform(-0.8 * s.half, 0.8 * s.half)), s.centre[2] + rng.uniform(0.12, 0.35)])
+    R = rot_z(rng.uniform(-math.pi, math.pi)) @ DOWN
+    scratch.qpos[:] = scene.data.qpos
+    q = dls_ik(scene.model, scratch, arm, scene.data.qpos[arm.qpos].copy(), target, R, iters=80)
+    if np.linalg.norm(forward(scene.model, scratch, arm, q)[0] - target) > tolerance:
+        return False
+    scene.data.qpos[arm.qpos] = q
+    return True
 
 
 def arms_block_camera(scene: Scene, clearance: float = ARM_CAMERA_CLEARANCE, border: float = 0.1) -> bool:
