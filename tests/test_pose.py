@@ -12,7 +12,13 @@ from tablesim.catalog import load_catalog
 from tablesim.eval import metrics
 from tablesim.geometry import invert, make_pose, rot_z
 from tablesim.perception import registration as reg
-from tablesim.perception.pointcloud import estimate_normals, remove_statistical_outliers, voxel_downsample
+from tablesim.perception.pointcloud import (
+    depth_noise_level,
+    estimate_normals,
+    remove_statistical_outliers,
+    smooth_masked_depth,
+    voxel_downsample,
+)
 from tablesim.perception.pose import MaskPose, MeshPose, class_ray_offset, visible_points
 from tablesim.perception.types import Detection
 
@@ -183,6 +189,24 @@ def test_mesh_pose_torch_equals_numpy():
         assert x.status == y.status
 
 
+def test_depth_noise_level_and_masked_smoothing():
+    rng = np.random.default_rng(3)
+    v, u = np.mgrid[0:60, 0:80].astype(np.float64)
+    plane = 1.0 + 0.002 * u - 0.001 * v  # a slanted plane
+    mask = np.zeros((60, 80), bool)
+    mask[10:50, 15:65] = True
+    depth = np.where(mask, plane, 2.0)  # background far behind: never averaged in
+    assert depth_noise_level(depth, mask) < 1e-6
+    smooth = smooth_masked_depth(depth, mask, 4)
+    np.testing.assert_allclose(smooth[mask], plane[mask], atol=1e-6)  # planes stay planes, up to the edges
+    assert np.all(smooth[~mask] == 2.0)
+    noisy = depth + np.where(mask, rng.uniform(-0.03, 0.03, depth.shape), 0.0)
+    sigma = depth_noise_level(noisy, mask)
+    assert 0.8 * 0.03 / math.sqrt(3) < sigma < 1.2 * 0.03 / math.sqrt(3)
+    err = smooth_masked_depth(noisy, mask, 4)[mask] - plane[mask]
+    assert np.std(err) < 0.25 * np.std(noisy[mask] - plane[mask])
+
+
 # ------------------------------------------------------------------------------------------------ rendered
 
 
@@ -238,3 +262,20 @@ def test_mask_pose_offset_and_ray_class_bias(rendered):
     assert 0.0 < class_ray_offset(CAT.get("sphere")) < 0.03
     with pytest.raises(Exception, match="bias"):
         MaskPose(bias="z")
+
+
+def test_mesh_pose_under_heavy_depth_noise(rendered):
+    """The thesis' heavy noise (up to 60 mm, blurred): the masked depth smoothing keeps ADD-S near the clean one."""
+    from tablesim.sensors import heavy_noise
+
+    clean, heavy, raw = [], [], []
+    est, est_raw = MeshPose(), MeshPose(denoise_above=0.0)
+    for i, frame in enumerate(rendered):
+        dets, gts = _gt_detections(frame)
+        noisy = heavy_noise(frame.depth, frame.camera.K, np.random.default_rng(i))
+        for out, depth, e in ((clean, frame.depth, est), (heavy, noisy, est), (raw, noisy, est_raw)):
+            out += [_errors(o.label, p.T_cam_obj, o.T_cam_obj)[2] for p, o in zip(e(dets, depth, frame.camera), gts)]
+    clean, heavy, raw = np.array(clean), np.array(heavy), np.array(raw)
+    assert heavy.max() < 0.01 and heavy.mean() < 0.0045, np.round(heavy * 1000, 1)  # 3.3 mm here (clean 1.8)
+    assert heavy.mean() < clean.mean() + 0.0025
+    assert heavy.mean() < 0.75 * raw.mean()  # without smoothing: 5.9 mm

@@ -1,12 +1,16 @@
 """Benchmark pose estimation with ground-truth masks: MeshPose vs a textbook dense CPD (tools/cpd_reference.py).
 
-    .venv/bin/python tools/bench_pose.py --data data/pose_ds --split val --ref-images 4
+    .venv/bin/python tools/bench_pose.py --data data/pose_ds --split val --ref-objects 15 --noise heavy
 
 Both get the same inputs: the ground-truth visible masks of the split's images, back-projected and cleaned by
 the same statistical outlier removal. MeshPose runs on every image (all instances of an image in one batched
-call); the reference runs on the first ``--ref-images`` images (it takes seconds per object) with the same
-initial rotations, on the 1000-point model and up to 500 observed points. Writes "## Pose estimation" into
-docs/benchmarks.md.
+call), on the clean depth and, with ``--noise``, on the same images with that test-time depth noise (drawn
+exactly as ``tablesim evaluate --noise`` draws it, so the numbers match the harness). The reference runs on
+``--ref-objects`` objects spread evenly over the split (it takes about a second per object and initial
+rotation), from the single initial rotation MeshPose's winning hypothesis started from (so it is spared the
+search over initial rotations, and its time is per one start), on the 1000-point model and up to 500 observed
+points; MeshPose's accuracy and time on exactly those objects stand beside it. Writes "## Pose estimation"
+into docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -43,19 +47,27 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="data/pose_ds")
     ap.add_argument("--split", default="val")
-    ap.add_argument("--ref-images", type=int, default=4)
+    ap.add_argument("--ref-objects", type=int, default=15, help="objects the reference CPD runs on")
+    ap.add_argument("--noise", default="heavy", help="also run MeshPose under this test-time depth noise "
+                    "(none: skip)")
+    ap.add_argument("--seed", type=int, default=0, help="the noise seed (tablesim evaluate --seed)")
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
+    load_start = os.getloadavg()[0]
+    from tablesim.eval.harness import EvalConfig, _prepare_inputs
+
     cat = load_catalog()
     split = DatasetReader(args.data).split(args.split)
     n = len(split) if args.limit is None else min(args.limit, len(split))
+    noise_cfg = EvalConfig(data=args.data, split=args.split, noise=args.noise, seed=args.seed, check=False)
     est = MeshPose(catalog=cat)
     est.warmup()
     mask_b = MaskPose(bias="ray_class", catalog=cat)
-    err = {"mesh": {}, "mask_ray": {}, "mesh_sub": {}, "ref": {}}
-    secs = {"mesh": 0.0, "ref": 0.0, "mesh_sub": 0.0}
-    count = {"mesh": 0, "ref": 0}
+    err = {"mesh": {}, "mask_ray": {}, "noisy": {}}
+    secs = {"mesh": 0.0, "noisy": 0.0}
+    count = 0
+    objs = []  # (label, sample index, detection index, MeshPose error, MeshPose ms per object in that frame, R0)
     for s in range(n):
         smp = split[s]
         gts = [g for g in smp.gts if g.mask_visib.any()]
@@ -63,34 +75,43 @@ def main(argv=None) -> None:
         t0 = time.perf_counter()
         res = est(dets, smp.depth, smp.camera)
         dt = time.perf_counter() - t0
+        inits = list(est.last_initial_rotations)
         secs["mesh"] += dt
-        count["mesh"] += len(dets)
-        for g, e, m in zip(gts, res, mask_b(dets, smp.depth, smp.camera)):
+        count += len(dets)
+        for k, (g, e, m) in enumerate(zip(gts, res, mask_b(dets, smp.depth, smp.camera))):
             cls = cat.get(g.label)
             d = _adds(cls, e.T_cam_obj, g.T_cam_obj) if e.status != "too_few_points" else np.inf
             err["mesh"].setdefault(g.label, []).append(d)
             dm = metrics.adds(g.T_cam_obj[:3, :3], m.T_cam_obj[:3, 3], g.T_cam_obj[:3, :3], g.T_cam_obj[:3, 3],
                               cls.model_points) if m.status == "ok" else np.inf
             err["mask_ray"].setdefault(g.label, []).append(dm)
-            if s < args.ref_images:
-                err["mesh_sub"].setdefault(g.label, []).append(d)
-        if s < args.ref_images:
-            secs["mesh_sub"] += dt
-            R_cam_world = smp.camera.T_world_cam[:3, :3].T
-            for g, det in zip(gts, dets):
-                cls = cat.get(g.label)
-                pts = mask_points(smp.depth, smp.camera.K, det.mask)
-                if len(pts) < est.min_points:
-                    err["ref"].setdefault(g.label, []).append(np.inf)
-                    continue
-                t1 = time.perf_counter()
-                pts, _ = remove_statistical_outliers(pts, est.outlier_k, est.outlier_ratio)
-                X = downsample_to(pts, 500, cls.diameter)
-                Y = cls.model_points[np.linspace(0, len(cls.model_points) - 1, 1000).round().astype(int)]
-                T = cpd_reference.register(X, Y, R_cam_world[None] @ est.model(g.label).R_world)
-                secs["ref"] += time.perf_counter() - t1
-                count["ref"] += 1
-                err["ref"].setdefault(g.label, []).append(_adds(cls, T, g.T_cam_obj))
+            objs.append((g.label, s, k, d, 1000 * dt / len(dets), inits[k]))
+        if args.noise != "none":
+            _, depth, gts_n, _ = _prepare_inputs(noise_cfg, smp)
+            dets_n = [Detection(g.label, g.category_id, 1.0, g.mask_visib) for g in gts_n]
+            t0 = time.perf_counter()
+            res = est(dets_n, depth, smp.camera)
+            secs["noisy"] += time.perf_counter() - t0
+            for g, e in zip(gts_n, res):
+                d = _adds(cat.get(g.label), e.T_cam_obj, g.T_cam_obj) if e.status != "too_few_points" else np.inf
+                err["noisy"].setdefault(g.label, []).append(d)
+    # ---- the reference on objects spread evenly over the split, from MeshPose's winning initial rotation
+    pick = np.unique(np.linspace(0, len(objs) - 1, min(args.ref_objects, len(objs))).round().astype(int))
+    ref = []  # (label, reference error, reference ms, MeshPose error, MeshPose ms)
+    for j in pick:
+        label, s, k, d_mesh, ms_mesh, R0 = objs[j]
+        if R0 is None:
+            continue
+        smp = split[s]
+        g = [g for g in smp.gts if g.mask_visib.any()][k]
+        cls = cat.get(label)
+        t1 = time.perf_counter()
+        pts = mask_points(smp.depth, smp.camera.K, g.mask_visib)
+        pts, _ = remove_statistical_outliers(pts, est.outlier_k, est.outlier_ratio)
+        X = downsample_to(pts, 500, cls.diameter)
+        Y = cls.model_points[np.linspace(0, len(cls.model_points) - 1, 1000).round().astype(int)]
+        T = cpd_reference.register(X, Y, R0[None])
+        ref.append((label, _adds(cls, T, g.T_cam_obj), 1000 * (time.perf_counter() - t1), d_mesh, ms_mesh))
     names = [c for c in cat.names if c in err["mesh"]]
 
     def row(kind, label):
@@ -104,40 +125,70 @@ def main(argv=None) -> None:
         return f"{np.mean(v):.1f}" if v else "–"
 
     all_mesh = np.concatenate([np.array(err["mesh"][lb]) for lb in names])
-    n_sub = sum(len(err["mesh_sub"].get(lb, [])) for lb in names)
-    ms_mesh = 1000 * secs["mesh"] / max(1, count["mesh"])
-    ms_sub = 1000 * secs["mesh_sub"] / max(1, n_sub)
-    ms_ref = 1000 * secs["ref"] / max(1, count["ref"])
+    ms_mesh = 1000 * secs["mesh"] / max(1, count)
+    ms_noisy = 1000 * secs["noisy"] / max(1, count)
+    noisy = args.noise != "none"
+    cmd = (f"`.venv/bin/python tools/bench_pose.py --data {args.data} --split {args.split} --ref-objects "
+           f"{args.ref_objects} --noise {args.noise}`")
     lines = [
         SECTION, "",
-        f"Command: `.venv/bin/python tools/bench_pose.py --data {args.data} --split {args.split} "
-        f"--ref-images {args.ref_images}` (dataset: `.venv/bin/tablesim generate --out data/pose_ds --num 200 "
-        f"--workers 2 --seed 7`, thesis preset, 640x480). Machine: {machine()}; other work shared the 2 cores "
-        f"during this run, so times are upper bounds.",
+        f"Command: {cmd} (dataset: `.venv/bin/tablesim generate --out data/pose_ds --num 200 --workers 2 --seed 7`, "
+        f"thesis preset, 640x480). Machine: {machine()}; 1-minute load average {load_start:.2f} at the start, "
+        f"{os.getloadavg()[0]:.2f} at the end (the 2 cores are shared with other work, so times are upper bounds).",
         "",
         f"Ground-truth visible masks, {len(all_mesh)} objects in {n} images. ADD-S AUC (YCB-Video, up to 10 cm) and "
         "% ADD-S < 2 cm per class. `mesh_pose`: `MeshPose()` defaults (numpy float32, stable poses x 6 yaws + 24 "
-        "cube rotations, successive-halving CPD, point-to-plane ICP). `mask_pose ray_class`: `MaskPose(bias="
-        "'ray_class')`, position-only ADD-S. Reference: textbook dense CPD (tools/cpd_reference.py) from the same "
-        f"initial rotations on the first {args.ref_images} images, MeshPose on the same subset beside it.",
+        "cube rotations, successive-halving CPD, point-to-plane ICP; masked depth smoothing when the depth is "
+        "noisy). `mask_pose ray_class`: `MaskPose(bias='ray_class')`, position-only ADD-S."
+        + (f" `mesh_pose {args.noise}`: the same images with test-time depth noise `{args.noise}` (seed "
+           f"{args.seed}, as `tablesim evaluate --noise {args.noise}`)." if noisy else ""),
         "",
-        "| class | mesh_pose AUC | < 2 cm | mask_pose ray_class AUC (t only) | mesh_pose (subset) AUC | reference CPD "
-        "(subset) AUC |",
-        "|---|---|---|---|---|---|",
+        "| class | mesh_pose AUC | < 2 cm | mask_pose ray_class AUC (t only) |"
+        + (f" mesh_pose {args.noise} AUC | < 2 cm |" if noisy else ""),
+        "|---|---|---|---|" + ("---|---|" if noisy else ""),
     ]
     for lb in names:
         a, b = row("mesh", lb)
-        lines.append(f"| {lb} | {a} | {b} | {row('mask_ray', lb)[0]} | {row('mesh_sub', lb)[0]} | "
-                     f"{row('ref', lb)[0]} |")
-    lines.append(f"| **mean** | **{mean_auc('mesh')}** | **{metrics.fraction_below(all_mesh):.1f}** (all) | "
-                 f"{mean_auc('mask_ray')} | {mean_auc('mesh_sub')} | {mean_auc('ref')} |")
+        line = f"| {lb} | {a} | {b} | {row('mask_ray', lb)[0]} |"
+        if noisy:
+            line += " {} | {} |".format(*row("noisy", lb))
+        lines.append(line)
+    line = (f"| **mean** | **{mean_auc('mesh')}** | **{metrics.fraction_below(all_mesh):.1f}** (all) | "
+            f"{mean_auc('mask_ray')} |")
+    if noisy:
+        all_noisy = np.concatenate([np.array(err["noisy"][lb]) for lb in names if lb in err["noisy"]])
+        line += f" **{mean_auc('noisy')}** | {metrics.fraction_below(all_noisy):.1f} (all) |"
+    lines.append(line)
     lines += [
         "",
-        f"Time per object (wall clock, whole frame batched, incl. back-projection and outlier removal): "
-        f"mesh_pose {ms_mesh:.1f} ms over all images ({ms_sub:.1f} ms on the subset); reference CPD "
-        f"{ms_ref:.0f} ms, {ms_ref / max(ms_sub, 1e-9):.0f}x slower. Thesis: 1-16 s per scene (probreg CPD).",
+        f"Time per object (wall clock, whole frame batched, incl. back-projection, outlier removal and smoothing): "
+        f"mesh_pose {ms_mesh:.1f} ms clean" + (f", {ms_noisy:.1f} ms under `{args.noise}`" if noisy else "")
+        + ". Thesis: 1-16 s per scene (probreg CPD).",
         "",
     ]
+    if ref:
+        e_ref = np.array([r[1] for r in ref])
+        e_mesh = np.array([r[3] for r in ref])
+        t_ref = np.mean([r[2] for r in ref])
+        t_mesh = np.mean([r[4] for r in ref])
+        lines += [
+            f"Reference: textbook dense CPD (tools/cpd_reference.py: full P matrix, uniform priors, at most 50 "
+            f"iterations) on {len(ref)} objects spread evenly over the split, clean depth, started from the one "
+            "initial rotation MeshPose's returned hypothesis started from (MeshPose searches all of its initial "
+            "rotations; the reference gets the winning one for free), 1000 model points, up to 500 observed.",
+            "",
+            "| on these objects | ADD-S AUC | mean ADD-S (mm) | max ADD-S (mm) | ms per object |",
+            "|---|---|---|---|---|",
+            f"| mesh_pose (all initial rotations, batched) | {metrics.adds_auc(e_mesh):.1f} | "
+            f"{1000 * e_mesh.mean():.2f} | {1000 * e_mesh.max():.1f} | {t_mesh:.1f} |",
+            f"| reference CPD (one initial rotation) | {metrics.adds_auc(e_ref):.1f} | {1000 * e_ref.mean():.2f} | "
+            f"{1000 * e_ref.max():.1f} | {t_ref:.0f} |",
+            "",
+            f"The reference takes {t_ref / max(t_mesh, 1e-9):.0f}x MeshPose's time per object from a single start; "
+            f"with MeshPose's whole initial set (up to 50 rotations for a class) it would take that many times "
+            f"longer again. Classes: {', '.join(sorted({r[0] for r in ref}))}.",
+            "",
+        ]
     text = "\n".join(lines)
     print(text)
     if not args.no_write:

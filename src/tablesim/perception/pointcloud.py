@@ -19,7 +19,15 @@ def mask_points(depth: np.ndarray, K: np.ndarray, mask: np.ndarray) -> np.ndarra
     mask = np.asarray(mask)
     if depth.ndim != 2 or mask.shape != depth.shape:
         raise ConfigError(f"expected an (H, W) depth and a mask of the same shape, found {depth.shape}, {mask.shape}")
-    return backproject(depth, K, mask.astype(bool, copy=False))
+    mask = mask.astype(bool, copy=False)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return np.zeros((0, 3))
+    r0, c0 = int(rows[0]), int(cols[0])
+    Kc = np.array(K, dtype=np.float64, copy=True)
+    Kc[0, 2] -= c0  # the same pixels, in the same order, from the mask's bounding box only
+    Kc[1, 2] -= r0
+    return backproject(depth[r0:rows[-1] + 1, c0:cols[-1] + 1], Kc, mask[r0:rows[-1] + 1, c0:cols[-1] + 1])
 
 
 def remove_statistical_outliers(points: np.ndarray, k: int = 8, ratio: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
@@ -29,7 +37,7 @@ def remove_statistical_outliers(points: np.ndarray, k: int = 8, ratio: float = 2
     n = len(points)
     if n <= k + 1:
         return points, np.ones(n, bool)
-    d, _ = cKDTree(points).query(points, k=k + 1)
+    d, _ = cKDTree(points, balanced_tree=False, compact_nodes=False).query(points, k=k + 1)
     mean_d = d[:, 1:].mean(axis=1)
     keep = mean_d <= mean_d.mean() + ratio * mean_d.std()
     return points[keep], keep
@@ -41,7 +49,11 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     if len(points) == 0 or voxel <= 0:
         return points
     keys = np.floor(points / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    # one int64 per voxel in the same lexicographic (x, y, z) order as np.unique(keys, axis=0), but much faster
+    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+    _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
     sums = np.zeros((len(counts), 3))
     np.add.at(sums, inverse, points)
@@ -84,3 +96,74 @@ def estimate_normals(points: np.ndarray, k: int = 12, viewpoint: np.ndarray | No
     flip = np.einsum("ni,ni->n", normals, view - points) < 0
     normals[flip] *= -1.0
     return normals
+
+
+def _box_sums(a: np.ndarray, r: int) -> np.ndarray:
+    """Sum of ``a`` over the (2r+1)^2 window around every pixel (zero outside the array)."""
+    import cv2
+
+    return cv2.boxFilter(a, -1, (2 * r + 1, 2 * r + 1), normalize=False, borderType=cv2.BORDER_CONSTANT)
+
+
+def _crop(depth: np.ndarray, mask: np.ndarray, pad: int):
+    """The views of ``depth`` and ``mask`` on the mask's bounding box grown by ``pad`` pixels (clipped)."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return depth[:0, :0], mask[:0, :0]
+    r0, r1 = max(rows[0] - pad, 0), min(rows[-1] + pad + 1, depth.shape[0])
+    c0, c1 = max(cols[0] - pad, 0), min(cols[-1] + pad + 1, depth.shape[1])
+    return depth[r0:r1, c0:c1], mask[r0:r1, c0:c1]
+
+
+def depth_noise_level(depth: np.ndarray, mask: np.ndarray) -> float:
+    """A robust estimate (m) of the per-pixel depth noise std inside ``mask`` (pixels with depth > 0): the MAD of
+    the second differences ``z_i - (z_{i-1} + z_{i+1}) / 2`` along rows and columns (a smooth surface's are ~0),
+    divided by sqrt(3/2). Spatially correlated noise (blurred) reads lower than its true std. 0 when too few."""
+    z, m = _crop(np.asarray(depth), np.asarray(mask, dtype=bool), 0)
+    z = z.astype(np.float64)
+    m = m & (z > 0)
+    d = []
+    for zz, mm in ((z, m), (z.T, m.T)):
+        ok = mm[:, 1:-1] & mm[:, :-2] & mm[:, 2:]
+        d.append((zz[:, 1:-1] - 0.5 * (zz[:, :-2] + zz[:, 2:]))[ok])
+    d = np.concatenate(d)
+    if len(d) < 20:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(1.5))
+
+
+def smooth_masked_depth(depth: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
+    """The depth inside ``mask`` (pixels with depth > 0) replaced by a local linear fit ``z ~ a + b du + c dv``
+    over the masked pixels of the (2 radius + 1)^2 window around each (a first-order Savitzky-Golay filter that
+    only averages pixels of the mask, so planes stay planes up to the mask's edges). Returns a full-size float64
+    copy of the depth with only the masked pixels changed."""
+    z = np.asarray(depth, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool) & (z > 0)
+    out = z.copy()
+    if radius <= 0 or m.sum() < 3:
+        return out
+    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    r0, r1 = max(rows[0] - radius, 0), min(rows[-1] + radius + 1, z.shape[0])
+    c0, c1 = max(cols[0] - radius, 0), min(cols[-1] + radius + 1, z.shape[1])
+    zz, mm = z[r0:r1, c0:c1], m[r0:r1, c0:c1].astype(np.float64)
+    v, u = np.mgrid[0:r1 - r0, 0:c1 - c0].astype(np.float64)
+    zc = zz[mm > 0].mean()
+    zm = (zz - zc) * mm
+    chans = np.stack([mm, u * mm, v * mm, u * u * mm, v * v * mm, u * v * mm, zm, u * zm, v * zm], axis=-1)
+    sel = mm > 0
+    S = _box_sums(chans, radius)[sel]  # (n, 9) window sums at the masked pixels
+    n, Su, Sv, Suu, Svv, Suv, sz, Suz, Svz = S.T
+    uc, vc = u[sel], v[sel]
+    # moments about the pixel itself (du = u - uc), then the intercept of the 3x3 normal equations by Cramer
+    su, sv = Su - uc * n, Sv - vc * n
+    ridge = 1e-6 * n * (radius + 1) ** 2  # keeps one-pixel-wide strips solvable (slope 0 across them)
+    suu = Suu - 2 * uc * Su + uc * uc * n + ridge
+    svv = Svv - 2 * vc * Sv + vc * vc * n + ridge
+    suv = Suv - uc * Sv - vc * Su + uc * vc * n
+    suz, svz = Suz - uc * sz, Svz - vc * sz
+    c00, c01, c02 = suu * svv - suv * suv, suv * sv - su * svv, su * suv - suu * sv
+    det = n * c00 + su * c01 + sv * c02
+    a = (sz * c00 + suz * c01 + svz * c02) / np.where(np.abs(det) > 1e-30, det, 1e-30)
+    region = out[r0:r1, c0:c1]
+    region[sel] = a + zc
+    return out

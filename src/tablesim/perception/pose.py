@@ -23,7 +23,13 @@ import numpy as np
 from tablesim.errors import ConfigError
 from tablesim.geometry import backproject, make_pose, rot_z
 from tablesim.perception import registration as reg
-from tablesim.perception.pointcloud import downsample_to, mask_points, remove_statistical_outliers
+from tablesim.perception.pointcloud import (
+    depth_noise_level,
+    downsample_to,
+    mask_points,
+    remove_statistical_outliers,
+    smooth_masked_depth,
+)
 from tablesim.perception.types import Detection, PoseEstimate
 
 MIN_POINTS = 10
@@ -210,6 +216,7 @@ class _Instance:
     model: _ClassModel
     coarse: np.ndarray
     fine: np.ndarray
+    noise: float = 0.0  # estimated depth noise std (m) left in the points (after any smoothing)
 
 
 class MeshPose:
@@ -222,6 +229,12 @@ class MeshPose:
     point budgets ``n_coarse``/``n_fine`` (observed) and ``m_coarse``/``m_fine`` (model), ``fine_cpd_iters`` and
     ``icp_iters`` of the fine stage, ``min_points`` below which the status is "too_few_points", and the
     statistical outlier removal's ``outlier_k`` neighbours and ``outlier_ratio`` (std multiples).
+
+    Noisy depth (``__call__`` only): when the estimated noise std inside a mask (:func:`depth_noise_level`) is
+    above ``denoise_above`` (m; 0 switches this off), the masked depth is smoothed first by a local linear fit
+    over a (2r+1)^2 window, ``r = ceil((sigma / denoise_target - 1) / 2)`` at most ``denoise_max_radius``, and the
+    fit score reads the smoothed depth too. Clean and Kinect-like depth (sigma of a few mm) are left alone; the
+    thesis' heavy noise (up to 60 mm) gets r = 1..3, which averages the noise down roughly (2r+1) times.
     """
 
     name = "mesh_pose"
@@ -231,7 +244,8 @@ class MeshPose:
                  w: float = 0.1, yaws: int = 6, generic: bool = True,
                  schedule: tuple[tuple[int, int], ...] = ((4, 8), (8, 2)), n_coarse: int = 80,
                  n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 4,
-                 icp_iters: int = 10, min_points: int = 30, outlier_k: int = 8, outlier_ratio: float = 2.0):
+                 icp_iters: int = 10, min_points: int = 30, outlier_k: int = 8, outlier_ratio: float = 2.0,
+                 denoise_above: float = 0.004, denoise_target: float = 0.004, denoise_max_radius: int = 6):
         if catalog is None:
             from tablesim.catalog import load_catalog
 
@@ -245,7 +259,12 @@ class MeshPose:
         self.n_coarse, self.n_fine, self.m_coarse, self.m_fine = n_coarse, n_fine, m_coarse, m_fine
         self.fine_cpd_iters, self.icp_iters = fine_cpd_iters, icp_iters
         self.min_points, self.outlier_k, self.outlier_ratio = min_points, outlier_k, outlier_ratio
+        self.denoise_above, self.denoise_target = float(denoise_above), float(denoise_target)
+        self.denoise_max_radius = int(denoise_max_radius)
         self._models: dict[str, _ClassModel] = {}
+        #: after each call, per input: the camera-frame initial rotation the returned pose's hypothesis started
+        #: from (None where too few points), e.g. to start a reference registration from the same place
+        self.last_initial_rotations: list[np.ndarray | None] = []
 
     def model(self, label: str) -> _ClassModel:
         """The cached per-class data (model point subsets, initial rotations); built on first use."""
@@ -261,9 +280,26 @@ class MeshPose:
             self.model(label)
 
     # -------------------------------------------------------------------------------------------- stages
-    def prepare(self, det: Detection, depth: np.ndarray, K: np.ndarray, k: int) -> _Instance | None:
-        """Back-project, clean and downsample one detection's points; None when too few remain."""
-        return self._instance(det, mask_points(depth, K, det.mask), k)
+    def prepare(self, det: Detection, depth: np.ndarray, K: np.ndarray, k: int,
+                smoothed: np.ndarray | None = None) -> _Instance | None:
+        """Back-project, clean and downsample one detection's points; None when too few remain.
+
+        When the depth inside the mask is noisy (:func:`depth_noise_level` above ``denoise_above``) it is first
+        smoothed by a masked local linear fit whose window grows with the noise (aiming at ``denoise_target``,
+        radius at most ``denoise_max_radius``); the smoothed pixels are also written into ``smoothed`` (a depth
+        image the fit score then reads) when given."""
+        sigma = depth_noise_level(depth, det.mask) if self.denoise_above > 0 else 0.0
+        if sigma > self.denoise_above:
+            r = int(min(self.denoise_max_radius, math.ceil((sigma / self.denoise_target - 1.0) / 2.0)))
+            depth = smooth_masked_depth(depth, det.mask, r)
+            if smoothed is not None:
+                sel = np.asarray(det.mask, dtype=bool) & (depth > 0)
+                smoothed[sel] = depth[sel]
+            sigma = sigma / (2 * r + 1)
+        inst = self._instance(det, mask_points(depth, K, det.mask), k)
+        if inst is not None:
+            inst.noise = sigma
+        return inst
 
     def _instance(self, det: Detection, pts: np.ndarray, k: int, remove_outliers: bool = True) -> _Instance | None:
         model = self.model(det.label)
@@ -293,14 +329,16 @@ class MeshPose:
         K = camera.K
         depth = np.asarray(depth)
         insts, out = [], [None] * len(detections)
+        self.last_initial_rotations = [None] * len(detections)
+        smoothed = depth.copy()
         for k, det in enumerate(detections):
-            inst = self.prepare(det, depth, K, k)
+            inst = self.prepare(det, depth, K, k, smoothed)
             if inst is None:
                 out[k] = PoseEstimate(det.label, det.category_id, np.eye(4), 0.0, k, True, "too_few_points")
             else:
                 insts.append(inst)
         if insts:
-            for inst, (T, score, status) in zip(insts, self._estimate(insts, depth, K, camera.T_world_cam)):
+            for inst, (T, score, status) in zip(insts, self._estimate(insts, smoothed, K, camera.T_world_cam)):
                 det = inst.det
                 out[inst.k] = PoseEstimate(det.label, det.category_id, T, score, inst.k, True, status)
         return out
@@ -308,11 +346,13 @@ class MeshPose:
     def estimate_points(self, labels: list[str], clouds: list[np.ndarray], T_world_cam: np.ndarray | None = None,
                         remove_outliers: bool = True) -> list[PoseEstimate]:
         """Poses from camera-frame point clouds (n_i, 3) directly (no depth image, so no measured background:
-        the fit score's free-space term uses a z-buffer of the points themselves, :func:`points_depth_image`).
+        the fit score's free-space term uses a z-buffer of the points themselves, :func:`points_depth_image`; no
+        depth smoothing, as there is no pixel grid).
         ``T_world_cam`` gives the table's up direction (world z); without it the stable poses are taken as if
         the camera's -y axis pointed up. Statuses and ordering as ``__call__``."""
         T_world_cam = np.asarray(T_world_cam if T_world_cam is not None else make_pose(np.diag([1.0, -1.0, -1.0])))
         insts, out = [], [None] * len(labels)
+        self.last_initial_rotations = [None] * len(labels)
         for k, (label, pts) in enumerate(zip(labels, clouds)):
             cls = self.catalog.get(label)
             det = Detection(label, cls.category_id, 1.0, np.zeros((1, 1), bool))
@@ -345,8 +385,10 @@ class MeshPose:
             t0.append(-np.einsum("hij,hj->hi", Rs, mu))  # centred: c is subtracted
             owner += [i] * len(Rs)
         owner = np.array(owner)
+        R0 = np.concatenate(R0)
+        hyp = np.arange(len(owner))  # which initial rotation each surviving hypothesis started from
         centre = np.array([inst.coarse.mean(axis=0) for inst in insts])
-        R, t = bk.asarray(np.concatenate(R0)), bk.asarray(np.concatenate(t0))
+        R, t = bk.asarray(R0), bk.asarray(np.concatenate(t0))
         s2 = None
         # ---- coarse CPD with successive halving: all hypotheses a few iterations, then the best ones on
         for iters, keep in self.schedule:
@@ -361,7 +403,7 @@ class MeshPose:
                 idx = np.flatnonzero(owner == i)
                 sel += list(idx[np.argsort(cost[idx], kind="stable")[:keep]])
             sel = np.array(sel)
-            owner = owner[sel]
+            owner, hyp = owner[sel], hyp[sel]
             sel_t = bk.asindex(sel)
             R, t, s2 = R[sel_t], t[sel_t], s2[sel_t]
         # ---- fine: CPD on more points, point-to-plane ICP, final score
@@ -380,6 +422,7 @@ class MeshPose:
             idx = np.flatnonzero(owner == i)
             b = idx[np.argmin(cost[idx])]
             T = make_pose(Rn[b], tn[b])
+            self.last_initial_rotations[insts[i].k] = R0[hyp[b]]
             score = float(np.clip(inl[b] - viol[b], 0.0, 1.0))
             ok = inl[b] >= 0.3 and viol[b] <= 0.3 and step[b] < 5e-2
             results.append((T, score, "ok" if ok else "did_not_converge"))

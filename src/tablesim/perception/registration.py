@@ -154,10 +154,17 @@ def _zeros_eye(bk: Backend, X, eye):
 
 
 def initial_variance(bk: Backend, X, xw, Q, pi):
-    """The paper's initial s2: mean squared distance over all weighted (model, observation) pairs / 3."""
-    D = sq_dists(bk, X, Q)
-    W = pi[:, :, None] * xw[:, None, :]
-    return (D * W).sum(axis=(1, 2)) / (3.0 * bk.clip_min(W.sum(axis=(1, 2)), 1e-12))
+    """The paper's initial s2: mean squared distance over all weighted (model, observation) pairs / 3.
+
+    The pair weights ``pi_m xw_n`` factor, so the mean is ``E|q|^2 + E|x|^2 - 2 E[q] . E[x]`` under the two
+    weightings: O(B (M + N)) instead of forming the (B, M, N) distances."""
+    sp = bk.clip_min(pi.sum(axis=1), 1e-12)
+    sx = bk.clip_min(xw.sum(axis=1), 1e-12)
+    mq = (pi[:, :, None] * Q).sum(axis=1) / sp[:, None]
+    mx = (xw[:, :, None] * X).sum(axis=1) / sx[:, None]
+    eq = (pi * (Q * Q).sum(axis=2)).sum(axis=1) / sp
+    ex = (xw * (X * X).sum(axis=2)).sum(axis=1) / sx
+    return bk.clip_min(eq + ex - 2.0 * (mq * mx).sum(axis=1), 1e-12) / 3.0
 
 
 def cpd_rigid(bk: Backend, X, xw, Y, Yn, yw, R, t, w: float = 0.1, iters: int = 20, s2=None,
