@@ -1,6 +1,7 @@
 import csv
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -88,8 +89,9 @@ def test_unavailable_stages_and_bad_input_are_refused_early(dataset, tmp_path):
         EvalConfig(data=str(dataset), pose=("pnp",))
     with pytest.raises(ConfigError, match="issue 9"):
         EvalConfig(data=str(dataset), tracker="particle")
-    with pytest.raises(ConfigError, match="issue 6"):
-        EvalConfig(data=str(dataset), segmenter="learned")  # issue 6
+    if not (Path(__file__).resolve().parents[1] / "assets" / "models" / "segmenter.pt").exists():
+        with pytest.raises(ConfigError, match="tablesim train"):
+            EvalConfig(data=str(dataset), segmenter="learned")
     with pytest.raises(ConfigError, match="unknown refinement"):
         EvalConfig(data=str(dataset), refine="magic")
     with pytest.raises(DatasetError, match="split"):

@@ -112,6 +112,12 @@ def _cmd_env_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    from tablesim.learn.cli import main_train
+
+    return main_train(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tablesim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -150,7 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("evaluate", help="run perception stages on a dataset split and score them")
     ev.add_argument("--data", required=True, help="a dataset written by tablesim generate")
     ev.add_argument("--split", default="val")
-    ev.add_argument("--segmenter", default="gt", help="gt, degraded (later: color, learned)")
+    ev.add_argument("--segmenter", default="gt", help="gt, degraded, color, learned")
     ev.add_argument("--refine", default="none", help="none (later: don)")
     ev.add_argument("--pose", default="mask", help="comma-separated pose stages: mask, mask_ray, mesh")
     ev.add_argument("--tracker", default="none", help="none (later: particle, gaussian)")
@@ -176,6 +182,12 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--height", type=int, default=240)
     demo.add_argument("--max-steps", type=int, default=100)
     demo.set_defaults(func=_cmd_env_demo)
+
+    from tablesim.learn.cli import add_train_arguments
+
+    tr = sub.add_parser("train", help="train the learned RGB-D segmenter on a generated dataset")
+    add_train_arguments(tr)
+    tr.set_defaults(func=_cmd_train)
 
     check = sub.add_parser("check", help="validate a dataset; prints each problem with its file, exit 1 if any")
     check.add_argument("dir")

@@ -567,14 +567,14 @@ def pose_arms(scene: Scene, rng: np.random.Generator | None, tries: int = 200) -
     _place_objects_qpos(scene, base_qpos)
     ranges = _arm_ranges(m)
     everything = np.arange(m.ngeom)  # arms must not touch furniture, objects, the torso or each other
-    for _ in range(tries if rng is not None else 1):
+    for attempt in range(tries if rng is not None else 1):
         d.qpos[:] = base_qpos
         for adr, _act, lo, hi in ranges:
             if rng is not None:
                 mid, half = (lo + hi) / 2, 0.45 * (hi - lo)
                 d.qpos[adr] = rng.uniform(mid - half, mid + half)
-        if reach and not reach_over_board(scene, rng, scratch):
-            continue
+        if reach and attempt < tries // 2 and not reach_over_board(scene, rng, scratch):
+            continue  # an unreachable point: try another; after half the tries, plain random poses only
         for adr, act, _, _ in ranges:
             d.ctrl[act] = d.qpos[adr]
         mujoco.mj_forward(m, d)
@@ -684,7 +684,12 @@ def sample_scene(preset: Preset | str, rng: np.random.Generator, catalog: Catalo
     t_compose = t_settle = 0.0
     for _ in range(preset.max_redraws):
         t0 = time.perf_counter()
-        scene = draw_scene(preset, rng, catalog)
+        try:
+            scene = draw_scene(preset, rng, catalog)
+        except LayoutError as exc:  # this draw's layout or arm poses found no room: draw again
+            reasons = [str(exc)]
+            t_compose += time.perf_counter() - t0
+            continue
         t1 = time.perf_counter()
         rested = scene.settle(preset.settle_time)
         t_compose, t_settle = t_compose + t1 - t0, t_settle + time.perf_counter() - t1

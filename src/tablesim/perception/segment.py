@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from tablesim.errors import ConfigError
+from tablesim.perception.learned import LearnedSegmenter
 from tablesim.perception.types import Detection
 
 
@@ -123,8 +124,9 @@ class ColorSegmenter:
         return out
 
 
-SEGMENTERS = {"gt": GroundTruthSegmenter, "degraded": DegradedSegmenter, "color": ColorSegmenter}
-PLANNED = {"learned": "issue 6 (learned RGB-D network)"}
+SEGMENTERS = {"gt": GroundTruthSegmenter, "degraded": DegradedSegmenter, "color": ColorSegmenter,
+              "learned": LearnedSegmenter}
+PLANNED: dict[str, str] = {}
 
 
 def make_segmenter(name: str):

@@ -1,0 +1,39 @@
+"""``tablesim train`` wiring, free of torch imports (so building the CLI parser stays fast).
+
+tablesim train --data data/seg_train --epochs 10 --augment flip --resolution 320x240 --out model.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    p.add_argument("--data", required=True, help="a dataset written by tablesim generate (with BOP files)")
+    p.add_argument("--out", required=True, help="checkpoint path; <stem>_losses.csv and .png are written beside it")
+    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--augment", default="flip", help="none, flip, medium, heavy (default: flip)")
+    p.add_argument("--resolution", default="320x240", help="network input WIDTHxHEIGHT (default: 320x240)")
+    p.add_argument("--device", default="auto", help="auto (GPU when there), cpu or cuda")
+    p.add_argument("--batch-size", type=int, default=8)
+    p.add_argument("--lr", type=float, default=3e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1, help="data loader processes (0: load in the main process)")
+    p.add_argument("--limit", type=int, default=None, help="train on the first N images only (low-data runs)")
+    p.add_argument("--no-cache", action="store_true", help="decode images every epoch instead of keeping them")
+    p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    return p
+
+
+def main_train(args: argparse.Namespace) -> int:
+    """Entry of ``tablesim train``: returns the exit status."""
+    from tablesim.learn.model import parse_resolution
+    from tablesim.learn.train import TrainConfig, train
+
+    width, height = parse_resolution(args.resolution)
+    cfg = TrainConfig(data=args.data, out=args.out, epochs=args.epochs, augment=args.augment, width=width,
+                      height=height, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
+                      workers=args.workers, limit=args.limit, cache=not args.no_cache)
+    result = train(cfg, resume=args.resume)
+    print(f"wrote {result['out']} (epoch {result['epoch']}), {result['csv']}, {result['png']}")
+    return 0

@@ -1,0 +1,184 @@
+"""Training data for the learned segmenter: a torch ``Dataset`` over one split of a generated dataset.
+
+Each item is read through :class:`tablesim.dataset.reader.DatasetReader`, resized to the network resolution
+(rgb: area, depth and masks: nearest), augmented with a preset of :func:`tablesim.sensors.augmentation`
+(rgb, instance masks and depth move together) and turned into Panoptic-DeepLab targets by
+:func:`build_targets`. The augmentation of item ``i`` in epoch ``e`` is seeded by ``(seed, e, i)``, so the bytes
+do not depend on the number of loader workers, and a resumed run sees what an uninterrupted one would have.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from tablesim.errors import ConfigError, DatasetError
+from tablesim.learn.model import prepare_input
+from tablesim.sensors import AUGMENT_PRESETS, augmentation
+
+SMALL_AREA = 0.003  # instances under this share of the image get SMALL_WEIGHT in the semantic loss
+SMALL_WEIGHT = 3.0
+
+
+@dataclass(frozen=True, eq=False)
+class Targets:
+    """Targets of one image at the network resolution (h, w)."""
+
+    semantic: np.ndarray  # (h, w) int64: 0 background, i = class index i (1..K)
+    centre: np.ndarray  # (h, w) float32 heatmap, 1 at each instance's (rounded) centre of mass
+    offset: np.ndarray  # (2, h, w) float32 (dy, dx) from each instance pixel to its centre, 0 elsewhere
+    offset_weight: np.ndarray  # (h, w) float32: 1 on instance pixels
+    semantic_weight: np.ndarray  # (h, w) float32: SMALL_WEIGHT on small instances, 1 elsewhere
+    centres: np.ndarray  # (N, 2) int (row, col) of the instances kept, in instance order
+    instance_ids: np.ndarray  # (N,) the instance ids (values of the input map) kept
+
+
+def instance_map(masks, shape: tuple[int, int]) -> np.ndarray:
+    """Disjoint (N, H, W) bool visible masks -> (H, W) uint16 map, k + 1 on mask k, 0 = background."""
+    out = np.zeros(shape, np.uint16)
+    for k, m in enumerate(masks):
+        out[np.asarray(m, bool)] = k + 1
+    return out
+
+
+def build_targets(inst: np.ndarray, classes, sigma: float = 2.0) -> Targets:
+    """(h, w) instance map (0 = background, k = instance k) and ``classes[k - 1]`` (semantic index 1..K) ->
+    :class:`Targets`. Instances with no pixels are skipped. The heatmap is the pixel-wise max of Gaussians of
+    ``sigma`` px centred on each instance's centre of mass, rounded to a pixel (so a peak is exactly 1 and
+    ``pixel + offset`` lands exactly on it)."""
+    inst = np.asarray(inst)
+    h, w = inst.shape
+    semantic = np.zeros((h, w), np.int64)
+    centre = np.zeros((h, w), np.float32)
+    offset = np.zeros((2, h, w), np.float32)
+    sem_w = np.ones((h, w), np.float32)
+    r = max(1, int(np.ceil(3 * sigma)))
+    g1 = np.arange(-r, r + 1, dtype=np.float32)
+    gauss = np.exp(-(g1[:, None] ** 2 + g1[None, :] ** 2) / (2 * sigma**2))
+    centres, ids = [], []
+    for k in range(1, len(classes) + 1):
+        ys, xs = np.nonzero(inst == k)
+        if len(ys) == 0:
+            continue
+        cls = int(classes[k - 1])
+        if cls < 1:
+            raise ConfigError(f"expected semantic class indices >= 1, found {cls} for instance {k}")
+        cy, cx = int(round(ys.mean())), int(round(xs.mean()))
+        semantic[ys, xs] = cls
+        offset[0, ys, xs] = cy - ys
+        offset[1, ys, xs] = cx - xs
+        if len(ys) < SMALL_AREA * h * w:
+            sem_w[ys, xs] = SMALL_WEIGHT
+        y0, y1, x0, x1 = max(0, cy - r), min(h, cy + r + 1), max(0, cx - r), min(w, cx + r + 1)
+        if y0 < y1 and x0 < x1:  # a centre of mass always lies inside the image, but keep the guard
+            patch = gauss[y0 - cy + r:y1 - cy + r, x0 - cx + r:x1 - cx + r]
+            np.maximum(centre[y0:y1, x0:x1], patch, out=centre[y0:y1, x0:x1])
+        centres.append((cy, cx))
+        ids.append(k)
+    return Targets(semantic, centre, offset, (semantic > 0).astype(np.float32), sem_w,
+                   np.array(centres, np.int64).reshape(-1, 2), np.array(ids, np.int64))
+
+
+def resize_sample(rgb: np.ndarray, depth: np.ndarray, inst: np.ndarray, width: int, height: int):
+    """Resize rgb (area / linear), depth and the instance map (nearest) to (height, width)."""
+    if rgb.shape[:2] == (height, width):
+        return rgb, depth, inst
+    interp = cv2.INTER_AREA if rgb.shape[1] > width else cv2.INTER_LINEAR
+    rgb = cv2.resize(rgb, (width, height), interpolation=interp)
+    depth = cv2.resize(depth, (width, height), interpolation=cv2.INTER_NEAREST)
+    inst = cv2.resize(inst, (width, height), interpolation=cv2.INTER_NEAREST)
+    return rgb, depth, inst
+
+
+class SegmentationDataset(Dataset):
+    """One split of a dataset written by ``tablesim generate``, as network inputs and targets.
+
+    ``classes`` are the class names in semantic-index order (index i + 1 = ``classes[i]``); default: the catalog.
+    ``limit`` keeps the first N images (low-data experiments). ``cache`` keeps every decoded, resized image in
+    memory (about 0.5 MB per 320x240 image) so later epochs skip the PNG decoding.
+    Items are dicts of tensors: ``input`` (5, h, w), ``semantic`` (h, w) long, ``centre`` (1, h, w),
+    ``offset`` (2, h, w), ``offset_weight`` (h, w), ``semantic_weight`` (h, w).
+    """
+
+    def __init__(self, root, split: str = "train", resolution: tuple[int, int] = (320, 240), augment: str = "none",
+                 seed: int = 0, classes=None, sigma: float = 2.0, limit: int | None = None, cache: bool = False):
+        from tablesim.dataset.reader import DatasetReader
+
+        if augment not in AUGMENT_PRESETS:
+            raise ConfigError(f"unknown augmentation preset {augment!r}; expected one of: {', '.join(AUGMENT_PRESETS)}")
+        self.reader = DatasetReader(root)
+        self.samples = self.reader.split(split)
+        self.split = split
+        self.width, self.height = (int(v) for v in resolution)
+        self.augment, self.seed, self.sigma = augment, int(seed), float(sigma)
+        self.augmenter = augmentation(augment, seed)
+        if classes is None:
+            classes = self.reader.catalog.names
+        self.classes = tuple(classes)
+        self._index = {name: i + 1 for i, name in enumerate(self.classes)}
+        n = len(self.samples)
+        self.n = n if limit is None else min(n, int(limit))
+        if self.n == 0:
+            raise DatasetError(f"{root}: split {split!r} has no images")
+        self.epoch = 0
+        self._cache: dict[int, tuple] | None = {} if cache else None
+
+    def __len__(self) -> int:
+        return self.n
+
+    def set_epoch(self, epoch: int) -> None:
+        """Augmentations are drawn from (seed, epoch, index): call before each epoch's loader is built."""
+        self.epoch = int(epoch)
+
+    def load(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
+        """Image ``k`` at the network resolution: rgb, depth (m), instance map, semantic index per instance."""
+        if self._cache is not None and k in self._cache:
+            rgb, depth_mm, inst, classes = self._cache[k]
+            return rgb, depth_mm.astype(np.float32) * 1e-3, inst, classes
+        s = self.samples[k]
+        unknown = [g.label for g in s.gts if g.label not in self._index]
+        if unknown:
+            raise DatasetError(f"{self.reader.root}: image {s.image_id} has classes {unknown} that the model does not "
+                               f"know (expected {', '.join(self.classes)})")
+        inst = instance_map([g.mask_visib for g in s.gts], s.depth.shape)
+        rgb, depth, inst = resize_sample(s.rgb, s.depth, inst, self.width, self.height)
+        classes = [self._index[g.label] for g in s.gts]
+        if self._cache is not None:
+            depth_mm = np.round(np.clip(depth, 0, 65.535) * 1e3).astype(np.uint16)
+            self._cache[k] = (rgb, depth_mm, inst, classes)
+            depth = depth_mm.astype(np.float32) * 1e-3  # the same values whether cached or not
+        return rgb, depth, inst, classes
+
+    def preload(self) -> None:
+        """Fill the cache (before forking loader workers, so they share it)."""
+        if self._cache is not None:
+            for k in range(self.n):
+                self.load(k)
+
+    def item(self, k: int) -> tuple[np.ndarray, np.ndarray, Targets]:
+        """Augmented (rgb, depth, targets) of image ``k`` for the current epoch."""
+        rgb, depth, inst, classes = self.load(k)
+        if self.augment != "none":
+            n = len(classes)
+            masks = np.stack([inst == j + 1 for j in range(n)]) if n else np.zeros((0,) + inst.shape, bool)
+            rng = np.random.default_rng(np.random.SeedSequence([self.seed, self.epoch, k]))
+            rgb, masks, depth = self.augmenter(rgb, masks, depth, rng=rng)
+            inst = instance_map(masks, inst.shape)
+        return rgb, depth, build_targets(inst, classes, self.sigma)
+
+    def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
+        if not 0 <= k < self.n:
+            raise IndexError(k)
+        rgb, depth, t = self.item(k)
+        return {
+            "input": torch.from_numpy(prepare_input(rgb, depth)),
+            "semantic": torch.from_numpy(t.semantic),
+            "centre": torch.from_numpy(t.centre)[None],
+            "offset": torch.from_numpy(t.offset),
+            "offset_weight": torch.from_numpy(t.offset_weight),
+            "semantic_weight": torch.from_numpy(t.semantic_weight),
+        }

@@ -1,0 +1,257 @@
+"""A compact RGB-D instance segmentation network (Panoptic-DeepLab style) and its post-processing.
+
+Input (:func:`prepare_input`): 5 channels at the network resolution (default 320x240): rgb normalised, depth
+normalised (0 where missing) and a depth-validity channel. The network is a small encoder-decoder of
+depthwise-separable residual blocks (strides 2-4-8-16, dilated context at 1/16, skip connections back to 1/2);
+three heads at 1/2 resolution, upsampled bilinearly to the input resolution:
+
+- ``semantic``: (B, K+1, h, w) logits, index 0 = background, index i = the checkpoint's i-th class;
+- ``centre``: (B, 1, h, w) instance-centre heatmap (a Gaussian of ``centre_sigma`` px at each centre of mass);
+- ``offset``: (B, 2, h, w) vector (dy, dx) in input-resolution pixels from each pixel to its instance centre.
+
+:func:`group_instances` turns them into instances: centre peaks by max-pool NMS above a threshold; every
+foreground pixel joins the peak nearest to ``pixel + offset``; the class is the majority of the semantic
+votes inside the instance; the score is peak height x the mean semantic probability of that class inside.
+Hues are random per scene, so the classes must be told apart by shape (and size through depth).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from tablesim.errors import ConfigError
+
+RGB_MEAN, RGB_STD = 0.45, 0.25
+DEPTH_MEAN, DEPTH_STD = 1.0, 0.5  # metres: table scenes sit about 0.5-1.5 m from the head camera
+IN_CHANNELS = 5
+
+
+@dataclass
+class ModelConfig:
+    """Everything that decides the network's shape and its post-processing (stored in checkpoints)."""
+
+    num_classes: int = 10  # K object classes; the semantic head has K + 1 outputs
+    width: int = 320  # network input resolution (px); frames of another size are resized to it
+    height: int = 240
+    channels: tuple[int, ...] = (16, 48, 96, 160)  # encoder widths at strides 2, 4, 8, 16
+    decoder: tuple[int, ...] = (96, 64, 32)  # decoder widths at strides 8, 4, 2
+    head: int = 32  # hidden width of the semantic head (centre and offset heads: half)
+    centre_sigma: float = 2.0  # px at the network resolution
+    centre_threshold: float = 0.1
+    nms_kernel: int = 5
+    top_k: int = 64
+    min_pixels: int = 6  # instances smaller than this (network resolution) are dropped
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.channels = tuple(int(c) for c in self.channels)
+        self.decoder = tuple(int(c) for c in self.decoder)
+        if self.num_classes < 1 or len(self.channels) != 4 or len(self.decoder) != 3:
+            raise ConfigError(f"expected >= 1 class, 4 encoder and 3 decoder widths, found {self.num_classes}, "
+                              f"{self.channels}, {self.decoder}")
+        if self.width < 32 or self.height < 32 or self.width % 16 or self.height % 8:
+            raise ConfigError(f"expected a resolution >= 32x32 with width divisible by 16 and height by 8, "
+                              f"found {self.width}x{self.height}")
+        if self.nms_kernel < 1 or self.nms_kernel % 2 == 0:
+            raise ConfigError(f"expected an odd NMS kernel, found {self.nms_kernel}")
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["channels"], d["decoder"] = list(self.channels), list(self.decoder)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        known = {k: v for k, v in d.items() if k in cls.__dataclass_fields__}
+        return cls(**known)
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    """``"320x240"`` -> (320, 240)."""
+    try:
+        w, h = (int(v) for v in str(text).lower().split("x"))
+    except ValueError as exc:
+        raise ConfigError(f"expected a resolution WIDTHxHEIGHT such as 320x240, found {text!r}") from exc
+    return w, h
+
+
+# ------------------------------------------------------------------------------------------------ network
+
+
+class SepConv(nn.Module):
+    """Depthwise 3x3 (stride, dilation) + BN + ReLU, then pointwise 1x1 + BN (+ ReLU)."""
+
+    def __init__(self, cin: int, cout: int, stride: int = 1, dilation: int = 1, act: bool = True):
+        super().__init__()
+        self.dw = nn.Conv2d(cin, cin, 3, stride, padding=dilation, dilation=dilation, groups=cin, bias=False)
+        self.bn1 = nn.BatchNorm2d(cin)
+        self.pw = nn.Conv2d(cin, cout, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.act = act
+
+    def forward(self, x):
+        x = F.relu(self.bn1(self.dw(x)), inplace=True)
+        x = self.bn2(self.pw(x))
+        return F.relu(x, inplace=True) if self.act else x
+
+
+class ResBlock(nn.Module):
+    """Two separable convolutions with an identity shortcut."""
+
+    def __init__(self, c: int, dilation: int = 1):
+        super().__init__()
+        self.a = SepConv(c, c, dilation=dilation)
+        self.b = SepConv(c, c, dilation=dilation, act=False)
+
+    def forward(self, x):
+        return F.relu(x + self.b(self.a(x)), inplace=True)
+
+
+class Down(nn.Sequential):
+    def __init__(self, cin: int, cout: int, blocks: int, dilations=None):
+        dil = dilations or [1] * blocks
+        super().__init__(SepConv(cin, cout, stride=2), *[ResBlock(cout, d) for d in dil])
+
+
+class Up(nn.Module):
+    """Upsample x2, concatenate the skip, fuse with a 1x1 projection and a separable block."""
+
+    def __init__(self, cin: int, cskip: int, cout: int, light: bool = False):
+        super().__init__()
+        self.proj = nn.Sequential(nn.Conv2d(cin + cskip, cout, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(True))
+        self.block = SepConv(cout, cout) if light else ResBlock(cout)
+
+    def forward(self, x, skip):
+        x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+        return self.block(self.proj(torch.cat([x, skip], 1)))
+
+
+class Head(nn.Sequential):
+    def __init__(self, cin: int, mid: int, cout: int):
+        super().__init__(SepConv(cin, mid), nn.Conv2d(mid, cout, 1))
+
+
+class PanopticNet(nn.Module):
+    """RGB-D encoder-decoder with semantic, centre and offset heads; see the module docstring."""
+
+    OFFSET_SCALE = 8.0  # the offset head predicts offsets / 8 px, which keeps its outputs near unit scale
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        self.config = config
+        c1, c2, c3, c4 = config.channels
+        self.stem = nn.Sequential(nn.Conv2d(IN_CHANNELS, c1, 3, 2, 1, bias=False), nn.BatchNorm2d(c1),
+                                  nn.ReLU(True), SepConv(c1, c1))  # 1/2
+        self.enc2 = Down(c1, c2, 1)  # 1/4
+        self.enc3 = Down(c2, c3, 2)  # 1/8
+        self.enc4 = Down(c3, c4, 3, dilations=[1, 2, 4])  # 1/16, wide context for shapes
+        d3, d2, d1 = config.decoder
+        self.up3 = Up(c4, c3, d3)
+        self.up2 = Up(d3, c2, d2)
+        self.up1 = Up(d2, c1, d1, light=True)  # 1/2: the costliest resolution, kept thin
+        self.semantic = Head(d1, config.head, config.num_classes + 1)
+        self.centre = Head(d1, config.head // 2, 1)
+        self.offset = Head(d1, config.head // 2, 2)
+
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        size = x.shape[-2:]
+        s1 = self.stem(x)
+        s2 = self.enc2(s1)
+        s3 = self.enc3(s2)
+        s4 = self.enc4(s3)
+        y = self.up1(self.up2(self.up3(s4, s3), s2), s1)
+
+        def up(t):
+            return F.interpolate(t, size=size, mode="bilinear", align_corners=False)
+
+        return {"semantic": up(self.semantic(y)), "centre": up(self.centre(y)),
+                "offset": up(self.offset(y)) * self.OFFSET_SCALE}
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+# ------------------------------------------------------------------------------------------------ input
+
+
+def prepare_input(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 rgb and (H, W) float32 depth in m (0 = missing) -> (5, H, W) float32 network input."""
+    rgb = np.asarray(rgb)
+    depth = np.asarray(depth, dtype=np.float32)
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or depth.shape != rgb.shape[:2]:
+        raise ConfigError(f"expected (H, W, 3) rgb and (H, W) depth, found {rgb.shape} and {depth.shape}")
+    out = np.empty((IN_CHANNELS,) + depth.shape, np.float32)
+    out[:3] = (rgb.transpose(2, 0, 1).astype(np.float32) / 255.0 - RGB_MEAN) / RGB_STD
+    valid = np.isfinite(depth) & (depth > 0)
+    out[3] = np.where(valid, (depth - DEPTH_MEAN) / DEPTH_STD, 0.0)
+    out[4] = valid
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ grouping
+
+
+@dataclass(frozen=True, eq=False)
+class Instance:
+    """One grouped instance at the network resolution: mask (h, w) bool, semantic index (1..K), score."""
+
+    mask: np.ndarray
+    class_index: int
+    score: float
+
+
+def find_centres(centre: torch.Tensor, threshold: float, kernel: int, top_k: int) -> torch.Tensor:
+    """(h, w) heatmap -> (N, 2) long (row, col) peaks: local maxima over ``kernel`` above ``threshold``."""
+    c = centre[None, None]
+    pooled = F.max_pool2d(c, kernel, stride=1, padding=kernel // 2)
+    keep = (c == pooled) & (c > threshold)
+    ys, xs = torch.nonzero(keep[0, 0], as_tuple=True)
+    if len(ys) > top_k:
+        order = torch.argsort(centre[ys, xs], descending=True)[:top_k]
+        ys, xs = ys[order], xs[order]
+    return torch.stack([ys, xs], 1)
+
+
+@torch.no_grad()
+def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.Tensor, config: ModelConfig,
+                    threshold: float | None = None) -> list[Instance]:
+    """One image's heads -> instances (see the module docstring).
+
+    ``sem_prob`` (K+1, h, w) class probabilities (softmax of the logits, or a one-hot target), ``centre`` (h, w),
+    ``offset`` (2, h, w) (dy, dx) px. Instances are ordered by descending score.
+    """
+    thr = config.centre_threshold if threshold is None else threshold
+    h, w = centre.shape
+    sem = sem_prob.argmax(0)
+    fg = sem > 0
+    peaks = find_centres(centre, thr, config.nms_kernel, config.top_k)
+    if len(peaks) == 0 or not bool(fg.any()):
+        return []
+    ys, xs = torch.nonzero(fg, as_tuple=True)
+    target = torch.stack([ys.float() + offset[0, ys, xs], xs.float() + offset[1, ys, xs]], 1)  # (P, 2)
+    assign = torch.cdist(target, peaks.float()).argmin(1)  # (P,)
+    classes = sem[ys, xs]
+    K1 = sem_prob.shape[0]
+    votes = torch.zeros(len(peaks), K1, dtype=torch.long)
+    votes.index_put_((assign, classes), torch.ones_like(assign), accumulate=True)
+    out = []
+    peak_val = centre[peaks[:, 0], peaks[:, 1]]
+    for j in range(len(peaks)):
+        n = int(votes[j].sum())
+        if n < config.min_pixels:
+            continue
+        cls = int(votes[j].argmax())
+        sel = assign == j
+        mask = torch.zeros(h, w, dtype=torch.bool)
+        mask[ys[sel], xs[sel]] = True
+        conf = float(sem_prob[cls][mask].mean())
+        score = float(np.clip(float(peak_val[j]), 0.0, 1.0)) * conf
+        out.append(Instance(mask.numpy(), cls, score))
+    out.sort(key=lambda i: -i.score)
+    return out

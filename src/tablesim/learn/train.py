@@ -1,0 +1,272 @@
+"""Training loop of the learned segmenter (``tablesim train``).
+
+Losses (Panoptic-DeepLab's, weights in :class:`TrainConfig`): semantic cross-entropy with small-instance
+weights and hard-pixel mining (the ``ohem`` share of the worst pixels of the batch), centre heatmap MSE, offset
+L1 on instance pixels. AdamW with linear warm-up and cosine decay per step (a function of the step alone, so a
+resumed run follows the same schedule). Every epoch appends a row to ``<out stem>_losses.csv``, redraws
+``<out stem>_losses.png`` and writes the checkpoint ``out`` (model, optimizer, epoch, configs, class names,
+history); ``resume=True`` continues from it. Seeded: model init, shuffling (per epoch) and augmentation
+(per epoch and image) all come from ``seed``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch.utils.data import DataLoader
+
+from tablesim.errors import ConfigError
+from tablesim.learn.checkpoint import load_checkpoint, save_checkpoint
+from tablesim.learn.data import SegmentationDataset
+from tablesim.learn.model import ModelConfig, PanopticNet, count_parameters
+from tablesim.sensors import AUGMENT_PRESETS
+
+LOSS_KEYS = ("loss", "semantic", "centre", "offset")
+
+
+@dataclass
+class TrainConfig:
+    data: str
+    out: str = "model.pt"
+    epochs: int = 10
+    augment: str = "flip"
+    width: int = 320
+    height: int = 240
+    batch_size: int = 8
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 100
+    seed: int = 0
+    device: str = "auto"  # auto, cpu, cuda
+    workers: int = 1
+    threads: int = 0  # torch CPU threads; 0 = every core
+    cache: bool = True
+    train_split: str = "train"
+    val_split: str | None = "val"
+    limit: int | None = None  # use only the first N training images (low-data experiments)
+    val_limit: int | None = None
+    max_steps: int | None = None  # stop each epoch after this many steps (smoke tests)
+    semantic_weight: float = 1.0
+    centre_weight: float = 200.0
+    offset_weight: float = 0.02
+    ohem: float = 0.2  # share of the hardest pixels the semantic loss averages over (1 = all)
+    model: dict = field(default_factory=dict)  # overrides of ModelConfig fields
+
+    def __post_init__(self):
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ConfigError(f"expected --epochs >= 1 and --batch-size >= 1, found {self.epochs}, {self.batch_size}")
+        if self.augment not in AUGMENT_PRESETS:
+            raise ConfigError(f"unknown augmentation preset {self.augment!r}; expected one of: "
+                              f"{', '.join(AUGMENT_PRESETS)}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ConfigError(f"expected --device auto, cpu or cuda, found {self.device!r}")
+        if not 0 < self.ohem <= 1:
+            raise ConfigError(f"expected ohem in (0, 1], found {self.ohem}")
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("--device cuda was asked for, but torch finds no CUDA GPU here; use --device cpu")
+    return torch.device(name)
+
+
+def lr_at(step: int, total: int, cfg: TrainConfig) -> float:
+    """Linear warm-up over ``warmup_steps``, then cosine decay to 1 % of ``lr`` at ``total`` steps."""
+    warm = min(1.0, (step + 1) / max(1, cfg.warmup_steps))
+    t = min(1.0, step / max(1, total))
+    return cfg.lr * warm * (0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * t)))
+
+
+def compute_losses(out: dict, batch: dict, cfg: TrainConfig) -> dict[str, torch.Tensor]:
+    """The weighted total and its three parts for one batch (tensors on the model's device)."""
+    ce = F.cross_entropy(out["semantic"], batch["semantic"], reduction="none") * batch["semantic_weight"]
+    ce = ce.flatten()
+    if cfg.ohem < 1:
+        ce = torch.topk(ce, max(1, int(cfg.ohem * ce.numel())), sorted=False).values
+    semantic = ce.mean()
+    centre = F.mse_loss(out["centre"], batch["centre"])
+    w = batch["offset_weight"][:, None]
+    offset = ((out["offset"] - batch["offset"]).abs() * w).sum() / (2 * w.sum()).clamp_min(1.0)
+    total = cfg.semantic_weight * semantic + cfg.centre_weight * centre + cfg.offset_weight * offset
+    return {"loss": total, "semantic": semantic, "centre": centre, "offset": offset}
+
+
+def _to(batch: dict, device) -> dict:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def _worker_init(_):
+    import cv2
+
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+
+
+def _loader(ds: SegmentationDataset, cfg: TrainConfig, epoch: int, shuffle: bool, device) -> DataLoader:
+    ds.set_epoch(epoch)
+    gen = torch.Generator().manual_seed(cfg.seed * 100003 + epoch)
+    return DataLoader(ds, batch_size=cfg.batch_size, shuffle=shuffle, generator=gen, num_workers=cfg.workers,
+                      worker_init_fn=_worker_init if cfg.workers else None, drop_last=False,
+                      pin_memory=device.type == "cuda")
+
+
+@torch.no_grad()
+def evaluate_loss(model, ds: SegmentationDataset, cfg: TrainConfig, device) -> dict[str, float]:
+    """Mean losses over a split (no augmentation, eval-mode batch norm)."""
+    model.eval()
+    sums, n = dict.fromkeys(LOSS_KEYS, 0.0), 0
+    for batch in _loader(ds, cfg, 0, False, device):
+        batch = _to(batch, device)
+        losses = compute_losses(model(batch["input"]), batch, cfg)
+        b = batch["input"].shape[0]
+        for k in LOSS_KEYS:
+            sums[k] += float(losses[k]) * b
+        n += b
+    return {k: v / max(1, n) for k, v in sums.items()}
+
+
+def log_paths(out) -> tuple[Path, Path]:
+    out = Path(out)
+    return out.with_name(out.stem + "_losses.csv"), out.with_name(out.stem + "_losses.png")
+
+
+CSV_FIELDS = ("epoch", *(f"train_{k}" for k in LOSS_KEYS), *(f"val_{k}" for k in LOSS_KEYS), "lr", "seconds",
+              "samples_per_s")
+
+
+def write_csv(path: Path, history: list[dict]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        w.writeheader()
+        for row in history:
+            w.writerow({k: row.get(k, "") for k in CSV_FIELDS})
+    os.replace(tmp, path)
+
+
+def plot_losses(path: Path, history: list[dict]) -> None:
+    """Train and validation loss per epoch (total and parts), as in the thesis' loss plots."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    epochs = [r["epoch"] for r in history]
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.6))
+    for ax, k in zip(axes, LOSS_KEYS):
+        ax.plot(epochs, [r[f"train_{k}"] for r in history], "o-", label="train")
+        val = [r.get(f"val_{k}") for r in history]
+        if all(v not in (None, "") for v in val):
+            ax.plot(epochs, val, "s--", label="val")
+        ax.set_title({"loss": "total loss"}.get(k, f"{k} loss"))
+        ax.set_xlabel("epoch")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
+    """Train (or continue) a segmenter; returns {"out", "epoch", "history", "params", ...}."""
+    from tablesim.catalog import load_catalog
+
+    out = Path(cfg.out)
+    ckpt = None
+    if out.exists() and not resume:
+        raise ConfigError(f"{out} exists; pass --resume to continue that run, or choose another --out")
+    if resume and out.exists():
+        ckpt = load_checkpoint(out)
+    elif resume:
+        log(f"no checkpoint at {out} yet: starting a new run")
+
+    device = resolve_device(cfg.device)
+    if device.type == "cpu":
+        torch.set_num_threads(cfg.threads or os.cpu_count() or 1)
+    torch.manual_seed(cfg.seed)
+    catalog = load_catalog()
+    names, ids = list(catalog.names), list(catalog.category_ids)
+
+    model_cfg = ModelConfig(**{"num_classes": len(names), "width": cfg.width, "height": cfg.height, **cfg.model})
+    if ckpt is not None:
+        model_cfg = ModelConfig.from_dict(ckpt["model_config"])
+        if (model_cfg.width, model_cfg.height) != (cfg.width, cfg.height):
+            raise ConfigError(f"{out} was trained at {model_cfg.width}x{model_cfg.height}, not at "
+                              f"{cfg.width}x{cfg.height}; resume with the same --resolution")
+    model = PanopticNet(model_cfg).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    start_epoch, step, history = 0, 0, []
+    if ckpt is not None:
+        model.load_state_dict(ckpt["model"])
+        if "optimizer" in ckpt:
+            opt.load_state_dict(ckpt["optimizer"])
+        start_epoch, step, history = int(ckpt["epoch"]), int(ckpt.get("step", 0)), list(ckpt.get("history", []))
+        log(f"resuming {out} after epoch {start_epoch} (step {step})")
+
+    res = (model_cfg.width, model_cfg.height)
+    train_ds = SegmentationDataset(cfg.data, cfg.train_split, res, cfg.augment, cfg.seed, names,
+                                   model_cfg.centre_sigma, cfg.limit, cfg.cache)
+    val_ds = None
+    if cfg.val_split and cfg.val_split in train_ds.reader.splits:
+        val_ds = SegmentationDataset(cfg.data, cfg.val_split, res, "none", cfg.seed, names, model_cfg.centre_sigma,
+                                     cfg.val_limit, cfg.cache)
+    t0 = time.perf_counter()
+    train_ds.preload()
+    if val_ds is not None:
+        val_ds.preload()
+    if cfg.cache:
+        log(f"loaded {len(train_ds)} train and {len(val_ds) if val_ds else 0} val images "
+            f"in {time.perf_counter() - t0:.1f} s")
+    steps_per_epoch = math.ceil(len(train_ds) / cfg.batch_size)
+    if cfg.max_steps:
+        steps_per_epoch = min(steps_per_epoch, cfg.max_steps)
+    total = steps_per_epoch * cfg.epochs
+    csv_path, png_path = log_paths(out)
+    log(f"training {count_parameters(model):,} parameters on {device} ({torch.get_num_threads()} threads): "
+        f"{len(train_ds)} images, {steps_per_epoch} steps x {cfg.epochs} epochs, augment {cfg.augment}")
+    step_losses: list[dict] = []
+    for epoch in range(start_epoch, cfg.epochs):
+        model.train()
+        sums, n, t_epoch = dict.fromkeys(LOSS_KEYS, 0.0), 0, time.perf_counter()
+        for i, batch in enumerate(_loader(train_ds, cfg, epoch, True, device)):
+            if i >= steps_per_epoch:
+                break
+            for g in opt.param_groups:
+                g["lr"] = lr_at(step, total, cfg)
+            batch = _to(batch, device)
+            losses = compute_losses(model(batch["input"]), batch, cfg)
+            opt.zero_grad(set_to_none=True)
+            losses["loss"].backward()
+            opt.step()
+            step += 1
+            b = batch["input"].shape[0]
+            vals = {k: float(losses[k].detach()) for k in LOSS_KEYS}
+            step_losses.append(vals)
+            for k in LOSS_KEYS:
+                sums[k] += vals[k] * b
+            n += b
+        seconds = time.perf_counter() - t_epoch
+        row = {"epoch": epoch + 1, **{f"train_{k}": sums[k] / max(1, n) for k in LOSS_KEYS},
+               "lr": opt.param_groups[0]["lr"], "seconds": round(seconds, 2),
+               "samples_per_s": round(n / max(seconds, 1e-9), 2)}
+        if val_ds is not None:
+            row.update({f"val_{k}": v for k, v in evaluate_loss(model, val_ds, cfg, device).items()})
+        history.append(row)
+        save_checkpoint(out, model, names, ids, epoch + 1, step, opt, train_config=asdict(cfg), history=history)
+        write_csv(csv_path, history)
+        plot_losses(png_path, history)
+        val_txt = f", val {row['val_loss']:.4f}" if val_ds is not None else ""
+        log(f"epoch {epoch + 1}/{cfg.epochs}: train {row['train_loss']:.4f}{val_txt} "
+            f"({seconds:.0f} s, {row['samples_per_s']:.1f} samples/s)")
+    return {"out": str(out), "epoch": max(start_epoch, cfg.epochs), "step": step, "history": history,
+            "step_losses": step_losses, "params": count_parameters(model), "csv": str(csv_path), "png": str(png_path)}

@@ -1,0 +1,102 @@
+"""The learned RGB-D instance segmenter (issue 6): ``LearnedSegmenter(checkpoint_path=None, device="cpu")``.
+
+Runs the network of :mod:`tablesim.learn.model` at its training resolution (the frame is resized to it; the
+network was trained for the default camera's field of view, so a camera of another fov changes the apparent
+object sizes), groups instances there and upsamples every mask to the frame's full resolution (bilinear on
+the instance's mask, threshold 0.5). It uses only rgb and depth: ``needs_truth`` is False.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tablesim.errors import ConfigError
+from tablesim.perception.types import Detection
+
+TRAIN_HINT = ("tablesim generate --out data/seg_train --num 2000 --preset clutter --seed 101 --width 320 "
+              "--height 240 --fy 214.8 --workers 2 && tablesim train --data data/seg_train --out model.pt")
+
+
+def default_checkpoint() -> Path:
+    """The shipped checkpoint: ``assets/models/segmenter.pt``."""
+    from tablesim.paths import assets_dir
+
+    return assets_dir() / "models" / "segmenter.pt"
+
+
+class LearnedSegmenter:
+    """``segmenter(rgb, depth, camera, truth=None, rng=None) -> list[Detection]`` from a trained checkpoint.
+
+    ``threshold`` overrides the checkpoint's centre-peak threshold; ``min_score`` drops weaker detections.
+    """
+
+    needs_truth = False
+
+    def __init__(self, checkpoint_path=None, device: str = "cpu", threshold: float | None = None,
+                 min_score: float = 0.0):
+        import torch
+
+        from tablesim.learn.checkpoint import build_model, load_checkpoint
+
+        if checkpoint_path is None:
+            path = default_checkpoint()
+            if not path.is_file():
+                raise ConfigError(f"the learned segmenter needs a trained checkpoint; expected the shipped one at "
+                                  f"{path}, found none. Train one with: {TRAIN_HINT} (then pass its path, or copy "
+                                  f"it to {path})")
+        else:
+            path = Path(checkpoint_path)
+        if device == "cuda" and not torch.cuda.is_available():
+            raise ConfigError("device 'cuda' was asked for, but torch finds no CUDA GPU here; use device='cpu'")
+        self.path = path
+        self.device = torch.device(device)
+        data = load_checkpoint(path)
+        self.model = build_model(data, path).to(self.device)
+        self.config = self.model.config
+        self.class_names = tuple(data["class_names"])
+        self.category_ids = tuple(int(c) for c in data["category_ids"])
+        self.threshold, self.min_score = threshold, float(min_score)
+
+    def predict(self, rgb: np.ndarray, depth: np.ndarray):
+        """Raw heads at the network resolution: (sem_prob (K+1, h, w), centre (h, w), offset (2, h, w)) tensors."""
+        import torch
+
+        from tablesim.learn.data import resize_sample
+        from tablesim.learn.model import prepare_input
+
+        c = self.config
+        inst = np.zeros(depth.shape, np.uint16)
+        rgb_s, depth_s, _ = resize_sample(np.ascontiguousarray(rgb), np.ascontiguousarray(depth, np.float32),
+                                          inst, c.width, c.height)
+        x = torch.from_numpy(prepare_input(rgb_s, depth_s))[None].to(self.device)
+        with torch.inference_mode():
+            out = self.model(x)
+            sem = torch.softmax(out["semantic"][0], 0).cpu()
+        return sem, out["centre"][0, 0].cpu(), out["offset"][0].cpu()
+
+    def __call__(self, rgb, depth, camera=None, truth=None, rng=None) -> list[Detection]:
+        from tablesim.learn.model import group_instances
+
+        rgb = np.asarray(rgb)
+        depth = np.asarray(depth, dtype=np.float32)
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+            raise ConfigError(f"expected an (H, W, 3) uint8 rgb image, found shape {rgb.shape}, dtype {rgb.dtype}")
+        if depth.shape != rgb.shape[:2]:
+            raise ConfigError(f"expected depth of the image's shape {rgb.shape[:2]}, found {depth.shape}")
+        H, W = depth.shape
+        sem, centre, offset = self.predict(rgb, depth)
+        out = []
+        for inst in group_instances(sem, centre, offset, self.config, self.threshold):
+            if inst.score < self.min_score:
+                continue
+            small = inst.mask.astype(np.float32)
+            mask = small > 0.5 if small.shape == (H, W) else \
+                cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR) > 0.5
+            if not mask.any():
+                continue
+            k = inst.class_index - 1
+            out.append(Detection(self.class_names[k], self.category_ids[k], float(inst.score), mask))
+        return out

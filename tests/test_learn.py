@@ -1,0 +1,156 @@
+"""The learned segmenter's groundwork: targets, network, training loop, checkpoints, segmenter interface."""
+
+import csv
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from tablesim.dataset.generate import GenerateConfig, generate  # noqa: E402
+from tablesim.errors import AssetError, ConfigError  # noqa: E402
+from tablesim.learn.checkpoint import load_checkpoint  # noqa: E402
+from tablesim.learn.data import SegmentationDataset, build_targets, instance_map  # noqa: E402
+from tablesim.learn.model import ModelConfig, PanopticNet, group_instances  # noqa: E402
+from tablesim.learn.train import TrainConfig, train  # noqa: E402
+
+CAMERA = {"width": 160, "height": 120, "fy": 107.4}
+RES = (160, 120)
+TINY = {"channels": [8, 16, 24, 32], "decoder": [24, 16, 8], "head": 8}
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("learn") / "ds"
+    generate(out, GenerateConfig(num=12, preset="clutter", seed=21, shard_size=6, split="train=0.75,val=0.25",
+                                 camera=dict(CAMERA)), show_progress=False)
+    return out
+
+
+def _cfg(dataset, out, **kw):
+    base = dict(data=str(dataset), out=str(out), epochs=1, augment="none", width=RES[0], height=RES[1],
+                batch_size=4, lr=5e-3, warmup_steps=1, workers=0, threads=2, model=dict(TINY))
+    return TrainConfig(**{**base, **kw})
+
+
+def _iou(a, b):
+    return (a & b).sum() / max(1, (a | b).sum())
+
+
+def test_targets_group_back_to_the_instances(dataset):
+    ds = SegmentationDataset(dataset, "train", RES, "none")
+    cfg = ModelConfig(num_classes=len(ds.classes), width=RES[0], height=RES[1], min_pixels=1)
+    checked = 0
+    for k in range(len(ds)):
+        _, _, inst, classes = ds.load(k)
+        t = build_targets(inst, classes, cfg.centre_sigma)
+        assert t.centre.max() == pytest.approx(1.0) and t.semantic.max() <= len(ds.classes)
+        one_hot = torch.nn.functional.one_hot(torch.from_numpy(t.semantic), len(ds.classes) + 1).permute(2, 0, 1)
+        found = group_instances(one_hot.float(), torch.from_numpy(t.centre), torch.from_numpy(t.offset), cfg)
+        assert len(found) == len(t.instance_ids)
+        for iid in t.instance_ids:
+            gt = inst == iid
+            best = max(found, key=lambda f: _iou(f.mask, gt))
+            assert _iou(best.mask, gt) == pytest.approx(1.0)
+            assert best.class_index == classes[iid - 1]
+            checked += 1
+    assert checked >= 20
+
+
+def test_targets_of_a_hand_made_map():
+    inst = np.zeros((20, 30), np.uint16)
+    inst[2:7, 3:8] = 1  # centre (4, 5)
+    inst[10:19, 20:29] = 2  # centre (14, 24)
+    t = build_targets(inst, [3, 7], sigma=1.5)
+    assert t.centres.tolist() == [[4, 5], [14, 24]]
+    assert t.semantic[4, 5] == 3 and t.semantic[14, 24] == 7 and t.semantic[0, 0] == 0
+    assert t.offset[:, 2, 3].tolist() == [2, 2] and t.offset[:, 18, 28].tolist() == [-4, -4]
+    assert t.centre[4, 5] == 1.0 and t.centre[0, 29] < 1e-3
+    assert instance_map([inst == 1, inst == 2], inst.shape).tolist() == inst.tolist()
+
+
+def test_augmented_items_are_seeded_and_consistent(dataset):
+    a = SegmentationDataset(dataset, "train", RES, "medium", seed=3)
+    b = SegmentationDataset(dataset, "train", RES, "medium", seed=3)
+    x, y = a[2], b[2]
+    assert all(torch.equal(x[k], y[k]) for k in x)
+    a.set_epoch(1)
+    assert not torch.equal(a[2]["input"], x["input"])
+    for k in range(len(a)):
+        rgb, depth, t = a.item(k)
+        assert rgb.shape == (RES[1], RES[0], 3) and depth.shape == (RES[1], RES[0])
+        assert ((t.semantic > 0) == (t.offset_weight > 0)).all()
+
+
+def test_forward_shapes():
+    cfg = ModelConfig(num_classes=10, width=RES[0], height=RES[1])
+    out = PanopticNet(cfg).eval()(torch.zeros(2, 5, RES[1], RES[0]))
+    assert out["semantic"].shape == (2, 11, RES[1], RES[0])
+    assert out["centre"].shape == (2, 1, RES[1], RES[0]) and out["offset"].shape == (2, 2, RES[1], RES[0])
+
+
+def test_overfit_checkpoint_resume_and_segmenter(dataset, tmp_path):
+    out = tmp_path / "model.pt"
+    cfg = _cfg(dataset, out, epochs=6, limit=8, batch_size=8, val_limit=3)
+    res = train(cfg, log=lambda *_: None)
+    losses = [r["train_loss"] for r in res["history"]]
+    assert losses[-1] < 0.7 * losses[0], losses
+    csv_path = tmp_path / "model_losses.csv"
+    rows = list(csv.DictReader(open(csv_path)))
+    assert [int(r["epoch"]) for r in rows] == list(range(1, 7)) and float(rows[0]["val_loss"]) > 0
+    assert (tmp_path / "model_losses.png").stat().st_size > 1000
+    data = load_checkpoint(out)
+    assert data["epoch"] == 6 and "optimizer" in data and len(data["class_names"]) == 10
+
+    with pytest.raises(ConfigError, match="--resume"):
+        train(cfg, log=lambda *_: None)
+    more = train(_cfg(dataset, out, epochs=7, limit=8, batch_size=8, val_limit=3), resume=True, log=lambda *_: None)
+    assert [r["epoch"] for r in more["history"]] == list(range(1, 8)) and len(more["step_losses"]) == 1
+    assert load_checkpoint(out)["epoch"] == 7
+
+    from tablesim.dataset.reader import DatasetReader
+    from tablesim.perception.learned import LearnedSegmenter
+
+    seg = LearnedSegmenter(out)
+    assert seg.needs_truth is False
+    s = DatasetReader(dataset).split("train")[0]
+    big_rgb = np.repeat(np.repeat(s.rgb, 2, 0), 2, 1)  # a 2x frame: masks must come back at its resolution
+    big_depth = np.repeat(np.repeat(s.depth, 2, 0), 2, 1)
+    for rgb, depth in ((s.rgb, s.depth), (big_rgb, big_depth)):
+        dets = seg(rgb, depth, s.camera)
+        for d in dets:
+            assert d.mask.shape == depth.shape and d.mask.dtype == bool and d.mask.any()
+            assert 0 <= d.score <= 1 and d.label in data["class_names"] and 1 <= d.category_id <= 10
+
+
+def test_training_is_deterministic(dataset, tmp_path):
+    a = train(_cfg(dataset, tmp_path / "a.pt", max_steps=2, val_split=None), log=lambda *_: None)
+    b = train(_cfg(dataset, tmp_path / "b.pt", max_steps=2, val_split=None), log=lambda *_: None)
+    assert len(a["step_losses"]) == 2 and a["step_losses"] == b["step_losses"]
+
+
+def test_bad_checkpoints_give_clear_errors(tmp_path):
+    with pytest.raises(AssetError, match="found no file"):
+        load_checkpoint(tmp_path / "missing.pt")
+    bad = tmp_path / "corrupt.pt"
+    bad.write_bytes(b"this is not a checkpoint")
+    with pytest.raises(AssetError, match="corrupt"):
+        load_checkpoint(bad)
+    torch.save({"weights": 1}, tmp_path / "other.pt")
+    with pytest.raises(AssetError, match="tablesim segmenter checkpoint"):
+        load_checkpoint(tmp_path / "other.pt")
+
+    from tablesim.learn.checkpoint import save_checkpoint
+
+    model = PanopticNet(ModelConfig(num_classes=2, width=RES[0], height=RES[1], **TINY))
+    save_checkpoint(tmp_path / "two.pt", model, ["cube", "sphere"], [1, 2], epoch=1)
+    with pytest.raises(ConfigError, match="catalog"):
+        load_checkpoint(tmp_path / "two.pt")
+
+
+def test_missing_shipped_checkpoint_says_how_to_train(monkeypatch, tmp_path):
+    import tablesim.perception.learned as learned
+
+    monkeypatch.setattr(learned, "default_checkpoint", lambda: tmp_path / "segmenter.pt")
+    with pytest.raises(ConfigError, match="tablesim train"):
+        learned.LearnedSegmenter()
