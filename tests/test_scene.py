@@ -174,3 +174,19 @@ def test_an_arm_can_reach_over_the_board_as_background():
             heights.append(site[2] - board.centre[2])
     assert heights and 0.1 < max(heights) < 0.37, "one gripper hangs above the board"
     assert scene.robot_contacts(np.arange(m.ngeom)) == 0
+
+
+def test_a_draw_without_room_for_the_arms_is_redrawn(monkeypatch):
+    import tablesim.scene as scene_module
+
+    real, calls = scene_module.pose_arms, []
+
+    def flaky(scene, rng, tries=200):
+        calls.append(1)
+        if len(calls) == 1:
+            raise LayoutError("could not find arm poses clear of the scene in 200 tries")
+        return real(scene, rng, tries)
+
+    monkeypatch.setattr(scene_module, "pose_arms", flaky)
+    scene = sample_scene(small_preset("thesis", num_objects=2, exact=True), sample_rng(0, 0))
+    assert len(calls) >= 2 and len(scene.objects) == 2
