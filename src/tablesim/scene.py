@@ -119,6 +119,15 @@ class Preset:
             )
         return CameraIntrinsics.centred(w, h, fy)
 
+    def shadow_size(self) -> int:
+        """Shadow-map side in texels: ``camera.shadow_size`` if given, else 4096 at 640 px image width scaled
+        with the width to a power of two (at least 1024). The map dominates the colour pass on a software
+        renderer (at 320x240: 128 ms with 4096, 67 ms with 2048), and a smaller image needs no finer one."""
+        if "shadow_size" in self.camera:
+            return int(self.camera["shadow_size"])
+        width = int(self.camera.get("width", 640))
+        return int(max(1024, min(4096, 2 ** round(math.log2(4096 * width / 640)))))
+
     @property
     def sensor_range(self) -> tuple[float, float]:
         return float(self.camera.get("near", 0.4)), float(self.camera.get("far", 7.0))
@@ -495,6 +504,7 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
     cam.fovy = math.degrees(intr.fovy)
     spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, intr.width)
     spec.visual.global_.offheight = max(spec.visual.global_.offheight, intr.height)
+    spec.visual.quality.shadowsize = preset.shadow_size()
     if lights is not None:
         _apply_lights(spec, lights)
     for cls in (catalog.get(name) for name in sorted(set(preset.classes))):
