@@ -69,3 +69,12 @@ def rasterize(points_uv: np.ndarray, faces: np.ndarray, shape: tuple[int, int]) 
         inside = (l1 >= 0) & (l2 >= 0) & (1 - l1 - l2 >= 0)
         out[vs.ravel()[inside], us.ravel()[inside]] = True
     return out
+
+
+def small_dataset(tmp_path_factory, name: str, **config):
+    """Generate a small dataset (160x120 by default, one worker) into a fresh temporary folder; its path."""
+    from tablesim.dataset.generate import GenerateConfig, generate
+
+    out = tmp_path_factory.mktemp(name) / "ds"
+    generate(out, GenerateConfig(**{"camera": dict(SMALL_CAMERA), **config}), show_progress=False)
+    return out

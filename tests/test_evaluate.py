@@ -5,19 +5,16 @@ from pathlib import Path
 
 import pytest
 
-from tablesim.dataset.generate import GenerateConfig, generate
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.eval.harness import EvalConfig, evaluate
 
-from conftest import SMALL_CAMERA
+from conftest import small_dataset
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("evalds") / "ds"
-    generate(out, GenerateConfig(num=6, preset="clutter", seed=5, shard_size=3, split="train=0.5,val=0.5",
-                                 camera=dict(SMALL_CAMERA)), show_progress=False)
-    return out
+    return small_dataset(tmp_path_factory, "evalds", num=6, preset="clutter", seed=5, shard_size=3,
+                         split="train=0.5,val=0.5")
 
 
 @pytest.fixture(scope="module")

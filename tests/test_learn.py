@@ -7,24 +7,23 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from tablesim.dataset.generate import GenerateConfig, generate  # noqa: E402
 from tablesim.errors import AssetError, ConfigError  # noqa: E402
 from tablesim.learn.checkpoint import load_checkpoint  # noqa: E402
 from tablesim.learn.data import SegmentationDataset, build_targets, instance_map  # noqa: E402
 from tablesim.learn.model import ModelConfig, PanopticNet, group_instances  # noqa: E402
 from tablesim.learn.train import TrainConfig, train  # noqa: E402
 
-CAMERA = {"width": 160, "height": 120, "fy": 107.4}
+from conftest import SMALL_CAMERA as CAMERA  # noqa: E402
+from conftest import small_dataset  # noqa: E402
+
 RES = (160, 120)
 TINY = {"channels": [8, 16, 24, 32], "decoder": [24, 16, 8], "head": 8}
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("learn") / "ds"
-    generate(out, GenerateConfig(num=12, preset="clutter", seed=21, shard_size=6, split="train=0.75,val=0.25",
-                                 camera=dict(CAMERA)), show_progress=False)
-    return out
+    return small_dataset(tmp_path_factory, "learn", num=12, preset="clutter", seed=21, shard_size=6,
+                         split="train=0.75,val=0.25", camera=dict(CAMERA))
 
 
 def _cfg(dataset, out, **kw):

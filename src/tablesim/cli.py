@@ -13,10 +13,11 @@ from tablesim.errors import TablesimError
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
+    from tablesim.io import write_png
     from tablesim.render import Renderer
     from tablesim.scene import load_preset, sample_scene
     from tablesim.seeding import sample_rng
-    from tablesim.viz import contact_sheet, write_png
+    from tablesim.viz import contact_sheet
 
     overrides = {}
     if args.num is not None:

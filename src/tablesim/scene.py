@@ -467,9 +467,10 @@ class Scene:
             if T[2, 3] < self.surfaces[o.surface].centre[2]:
                 out.append(f"{o.name} fell off its board")
                 continue
-            p = transform(T_cam_world, T[None, :3, 3])[0]
-            u, v = K[0, 0] * p[0] / p[2] + K[0, 2], K[1, 1] * p[1] / p[2] + K[1, 2]
-            if not (cam.near < p[2] < cam.far and 0 <= u <= W - 1 and 0 <= v <= H - 1):
+            p = transform(T_cam_world, T[None, :3, 3])
+            in_range = cam.near < p[0, 2] < cam.far
+            u, v = project(K, p)[0] if in_range else (-1.0, -1.0)
+            if not (in_range and 0 <= u <= W - 1 and 0 <= v <= H - 1):
                 out.append(f"{o.name} is out of the camera's view")
         if self.robot_contacts(np.arange(self.model.ngeom)):
             out.append("the robot touches an object, the furniture or itself")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 
@@ -114,12 +112,3 @@ def contact_sheet(frame: Frame, axis_lengths) -> np.ndarray:
         _text(img, title, (8, 20), 0.55)
         out.append(img)
     return np.vstack([np.hstack(out[:2]), np.hstack(out[2:])])
-
-
-def write_png(path: str | Path, rgb: np.ndarray) -> Path:
-    """Write an RGB uint8 image as PNG (creating the folder)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), np.ascontiguousarray(rgb[..., ::-1])):
-        raise OSError(f"could not write {path}")
-    return path

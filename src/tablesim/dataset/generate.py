@@ -261,8 +261,8 @@ def summarize(records: list[dict]) -> dict:
 
 def write_preview(root: Path, records: list[dict]) -> Path:
     """A grid of samples with their visible masks, labels and amodal outlines, read back from the files."""
-    from tablesim.io import read_png
-    from tablesim.viz import overlay_masks, tile, write_png
+    from tablesim.io import read_png, write_png
+    from tablesim.viz import overlay_masks, tile
 
     tiles = []
     for r in records:

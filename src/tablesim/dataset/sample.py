@@ -21,9 +21,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from pycocotools import mask as mask_utils
 
 from tablesim.dataset.layout import DEPTH_SCALE, SamplePaths
+from tablesim.eval.metrics import encode_mask
 from tablesim.frame import Frame
 from tablesim.io import write_json, write_png
 
@@ -37,12 +37,6 @@ def depth_to_png(depth_m: np.ndarray, depth_scale: float = DEPTH_SCALE) -> np.nd
 def png_to_depth(values: np.ndarray, depth_scale: float = DEPTH_SCALE) -> np.ndarray:
     """uint16 depth PNG values -> (H, W) float32 metres."""
     return (values.astype(np.float64) * depth_scale / 1000.0).astype(np.float32)
-
-
-def encode_rle(mask: np.ndarray) -> dict:
-    """COCO compressed RLE of an (H, W) bool mask, JSON-ready (``counts`` as str)."""
-    rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
-    return {"size": [int(s) for s in rle["size"]], "counts": rle["counts"].decode("ascii")}
 
 
 def _flat(T: np.ndarray) -> list[float]:
@@ -75,7 +69,7 @@ def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray
             "px_count_all": o.px_count_all, "px_count_visib": o.px_count_visib,
             "px_count_valid": int((full & (depth > 0)).sum()), "visib_fract": float(o.visib_fract),
             "bbox_obj": list(o.bbox_obj), "bbox_visib": list(o.bbox_visib),
-            "mask": paths.mask(gt), "mask_visib": paths.mask_visib(gt), "rle_visib": encode_rle(visible),
+            "mask": paths.mask(gt), "mask_visib": paths.mask_visib(gt), "rle_visib": encode_mask(visible),
         })
     intr = frame.camera.intrinsics
     record = {
