@@ -27,12 +27,13 @@ def test_replayed_scene_renders_the_stored_image(dataset, renderer):
         assert np.array_equal(frame.visible_mask(o["instance_id"]), read_png(dataset / o["mask_visib"], "gray") > 0)
 
 
-def test_static_protocol_keeps_objects_at_rest(dataset, renderer):
+def test_static_protocol_gives_the_stored_truth_at_10_hz(dataset, renderer):
+    rec = read_json(dataset / "records" / "0000000.json")
     frames = list(static_frames(replay_scene(dataset, 0), renderer, hz=10, seconds=1.0))
     assert [round(t, 3) for t, _ in frames] == [round(0.1 * k, 3) for k in range(11)]
-    first, last = frames[0][1], frames[-1][1]
-    for a, b in zip(first.objects, last.objects):
-        assert np.array_equal(a.T_cam_obj, b.T_cam_obj)
+    for _, frame in (frames[0], frames[-1]):
+        for o, stored in zip(frame.objects, rec["objects"], strict=True):
+            assert np.allclose(o.T_cam_obj.ravel(), stored["T_cam_obj"], atol=1e-9)
 
 
 def test_moving_protocol_respects_speed_limits_and_is_seeded(dataset, renderer):
