@@ -153,3 +153,16 @@ def test_missing_shipped_checkpoint_says_how_to_train(monkeypatch, tmp_path):
     monkeypatch.setattr(learned, "default_checkpoint", lambda: tmp_path / "segmenter.pt")
     with pytest.raises(ConfigError, match="tablesim train"):
         learned.LearnedSegmenter()
+
+
+def test_several_datasets_train_together(dataset):
+    one = SegmentationDataset(dataset, "train", RES, "none")
+    two = SegmentationDataset([dataset, dataset], "train", RES, "none")
+    assert len(two) == 2 * len(one)
+    for k in (0, len(one) - 1):
+        assert all(torch.equal(one[k][key], two[len(one) + k][key]) for key in one[k])
+    assert len(SegmentationDataset([dataset], "val", RES, "none")) == len(one) // 3
+    from tablesim.errors import DatasetError
+
+    with pytest.raises(DatasetError, match="split 'test'"):
+        SegmentationDataset([dataset], "test", RES, "none")

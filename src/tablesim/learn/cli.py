@@ -9,7 +9,8 @@ import argparse
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    p.add_argument("--data", required=True, help="a dataset written by tablesim generate (with BOP files)")
+    p.add_argument("--data", required=True, nargs="+",
+                   help="one or more datasets written by tablesim generate (with BOP files), used together")
     p.add_argument("--out", required=True, help="checkpoint path; <stem>_losses.csv and .png are written beside it")
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--augment", default="flip", help="none, flip, medium, heavy (default: flip)")

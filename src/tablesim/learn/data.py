@@ -10,6 +10,7 @@ do not depend on the number of loader workers, and a resumed run sees what an un
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -95,7 +96,10 @@ def resize_sample(rgb: np.ndarray, depth: np.ndarray, inst: np.ndarray, width: i
 
 
 class SegmentationDataset(Dataset):
-    """One split of a dataset written by ``tablesim generate``, as network inputs and targets.
+    """One split of one or more datasets written by ``tablesim generate``, as network inputs and targets.
+
+    ``root`` is a dataset folder or a list of them (their images are concatenated in the given order; a
+    folder without the split contributes nothing).
 
     ``classes`` are the class names in semantic-index order (index i + 1 = ``classes[i]``); default: the catalog.
     ``limit`` keeps the first N images (low-data experiments). ``cache`` keeps every decoded, resized image in
@@ -110,8 +114,17 @@ class SegmentationDataset(Dataset):
 
         if augment not in AUGMENT_PRESETS:
             raise ConfigError(f"unknown augmentation preset {augment!r}; expected one of: {', '.join(AUGMENT_PRESETS)}")
-        self.reader = DatasetReader(root)
-        self.samples = self.reader.split(split)
+        roots = [root] if isinstance(root, (str, Path)) else list(root)
+        if not roots:
+            raise ConfigError("expected at least one dataset folder, found none")
+        self.readers = [DatasetReader(r) for r in roots]
+        self.reader = self.readers[0]
+        # (split reader, index) of every image, datasets one after another; a folder without the split adds none
+        present = [r for r in self.readers if split in r.splits]
+        if not present:
+            raise DatasetError(f"none of {', '.join(str(r) for r in roots)} has a split {split!r} "
+                               f"(found: {', '.join(sorted({s for r in self.readers for s in r.splits}))})")
+        self.samples = [(sr, i) for sr in (r.split(split) for r in present) for i in range(len(sr))]
         self.split = split
         self.width, self.height = (int(v) for v in resolution)
         self.augment, self.seed, self.sigma = augment, int(seed), float(sigma)
@@ -139,11 +152,12 @@ class SegmentationDataset(Dataset):
         if self._cache is not None and k in self._cache:
             rgb, depth_mm, inst, classes = self._cache[k]
             return rgb, depth_mm.astype(np.float32) * 1e-3, inst, classes
-        s = self.samples[k]
+        split_reader, i = self.samples[k]
+        s = split_reader[i]
         unknown = [g.label for g in s.gts if g.label not in self._index]
         if unknown:
-            raise DatasetError(f"{self.reader.root}: image {s.image_id} has classes {unknown} that the model does not "
-                               f"know (expected {', '.join(self.classes)})")
+            raise DatasetError(f"{split_reader.reader.root}: image {s.image_id} has classes {unknown} that the model "
+                               f"does not know (expected {', '.join(self.classes)})")
         inst = instance_map([g.mask_visib for g in s.gts], s.depth.shape)
         rgb, depth, inst = resize_sample(s.rgb, s.depth, inst, self.width, self.height)
         classes = [self._index[g.label] for g in s.gts]

@@ -33,7 +33,7 @@ LOSS_KEYS = ("loss", "semantic", "centre", "offset")
 
 @dataclass
 class TrainConfig:
-    data: str
+    data: str | list[str]  # one dataset folder or several, used together
     out: str = "model.pt"
     epochs: int = 10
     augment: str = "flip"
@@ -217,7 +217,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     train_ds = SegmentationDataset(cfg.data, cfg.train_split, res, cfg.augment, cfg.seed, names,
                                    model_cfg.centre_sigma, cfg.limit, cfg.cache)
     val_ds = None
-    if cfg.val_split and cfg.val_split in train_ds.reader.splits:
+    if cfg.val_split and any(cfg.val_split in r.splits for r in train_ds.readers):
         val_ds = SegmentationDataset(cfg.data, cfg.val_split, res, "none", cfg.seed, names, model_cfg.centre_sigma,
                                      cfg.val_limit, cfg.cache)
     t0 = time.perf_counter()
