@@ -84,8 +84,12 @@ def test_augmentation_scores_segmentation_only(dataset, tmp_path):
 def test_unavailable_stages_and_bad_input_are_refused_early(dataset, tmp_path):
     with pytest.raises(ConfigError, match="unknown pose stage"):
         EvalConfig(data=str(dataset), pose=("pnp",))
-    with pytest.raises(ConfigError, match="issue 9"):
-        EvalConfig(data=str(dataset), tracker="particle")
+    with pytest.raises(ConfigError, match="unknown tracker 'kalman'"):
+        EvalConfig(data=str(dataset), tracker="particle,kalman")
+    with pytest.raises(ConfigError, match="tracking protocol"):
+        EvalConfig(data=str(dataset), tracker="particle", motion="jumping")
+    with pytest.raises(ConfigError, match="augment"):
+        EvalConfig(data=str(dataset), tracker="gaussian", augment="medium")
     if not (Path(__file__).resolve().parents[1] / "assets" / "models" / "segmenter.pt").exists():
         with pytest.raises(ConfigError, match="tablesim train"):
             EvalConfig(data=str(dataset), segmenter="learned")
@@ -158,3 +162,25 @@ def test_mesh_pose_stage_scores_full_poses(dataset, tmp_path):
     assert mesh["adds_auc"] is not None and mesh["r_auc"] is not None
     assert mesh["t_auc"] >= report["pose"]["mask_pose"]["mean"]["t_auc"] - 5
     assert (tmp_path / "poses_mesh_pose.csv").is_file()
+
+
+@pytest.mark.parametrize("motion", ["static", "moving"])
+def test_tracking_protocols_score_tracked_poses_over_time(dataset, tmp_path, motion):
+    cfg = EvalConfig(data=str(dataset), pose=("mesh",), tracker="particle,gaussian", track_seconds=(0.2, 0.4),
+                     motion=motion, limit=1, check=False)
+    report = evaluate(cfg, tmp_path, show_progress=False)
+    stages = ["particle@0.2s", "particle@0.4s", "gaussian@0.2s", "gaussian@0.4s"]
+    assert set(stages) <= set(report["pose"])
+    rows = list(csv.DictReader(open(tmp_path / "instances.csv")))
+    n_objects = sum(r["stage"] == "segmentation" for r in rows)
+    for stage in stages:
+        scored = [r for r in rows if r["stage"] == stage]
+        assert len(scored) == n_objects > 0
+        assert report["pose"][stage]["all"]["n"] >= n_objects - 1  # every detected object got a track
+    if motion == "static":  # objects at rest: the trackers keep the mesh pose's accuracy
+        for stage in stages:
+            assert report["pose"][stage]["all"]["adds_auc"] > report["pose"]["mesh_pose"]["all"]["adds_auc"] - 8
+    tracking = report["tracking"]
+    assert tracking["particle"]["t"] == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4])
+    assert all(0 <= x <= 100 for tr in tracking.values() for x in tr["lost_rate"])
+    assert (tmp_path / "tracking.png").is_file() and "Tracking over time" in (tmp_path / "report.md").read_text()

@@ -89,7 +89,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     cfg = EvalConfig(
         data=args.data, split=args.split, segmenter=args.segmenter, refine=args.refine,
         pose=tuple(p.strip() for p in args.pose.split(",") if p.strip()), tracker=args.tracker,
-        track_seconds=_floats(args.track_seconds), noise=args.noise, augment=args.augment,
+        track_seconds=_floats(args.track_seconds), motion=args.motion, reinit=not args.no_reinit,
+        noise=args.noise, augment=args.augment,
         offsets=_floats(args.offset), seed=args.seed, limit=args.limit, check=not args.skip_check,
     )
     report = evaluate(cfg, args.out, workers=args.workers, show_progress=not args.quiet)
@@ -158,10 +159,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--data", required=True, help="a dataset written by tablesim generate")
     ev.add_argument("--split", default="val")
     ev.add_argument("--segmenter", default="gt", help="gt, degraded, color, learned")
-    ev.add_argument("--refine", default="none", help="none (later: don)")
+    ev.add_argument("--refine", default="none", help="none or don (Difference-of-Normals edge refinement)")
     ev.add_argument("--pose", default="mask", help="comma-separated pose stages: mask, mask_ray, mesh")
-    ev.add_argument("--tracker", default="none", help="none (later: particle, gaussian)")
-    ev.add_argument("--track-seconds", default="1,3")
+    ev.add_argument("--tracker", default="none", help="none, particle, gaussian or particle,gaussian: replay each "
+                    "image's scene and track its objects (initialised by segmenter + refine + mesh pose)")
+    ev.add_argument("--track-seconds", default="1,3", help="times (s) at which tracked poses are scored")
+    ev.add_argument("--motion", default="static", help="tracking protocol: static (thesis: objects at rest) or "
+                    "moving (objects slide and turn, an arm sweeps through the view)")
+    ev.add_argument("--no-reinit", action="store_true", help="never re-detect and restart low-scoring tracks")
     ev.add_argument("--noise", default="none", help="test-time depth noise: none, kinect, thesis, heavy")
     ev.add_argument("--augment", default="none", help="test-time RGB augmentation: none, flip, medium, heavy")
     ev.add_argument("--offset", default="0", help="mask-pose bias offsets in m, e.g. -0.01,0,0.02 (Table 4.4)")

@@ -9,6 +9,9 @@ that already holds a GL context).
 
     import gymnasium, tablesim.envs
     env = gymnasium.make("tablesim/TableTop-v0", obs_mode="rgbd", control_mode="ee_delta", task="pick")
+
+``PerceptionWrapper`` (``tablesim.envs.perception_wrapper``: perceived poses in every observation) is imported on
+first use, like the env module.
 """
 
 from __future__ import annotations
@@ -32,4 +35,12 @@ def register_envs() -> list[str]:
 
 register_envs()
 
-__all__ = ["ENV_IDS", "register_envs"]
+__all__ = ["ENV_IDS", "PerceptionWrapper", "register_envs"]
+
+
+def __getattr__(name: str):
+    if name == "PerceptionWrapper":
+        from tablesim.envs.perception_wrapper import PerceptionWrapper
+
+        return PerceptionWrapper
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

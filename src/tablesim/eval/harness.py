@@ -6,8 +6,9 @@ truth (IoU >= 0.5, ``metrics.match_detections``), then every pose stage on the d
 with no visible pixel are not counted (nothing can see them). As in the thesis, pose scores use only detected
 objects; the detection rate says how many those are.
 
-Stages that do not exist yet are refused with the issue that will bring them. Under a geometric test-time
-augmentation the image no longer matches the ground-truth poses, so only segmentation is scored then.
+With ``tracker`` set, every image's scene is replayed and tracked (``tablesim.eval.tracking``: the static or
+moving protocol). Under a geometric test-time augmentation the image no longer matches the ground-truth poses,
+so only segmentation is scored then.
 """
 
 from __future__ import annotations
@@ -21,11 +22,6 @@ from pathlib import Path
 import numpy as np
 
 from tablesim.errors import ConfigError, DatasetError
-
-PLANNED_STAGES = {
-    "tracker": ("particle/gaussian", "issue 9 (tracking)"),
-}
-
 
 POSE_KINDS = {"mask": "mask_pose", "mask_ray": "mask_pose_ray", "mesh": "mesh_pose"}
 
@@ -65,8 +61,11 @@ class EvalConfig:
     segmenter: str = "gt"
     refine: str = "none"
     pose: tuple[str, ...] = ("mask",)
-    tracker: str = "none"
+    tracker: str = "none"  # none, particle, gaussian, or both comma-separated
     track_seconds: tuple[float, ...] = (1.0, 3.0)
+    motion: str = "static"  # tracking protocol: static (thesis) or moving
+    reinit: bool = True  # re-detect and restart low-scoring tracks
+    hz: float = 10.0
     noise: str = "none"
     augment: str = "none"
     offsets: tuple[float, ...] = (0.0,)
@@ -84,12 +83,31 @@ class EvalConfig:
         bad = [p for p in self.pose if p not in POSE_KINDS]
         if bad:
             raise ConfigError(f"unknown pose stage {bad[0]!r}; expected some of: {', '.join(POSE_KINDS)}")
-        if self.tracker != "none":
-            raise ConfigError(f"--tracker {self.tracker!r} is not available yet ({PLANNED_STAGES['tracker'][1]})")
+        from tablesim.perception.track import TRACKERS
+
+        bad = [t for t in self.trackers if t not in TRACKERS]
+        if bad:
+            raise ConfigError(f"unknown tracker {bad[0]!r}; expected none or some of: {', '.join(TRACKERS)}")
+        if self.motion not in ("static", "moving"):
+            raise ConfigError(f"unknown tracking protocol {self.motion!r}; expected static or moving")
+        if self.trackers and (not self.track_seconds or min(self.track_seconds) <= 0 or self.hz <= 0):
+            raise ConfigError(f"expected positive --track-seconds and hz, found {self.track_seconds}, {self.hz}")
+        if self.trackers and self.augment not in ("none",):
+            raise ConfigError("tracking replays the scene and cannot apply an RGB augmentation; use --augment none")
         if self.noise not in DEPTH_NOISE_MODELS:
             raise ConfigError(f"unknown noise model {self.noise!r}; expected one of: {', '.join(DEPTH_NOISE_MODELS)}")
         if self.augment not in AUGMENT_PRESETS:
             raise ConfigError(f"unknown augmentation {self.augment!r}; expected one of: {', '.join(AUGMENT_PRESETS)}")
+
+    @property
+    def trackers(self) -> tuple[str, ...]:
+        return tuple(t.strip() for t in self.tracker.split(",") if t.strip() and t.strip() != "none")
+
+    def track_stages(self) -> list[str]:
+        """``particle@1s``-style stage names: one per tracker and scoring time."""
+        from tablesim.eval.tracking import stage_name
+
+        return [stage_name(t, s) for t in self.trackers for s in self.track_seconds]
 
     @property
     def pose_scored(self) -> bool:
@@ -119,6 +137,7 @@ class ImageResult:
     n_wrong: int = 0
     n_detections: int = 0
     seconds: dict[str, float] = field(default_factory=dict)
+    curve: list[dict] = field(default_factory=list)  # tracking: one entry per tracker and frame
 
 
 def _prepare_inputs(cfg: EvalConfig, sample):
@@ -140,7 +159,9 @@ def _prepare_inputs(cfg: EvalConfig, sample):
     return rgb, depth, gts, rng
 
 
-def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None, estimators=None) -> ImageResult:
+def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None, estimators=None,
+                   tracking: dict | None = None) -> ImageResult:
+    """Score one image; ``tracking`` (the chunk's renderer and stage objects) when trackers are configured."""
     from tablesim.eval import metrics
 
     out = ImageResult()
@@ -187,6 +208,13 @@ def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None, es
             if est is not None and est.status != "too_few_points":  # "did_not_converge" still has a pose
                 row.update(_pose_errors(est, g, catalog.get(g.label).model_points))
             out.rows.append(row)
+    for name in cfg.trackers:
+        from tablesim.eval.tracking import track_image
+
+        rows, curve, secs = track_image(cfg, sample, name, tracking["renderer"], catalog, tracking)
+        out.rows += rows
+        out.curve += curve
+        out.seconds[f"track_{name}"] = float(np.mean(secs)) if secs else 0.0
     return out
 
 
@@ -228,7 +256,18 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
 
         refiner = DonRefiner()
     estimators = make_pose_estimators(cfg.pose, catalog) if cfg.pose_scored else {}
-    return [evaluate_image(cfg, split[k], segmenter, catalog, refiner, estimators) for k in indices]
+    tracking = None
+    if cfg.trackers and indices:
+        from tablesim.eval.tracking import renderer_for
+
+        mesh = estimators.get("mesh") or make_pose_estimators(("mesh",), catalog)["mesh"]
+        tracking = {"renderer": renderer_for(split[indices[0]]), "segmenter": segmenter, "refiner": refiner,
+                    "mesh": mesh}
+    try:
+        return [evaluate_image(cfg, split[k], segmenter, catalog, refiner, estimators, tracking) for k in indices]
+    finally:
+        if tracking is not None:
+            tracking["renderer"].close()
 
 
 def validate(cfg: EvalConfig):

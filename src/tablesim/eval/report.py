@@ -82,9 +82,10 @@ def build_report(cfg, results, seconds: float) -> dict:
                     "per_class": {c: ap["per_class"].get(c, math.nan) for c in classes}},
         "iou": {"mean": _nanmean(list(iou_per_class.values())), "per_class": iou_per_class},
     }
-    pose = {stage: _pose_section([r for r in rows if r["stage"] == stage], classes) for stage, *_ in cfg.stages()}
+    stages = [s for s, *_ in cfg.stages()] + cfg.track_stages()
+    pose = {stage: _pose_section([r for r in rows if r["stage"] == stage], classes) for stage in stages}
     timing = {}
-    for stage in ["segment", "refine", *(s for s, *_ in cfg.stages())]:
+    for stage in ["segment", "refine", *(s for s, *_ in cfg.stages()), *(f"track_{t}" for t in cfg.trackers)]:
         secs = [r.seconds[stage] for r in results if stage in r.seconds]
         if not secs:
             continue
@@ -92,8 +93,34 @@ def build_report(cfg, results, seconds: float) -> dict:
         timing[stage] = {"mean_s": float(np.mean(secs)) if secs else math.nan,
                          "per_object_s": float(np.sum(secs)) / n_obj if n_obj else math.nan}
     config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()}
-    return _clean({"config": config, "images": len(results), "seconds": seconds, "classes": classes,
-                   "segmentation": segmentation, "pose": pose, "timing": timing})
+    report = {"config": config, "images": len(results), "seconds": seconds, "classes": classes,
+              "segmentation": segmentation, "pose": pose, "timing": timing}
+    if cfg.trackers:
+        report["tracking"] = tracking_section(cfg, results)
+    return _clean(report)
+
+
+def tracking_section(cfg, results) -> dict:
+    """Per tracker: over the frames, ADD-S AUC and < 2 cm of the tracked objects (objects no track covers
+    excluded), the share of visible objects whose track is lost or missing, and re-initialisations."""
+    from tablesim.eval.metrics import adds_auc, fraction_below
+
+    out = {}
+    for name in cfg.trackers:
+        entries = [c for r in results for c in r.curve if c["tracker"] == name]
+        times = sorted({c["t"] for c in entries})
+        auc, lt2, lost = [], [], []
+        for t in times:
+            at = [c for c in entries if c["t"] == t]
+            errs = [e for c in at for e in c["adds_m"] if not math.isnan(e)]
+            flags = [f for c in at for f in c["lost"]]
+            auc.append(adds_auc(errs) if errs else math.nan)
+            lt2.append(fraction_below(errs) if errs else math.nan)
+            lost.append(100.0 * float(np.mean(flags)) if flags else math.nan)
+        out[name] = {"t": times, "adds_auc": auc, "lt_2cm": lt2, "lost_rate": lost,
+                     "reinitializations": int(sum(c["reinitialized"] for c in entries)),
+                     "motion": cfg.motion, "reinit": cfg.reinit}
+    return out
 
 
 def _fmt(x, digits: int = 1) -> str:
@@ -161,10 +188,52 @@ def markdown(report: dict, cfg) -> str:
             for off in cfg.offsets:
                 cells = [_fmt(report["pose"][by[k, off]]["mean"]["t_auc" if m == "t" else "r_auc"]) for k, m in cols]
                 lines.append(f"| {off:+.3f} m | " + " | ".join(cells) + " |")
+    if report.get("tracking"):
+        lines += _tracking_lines(report["tracking"], cfg)
     lines += ["", "## Timing", "", "| stage | mean s / image | s / object |", "|---|---:|---:|"]
     for s, t in report["timing"].items():
         lines.append(f"| {s} | {_fmt(t['mean_s'], 4)} | {_fmt(t['per_object_s'], 5)} |")
     return "\n".join(lines) + "\n"
+
+
+def _tracking_lines(tracking: dict, cfg) -> list[str]:
+    names = list(tracking)
+    lines = ["", f"## Tracking over time ({cfg.motion} protocol, {cfg.hz:g} Hz, re-initialisation "
+             f"{'on' if cfg.reinit else 'off'})", "",
+             "| t (s) | " + " | ".join(f"{n} AUC | {n} <2cm | {n} lost %" for n in names) + " |",
+             "|---:|" + "---:|" * (3 * len(names))]
+    times = tracking[names[0]]["t"]
+    step = max(1, len(times) // 10)
+    for i in sorted(set(range(0, len(times), step)) | {len(times) - 1}):
+        cells = [f"{times[i]:.1f}"]
+        for n in names:
+            tr = tracking[n]
+            cells += [_fmt(tr["adds_auc"][i]), _fmt(tr["lt_2cm"][i]), _fmt(tr["lost_rate"][i])]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Re-initialisations: " + ", ".join(f"{n} {tracking[n]['reinitializations']}" for n in names) + "."]
+    return lines
+
+
+def plot_tracking(path: Path, tracking: dict) -> Path:
+    """ADD-S AUC and lost-track rate against time, per tracker."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8), dpi=110)
+    for name, tr in tracking.items():
+        a.plot(tr["t"], tr["adds_auc"], "o-", ms=3, label=name)
+        b.plot(tr["t"], tr["lost_rate"], "o-", ms=3, label=name)
+    a.set(xlabel="time (s)", ylabel="ADD-S AUC (%)", title="accuracy of the tracked objects")
+    b.set(xlabel="time (s)", ylabel="lost or missing (%)", title="lost-track rate", ylim=(-2, 102))
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
 
 
 def plot_curves(path: Path, report: dict, results) -> Path | None:
@@ -206,6 +275,8 @@ def write_report(out: Path, cfg, report: dict, results) -> None:
     write_json(out / "report.json", report, indent=2)
     (out / "report.md").write_text(markdown(report, cfg))
     plot_curves(out / "curves.png", report, results)
+    if report.get("tracking"):
+        plot_tracking(out / "tracking.png", report["tracking"])
     with open(out / "instances.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=INSTANCE_FIELDS, extrasaction="ignore")
         w.writeheader()

@@ -1,0 +1,410 @@
+"""The perception pipeline: segment -> (refine) -> pose -> track on RGB-D frames, with re-detection (issue 9).
+
+``Pipeline(segmenter, refiner, pose, tracker)`` takes each stage as an object or a name:
+
+- ``segmenter``: a name for :func:`tablesim.perception.segment.make_segmenter` (``gt``, ``degraded``, ``color``,
+  ``learned``) or a callable ``seg(rgb, depth, camera, truth=None, rng=None) -> list[Detection]``;
+- ``refiner``: None / ``"none"``, ``"don"`` (:class:`~tablesim.perception.refine.DonRefiner`) or an object with
+  ``refine(detections, depth, camera).detections`` or a callable ``(detections, depth, camera) -> detections``;
+- ``pose``: ``"mesh"`` (:class:`~tablesim.perception.pose.MeshPose`), ``"mask"`` (position only, so only without a
+  tracker) or a callable ``(detections, depth, camera) -> list[PoseEstimate]``;
+- ``tracker``: ``"particle"``, ``"gaussian"`` (:func:`~tablesim.perception.track.make_tracker`), None or an object
+  with the trackers' ``initialize`` / ``update`` / ``add`` / ``score`` interface.
+
+``initialize(frame)`` detects and starts one track per posed detection; ``update(frame, dt)`` advances the tracks,
+then, when some track is lost or scores under ``reinit_score`` (and ``reinit`` is on), detects once on that frame
+and restarts those tracks from the new poses (same label, nearest to the track's last position within
+``REINIT_RADIUS``; a lost track may take any same-label detection that no other track covers), under their old
+ids; detections no track covers start new tracks, up to ``max_objects``. Without a tracker every ``update``
+detects afresh. A frame without usable depth (None, wrong shape, nothing > 0) never raises: every estimate is
+marked lost, and the next good frame re-detects.
+
+A frame is anything with ``.rgb`` (H, W, 3) uint8, ``.depth`` (H, W) float32 m and ``.camera``
+(:class:`~tablesim.geometry.Camera`): a :class:`~tablesim.frame.Frame` or an :class:`Observation`. Segmenters that
+need the ground truth (``needs_truth``) get ``frame.truth`` or, for a ``Frame``, objects built from its
+``instances`` and ``objects``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from tablesim.errors import ConfigError, unknown
+
+REINIT_RADIUS = 0.15  # m: a low-scoring track is restarted from a same-label detection at most this far away
+STAGES = ("segment", "refine", "pose", "track")
+REFINERS = ("none", "don")
+POSES = ("mesh", "mask")
+
+
+@dataclass(frozen=True, eq=False)
+class TruthObject:
+    """What the truth-reading segmenters need of one instance: class, (H, W) bool visible mask, hue (degrees)."""
+
+    label: str
+    category_id: int
+    mask_visib: np.ndarray = field(repr=False)
+    hue: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """One RGB-D frame for the pipeline: ``rgb`` (H, W, 3) uint8 or None, ``depth`` (H, W) float32 m (0 = none)
+    or None, ``camera`` (``Camera``), optional ``truth`` (objects with label, category_id, mask_visib, hue)."""
+
+    rgb: np.ndarray | None = field(repr=False)
+    depth: np.ndarray | None = field(repr=False)
+    camera: object
+    truth: tuple | None = field(default=None, repr=False)
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """One perceived object: ``T_cam_obj`` / ``T_world_obj`` 4x4 (m; OpenCV camera / world), ``score`` in [0, 1]
+    (the tracker's depth support, or the pose fit without a tracker), ``status`` "tracking", "lost" or
+    "reinitialized" (restarted from a detection on this frame). ``has_rotation`` is False for position-only
+    poses. Equal when every field is (arrays compared by value)."""
+
+    track_id: int
+    label: str
+    category_id: int
+    T_cam_obj: np.ndarray = field(repr=False)
+    T_world_obj: np.ndarray = field(repr=False)
+    score: float
+    status: str
+    has_rotation: bool = True
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, Estimate):
+            return NotImplemented
+        return ((self.track_id, self.label, self.category_id, self.score, self.status, self.has_rotation)
+                == (other.track_id, other.label, other.category_id, other.score, other.status, other.has_rotation)
+                and np.array_equal(self.T_cam_obj, other.T_cam_obj)
+                and np.array_equal(self.T_world_obj, other.T_world_obj))
+
+    __hash__ = None
+
+
+class StageTimes(Mapping):
+    """Seconds per stage of one call (read-only mapping). Timings are measurements, not state: two ``StageTimes``
+    compare equal when they time the same stages, so two runs of one seeded episode give equal infos (Gymnasium's
+    determinism check compares them)."""
+
+    def __init__(self, times: dict[str, float]):
+        self._times = dict(times)
+
+    def __getitem__(self, key: str) -> float:
+        return self._times[key]
+
+    def __iter__(self):
+        return iter(self._times)
+
+    def __len__(self) -> int:
+        return len(self._times)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, StageTimes) and set(self) == set(other)
+
+    __hash__ = None
+
+    def __repr__(self) -> str:
+        return "StageTimes(" + ", ".join(f"{k}={v * 1000:.1f} ms" for k, v in self._times.items()) + ")"
+
+
+def truth_of(frame) -> tuple | None:
+    """``frame.truth`` if set, else one :class:`TruthObject` per object of a ``Frame`` (masks from ``instances``),
+    else None."""
+    truth = getattr(frame, "truth", None)
+    if truth is not None:
+        return tuple(truth)
+    inst, objects = getattr(frame, "instances", None), getattr(frame, "objects", None)
+    if inst is None or objects is None:
+        return None
+    return tuple(TruthObject(o.label, o.category_id, inst == o.instance_id, getattr(o, "hue", None)) for o in objects)
+
+
+def usable_depth(frame) -> np.ndarray | None:
+    """The frame's depth as (H, W) float32 (non-finite values set to 0), or None when it has none usable."""
+    depth = getattr(frame, "depth", None)
+    if depth is None:
+        return None
+    depth = np.asarray(depth, dtype=np.float32)
+    if depth.shape != tuple(frame.camera.intrinsics.shape):
+        return None
+    if not np.isfinite(depth).all():
+        depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
+    return depth if (depth > 0).any() else None
+
+
+# ------------------------------------------------------------------------------------------------ stage builders
+
+
+def _segmenter(s):
+    if isinstance(s, str):
+        from tablesim.perception.segment import make_segmenter
+
+        return make_segmenter(s)
+    if callable(s):
+        return s
+    raise ConfigError(f"expected a segmenter name or a callable segmenter, found {s!r}")
+
+
+def _refiner(r):
+    if r is None or r == "none":
+        return None
+    if r == "don":
+        from tablesim.perception.refine import DonRefiner
+
+        return DonRefiner()
+    if isinstance(r, str):
+        raise unknown("refiner", r, REFINERS)
+    if hasattr(r, "refine") or callable(r):
+        return r
+    raise ConfigError(f"expected a refiner name, None or a refiner object, found {r!r}")
+
+
+def _pose(p, catalog):
+    if p == "mesh":
+        from tablesim.perception.pose import MeshPose
+
+        pose = MeshPose(catalog=catalog)
+        pose.warmup()
+        return pose
+    if p == "mask":
+        from tablesim.perception.pose import MaskPose
+
+        return MaskPose(catalog=catalog)
+    if isinstance(p, str):
+        raise unknown("pose estimator", p, POSES)
+    if callable(p):
+        return p
+    raise ConfigError(f"expected a pose estimator name or a callable estimator, found {p!r}")
+
+
+def _tracker(t, catalog, seed):
+    if t is None or t == "none":
+        return None
+    if isinstance(t, str):
+        from tablesim.perception.track import make_tracker
+
+        return make_tracker(t, catalog=catalog, seed=seed)
+    missing = [m for m in ("initialize", "update", "add", "score") if not hasattr(t, m)]
+    if missing:
+        raise ConfigError(f"expected a tracker with initialize/update/add/score, found {t!r} without {missing}")
+    return t
+
+
+# ------------------------------------------------------------------------------------------------ pipeline
+
+
+class Pipeline:
+    """segment -> refine -> pose -> track with re-detection (see the module docstring).
+
+    ``last_info`` after each call: ``timings`` (:class:`StageTimes`: ``segment``, ``refine``, ``pose``, ``track``,
+    ``total`` in s; stages not run this call are 0), ``detected`` (bool), ``frame_ok`` (usable depth),
+    ``reinitialized`` / ``new_tracks`` (counts this call), ``reinitialized_total`` (since ``initialize``).
+    """
+
+    def __init__(self, segmenter="gt", refiner=None, pose="mesh", tracker="particle", reinit_score: float = 0.3,
+                 max_objects: int = 10, reinit: bool = True, catalog=None, seed: int = 0):
+        from tablesim.catalog import load_catalog
+
+        if max_objects < 1:
+            raise ConfigError(f"expected max_objects >= 1, found {max_objects}")
+        if not 0.0 <= reinit_score <= 1.0:
+            raise ConfigError(f"expected reinit_score in [0, 1], found {reinit_score}")
+        self.catalog = catalog or load_catalog()
+        self.segmenter = _segmenter(segmenter)
+        self.refiner = _refiner(refiner)
+        self.pose = _pose(pose, self.catalog)
+        self.tracker = _tracker(tracker, self.catalog, seed)
+        from tablesim.perception.pose import MaskPose
+
+        if self.tracker is not None and isinstance(self.pose, MaskPose):
+            raise ConfigError("a tracker needs full 6D poses; the mask pose gives positions only: use pose='mesh' "
+                              "or tracker=None")
+        self.reinit_score, self.max_objects, self.reinit = float(reinit_score), int(max_objects), bool(reinit)
+        self.rng = np.random.default_rng(seed)
+        self.estimates: list[Estimate] = []
+        self.last_info: dict = {}
+        self._started = False
+        self._reinit_total = 0
+        self._next_id = 1
+
+    # --------------------------------------------------------------------------------------------- public
+    def initialize(self, frame, rng: np.random.Generator | None = None) -> list[Estimate]:
+        """Detect on ``frame`` and start the tracks (replacing any); ``rng`` reseeds the segmenter and tracker."""
+        t0 = time.perf_counter()
+        if rng is not None:
+            self.rng = rng
+            if self.tracker is not None and hasattr(self.tracker, "rng"):
+                self.tracker.rng = rng
+        self._started, self._reinit_total = True, 0
+        times = dict.fromkeys(STAGES, 0.0)
+        depth = usable_depth(frame)
+        poses = self._detect(frame, depth, times) if depth is not None else []
+        if self.tracker is None:
+            self.estimates = self._from_poses(poses, frame.camera)
+        else:
+            t1 = time.perf_counter()
+            self.tracker.initialize([], frame.camera)
+            self._next_id, scores = 1, {}
+            for p in [p for p in poses if _posed(p)][: self.max_objects]:
+                track = self._add(p, frame.camera)
+                if track is not None:
+                    scores[track.track_id] = self.tracker.score(track.T_world_obj, p.label, depth, frame.camera)
+            times["track"] = time.perf_counter() - t1
+            self.estimates = [self._estimate(t, t.status, scores.get(t.track_id)) for t in self.tracker.tracks]
+        self._info(times, t0, depth is not None, depth is not None, 0, len(self.estimates))
+        return list(self.estimates)
+
+    def update(self, frame, dt: float = 0.1) -> list[Estimate]:
+        """Advance by ``dt`` s to ``frame``; re-detect where tracks need it (see the module docstring)."""
+        if not dt > 0:
+            raise ConfigError(f"expected a positive time step dt, found {dt}")
+        if not self._started:
+            return self.initialize(frame)
+        t0 = time.perf_counter()
+        times = dict.fromkeys(STAGES, 0.0)
+        depth = usable_depth(frame)
+        if self.tracker is None:
+            if depth is None:
+                self.estimates = [replace(e, status="lost", score=0.0) for e in self.estimates]
+            else:
+                self.estimates = self._from_poses(self._detect(frame, depth, times), frame.camera)
+            self._info(times, t0, depth is not None, depth is not None, 0, 0)
+            return list(self.estimates)
+        t1 = time.perf_counter()
+        tracks = self.tracker.update(depth, frame.camera, dt)
+        times["track"] = time.perf_counter() - t1
+        need = [t for t in tracks if t.status == "lost" or t.score < self.reinit_score] if self.reinit else []
+        restarted, new, scores, detected = set(), set(), {}, False
+        if depth is not None and (need or not tracks):
+            poses = [p for p in self._detect(frame, depth, times) if _posed(p)]
+            detected = True
+            restarted, new, scores = self._restart(tracks, need, poses, frame.camera, depth)
+        self._reinit_total += len(restarted)
+        self.estimates = [self._estimate(t, "reinitialized" if t.track_id in restarted else t.status,
+                                         scores.get(t.track_id)) for t in self.tracker.tracks]
+        self._info(times, t0, depth is not None, detected, len(restarted), len(new))
+        return list(self.estimates)
+
+    def detect(self, frame) -> list:
+        """segment -> refine -> pose on one frame: ``PoseEstimate``s in the camera frame ([] without depth)."""
+        depth = usable_depth(frame)
+        return self._detect(frame, depth, dict.fromkeys(STAGES, 0.0)) if depth is not None else []
+
+    # --------------------------------------------------------------------------------------------- stages
+    def _detect(self, frame, depth, times: dict) -> list:
+        camera = frame.camera
+        t = time.perf_counter()
+        if getattr(self.segmenter, "needs_truth", False):
+            truth = truth_of(frame)
+            if truth is None:
+                raise ConfigError("this segmenter needs the ground truth: give a Frame (instances, objects) or an "
+                                  "Observation with truth=...")
+            dets = self.segmenter(getattr(frame, "rgb", None), depth, camera, truth=truth, rng=self.rng)
+        elif getattr(frame, "rgb", None) is None:
+            dets = []  # an image segmenter without an image finds nothing
+        else:
+            dets = self.segmenter(frame.rgb, depth, camera)
+        times["segment"] = time.perf_counter() - t
+        t = time.perf_counter()
+        if self.refiner is not None and dets:
+            r = self.refiner
+            dets = r.refine(dets, depth, camera).detections if hasattr(r, "refine") else r(dets, depth, camera)
+        times["refine"] = time.perf_counter() - t
+        t = time.perf_counter()
+        poses = self.pose(list(dets), depth, camera) if dets else []
+        times["pose"] = time.perf_counter() - t
+        return poses
+
+    def _restart(self, tracks, need, poses, camera, depth):
+        """Match pose estimates to the tracks that need them; restart those and start new tracks.
+        Returns (restarted ids, new ids, {id: support score of the restarted pose})."""
+        T_w = [camera.T_world_cam @ np.asarray(p.T_cam_obj, float) for p in poses]
+        need_ids = {t.track_id for t in need}
+        claimed, done = set(), set()
+        # healthy tracks keep the detections of their own objects (one each)
+        healthy = [t for t in tracks if t.track_id not in need_ids]
+        for _, t, k in self._pairs(healthy, poses, T_w, lambda t, d: d <= self._cover(t.label)):
+            if k not in claimed and t.track_id not in done:
+                claimed.add(k)
+                done.add(t.track_id)
+        restarted, scores = set(), {}
+        for _, t, k in self._pairs(need, poses, T_w, lambda t, d: d <= REINIT_RADIUS or t.status == "lost"):
+            if k in claimed or t.track_id in done:
+                continue
+            claimed.add(k)
+            done.add(t.track_id)
+            s = float(self.tracker.score(T_w[k], t.label, depth, camera))
+            if t.status == "lost" or s > t.score:  # a low-scoring track is replaced only by a better pose
+                self.tracker.add(poses[k], camera, track_id=t.track_id)
+                restarted.add(t.track_id)
+                scores[t.track_id] = s
+        new = set()
+        for k, p in enumerate(poses):
+            if k in claimed or len(self.tracker.tracks) >= self.max_objects:
+                continue
+            near = [t for t in self.tracker.tracks if t.label == p.label
+                    and np.linalg.norm(t.T_world_obj[:3, 3] - T_w[k][:3, 3]) <= self._cover(p.label)]
+            if not near:
+                track = self._add(p, camera)
+                if track is not None:
+                    new.add(track.track_id)
+                    scores[track.track_id] = float(self.tracker.score(T_w[k], p.label, depth, camera))
+        return restarted, new, scores
+
+    def _add(self, pose, camera):
+        """Start a track under the pipeline's next id (ids 1, 2, ... from each ``initialize``)."""
+        track = self.tracker.add(pose, camera, track_id=self._next_id)
+        if track is not None:
+            self._next_id += 1
+        return track
+
+    @staticmethod
+    def _pairs(tracks, poses, T_w, allowed):
+        """(distance m, track, pose index) of same-label pairs that ``allowed(track, distance)``, nearest first."""
+        out = []
+        for t in tracks:
+            for k, p in enumerate(poses):
+                if p.label == t.label:
+                    d = float(np.linalg.norm(t.T_world_obj[:3, 3] - T_w[k][:3, 3]))
+                    if allowed(t, d):
+                        out.append((d, t.track_id, t, k))
+        return [(d, t, k) for d, _, t, k in sorted(out, key=lambda x: (x[0], x[1], x[3]))]
+
+    def _cover(self, label: str) -> float:
+        """m: a detection this close to a track of its class is that track's object (half the class diameter)."""
+        return 0.5 * self.catalog.get(label).diameter
+
+    # --------------------------------------------------------------------------------------------- output
+    @staticmethod
+    def _estimate(track, status: str, score: float | None = None) -> Estimate:
+        return Estimate(track.track_id, track.label, int(track.category_id), np.array(track.T_cam_obj, float),
+                        np.array(track.T_world_obj, float), float(track.score if score is None else score), status)
+
+    def _from_poses(self, poses, camera) -> list[Estimate]:
+        """Estimates straight from pose estimates (no tracker): ids 1..n in detection order, this frame only."""
+        out = []
+        for p in poses[: self.max_objects]:
+            T = np.asarray(p.T_cam_obj, float)
+            ok = getattr(p, "status", "ok") != "too_few_points"
+            out.append(Estimate(len(out) + 1, p.label, int(p.category_id), T.copy(), camera.T_world_cam @ T,
+                                float(p.score) if ok else 0.0, "tracking" if ok else "lost",
+                                bool(getattr(p, "has_rotation", True))))
+        return out
+
+    def _info(self, times: dict, t0: float, frame_ok: bool, detected: bool, restarted: int, new: int) -> None:
+        times["total"] = time.perf_counter() - t0
+        self.last_info = {"timings": StageTimes(times), "frame_ok": frame_ok, "detected": detected,
+                          "reinitialized": restarted, "new_tracks": new, "reinitialized_total": self._reinit_total}
+
+
+def _posed(p) -> bool:
+    """A pose estimate a tracker can start from: a full pose, not "too_few_points"."""
+    return getattr(p, "has_rotation", True) and getattr(p, "status", "ok") != "too_few_points"

@@ -1,0 +1,615 @@
+"""Multi-object 6D trackers on depth images, initialised from pose estimates (issue 9, after DBOT).
+
+Both trackers keep each object's state in the world frame (pose and a damped constant-velocity motion) and
+score pose hypotheses with the same observation model, evaluated on projected model surface points instead
+of rendered images:
+
+- For a hypothesis, the class model's points (a fixed ``points``-subset of ``model_points``) facing the
+  camera are projected; each lands on a pixel with observed depth ``z_obs`` and predicts ``z_pred``.
+- Per point, a robust mixture: a Gaussian around ``z_pred`` whose width combines the sensor noise
+  ``sigma0 + sigma_k z^2`` (Kinect-like, growing with depth) and ``pixel_sigma`` pixels' footprint ``z / f``
+  on the surface (a point is compared with the depth at its pixel's centre), an occluder term for ``z_obs``
+  nearer than predicted (something in front may hide the object), and a uniform tail for outliers. Depth
+  observed *farther* than predicted gets only the tail: the object would have hidden that surface.
+- Every facing point counts, relative to a perfect match: one that cannot be checked (outside the image,
+  no depth) costs what an occluded one costs, so hiding in the table gains nothing. Points behind another
+  tracked object
+  (its predicted surface, splatted into a coarse z-buffer, is nearer and explains the observed depth) are
+  treated as occluded: objects occluding one another are handled jointly.
+- A point's independent log-likelihoods are tempered to ``effective_points`` per object (neighbouring
+  pixels are far from independent), which keeps particle weights from collapsing onto one hypothesis.
+
+``ParticleTracker`` (DBOT's particle filter, simplified): per object ``particles`` hypotheses over pose and
+velocity; each frame predicts with the damped constant-velocity model plus a mixture of small and large
+random perturbations, weighs, estimates the weighted mean pose, and resamples systematically when the
+effective sample size drops under ``resample_ess`` x N.
+
+``GaussianTracker`` (DBOT's robust Gaussian filter, as an iterated extended Kalman filter): a 12-D state
+(pose error, velocity) with a covariance; each frame predicts, then iterates Gauss-Newton updates on
+point-to-plane residuals between the projected model points and the back-projected observed depth at their
+pixels, each residual weighted by its posterior probability of being an inlier (the tail weights). Smoother
+and far cheaper, but it only sees a local basin, so fast motion loses it more often.
+
+Every track carries a ``score`` in [0, 1]: the share of its expected visible points (facing the camera,
+inside the image, not behind another track) whose depth agrees with the estimate within ``inlier_m``,
+times the share of its facing points that are expected visible at all. A track whose support vanishes
+(left the view, no depth, fully hidden) or whose score stays under ``lost_score`` for ``lost_frames``
+frames is marked ``lost``; it is never an exception. Re-detection is the pipeline's job.
+
+Frames: world (m), OpenCV camera; poses 4x4 ``T_world_obj`` / ``T_cam_obj``; velocities in the world frame,
+linear m/s and angular rad/s about the object's origin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from tablesim.errors import ConfigError, unknown
+
+TRACKERS = ("particle", "gaussian")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Observation and motion model parameters shared by both trackers (lengths m, angles rad, times s)."""
+
+    points: int = 160  # model points per class used for the likelihood (a fixed subset of model_points)
+    sigma0: float = 0.002  # depth noise at 0 m
+    sigma_k: float = 0.0025  # depth noise growth, sigma = sigma0 + sigma_k z^2 (Kinect-like)
+    p_occluded: float = 0.2  # prior share of points hidden by an unknown occluder
+    p_outlier: float = 0.05  # share of points from the uniform tail
+    depth_range: float = 7.0  # support of the uniform tail
+    effective_points: float = 40.0  # independent points per object the log-likelihood is tempered to
+    occlusion_margin: float = 0.01  # another track's surface up to this far behind a point still claims its pixel
+    zbuffer_stride: int = 2  # the other tracks' surfaces are splatted at 1/stride resolution
+    self_margin: float = 0.015  # a point this far behind its own object's nearest surface is self-hidden
+    inlier_m: float = 0.01  # |z_obs - z_pred| under this counts as support (score)
+    min_support: float = 0.1  # share of facing points expected visible under which a track is lost
+    lost_score: float = 0.3
+    lost_frames: int = 3
+    damping: float = 0.7  # velocity kept per 0.1 s (the rest decays: objects at rest stay at rest)
+
+    pixel_sigma: float = 0.7  # pixels of footprint added to the depth noise (see the module docstring)
+
+    def sigma(self, z: np.ndarray, f: float | None = None) -> np.ndarray:
+        """Depth residual scale (m) at depth ``z`` (m); with a focal length ``f`` (px) the pixel footprint."""
+        noise = self.sigma0 + self.sigma_k * z * z
+        return noise if f is None else np.hypot(noise, self.pixel_sigma * z / f)
+
+
+@dataclass(frozen=True, eq=False)
+class Track:
+    """One tracked object. ``status``: "tracking" or "lost"; ``frames`` since (re-)initialisation."""
+
+    track_id: int
+    label: str
+    category_id: int
+    T_world_obj: np.ndarray = field(repr=False)
+    T_cam_obj: np.ndarray = field(repr=False)
+    velocity: np.ndarray = field(repr=False)  # (6,) linear m/s, angular rad/s, world frame
+    score: float
+    status: str = "tracking"
+    frames: int = 0
+
+
+# ------------------------------------------------------------------------------------------------ geometry
+
+
+def exp_so3(w: np.ndarray) -> np.ndarray:
+    """(n, 3) rotation vectors -> (n, 3, 3) rotation matrices (Rodrigues)."""
+    w = np.asarray(w, float).reshape(-1, 3)
+    th = np.linalg.norm(w, axis=1)
+    k = w / np.maximum(th, 1e-12)[:, None]
+    Kx = np.zeros((len(w), 3, 3))
+    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    Kx[:, 1, 0], Kx[:, 2, 0], Kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(th)[:, None, None], np.cos(th)[:, None, None]
+    return np.eye(3) + s * Kx + (1 - c) * (Kx @ Kx)
+
+
+def log_so3(R: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotations -> (n, 3) rotation vectors."""
+    R = np.asarray(R, float).reshape(-1, 3, 3)
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    th = np.arccos(cos)
+    v = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1)
+    s = np.sin(th)
+    small = s < 1e-6
+    scale = np.where(small, 0.5, th / (2 * np.where(small, 1.0, s)))
+    out = v * scale[:, None]
+    near_pi = small & (th > 3.0)
+    for i in np.flatnonzero(near_pi):  # theta ~ pi: axis from the symmetric part
+        B = (R[i] + np.eye(3)) / 2
+        axis = B[np.argmax(np.diag(B))]
+        out[i] = np.pi * axis / np.linalg.norm(axis)
+    return out
+
+
+def mean_rotation(R: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Weighted chordal mean of (n, 3, 3) rotations: the rotation nearest (Frobenius) to ``sum w_i R_i``."""
+    M = np.tensordot(w, R, axes=1)
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt
+
+
+# ------------------------------------------------------------------------------------------------ model
+
+
+@dataclass(frozen=True, eq=False)
+class _Points:
+    """A class's likelihood points (p, 3) and outward normals (p, 3), model frame (m); ``dense`` (q, 3) are
+    all its model points, splatted to find which likelihood points the object hides itself."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    dense: np.ndarray
+
+
+def _class_points(cls, n: int) -> _Points:
+    pts, nrm = cls.model_points, cls.model_normals
+    idx = np.linspace(0, len(pts) - 1, min(n, len(pts))).round().astype(int)
+    return _Points(pts[idx].copy(), nrm[idx].copy(), pts.copy())
+
+
+def _self_visible(view: _View, pts: _Points, T_world: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
+    """(p,) bool: likelihood points not hidden by the object itself at pose ``T_world`` (a concave cup's inner
+    bottom behind its rim): the dense model points are splatted into a z-buffer of 3 px cells, and a point
+    more than ``self_margin`` behind its cell's nearest surface is hidden. Applied to every hypothesis of a
+    frame (they are close to one another)."""
+    R_c = view.R_cw @ T_world[:3, :3]
+    t_c = view.R_cw @ T_world[:3, 3] + view.t_cw
+    K, (H, W), s = view.K, view.depth.shape, 3
+
+    def cells(P):
+        z = np.maximum(P[:, 2], 1e-3)
+        u = np.floor((K[0, 0] * P[:, 0] / z + K[0, 2] + 0.5) / s).astype(np.int64)
+        v = np.floor((K[1, 1] * P[:, 1] / z + K[1, 2] + 0.5) / s).astype(np.int64)
+        return u, v, z
+
+    h, w = (H + s - 1) // s + 2, (W + s - 1) // s + 2
+    du, dv, dz = cells(pts.dense @ R_c.T + t_c)
+    ok = (du >= -1) & (du < w - 1) & (dv >= -1) & (dv < h - 1)
+    zb = np.full((h, w), np.inf)
+    np.minimum.at(zb, (dv[ok] + 1, du[ok] + 1), dz[ok])
+    u, v, z = cells(pts.points @ R_c.T + t_c)
+    inside = (u >= -1) & (u < w - 1) & (v >= -1) & (v < h - 1)
+    near = z <= zb[np.clip(v + 1, 0, h - 1), np.clip(u + 1, 0, w - 1)] + cfg.self_margin
+    return ~inside | near
+
+
+@dataclass
+class _View:
+    """One frame as the observation model needs it."""
+
+    depth: np.ndarray  # (H, W) float32 m, 0 = none
+    K: np.ndarray
+    R_cw: np.ndarray  # world -> camera rotation
+    t_cw: np.ndarray
+    T_cam_world: np.ndarray
+    occluders: np.ndarray | None = None  # (n_tracks, h, w) coarse z-buffer of each track's predicted surface
+
+
+@dataclass
+class _Projection:
+    """Projected likelihood points of B hypotheses: (B, p) arrays."""
+
+    z_pred: np.ndarray
+    z_obs: np.ndarray
+    facing: np.ndarray  # bool: the point faces the camera
+    expected: np.ndarray  # bool: facing, inside the image, not behind another track
+    measured: np.ndarray  # bool: expected and with observed depth
+    u: np.ndarray
+    v: np.ndarray
+    p_cam: np.ndarray  # (B, p, 3)
+    n_cam: np.ndarray  # (B, p, 3)
+    f: float  # focal length (px)
+
+
+def _project(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: TrackerConfig,
+             others: np.ndarray | None, visible: np.ndarray | None = None) -> _Projection:
+    """Project the points of B world poses (R_w (B, 3, 3), t_w (B, 3)); ``others`` (h, w) is the nearest
+    surface of the other tracks (coarse z-buffer, inf where none); ``visible`` (p,) bool drops points the
+    object hides itself (:func:`_self_visible`)."""
+    R_c = view.R_cw @ R_w  # (B, 3, 3)
+    t_c = t_w @ view.R_cw.T + view.t_cw  # (B, 3)
+    Rt = R_c.transpose(0, 2, 1)
+    p = pts.points @ Rt + t_c[:, None]  # (B, p, 3)
+    n = pts.normals @ Rt
+    z = p[..., 2]
+    facing = ((n * p).sum(2) < 0) & (z > 1e-3)
+    if visible is not None:
+        facing &= visible[None]
+    zs = np.where(z > 1e-3, z, 1.0)
+    K = view.K
+    uf = K[0, 0] * p[..., 0] / zs + K[0, 2]
+    vf = K[1, 1] * p[..., 1] / zs + K[1, 2]
+    H, W = view.depth.shape
+    u, v = np.rint(uf).astype(np.int64), np.rint(vf).astype(np.int64)
+    inside = facing & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    uc, vc = np.clip(u, 0, W - 1), np.clip(v, 0, H - 1)
+    z_obs = view.depth[vc, uc].astype(float)
+    z_obs = np.where(inside, z_obs, 0.0)
+    expected = inside
+    if others is not None:
+        s = cfg.zbuffer_stride
+        occ_z = others[np.minimum(vc // s, others.shape[0] - 1), np.minimum(uc // s, others.shape[1] - 1)]
+        # the observed depth is another track's surface, and that surface is not behind this point: the pixel
+        # is that object's evidence (in front: it hides this one; level with it: it claims the pixel)
+        explained = np.abs(z_obs - occ_z) < 3 * cfg.sigma(np.minimum(occ_z, 10.0)) + 0.005
+        hidden = explained & (occ_z < z + cfg.occlusion_margin)
+        expected = inside & ~hidden
+    measured = expected & (z_obs > 0)
+    return _Projection(z, z_obs, facing, expected, measured, u, v, p, n, float(np.sqrt(K[0, 0] * K[1, 1])))
+
+
+def _point_loglik(pr: _Projection, cfg: TrackerConfig) -> np.ndarray:
+    """(B, p) log-likelihood of every facing point relative to a perfect match (so <= 0; 0 for points that
+    do not face the camera). A facing point that cannot be checked (outside the image, no depth, behind
+    another track) costs as much as one an unknown occluder hides: a hypothesis gains nothing by hiding
+    inside the table or behind a neighbour, and hypotheses that share the same hidden points are compared
+    on the rest."""
+    z = np.maximum(pr.z_pred, 0.1)
+    sig = cfg.sigma(z, pr.f)
+    r = pr.z_obs - pr.z_pred
+    p_in = 1.0 - cfg.p_occluded - cfg.p_outlier
+    tail = cfg.p_outlier / cfg.depth_range
+    norm = 1.0 / (np.sqrt(2 * np.pi) * sig)
+    occl = cfg.p_occluded / z
+    seen = np.log(p_in * norm * np.exp(-0.5 * (r / sig) ** 2) + np.where(r < 0, occl, 0.0) + tail)
+    unseen = np.log(occl + tail)
+    ll = np.where(pr.measured, seen, unseen) - np.log(p_in * norm + tail)
+    return np.where(pr.facing, ll, 0.0)
+
+
+def _score(pr: _Projection, cfg: TrackerConfig) -> np.ndarray:
+    """(B,) support score in [0, 1] (see the module docstring)."""
+    n_facing = pr.facing.sum(1)
+    n_exp = pr.expected.sum(1)
+    inl = (pr.measured & (np.abs(pr.z_obs - pr.z_pred) < cfg.inlier_m)).sum(1)
+    support = n_exp / np.maximum(n_facing, 1)
+    score = inl / np.maximum(n_exp, 1) * np.minimum(1.0, support / 0.5)
+    return np.where(support >= cfg.min_support, score, 0.0)
+
+
+def _zbuffer(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
+    """(h, w) nearest predicted surface (m) of one pose at 1/``zbuffer_stride`` resolution, inf where none:
+    all the class's model points splatted (dense enough to fill the silhouette at these strides)."""
+    R_c = view.R_cw @ R_w
+    P = pts.dense @ R_c.T + (view.R_cw @ t_w + view.t_cw)
+    z = P[:, 2]
+    ok = z > 1e-3
+    K, s, (H, W) = view.K, cfg.zbuffer_stride, view.depth.shape
+    u = np.rint(K[0, 0] * P[ok, 0] / z[ok] + K[0, 2]).astype(np.int64)
+    v = np.rint(K[1, 1] * P[ok, 1] / z[ok] + K[1, 2]).astype(np.int64)
+    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    zb = np.full(((H + s - 1) // s, (W + s - 1) // s), np.inf)
+    np.minimum.at(zb, (v[inside] // s, u[inside] // s), z[ok][inside])
+    return zb
+
+
+# ------------------------------------------------------------------------------------------------ trackers
+
+
+def _as_view(depth, camera) -> _View | None:
+    """A view of the frame, or None when it has no usable depth."""
+    if depth is None:
+        return None
+    depth = np.asarray(depth, dtype=np.float32)
+    if depth.ndim != 2 or depth.shape != camera.intrinsics.shape:
+        raise ConfigError(f"expected a depth image of the camera's shape {camera.intrinsics.shape}, found "
+                          f"{depth.shape}")
+    if not np.isfinite(depth).all() or not (depth > 0).any():
+        return None
+    T = camera.T_cam_world
+    return _View(depth, camera.K, T[:3, :3], T[:3, 3], T)
+
+
+class _Tracker:
+    """What both trackers share: track bookkeeping, the class points, the per-frame loop."""
+
+    name = "base"
+
+    def __init__(self, config: TrackerConfig | None = None, catalog=None, seed: int = 0):
+        from tablesim.catalog import load_catalog
+
+        self.config = config or TrackerConfig()
+        self.catalog = catalog or load_catalog()
+        self.rng = np.random.default_rng(seed)
+        self._points: dict[str, _Points] = {}
+        self.tracks: list[Track] = []
+        self._state: dict[int, object] = {}
+        self._low: dict[int, int] = {}
+        self._next_id = 1
+
+    def points(self, label: str) -> _Points:
+        if label not in self._points:
+            self._points[label] = _class_points(self.catalog.get(label), self.config.points)
+        return self._points[label]
+
+    # --- public interface
+
+    def initialize(self, estimates, camera, depth=None) -> list[Track]:
+        """Start one track per pose estimate (``PoseEstimate``s in the camera frame; estimates without a
+        rotation or with ``status == "too_few_points"`` are skipped). Replaces any existing tracks."""
+        self.tracks, self._state, self._low, self._next_id = [], {}, {}, 1
+        for est in estimates:
+            self.add(est, camera)
+        if depth is not None:
+            self._refresh_scores(depth, camera)
+        return list(self.tracks)
+
+    def add(self, est, camera, track_id: int | None = None) -> Track | None:
+        """Start (or, with ``track_id``, restart) a track from one pose estimate; None if it has no pose."""
+        if not getattr(est, "has_rotation", True) or getattr(est, "status", "ok") == "too_few_points":
+            return None
+        self.catalog.get(est.label)  # an unknown class fails here, clearly
+        T_world = camera.T_world_cam @ np.asarray(est.T_cam_obj, float)
+        if track_id is None:
+            track_id, self._next_id = self._next_id, self._next_id + 1
+        track = Track(track_id, est.label, int(est.category_id), T_world, np.asarray(est.T_cam_obj, float),
+                      np.zeros(6), float(getattr(est, "score", 1.0)))
+        self._state[track_id] = self._init_state(T_world)
+        self._low[track_id] = 0
+        self.tracks = [t for t in self.tracks if t.track_id != track_id] + [track]
+        self.tracks.sort(key=lambda t: t.track_id)
+        return track
+
+    def remove(self, track_id: int) -> None:
+        self.tracks = [t for t in self.tracks if t.track_id != track_id]
+        self._state.pop(track_id, None)
+        self._low.pop(track_id, None)
+
+    def update(self, depth, camera, dt: float = 0.1) -> list[Track]:
+        """Advance every tracking track by ``dt`` s and correct it with ``depth`` (H, W) m. A frame without
+        usable depth (None, all zero or not finite) marks every track lost."""
+        if dt <= 0:
+            raise ConfigError(f"expected a positive time step dt, found {dt}")
+        view = _as_view(depth, camera)
+        active = [t for t in self.tracks if t.status == "tracking"]
+        if view is None:
+            self.tracks = [replace(t, status="lost", score=0.0) if t.status == "tracking" else t for t in self.tracks]
+            return list(self.tracks)
+        predicted = {t.track_id: self._predict(self._state[t.track_id], dt) for t in active}
+        view.occluders = self._occluders(view, active, predicted)
+        new = {}
+        for i, t in enumerate(active):
+            others = self._others(view.occluders, i)
+            state, T_world, vel, score = self._correct(predicted[t.track_id], view, self.points(t.label), others)
+            self._state[t.track_id] = state
+            low = self._low[t.track_id] + 1 if score < self.config.lost_score else 0
+            self._low[t.track_id] = low
+            status = "lost" if (score == 0.0 or low >= self.config.lost_frames) else "tracking"
+            new[t.track_id] = replace(t, T_world_obj=T_world, T_cam_obj=view.T_cam_world @ T_world, velocity=vel,
+                                      score=float(score), status=status, frames=t.frames + 1)
+        self.tracks = [new.get(t.track_id, t) for t in self.tracks]
+        return list(self.tracks)
+
+    def score(self, T_world_obj: np.ndarray, label: str, depth, camera) -> float:
+        """Support score of one pose in a frame, others ignored (0 without depth)."""
+        view = _as_view(depth, camera)
+        if view is None:
+            return 0.0
+        T = np.asarray(T_world_obj, float)
+        pts = self.points(label)
+        pr = _project(view, pts, T[None, :3, :3], T[None, :3, 3], self.config, None,
+                      _self_visible(view, pts, T, self.config))
+        return float(_score(pr, self.config)[0])
+
+    # --- shared helpers
+
+    def _refresh_scores(self, depth, camera) -> None:
+        self.tracks = [replace(t, score=self.score(t.T_world_obj, t.label, depth, camera)) for t in self.tracks]
+
+    def _occluders(self, view: _View, active: list[Track], predicted: dict) -> np.ndarray | None:
+        if len(active) < 2:
+            return None
+        maps = []
+        for t in active:
+            T = self._mean_pose(predicted[t.track_id])
+            maps.append(_zbuffer(view, self.points(t.label), T[:3, :3], T[:3, 3], self.config))
+        return np.stack(maps)
+
+    @staticmethod
+    def _others(occluders: np.ndarray | None, i: int) -> np.ndarray | None:
+        if occluders is None:
+            return None
+        return np.delete(occluders, i, axis=0).min(0)
+
+    def _damping(self, dt: float) -> float:
+        return self.config.damping ** (dt / 0.1)
+
+    # --- per tracker
+    def _init_state(self, T_world: np.ndarray):
+        raise NotImplementedError
+
+    def _predict(self, state, dt: float):
+        raise NotImplementedError
+
+    def _mean_pose(self, state) -> np.ndarray:
+        raise NotImplementedError
+
+    def _correct(self, state, view: _View, pts: _Points, others):
+        raise NotImplementedError
+
+
+@dataclass
+class _Particles:
+    R: np.ndarray  # (N, 3, 3) world
+    t: np.ndarray  # (N, 3)
+    v: np.ndarray  # (N, 3) m/s
+    w: np.ndarray  # (N, 3) rad/s
+    weights: np.ndarray  # (N,)
+    mean: np.ndarray  # (4, 4) the last estimate
+
+
+class ParticleTracker(_Tracker):
+    """Per object ``particles`` pose-and-velocity hypotheses (see the module docstring).
+
+    Per step the perturbation is, for a share ``1 - wide_share`` of the particles, ``pos_noise`` m and
+    ``rot_noise`` rad (accuracy), for the rest ``wide_scale`` times larger (fast motion, recovery)."""
+
+    name = "particle"
+
+    def __init__(self, config: TrackerConfig | None = None, catalog=None, seed: int = 0, particles: int = 150,
+                 pos_noise: float = 0.001, rot_noise: float = 0.01, vel_noise: float = 0.01,
+                 wide_share: float = 0.2, wide_scale: float = 5.0, resample_ess: float = 0.5):
+        super().__init__(config, catalog, seed)
+        if particles < 2:
+            raise ConfigError(f"expected at least 2 particles, found {particles}")
+        self.n = int(particles)
+        self.pos_noise, self.rot_noise, self.vel_noise = pos_noise, rot_noise, vel_noise
+        self.wide_share, self.wide_scale, self.resample_ess = wide_share, wide_scale, resample_ess
+
+    def _init_state(self, T_world):
+        n = self.n
+        R = np.repeat(T_world[None, :3, :3], n, 0)
+        t = np.repeat(T_world[None, :3, 3], n, 0)
+        return _Particles(R, t, np.zeros((n, 3)), np.zeros((n, 3)), np.full(n, 1.0 / n), T_world.copy())
+
+    def _predict(self, s: _Particles, dt: float) -> _Particles:
+        n, rng = self.n, self.rng
+        scale = np.where(rng.random(n) < self.wide_share, self.wide_scale, 1.0)[:, None]
+        damp = self._damping(dt)
+        v = s.v * damp + rng.normal(0, self.vel_noise, (n, 3)) * scale
+        w = s.w * damp + rng.normal(0, self.vel_noise * 5, (n, 3)) * scale
+        t = s.t + v * dt + rng.normal(0, self.pos_noise, (n, 3)) * scale
+        dR = exp_so3(w * dt + rng.normal(0, self.rot_noise, (n, 3)) * scale)
+        # rotate about the object's origin: R' = dR R (world-frame increment)
+        return _Particles(dR @ s.R, t, v, w, s.weights, s.mean)
+
+    def _mean_pose(self, s: _Particles) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = mean_rotation(s.R, s.weights)
+        T[:3, 3] = s.weights @ s.t
+        return T
+
+    def _correct(self, s: _Particles, view: _View, pts: _Points, others):
+        cfg = self.config
+        vis = _self_visible(view, pts, self._mean_pose(s), cfg)
+        pr = _project(view, pts, s.R, s.t, cfg, others, vis)
+        # tempered: the mean over a hypothesis' facing points, counted as ``effective_points`` independent ones
+        total = _point_loglik(pr, cfg).sum(1) * cfg.effective_points / np.maximum(pr.facing.sum(1), 1)
+        logw = np.log(np.maximum(s.weights, 1e-300)) + total
+        logw -= logw.max()
+        w = np.exp(logw)
+        w /= w.sum()
+        s = _Particles(s.R, s.t, s.v, s.w, w, s.mean)
+        T = self._mean_pose(s)
+        vel = np.concatenate([w @ s.v, w @ s.w])
+        score = float(_score(_project(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others, vis), cfg)[0])
+        if 1.0 / np.sum(w * w) < self.resample_ess * self.n:
+            s = self._resample(s)
+        s.mean = T
+        return s, T, vel, score
+
+    def _resample(self, s: _Particles) -> _Particles:
+        """Systematic resampling (one uniform draw)."""
+        n = self.n
+        positions = (self.rng.random() + np.arange(n)) / n
+        idx = np.minimum(np.searchsorted(np.cumsum(s.weights), positions), n - 1)
+        return _Particles(s.R[idx], s.t[idx], s.v[idx], s.w[idx], np.full(n, 1.0 / n), s.mean)
+
+
+@dataclass
+class _Gaussian:
+    T: np.ndarray  # (4, 4) world mean pose
+    vel: np.ndarray  # (6,) linear, angular
+    P: np.ndarray  # (12, 12) covariance of (dt, dtheta, v, w), world frame
+
+
+class GaussianTracker(_Tracker):
+    """Iterated EKF per object (see the module docstring): ``iterations`` Gauss-Newton steps per frame;
+    process noise ``pos_noise`` m, ``rot_noise`` rad, ``vel_noise`` (m/s, rad/s) per 0.1 s."""
+
+    name = "gaussian"
+
+    def __init__(self, config: TrackerConfig | None = None, catalog=None, seed: int = 0, iterations: int = 4,
+                 pos_noise: float = 0.004, rot_noise: float = 0.04, vel_noise: float = 0.1,
+                 init_pos: float = 0.01, init_rot: float = 0.1):
+        super().__init__(config, catalog, seed)
+        self.iterations = int(iterations)
+        self.pos_noise, self.rot_noise, self.vel_noise = pos_noise, rot_noise, vel_noise
+        self.init_pos, self.init_rot = init_pos, init_rot
+
+    def _init_state(self, T_world):
+        var = np.r_[[self.init_pos**2] * 3, [self.init_rot**2] * 3, [self.vel_noise**2] * 3,
+                    [(self.vel_noise * 5) ** 2] * 3]
+        return _Gaussian(T_world.copy(), np.zeros(6), np.diag(var))
+
+    def _predict(self, s: _Gaussian, dt: float) -> _Gaussian:
+        damp = self._damping(dt)
+        T = s.T.copy()
+        T[:3, 3] += s.vel[:3] * dt
+        T[:3, :3] = exp_so3(s.vel[3:] * dt)[0] @ T[:3, :3]
+        F = np.eye(12)
+        F[:6, 6:] = np.eye(6) * dt
+        F[6:, 6:] *= damp
+        k = dt / 0.1
+        q = np.r_[[self.pos_noise**2] * 3, [self.rot_noise**2] * 3, [self.vel_noise**2] * 3,
+                  [(self.vel_noise * 5) ** 2] * 3] * k
+        return _Gaussian(T, s.vel * damp, F @ s.P @ F.T + np.diag(q))
+
+    def _mean_pose(self, s: _Gaussian) -> np.ndarray:
+        return s.T
+
+    def _correct(self, s: _Gaussian, view: _View, pts: _Points, others):
+        cfg = self.config
+        T0, vel0 = s.T, s.vel
+        P_inv = np.linalg.inv(s.P)
+        x = np.zeros(12)  # error state relative to the prediction: (dt, dtheta, dv, dw)
+        A = None
+        Kinv = np.linalg.inv(view.K)
+        for _ in range(self.iterations):
+            T = _apply(T0, x)
+            pr = _project(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others, _self_visible(view, pts, T, cfg))
+            m = pr.measured[0]
+            if m.sum() < 6:
+                break
+            p, n = pr.p_cam[0][m], pr.n_cam[0][m]
+            rays = np.stack([pr.u[0][m], pr.v[0][m], np.ones(m.sum())], 1) @ Kinv.T
+            q = rays * pr.z_obs[0][m][:, None]
+            r = np.einsum("pi,pi->p", n, q - p)  # point-to-plane residual (m)
+            sig = cfg.sigma(pr.z_pred[0][m], pr.f)
+            g = np.exp(-0.5 * (r / sig) ** 2) / (np.sqrt(2 * np.pi) * sig)
+            wt = (1 - cfg.p_occluded - cfg.p_outlier) * g
+            wt = wt / (wt + cfg.p_outlier / cfg.depth_range + cfg.p_occluded / np.maximum(pr.z_pred[0][m], 0.1))
+            temper = cfg.effective_points / max(len(r), cfg.effective_points)
+            c = T[:3, 3] @ view.R_cw.T + view.t_cw  # object origin, camera frame
+            J_c = -np.concatenate([n, np.cross(p - c, n)], 1)  # d r / d(delta in camera frame)
+            J = np.zeros((len(r), 12))
+            J[:, :3], J[:, 3:6] = J_c[:, :3] @ view.R_cw, J_c[:, 3:] @ view.R_cw  # world-frame perturbation
+            W = wt * temper / sig**2
+            # Gauss-Newton on prior + robust measurements; the residual linearised about the current x
+            A = P_inv + J.T @ (J * W[:, None])
+            dx = np.linalg.solve(A, -J.T @ (W * r) - P_inv @ x)
+            x = x + dx
+            if np.linalg.norm(dx[:3]) < 1e-5 and np.linalg.norm(dx[3:6]) < 1e-4:
+                break
+        T = _apply(T0, x)
+        # posterior covariance from the last linearisation (or the prior when nothing was measured)
+        pr = _project(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others, _self_visible(view, pts, T, cfg))
+        P = s.P if A is None else np.linalg.inv(A)
+        vel = vel0 + x[6:]
+        score = float(_score(pr, cfg)[0])
+        return _Gaussian(T, vel, 0.5 * (P + P.T)), T, vel, score
+
+
+def _apply(T0: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Pose ``T0`` moved by the world-frame error state's translation ``x[:3]`` and rotation ``x[3:6]``
+    (about the object's origin)."""
+    T = T0.copy()
+    T[:3, 3] = T0[:3, 3] + x[:3]
+    T[:3, :3] = exp_so3(x[3:6])[0] @ T0[:3, :3]
+    return T
+
+
+def make_tracker(name: str, **kwargs) -> _Tracker:
+    """``particle`` or ``gaussian``."""
+    if name == "particle":
+        return ParticleTracker(**kwargs)
+    if name == "gaussian":
+        return GaussianTracker(**kwargs)
+    raise unknown("tracker", name, TRACKERS)

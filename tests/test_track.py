@@ -1,0 +1,172 @@
+"""Trackers: they hold objects at rest, follow moving ones, recover a known offset, and mark tracks lost
+(never raise) on frames without depth or objects out of view."""
+
+import numpy as np
+import pytest
+
+from tablesim.catalog import load_catalog
+from tablesim.errors import ConfigError
+from tablesim.eval import metrics
+from tablesim.perception.track import (
+    TRACKERS,
+    GaussianTracker,
+    exp_so3,
+    log_so3,
+    make_tracker,
+    mean_rotation,
+)
+from tablesim.perception.types import PoseEstimate
+
+CATALOG = load_catalog()
+CAMERA = {"width": 320, "height": 240, "fy": 214.8}  # the trackers need more pixels than the 160x120 tests
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    from tablesim.render import Renderer
+
+    r = Renderer(CAMERA["width"], CAMERA["height"])
+    yield r
+    r.close()
+
+
+def _scene(seed: int, **overrides):
+    from tablesim.scene import load_preset, sample_scene
+    from tablesim.seeding import sample_rng
+
+    return sample_scene(load_preset("thesis", camera=dict(CAMERA), **overrides), sample_rng(seed, 0))
+
+
+@pytest.fixture(scope="module")
+def thesis_scene():
+    return _scene(1, num_objects=7, exact=True)
+
+
+def _adds(T_est, obj) -> float:
+    pts = CATALOG.get(obj.label).model_points
+    return metrics.adds(T_est[:3, :3], T_est[:3, 3], obj.T_cam_obj[:3, :3], obj.T_cam_obj[:3, 3], pts)
+
+
+def _perturbed(frame, rng, pos=0.005, rot=0.05):
+    out = []
+    for o in frame.objects:
+        if o.px_count_visib < 30:
+            continue
+        T = o.T_cam_obj.copy()
+        T[:3, 3] += rng.normal(0, pos, 3)
+        T[:3, :3] = exp_so3(rng.normal(0, rot, 3))[0] @ T[:3, :3]
+        out.append(PoseEstimate(o.label, o.category_id, T, 1.0, o.instance_id))
+    return out
+
+
+def _by_instance(frame, estimates, tracks):
+    return [(frame.object(e.detection), t) for e, t in zip(estimates, tracks)]
+
+
+def test_so3_helpers_round_trip():
+    rng = np.random.default_rng(0)
+    w = rng.normal(0, 1.0, (50, 3))
+    w[0] = 0.0
+    w[1] = [np.pi - 1e-9, 0, 0]
+    R = exp_so3(w)
+    assert np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-9)
+    assert np.allclose(exp_so3(log_so3(R)), R, atol=1e-6)
+    assert np.allclose(mean_rotation(np.repeat(R[2:3], 4, 0), np.full(4, 0.25)), R[2])
+    # the mean of two rotations about one axis is the half-way rotation
+    half = mean_rotation(exp_so3([[0, 0, 0.2], [0, 0, 0.6]]), np.array([0.5, 0.5]))
+    assert np.allclose(half, exp_so3([[0, 0, 0.4]])[0], atol=1e-9)
+
+
+@pytest.mark.parametrize("name", TRACKERS)
+def test_objects_at_rest_stay_tracked_and_offsets_shrink(name, thesis_scene, renderer):
+    frame = renderer.render(thesis_scene, amodal=False)
+    ests = _perturbed(frame, np.random.default_rng(3))
+    tr = make_tracker(name, seed=1)
+    tracks = tr.initialize(ests, frame.camera, frame.depth)
+    before = [_adds(t.T_cam_obj, o) for o, t in _by_instance(frame, ests, tracks)]
+    for _ in range(10):
+        tracks = tr.update(frame.depth, frame.camera, 0.1)
+    after = [_adds(t.T_cam_obj, o) for o, t in _by_instance(frame, ests, tracks)]
+    assert len(tracks) == len(ests) >= 4
+    assert all(t.status == "tracking" for t in tracks)
+    # one hard case may drift (a hollow brick seen from below): every other object stays within 1 cm
+    assert sorted(after)[-2] < 0.01 and np.median(after) < 0.005, (before, after)
+
+
+@pytest.mark.parametrize("name", TRACKERS)
+def test_a_known_shift_is_recovered(name, thesis_scene, renderer):
+    """An object starts 8 mm off along the table: the tracker pulls it back to the truth."""
+    frame = renderer.render(thesis_scene, amodal=False)
+    for label in ("cube", "teapot", "jug"):
+        obj = next(o for o in frame.objects if o.label == label)
+        T = obj.T_cam_obj.copy()
+        T[:3, 3] += frame.camera.T_cam_world[:3, :3] @ np.array([0.008, 0.0, 0.0])
+        tr = make_tracker(name, seed=2)
+        tr.initialize([PoseEstimate(obj.label, obj.category_id, T, 1.0, obj.instance_id)], frame.camera)
+        errs = []
+        for _ in range(15):
+            (track,) = tr.update(frame.depth, frame.camera, 0.1)
+            errs.append(np.linalg.norm(track.T_cam_obj[:3, 3] - obj.T_cam_obj[:3, 3]))
+        assert np.mean(errs[-5:]) < 0.004, (label, errs)
+
+
+@pytest.mark.parametrize("name", TRACKERS)
+def test_moving_objects_are_followed_or_flagged(name, renderer):
+    """Objects slide and turn while an arm sweeps through the view: most are followed, and a track that is off
+    by more than 3 cm never claims a good score (it is flagged, for the pipeline to re-detect)."""
+    from tablesim.eval.replay import moving_frames
+
+    scene = _scene(5, num_objects=4, exact=True, random_arms=False, arm_in_view=0.0)
+    tr = make_tracker(name, seed=0)
+    errors, scores = [], []
+    for k, (_, frame) in enumerate(moving_frames(scene, renderer, np.random.default_rng(0), hz=10, seconds=2.0,
+                                                 max_speed=0.1, max_rate=0.5)):
+        if k == 0:
+            ests = _perturbed(frame, np.random.default_rng(1), 0.002, 0.02)
+            tracks = tr.initialize(ests, frame.camera, frame.depth)
+            continue
+        tracks = tr.update(frame.depth, frame.camera, 0.1)
+        errors.append([_adds(t.T_cam_obj, o) for o, t in _by_instance(frame, ests, tracks)])
+        scores.append([t.score if t.status == "tracking" else 0.0 for t in tracks])
+    errors, scores = np.array(errors), np.array(scores)
+    assert errors.shape[1] >= 3
+    assert np.median(errors) < 0.01
+    assert (scores[errors > 0.03] < 0.5).all(), (errors[-1], scores[-1])
+
+
+def test_no_depth_and_objects_out_of_view_are_lost_not_raised(thesis_scene, renderer):
+    frame = renderer.render(thesis_scene, amodal=False)
+    ests = _perturbed(frame, np.random.default_rng(0), 0.0, 0.0)
+    for name in TRACKERS:
+        tr = make_tracker(name)
+        tr.initialize(ests, frame.camera, frame.depth)
+        assert all(t.status == "lost" and t.score == 0 for t in tr.update(None, frame.camera))
+        tr.initialize(ests, frame.camera, frame.depth)
+        assert all(t.status == "lost" for t in tr.update(np.zeros_like(frame.depth), frame.camera))
+        tr.initialize(ests, frame.camera, frame.depth)
+        assert all(t.status == "lost" for t in tr.update(np.full_like(frame.depth, np.nan), frame.camera))
+        # an object 3 m to the side is outside the image: no support, lost
+        far = ests[0].T_cam_obj.copy()
+        far[:3, 3] += [3.0, 0.0, 0.0]
+        tr.initialize([PoseEstimate(ests[0].label, ests[0].category_id, far, 1.0, 0)], frame.camera)
+        (t,) = tr.update(frame.depth, frame.camera)
+        assert t.status == "lost" and t.score == 0.0
+
+
+def test_same_seed_same_tracks_and_bad_input(thesis_scene, renderer):
+    frame = renderer.render(thesis_scene, amodal=False)
+    ests = _perturbed(frame, np.random.default_rng(0))
+    runs = []
+    for _ in range(2):
+        tr = make_tracker("particle", seed=7)
+        tr.initialize(ests, frame.camera)
+        runs.append([t.T_world_obj for t in tr.update(frame.depth, frame.camera)])
+    assert all(np.array_equal(a, b) for a, b in zip(*runs))
+    with pytest.raises(ConfigError, match="tracker"):
+        make_tracker("kalman")
+    with pytest.raises(ConfigError, match="depth image of the camera's shape"):
+        GaussianTracker().update(np.zeros((3, 3), np.float32), frame.camera)
+    with pytest.raises(ConfigError, match="dt"):
+        GaussianTracker().update(frame.depth, frame.camera, dt=0.0)
+    with pytest.raises(ConfigError, match="class"):
+        GaussianTracker().initialize([PoseEstimate("mug", 99, np.eye(4), 1.0, 0)], frame.camera)
