@@ -170,3 +170,25 @@ def test_same_seed_same_tracks_and_bad_input(thesis_scene, renderer):
         GaussianTracker().update(frame.depth, frame.camera, dt=0.0)
     with pytest.raises(ConfigError, match="class"):
         GaussianTracker().initialize([PoseEstimate("mug", 99, np.eye(4), 1.0, 0)], frame.camera)
+
+
+def test_model_outlines_match_the_rendered_silhouettes(thesis_scene, renderer):
+    from tablesim.viz import model_silhouette
+
+    frame = renderer.render(thesis_scene, amodal=True)
+    for o in frame.objects:
+        sil = model_silhouette(CATALOG.get(o.label).model_points, o.T_cam_obj, frame.camera.K, frame.shape)
+        amodal = frame.amodal_mask(o.instance_id)
+        assert (sil & amodal).sum() / (sil | amodal).sum() > 0.75, o.label
+
+
+def test_track_demo_writes_an_animated_gif(tmp_path):
+    from PIL import Image
+
+    from tablesim.eval.track_demo import run_track_demo
+
+    out = run_track_demo(tmp_path / "track.gif", ("particle", "gaussian"), seconds=0.3, width=160, height=120)
+    im = Image.open(out["path"])
+    assert im.n_frames == out["frames"] == 4 and im.size == (320, 120)
+    with pytest.raises(ConfigError, match=".gif"):
+        run_track_demo(tmp_path / "track.mp4")

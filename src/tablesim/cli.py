@@ -9,7 +9,7 @@ import argparse
 import sys
 import time
 
-from tablesim.errors import TablesimError
+from tablesim.errors import ConfigError, TablesimError
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
@@ -114,6 +114,22 @@ def _cmd_env_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_track_demo(args: argparse.Namespace) -> int:
+    from tablesim.eval.track_demo import run_track_demo
+
+    trackers = tuple(t.strip() for t in args.tracker.split(",") if t.strip())
+    from tablesim.perception.track import TRACKERS
+
+    bad = [t for t in trackers if t not in TRACKERS]
+    if bad or not trackers:
+        raise ConfigError(f"expected --tracker particle, gaussian or both comma-separated, found {args.tracker!r}")
+    result = run_track_demo(args.out, trackers, args.preset, args.seed, args.motion, args.seconds, args.hz,
+                            args.segmenter, args.width, args.height)
+    again = ", ".join(f"{k} {v}" for k, v in result["reinitialized"].items())
+    print(f"wrote {result['path']} ({result['frames']} frames; re-initialisations: {again})")
+    return 0
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from tablesim.learn.cli import main_train
 
@@ -188,6 +204,19 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--height", type=int, default=240)
     demo.add_argument("--max-steps", type=int, default=100)
     demo.set_defaults(func=_cmd_env_demo)
+
+    td = sub.add_parser("track-demo", help="track a scene's objects and draw the tracked model outlines (GIF)")
+    td.add_argument("--out", default="track.gif")
+    td.add_argument("--tracker", default="particle,gaussian", help="particle, gaussian or both (side by side)")
+    td.add_argument("--preset", default="thesis")
+    td.add_argument("--seed", type=int, default=0)
+    td.add_argument("--motion", default="moving", help="static or moving (objects slide, an arm sweeps)")
+    td.add_argument("--seconds", type=float, default=3.0)
+    td.add_argument("--hz", type=float, default=10.0)
+    td.add_argument("--segmenter", default="gt", help="initial detections: gt, degraded, color, learned")
+    td.add_argument("--width", type=int, default=640)
+    td.add_argument("--height", type=int, default=480)
+    td.set_defaults(func=_cmd_track_demo)
 
     from tablesim.learn.cli import add_train_arguments
 

@@ -112,3 +112,45 @@ def contact_sheet(frame: Frame, axis_lengths) -> np.ndarray:
         _text(img, title, (8, 20), 0.55)
         out.append(img)
     return np.vstack([np.hstack(out[:2]), np.hstack(out[2:])])
+
+
+def write_gif(path, frames: list[np.ndarray], fps: float):
+    """Write ``frames`` ((H, W, 3) uint8) as a looping GIF at ``fps`` frames per second; returns ``path``."""
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
+    return path
+
+
+def model_silhouette(points: np.ndarray, T_cam_obj: np.ndarray, K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool silhouette of model points (n, 3) (m, model frame) at ``T_cam_obj``: the points splatted
+    and closed (a dense model point set fills the outline at table distances)."""
+    P = transform(T_cam_obj, points)
+    mask = np.zeros(shape, np.uint8)
+    P = P[P[:, 2] > 1e-3]
+    if len(P):
+        uv = np.rint(project(K, P)).astype(np.int64)
+        ok = (uv[:, 0] >= 0) & (uv[:, 0] < shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < shape[0])
+        mask[uv[ok, 1], uv[ok, 0]] = 1
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+    return mask.astype(bool)
+
+
+def draw_outlines(rgb: np.ndarray, silhouettes, labels, colours=None, dashed=None, title: str | None = None):
+    """RGB (H, W, 3) uint8 with the outline of every (H, W) bool silhouette in its colour and its label beside
+    it; ``dashed[i]`` draws outline i thin and grey (e.g. a lost track)."""
+    img = np.ascontiguousarray(rgb.copy())
+    colours = colours if colours is not None else _palette(len(silhouettes) + 1)[1:]
+    for k, (m, label) in enumerate(zip(silhouettes, labels)):
+        if not m.any():
+            continue
+        lost = bool(dashed[k]) if dashed is not None else False
+        c = (150, 150, 150) if lost else tuple(int(x) for x in colours[k])
+        contours, _ = cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cv2.drawContours(img, contours, -1, c, 1 if lost else 2, cv2.LINE_AA)
+        x, y, _, _ = mask_bbox(m)
+        _text(img, label, (x, max(12, y - 3)), 0.35)
+    if title:
+        _text(img, title, (6, 16), 0.45)
+    return img

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from tablesim.errors import ConfigError, unknown
+from tablesim.viz import write_gif
 
 POLICIES = ("random", "scripted")
 OVERVIEW = {"lookat": (0.55, 0.0, 0.85), "distance": 2.3, "azimuth": 200.0, "elevation": -28.0}
@@ -62,15 +63,6 @@ def record_episode(env, policy, seed: int, max_steps: int) -> tuple[list[np.ndar
     finally:
         overview.close()
     return frames, info
-
-
-def write_gif(path: Path, frames: list[np.ndarray], fps: float) -> Path:
-    """Write ``frames`` ((H, W, 3) uint8) as a looping GIF at ``fps`` frames per second."""
-    from PIL import Image
-
-    images = [Image.fromarray(f) for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
-    return path
 
 
 def run_env_demo(

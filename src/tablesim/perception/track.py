@@ -274,9 +274,41 @@ def _score(pr: _Projection, cfg: TrackerConfig) -> np.ndarray:
     return np.where(support >= cfg.min_support, score, 0.0)
 
 
+def _seen_subset(view: _View, pts: _Points, T_world: np.ndarray, cfg: TrackerConfig, slack: float = 0.2) -> _Points:
+    """The likelihood points that may be seen near pose ``T_world``: not hidden by the object itself and facing
+    the camera there, up to ``slack`` (cosine) past grazing, so a hypothesis turned a little still finds its
+    front points; each hypothesis then applies its own facing test."""
+    vis = _self_visible(view, pts, T_world, cfg)
+    R_c = view.R_cw @ T_world[:3, :3]
+    p = pts.points @ R_c.T + (view.R_cw @ T_world[:3, 3] + view.t_cw)
+    n = pts.normals @ R_c.T
+    cos = (n * p).sum(1) / np.maximum(np.linalg.norm(p, axis=1), 1e-9)
+    keep = vis & (cos < slack)
+    return _Points(pts.points[keep], pts.normals[keep], pts.dense)
+
+
+class _Occluders:
+    """Per-frame z-buffers of the tracks reduced to the nearest surface, its owner and the second nearest,
+    so "every track but i" costs one ``where``. ``maps`` are (z-buffer (h, w), (y0, y1, x0, x1) box of its
+    finite cells) pairs; only the boxes are visited."""
+
+    def __init__(self, maps):
+        h, w = maps[0][0].shape
+        self.nearest, self.second = np.full((h, w), np.inf), np.full((h, w), np.inf)
+        self.owner = np.full((h, w), -1)
+        for i, (zb, (y0, y1, x0, x1)) in enumerate(maps):
+            m, near = zb[y0:y1, x0:x1], self.nearest[y0:y1, x0:x1]
+            sec, own = self.second[y0:y1, x0:x1], self.owner[y0:y1, x0:x1]
+            closer = m < near
+            sec[...] = np.where(closer, near, np.minimum(sec, m))
+            own[closer] = i
+            near[closer] = m[closer]
+
+
 def _zbuffer(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
-    """(h, w) nearest predicted surface (m) of one pose at 1/``zbuffer_stride`` resolution, inf where none:
-    all the class's model points splatted (dense enough to fill the silhouette at these strides)."""
+    """(h, w) nearest predicted surface (m) of one pose at 1/``zbuffer_stride`` resolution, inf where none
+    (all the class's model points splatted: dense enough to fill the silhouette at these strides), and the
+    (y0, y1, x0, x1) box of its finite cells."""
     R_c = view.R_cw @ R_w
     P = pts.dense @ R_c.T + (view.R_cw @ t_w + view.t_cw)
     z = P[:, 2]
@@ -286,8 +318,11 @@ def _zbuffer(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: T
     v = np.rint(K[1, 1] * P[ok, 1] / z[ok] + K[1, 2]).astype(np.int64)
     inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
     zb = np.full(((H + s - 1) // s, (W + s - 1) // s), np.inf)
-    np.minimum.at(zb, (v[inside] // s, u[inside] // s), z[ok][inside])
-    return zb
+    if not inside.any():
+        return zb, (0, 0, 0, 0)
+    rows, cols = v[inside] // s, u[inside] // s
+    np.minimum.at(zb, (rows, cols), z[ok][inside])
+    return zb, (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1)
 
 
 # ------------------------------------------------------------------------------------------------ trackers
@@ -410,13 +445,14 @@ class _Tracker:
         for t in active:
             T = self._mean_pose(predicted[t.track_id])
             maps.append(_zbuffer(view, self.points(t.label), T[:3, :3], T[:3, 3], self.config))
-        return np.stack(maps)
+        return _Occluders(maps)
 
     @staticmethod
-    def _others(occluders: np.ndarray | None, i: int) -> np.ndarray | None:
+    def _others(occluders: _Occluders | None, i: int) -> np.ndarray | None:
+        """Nearest surface of every track but track ``i`` (from the per-frame nearest / second nearest)."""
         if occluders is None:
             return None
-        return np.delete(occluders, i, axis=0).min(0)
+        return np.where(occluders.owner == i, occluders.second, occluders.nearest)
 
     def _damping(self, dt: float) -> float:
         return self.config.damping ** (dt / 0.1)
@@ -488,8 +524,8 @@ class ParticleTracker(_Tracker):
 
     def _correct(self, s: _Particles, view: _View, pts: _Points, others):
         cfg = self.config
-        vis = _self_visible(view, pts, self._mean_pose(s), cfg)
-        pr = _project(view, pts, s.R, s.t, cfg, others, vis)
+        pts = _seen_subset(view, pts, self._mean_pose(s), cfg)  # the hypotheses are close to their mean
+        pr = _project(view, pts, s.R, s.t, cfg, others)
         # tempered: the mean over a hypothesis' facing points, counted as ``effective_points`` independent ones
         total = _point_loglik(pr, cfg).sum(1) * cfg.effective_points / np.maximum(pr.facing.sum(1), 1)
         logw = np.log(np.maximum(s.weights, 1e-300)) + total
@@ -499,7 +535,7 @@ class ParticleTracker(_Tracker):
         s = _Particles(s.R, s.t, s.v, s.w, w, s.mean)
         T = self._mean_pose(s)
         vel = np.concatenate([w @ s.v, w @ s.w])
-        score = float(_score(_project(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others, vis), cfg)[0])
+        score = float(_score(_project(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others), cfg)[0])
         if 1.0 / np.sum(w * w) < self.resample_ess * self.n:
             s = self._resample(s)
         s.mean = T

@@ -1,0 +1,65 @@
+"""``tablesim track-demo``: track a scene's objects and draw the tracked model outlines over the RGB stream (GIF).
+
+One scene is sampled from a preset (seeded), replayed with the static or moving protocol of
+:mod:`tablesim.eval.replay` at ``hz``, and run through one :class:`~tablesim.perception.pipeline.Pipeline` per
+tracker (ground-truth or learned segmentation, mesh pose, then tracking with re-detection). Each GIF frame
+shows one panel per tracker: the outline of every tracked object's model at its estimated pose (grey and thin
+while the track is lost) with its class and score, and the time.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from tablesim.errors import ConfigError
+
+
+def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussian"), preset: str = "thesis",
+                   seed: int = 0, motion: str = "moving", seconds: float = 3.0, hz: float = 10.0,
+                   segmenter: str = "gt", width: int = 640, height: int = 480) -> dict:
+    """Write the GIF; returns {"path", "frames", "reinitialized": {tracker: count}}."""
+    from tablesim.catalog import load_catalog
+    from tablesim.eval.replay import moving_frames, static_frames
+    from tablesim.perception.pipeline import Pipeline
+    from tablesim.perception.pose import MeshPose
+    from tablesim.render import Renderer
+    from tablesim.scene import load_preset, sample_scene
+    from tablesim.seeding import sample_rng
+    from tablesim.viz import _palette, draw_outlines, model_silhouette, tile, write_gif
+
+    out = Path(out)
+    if out.suffix.lower() != ".gif":
+        raise ConfigError(f"expected an output path ending in .gif, found {out.name!r}")
+    if motion not in ("static", "moving"):
+        raise ConfigError(f"unknown tracking protocol {motion!r}; expected static or moving")
+    catalog = load_catalog()
+    fy = 429.6 * height / 480
+    scene = sample_scene(load_preset(preset, camera={"width": width, "height": height, "fy": fy}),
+                         sample_rng(seed, 0))
+    mesh = MeshPose(catalog=catalog)
+    mesh.warmup()
+    pipes = {t: Pipeline(segmenter, None, mesh, t, catalog=catalog, seed=seed) for t in trackers}
+    renderer = Renderer(width, height)
+    rng = np.random.default_rng(seed)
+    frames_iter = (static_frames(scene, renderer, hz, seconds) if motion == "static"
+                   else moving_frames(scene, renderer, rng, hz, seconds))
+    colours = _palette(16)[1:]
+    images, reinit = [], dict.fromkeys(trackers, 0)
+    try:
+        for k, (t, frame) in enumerate(frames_iter):
+            panels = []
+            for name, pipe in pipes.items():
+                est = pipe.initialize(frame) if k == 0 else pipe.update(frame, 1.0 / hz)
+                reinit[name] += int(pipe.last_info.get("reinitialized", 0)) if k else 0
+                sil = [model_silhouette(catalog.get(e.label).model_points, e.T_cam_obj, frame.camera.K, frame.shape)
+                       for e in est]
+                panels.append(draw_outlines(frame.rgb, sil, [f"{e.label} {e.score:.2f}" for e in est],
+                                            [colours[e.track_id % len(colours)] for e in est],
+                                            [e.status == "lost" for e in est], f"{name}  t = {t:.1f} s"))
+            images.append(tile(panels, len(panels)))
+    finally:
+        renderer.close()
+    write_gif(out, images, hz)
+    return {"path": str(out), "frames": len(images), "reinitialized": reinit}
