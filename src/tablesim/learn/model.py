@@ -10,8 +10,9 @@ three heads at 1/2 resolution, upsampled bilinearly to the input resolution:
 - ``offset``: (B, 2, h, w) vector (dy, dx) in input-resolution pixels from each pixel to its instance centre.
 
 :func:`group_instances` turns them into instances: centre peaks by max-pool NMS above a threshold; every
-foreground pixel joins the peak nearest to ``pixel + offset``; the class is the majority of the semantic
-votes inside the instance; the score is peak height x the mean semantic probability of that class inside.
+foreground pixel (background probability under one half) joins the peak nearest to ``pixel + offset``; the
+class is the majority of the object-class votes inside the instance; the score is peak height x the mean
+probability of that class inside.
 Hues are random per scene, so the classes must be told apart by shape (and size through depth).
 """
 
@@ -228,8 +229,10 @@ def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.
     """
     thr = config.centre_threshold if threshold is None else threshold
     h, w = centre.shape
-    sem = sem_prob.argmax(0)
-    fg = sem > 0
+    # foreground where the background is less likely than not; its class the likeliest object class. (An argmax
+    # over background and K classes drops objects whose probability is split among similar classes.)
+    sem = sem_prob[1:].argmax(0) + 1
+    fg = sem_prob[0] < 0.5
     peaks = find_centres(centre, thr, config.nms_kernel, config.top_k)
     if len(peaks) == 0 or not bool(fg.any()):
         return []

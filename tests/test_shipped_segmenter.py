@@ -1,0 +1,60 @@
+"""The shipped learned segmenter (assets/models/segmenter.pt) on freshly rendered scenes of seeds its training
+data never used: it finds the objects by shape (hues are random per scene) with full-resolution masks."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+
+from tablesim.eval import metrics  # noqa: E402
+from tablesim.perception.learned import LearnedSegmenter, default_checkpoint  # noqa: E402
+
+# the training data used seeds 101 (clutter) and 102 (thesis); these scenes come from seed 9001
+SEED = 9001
+
+
+@pytest.fixture(scope="module")
+def segmenter():
+    if not default_checkpoint().is_file():
+        pytest.fail(f"the shipped checkpoint {default_checkpoint()} is missing")
+    return LearnedSegmenter()
+
+
+@pytest.fixture(scope="module")
+def frames():
+    from tablesim.render import Renderer
+    from tablesim.scene import load_preset, sample_scene
+    from tablesim.seeding import sample_rng
+
+    out = []
+    with Renderer(640, 480) as r:
+        for k, preset in enumerate(["thesis", "clutter", "thesis", "clutter"]):
+            scene = sample_scene(load_preset(preset), sample_rng(SEED, k))
+            out.append(r.render(scene, amodal=False))
+    return out
+
+
+def test_shipped_model_detects_objects_of_unseen_scenes(segmenter, frames):
+    n_gt = n_matched = n_wrong = 0
+    ious = []
+    for f in frames:
+        ids = [o.instance_id for o in f.objects if (f.instances == o.instance_id).sum() >= 50]
+        gts = [f.instances == i for i in ids]
+        labels = [f.object(i).label for i in ids]
+        dets = segmenter(f.rgb, f.depth, f.camera)
+        assert all(d.mask.shape == f.depth.shape and d.mask.dtype == bool for d in dets)
+        m = metrics.match_detections(gts, labels, [d.mask for d in dets], [d.label for d in dets],
+                                     [d.score for d in dets])
+        n_gt, n_matched, n_wrong = n_gt + m.n_gt, n_matched + m.n_matched, n_wrong + m.n_wrong_class
+        ious += [float(x) for x, j in zip(m.gt_iou, m.gt_to_det) if j >= 0]
+    assert n_gt >= 20
+    assert n_matched / n_gt >= 0.9, (n_matched, n_gt)
+    assert n_wrong / max(1, n_matched) <= 0.1
+    assert np.mean(ious) >= 0.8
+
+
+def test_shipped_model_is_small_and_knows_the_catalog(segmenter):
+    from tablesim.catalog import load_catalog
+
+    assert default_checkpoint().stat().st_size < 20e6
+    assert segmenter.class_names == load_catalog().names
