@@ -10,7 +10,14 @@ torch = pytest.importorskip("torch")
 from tablesim.errors import AssetError, ConfigError  # noqa: E402
 from tablesim.learn.checkpoint import load_checkpoint  # noqa: E402
 from tablesim.learn.data import SegmentationDataset, build_targets, instance_map  # noqa: E402
-from tablesim.learn.model import ModelConfig, PanopticNet, group_instances  # noqa: E402
+from tablesim.learn.model import (  # noqa: E402
+    FY_RATIO,
+    IN_CHANNELS,
+    ModelConfig,
+    PanopticNet,
+    group_instances,
+    surface_slopes,
+)
 from tablesim.learn.train import TrainConfig, train  # noqa: E402
 
 from conftest import SMALL_CAMERA as CAMERA  # noqa: E402
@@ -83,7 +90,7 @@ def test_augmented_items_are_seeded_and_consistent(dataset):
 
 def test_forward_shapes():
     cfg = ModelConfig(num_classes=10, width=RES[0], height=RES[1])
-    out = PanopticNet(cfg).eval()(torch.zeros(2, 5, RES[1], RES[0]))
+    out = PanopticNet(cfg).eval()(torch.zeros(2, IN_CHANNELS, RES[1], RES[0]))
     assert out["semantic"].shape == (2, 11, RES[1], RES[0])
     assert out["centre"].shape == (2, 1, RES[1], RES[0]) and out["offset"].shape == (2, 2, RES[1], RES[0])
 
@@ -166,3 +173,19 @@ def test_several_datasets_train_together(dataset):
 
     with pytest.raises(DatasetError, match="split 'test'"):
         SegmentationDataset([dataset], "test", RES, "none")
+
+
+def test_surface_slopes_of_a_tilted_plane():
+    """A plane Z = z0 + s X seen by the presets' camera has dz/dX = s: the slope channel reads s near the centre,
+    0 across rows, and 0 next to missing depth."""
+    H, W, z0, s = 60, 80, 1.0, 0.5
+    f = FY_RATIO * H
+    u = np.arange(W) - (W - 1) / 2
+    # the ray through column u meets the plane where Z = z0 + s * Z * u / f
+    z = np.repeat((z0 / (1 - s * u / f))[None], H, 0).astype(np.float32)
+    valid = np.ones_like(z, bool)
+    valid[10, 40] = False
+    sl = surface_slopes(np.where(valid, z, 0), valid)
+    assert sl.shape == (2, H, W)
+    assert abs(sl[0, 30, 40] - s) < 0.02 and abs(sl[1, 30, 40]) < 1e-6
+    assert sl[0, 10, 41] == 0 and sl[0, 10, 39] == 0 and sl[1, 11, 40] == 0

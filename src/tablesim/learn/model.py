@@ -1,9 +1,10 @@
 """A compact RGB-D instance segmentation network (Panoptic-DeepLab style) and its post-processing.
 
-Input (:func:`prepare_input`): 5 channels at the network resolution (default 320x240): rgb normalised, depth
-normalised (0 where missing) and a depth-validity channel. The network is a small encoder-decoder of
-depthwise-separable residual blocks (strides 2-4-8-16, dilated context at 1/16, skip connections back to 1/2);
-three heads at 1/2 resolution, upsampled bilinearly to the input resolution:
+Input (:func:`prepare_input`): 7 channels at the network resolution (default 320x240): rgb normalised, depth
+normalised (0 where missing), a depth-validity channel and the surface slopes dz/dx, dz/dy (depth change per
+metre across the image, from the depth gradient; the shape cue that random hues cannot hide). The network is a
+small encoder-decoder of depthwise-separable residual blocks (strides 2-4-8-16, dilated context at 1/16, skip
+connections back to 1/2); three heads at 1/2 resolution, upsampled bilinearly to the input resolution:
 
 - ``semantic``: (B, K+1, h, w) logits, index 0 = background, index i = the checkpoint's i-th class;
 - ``centre``: (B, 1, h, w) instance-centre heatmap (a Gaussian of ``centre_sigma`` px at each centre of mass);
@@ -29,7 +30,9 @@ from tablesim.errors import ConfigError
 
 RGB_MEAN, RGB_STD = 0.45, 0.25
 DEPTH_MEAN, DEPTH_STD = 1.0, 0.5  # metres: table scenes sit about 0.5-1.5 m from the head camera
-IN_CHANNELS = 5
+IN_CHANNELS = 7
+FY_RATIO = 0.895  # the presets' focal length / image height: the slopes assume this field of view
+SLOPE_CLIP = 4.0
 
 
 @dataclass
@@ -182,7 +185,7 @@ def count_parameters(model: nn.Module) -> int:
 
 
 def prepare_input(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    """(H, W, 3) uint8 rgb and (H, W) float32 depth in m (0 = missing) -> (5, H, W) float32 network input."""
+    """(H, W, 3) uint8 rgb and (H, W) float32 depth in m (0 = missing) -> (7, H, W) float32 network input."""
     rgb = np.asarray(rgb)
     depth = np.asarray(depth, dtype=np.float32)
     if rgb.ndim != 3 or rgb.shape[2] != 3 or depth.shape != rgb.shape[:2]:
@@ -190,9 +193,25 @@ def prepare_input(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
     out = np.empty((IN_CHANNELS,) + depth.shape, np.float32)
     out[:3] = (rgb.transpose(2, 0, 1).astype(np.float32) / 255.0 - RGB_MEAN) / RGB_STD
     valid = np.isfinite(depth) & (depth > 0)
-    out[3] = np.where(valid, (depth - DEPTH_MEAN) / DEPTH_STD, 0.0)
+    z = np.where(valid, depth, 0.0).astype(np.float32)
+    out[3] = np.where(valid, (z - DEPTH_MEAN) / DEPTH_STD, 0.0)
     out[4] = valid
+    out[5:] = surface_slopes(z, valid)
     return out
+
+
+def surface_slopes(z: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(2, H, W) dz/dx and dz/dy: central depth differences over the metres one pixel spans at that depth
+    (``z / f`` with ``f = FY_RATIO * H``), clipped to +-``SLOPE_CLIP``; 0 where a neighbour has no depth."""
+    H = z.shape[0]
+    f = FY_RATIO * H
+    out = np.zeros((2,) + z.shape, np.float32)
+    span = np.maximum(z, 1e-3) * 2.0 / f  # metres between the two neighbours
+    ok_x = valid[:, 2:] & valid[:, :-2] & valid[:, 1:-1]
+    ok_y = valid[2:] & valid[:-2] & valid[1:-1]
+    out[0, :, 1:-1] = np.where(ok_x, (z[:, 2:] - z[:, :-2]) / span[:, 1:-1], 0.0)
+    out[1, 1:-1] = np.where(ok_y, (z[2:] - z[:-2]) / span[1:-1], 0.0)
+    return np.clip(out, -SLOPE_CLIP, SLOPE_CLIP)
 
 
 # ------------------------------------------------------------------------------------------------ grouping

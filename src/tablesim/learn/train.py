@@ -1,13 +1,12 @@
 """Training loop of the learned segmenter (``tablesim train``).
 
 Losses (Panoptic-DeepLab's, weights in :class:`TrainConfig`): semantic cross-entropy with small-instance
-weights and hard-pixel mining (the ``ohem`` share of the worst pixels of the batch), centre heatmap MSE, offset
-L1 on instance pixels. AdamW with linear warm-up and cosine decay per step (a function of the step alone, so a
-resumed run follows the same schedule). Every epoch appends a row to ``<out stem>_losses.csv``, redraws
-``<out stem>_losses.png`` and writes the checkpoint ``out`` (model, optimizer, epoch, configs, class names,
-history); ``resume=True`` continues from it. Seeded: model init, shuffling (per epoch) and augmentation
-(per epoch and image) all come from ``seed``.
-"""
+weights and hard-pixel mining (the ``ohem`` share of the worst pixels of the batch), an object-class cross-
+entropy on the object pixels alone, centre heatmap MSE, offset L1 on instance pixels. AdamW with linear warm-
+up and cosine decay per step (a function of the step alone, so a resumed run follows the same schedule). Every
+epoch appends a row to ``<out stem>_losses.csv``, redraws ``<out stem>_losses.png`` and writes the checkpoint
+``out`` (model, optimizer, epoch, configs, class names, history); ``resume=True`` continues from it. Seeded:
+model init, shuffling (per epoch) and augmentation (per epoch and image) all come from ``seed``. """
 
 from __future__ import annotations
 
@@ -28,7 +27,7 @@ from tablesim.learn.data import SegmentationDataset
 from tablesim.learn.model import ModelConfig, PanopticNet, count_parameters
 from tablesim.sensors import AUGMENT_PRESETS
 
-LOSS_KEYS = ("loss", "semantic", "centre", "offset")
+LOSS_KEYS = ("loss", "semantic", "class", "centre", "offset")
 
 
 @dataclass
@@ -54,6 +53,7 @@ class TrainConfig:
     val_limit: int | None = None
     max_steps: int | None = None  # stop each epoch after this many steps (smoke tests)
     semantic_weight: float = 1.0
+    class_weight: float = 1.0
     centre_weight: float = 200.0
     offset_weight: float = 0.02
     ohem: float = 0.2  # share of the hardest pixels the semantic loss averages over (1 = all)
@@ -93,11 +93,21 @@ def compute_losses(out: dict, batch: dict, cfg: TrainConfig) -> dict[str, torch.
     if cfg.ohem < 1:
         ce = torch.topk(ce, max(1, int(cfg.ohem * ce.numel())), sorted=False).values
     semantic = ce.mean()
+    # object class on the object pixels alone (background excluded), each pixel weighted as above: the class
+    # signal is otherwise a small share of the semantic loss, and an untrained head says one class everywhere
+    fg = batch["semantic"] > 0
+    if cfg.class_weight > 0 and bool(fg.any()):
+        logits = out["semantic"][:, 1:].permute(0, 2, 3, 1)[fg]  # (P, K)
+        w = batch["semantic_weight"][fg]
+        klass = (F.cross_entropy(logits, batch["semantic"][fg] - 1, reduction="none") * w).sum() / w.sum()
+    else:
+        klass = semantic.new_zeros(())
     centre = F.mse_loss(out["centre"], batch["centre"])
     w = batch["offset_weight"][:, None]
     offset = ((out["offset"] - batch["offset"]).abs() * w).sum() / (2 * w.sum()).clamp_min(1.0)
-    total = cfg.semantic_weight * semantic + cfg.centre_weight * centre + cfg.offset_weight * offset
-    return {"loss": total, "semantic": semantic, "centre": centre, "offset": offset}
+    total = (cfg.semantic_weight * semantic + cfg.class_weight * klass + cfg.centre_weight * centre
+             + cfg.offset_weight * offset)
+    return {"loss": total, "semantic": semantic, "class": klass, "centre": centre, "offset": offset}
 
 
 def _to(batch: dict, device) -> dict:
@@ -161,7 +171,7 @@ def plot_losses(path: Path, history: list[dict]) -> None:
     import matplotlib.pyplot as plt
 
     epochs = [r["epoch"] for r in history]
-    fig, axes = plt.subplots(1, 4, figsize=(16, 3.6))
+    fig, axes = plt.subplots(1, len(LOSS_KEYS), figsize=(4 * len(LOSS_KEYS), 3.6))
     for ax, k in zip(axes, LOSS_KEYS):
         ax.plot(epochs, [r[f"train_{k}"] for r in history], "o-", label="train")
         val = [r.get(f"val_{k}") for r in history]
