@@ -35,7 +35,7 @@ def dataset(tmp_path_factory):
 
 def _cfg(dataset, out, **kw):
     base = dict(data=str(dataset), out=str(out), epochs=1, augment="none", width=RES[0], height=RES[1],
-                batch_size=4, lr=5e-3, warmup_steps=1, workers=0, threads=2, model=dict(TINY))
+                batch_size=4, lr=5e-3, warmup_steps=1, workers=0, threads=2, model=dict(TINY), classifier_epochs=0)
     return TrainConfig(**{**base, **kw})
 
 
@@ -97,7 +97,7 @@ def test_forward_shapes():
 
 def test_overfit_checkpoint_resume_and_segmenter(dataset, tmp_path):
     out = tmp_path / "model.pt"
-    cfg = _cfg(dataset, out, epochs=6, limit=8, batch_size=8, val_limit=3)
+    cfg = _cfg(dataset, out, epochs=6, limit=8, batch_size=8, val_limit=3, classifier_epochs=2)
     res = train(cfg, log=lambda *_: None)
     losses = [r["train_loss"] for r in res["history"]]
     assert losses[-1] < 0.7 * losses[0], losses
@@ -107,12 +107,23 @@ def test_overfit_checkpoint_resume_and_segmenter(dataset, tmp_path):
     assert (tmp_path / "model_losses.png").stat().st_size > 1000
     data = load_checkpoint(out)
     assert data["epoch"] == 6 and "optimizer" in data and len(data["class_names"]) == 10
+    assert len(data["classifier_history"]) == 2 and "classifier" in data
+    cal = data["model_config"]["extra"]["calibration"]  # chosen on the val split, stored in the config
+    assert data["model_config"]["nms_kernel"] == cal["nms_kernel"] and 0 <= cal["detection_rate"] <= 1
 
     with pytest.raises(ConfigError, match="--resume"):
         train(cfg, log=lambda *_: None)
     more = train(_cfg(dataset, out, epochs=7, limit=8, batch_size=8, val_limit=3), resume=True, log=lambda *_: None)
     assert [r["epoch"] for r in more["history"]] == list(range(1, 8)) and len(more["step_losses"]) == 1
-    assert load_checkpoint(out)["epoch"] == 7
+    assert load_checkpoint(out)["epoch"] == 7 and len(more["classifier_history"]) == 0  # classifier_epochs=0
+
+    from tablesim.learn.checkpoint import export_checkpoint
+
+    exported = export_checkpoint(out, tmp_path / "export.pt")
+    shipped = load_checkpoint(exported)
+    assert "optimizer" not in shipped and "classifier" not in shipped
+    with_clf = export_checkpoint(tmp_path / "model.pt", tmp_path / "model_copy.pt")  # resumed without: none
+    assert "classifier" not in load_checkpoint(with_clf)
 
     from tablesim.dataset.reader import DatasetReader
     from tablesim.perception.learned import LearnedSegmenter
@@ -189,3 +200,37 @@ def test_surface_slopes_of_a_tilted_plane():
     assert sl.shape == (2, H, W)
     assert abs(sl[0, 30, 40] - s) < 0.02 and abs(sl[1, 30, 40]) < 1e-6
     assert sl[0, 10, 41] == 0 and sl[0, 10, 39] == 0 and sl[1, 11, 40] == 0
+
+
+def test_instance_features_measure_metric_size():
+    """A 20 x 10 px flat patch at 1 m: the sizes are pixels x z / f, the relief is flat, the window is centred."""
+    from tablesim.learn.classify import CHANNELS, CROP, instance_features
+
+    H, W = 120, 160
+    depth = np.full((H, W), 1.0, np.float32)
+    mask = np.zeros((H, W), bool)
+    mask[50:60, 70:90] = True
+    rgb = np.full((H, W, 3), 128, np.uint8)
+    window, scalars = instance_features(rgb, depth, mask)
+    px = 1.0 / (FY_RATIO * H)
+    assert window.shape == (CHANNELS, CROP, CROP)
+    np.testing.assert_allclose(scalars[:4], [1.0, 20 * px, 10 * px, np.sqrt(200) * px], rtol=1e-5)
+    # a flat patch: no depth extent; its two in-plane 5-95 % spreads are most of the 19 and 9 pixel-centre spans
+    e = scalars[4:] / px
+    assert 0.85 * 19 <= e[0] <= 19.01 and 0.85 * 9 <= e[1] <= 9.01 and e[2] < 1e-3
+    assert np.abs(window[1]).max() == 0 and np.abs(window[4]).max() == 0  # no relief, no shading
+    ys, xs = np.nonzero(window[0] > 0.5)
+    assert abs(ys.mean() - (CROP - 1) / 2) < 1 and abs(xs.mean() - (CROP - 1) / 2) < 1
+    assert instance_features(rgb, np.zeros_like(depth), mask) is None  # no depth on the instance
+
+
+def test_classifier_fits_the_training_instances(dataset):
+    from tablesim.learn.classify import accuracy, collect_crops, train_classifier
+
+    ds = SegmentationDataset(dataset, "train", RES, "none", cache=True)
+    model, hist = train_classifier(ds, None, len(ds.classes), epochs=30, seed=0, device="cpu", batch_size=16,
+                                   lr=3e-3, jitter=False, log=lambda *_: None)
+    crops = collect_crops(ds, 0, 0, jitter=False)
+    assert len(crops[2]) >= 20 and len(hist) == 30
+    assert hist[-1]["train_loss"] < 0.5 * hist[0]["train_loss"]
+    assert accuracy(model, *crops) >= 0.9

@@ -4,7 +4,11 @@ A checkpoint is a ``torch.save`` dict of plain data (loaded with ``weights_only=
 
     {"format": "tablesim-segmenter", "version": 1, "model": state_dict, "model_config": {...},
      "class_names": [...], "category_ids": [...], "epoch": completed epochs, "step": optimizer steps,
-     "train_config": {...}, "history": [per-epoch loss rows], "optimizer": state_dict (absent once exported)}
+     "train_config": {...}, "history": [per-epoch loss rows], "optimizer": state_dict (absent once exported),
+     "classifier": state_dict, "classifier_config": {...}, "classifier_history": [...]}  # the second stage
+
+The second stage (:mod:`tablesim.learn.classify`) is optional: a checkpoint without it classifies instances by
+the panoptic network's per-pixel class votes.
 
 Errors: a missing or unreadable file, or one that is not a tablesim checkpoint, raises :class:`AssetError`; a
 checkpoint whose classes differ from the catalog's raises :class:`ConfigError`. Both say what was expected.
@@ -27,7 +31,8 @@ REQUIRED = ("model", "model_config", "class_names", "category_ids", "epoch")
 
 def save_checkpoint(path, model: torch.nn.Module, class_names, category_ids, epoch: int, step: int = 0,
                     optimizer: torch.optim.Optimizer | None = None, train_config: dict | None = None,
-                    history: list | None = None) -> Path:
+                    history: list | None = None, classifier: torch.nn.Module | None = None,
+                    classifier_history: list | None = None) -> Path:
     """Write a checkpoint atomically (a crash mid-write leaves the previous file intact)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -40,6 +45,10 @@ def save_checkpoint(path, model: torch.nn.Module, class_names, category_ids, epo
     }
     if optimizer is not None:
         data["optimizer"] = optimizer.state_dict()
+    if classifier is not None:
+        data["classifier"] = {k: v.detach().cpu() for k, v in classifier.state_dict().items()}
+        data["classifier_config"] = classifier.config.as_dict()
+        data["classifier_history"] = list(classifier_history or [])
     tmp = path.with_name(path.name + ".tmp")
     torch.save(data, tmp)
     os.replace(tmp, path)
@@ -92,9 +101,28 @@ def build_model(data: dict, path="checkpoint") -> PanopticNet:
     return model.eval()
 
 
+def build_classifier(data: dict, path="checkpoint"):
+    """The second-stage :class:`tablesim.learn.classify.InstanceClassifier` of a loaded checkpoint (eval mode),
+    or None when the checkpoint has none."""
+    from tablesim.learn.classify import ClassifierConfig, InstanceClassifier
+
+    if "classifier" not in data:
+        return None
+    try:
+        model = InstanceClassifier(ClassifierConfig.from_dict(data["classifier_config"]))
+        model.load_state_dict(data["classifier"])
+    except (TypeError, KeyError, RuntimeError) as exc:
+        raise AssetError(f"{path}: the checkpoint's classifier weights do not fit its config ({exc})") from exc
+    if model.config.num_classes != len(data["class_names"]):
+        raise AssetError(f"{path}: classifier has {model.config.num_classes} classes but the checkpoint names "
+                         f"{len(data['class_names'])}")
+    return model.eval()
+
+
 def export_checkpoint(src, dst) -> Path:
     """Copy a training checkpoint without the optimizer state (the file to ship: about a third of the size)."""
     data = load_checkpoint(src, check_classes=False)
     model = build_model(data, src)
     return save_checkpoint(dst, model, data["class_names"], data["category_ids"], data["epoch"], data.get("step", 0),
-                           train_config=data.get("train_config"), history=data.get("history"))
+                           train_config=data.get("train_config"), history=data.get("history"),
+                           classifier=build_classifier(data, src), classifier_history=data.get("classifier_history"))

@@ -22,6 +22,8 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="data loader processes (0: load in the main process)")
     p.add_argument("--limit", type=int, default=None, help="train on the first N images only (low-data runs)")
     p.add_argument("--no-cache", action="store_true", help="decode images every epoch instead of keeping them")
+    p.add_argument("--classifier-epochs", type=int, default=12,
+                   help="epochs of the second-stage instance classifier, fit after the network (0: none)")
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     return p
 
@@ -34,7 +36,8 @@ def main_train(args: argparse.Namespace) -> int:
     width, height = parse_resolution(args.resolution)
     cfg = TrainConfig(data=args.data, out=args.out, epochs=args.epochs, augment=args.augment, width=width,
                       height=height, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
-                      workers=args.workers, limit=args.limit, cache=not args.no_cache)
+                      workers=args.workers, limit=args.limit, cache=not args.no_cache,
+                      classifier_epochs=args.classifier_epochs)
     result = train(cfg, resume=args.resume)
     print(f"wrote {result['out']} (epoch {result['epoch']}), {result['csv']}, {result['png']}")
     return 0

@@ -104,7 +104,7 @@ class SegmentationDataset(Dataset):
     ``classes`` are the class names in semantic-index order (index i + 1 = ``classes[i]``); default: the catalog.
     ``limit`` keeps the first N images (low-data experiments). ``cache`` keeps every decoded, resized image in
     memory (about 0.5 MB per 320x240 image) so later epochs skip the PNG decoding.
-    Items are dicts of tensors: ``input`` (5, h, w), ``semantic`` (h, w) long, ``centre`` (1, h, w),
+    Items are dicts of tensors: ``input`` (7, h, w), ``semantic`` (h, w) long, ``centre`` (1, h, w),
     ``offset`` (2, h, w), ``offset_weight`` (h, w), ``semantic_weight`` (h, w).
     """
 
@@ -173,8 +173,8 @@ class SegmentationDataset(Dataset):
             for k in range(self.n):
                 self.load(k)
 
-    def item(self, k: int) -> tuple[np.ndarray, np.ndarray, Targets]:
-        """Augmented (rgb, depth, targets) of image ``k`` for the current epoch."""
+    def augmented(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
+        """:meth:`load` of image ``k`` through the augmentation preset of the current epoch."""
         rgb, depth, inst, classes = self.load(k)
         if self.augment != "none":
             n = len(classes)
@@ -182,6 +182,11 @@ class SegmentationDataset(Dataset):
             rng = np.random.default_rng(np.random.SeedSequence([self.seed, self.epoch, k]))
             rgb, masks, depth = self.augmenter(rgb, masks, depth, rng=rng)
             inst = instance_map(masks, inst.shape)
+        return rgb, depth, inst, classes
+
+    def item(self, k: int) -> tuple[np.ndarray, np.ndarray, Targets]:
+        """Augmented (rgb, depth, targets) of image ``k`` for the current epoch."""
+        rgb, depth, inst, classes = self.augmented(k)
         return rgb, depth, build_targets(inst, classes, self.sigma)
 
     def __getitem__(self, k: int) -> dict[str, torch.Tensor]:

@@ -200,11 +200,11 @@ def prepare_input(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
     return out
 
 
-def surface_slopes(z: np.ndarray, valid: np.ndarray) -> np.ndarray:
+def surface_slopes(z: np.ndarray, valid: np.ndarray, f: float | None = None) -> np.ndarray:
     """(2, H, W) dz/dx and dz/dy: central depth differences over the metres one pixel spans at that depth
-    (``z / f`` with ``f = FY_RATIO * H``), clipped to +-``SLOPE_CLIP``; 0 where a neighbour has no depth."""
-    H = z.shape[0]
-    f = FY_RATIO * H
+    (``z / f``, default ``f = FY_RATIO * H``), clipped to +-``SLOPE_CLIP``; 0 where a neighbour has no depth."""
+    if f is None:
+        f = FY_RATIO * z.shape[0]
     out = np.zeros((2,) + z.shape, np.float32)
     span = np.maximum(z, 1e-3) * 2.0 / f  # metres between the two neighbours
     ok_x = valid[:, 2:] & valid[:, :-2] & valid[:, 1:-1]
@@ -219,11 +219,13 @@ def surface_slopes(z: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Instance:
-    """One grouped instance at the network resolution: mask (h, w) bool, semantic index (1..K), score."""
+    """One grouped instance at the network resolution: mask (h, w) bool, semantic index (1..K), score, and the
+    height of its centre peak (the score without the class confidence)."""
 
     mask: np.ndarray
     class_index: int
     score: float
+    peak: float = 1.0
 
 
 def find_centres(centre: torch.Tensor, threshold: float, kernel: int, top_k: int) -> torch.Tensor:
@@ -273,7 +275,7 @@ def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.
         mask = torch.zeros(h, w, dtype=torch.bool)
         mask[ys[sel], xs[sel]] = True
         conf = float(sem_prob[cls][mask].mean())
-        score = float(np.clip(float(peak_val[j]), 0.0, 1.0)) * conf
-        out.append(Instance(mask.numpy(), cls, score))
+        peak = float(np.clip(float(peak_val[j]), 0.0, 1.0))
+        out.append(Instance(mask.numpy(), cls, peak * conf, peak))
     out.sort(key=lambda i: -i.score)
     return out

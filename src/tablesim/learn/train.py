@@ -6,7 +6,14 @@ entropy on the object pixels alone, centre heatmap MSE, offset L1 on instance pi
 up and cosine decay per step (a function of the step alone, so a resumed run follows the same schedule). Every
 epoch appends a row to ``<out stem>_losses.csv``, redraws ``<out stem>_losses.png`` and writes the checkpoint
 ``out`` (model, optimizer, epoch, configs, class names, history); ``resume=True`` continues from it. Seeded:
-model init, shuffling (per epoch) and augmentation (per epoch and image) all come from ``seed``. """
+model init, shuffling (per epoch) and augmentation (per epoch and image) all come from ``seed``.
+
+After the network's last epoch, :func:`calibrate_grouping` picks the grouping's NMS kernel and centre threshold
+on the validation split (stored in the model config, ``extra["calibration"]`` records the choice), then the
+second-stage instance classifier (:mod:`tablesim.learn.classify`) is fit on the training images' ground-truth
+instances for ``classifier_epochs`` and stored in the same checkpoint. Resuming a finished network whose
+checkpoint lacks either step does just that step.
+"""
 
 from __future__ import annotations
 
@@ -22,7 +29,8 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
 from tablesim.errors import ConfigError
-from tablesim.learn.checkpoint import load_checkpoint, save_checkpoint
+from tablesim.learn.checkpoint import build_classifier, load_checkpoint, save_checkpoint
+from tablesim.learn.classify import train_classifier
 from tablesim.learn.data import SegmentationDataset
 from tablesim.learn.model import ModelConfig, PanopticNet, count_parameters
 from tablesim.sensors import AUGMENT_PRESETS
@@ -57,6 +65,7 @@ class TrainConfig:
     centre_weight: float = 200.0
     offset_weight: float = 0.02
     ohem: float = 0.2  # share of the hardest pixels the semantic loss averages over (1 = all)
+    classifier_epochs: int = 12  # the second-stage instance classifier, fit after the network (0 = none)
     model: dict = field(default_factory=dict)  # overrides of ModelConfig fields
 
     def __post_init__(self):
@@ -67,6 +76,8 @@ class TrainConfig:
                               f"{', '.join(AUGMENT_PRESETS)}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ConfigError(f"expected --device auto, cpu or cuda, found {self.device!r}")
+        if self.classifier_epochs < 0:
+            raise ConfigError(f"expected --classifier-epochs >= 0, found {self.classifier_epochs}")
         if not 0 < self.ohem <= 1:
             raise ConfigError(f"expected ohem in (0, 1], found {self.ohem}")
 
@@ -187,6 +198,47 @@ def plot_losses(path: Path, history: list[dict]) -> None:
     plt.close(fig)
 
 
+GROUPING_GRID = {"nms_kernel": (5, 9, 13, 17), "centre_threshold": (0.1, 0.2)}
+MIN_GT_PIXELS = 12  # ground-truth instances smaller than this (network resolution) are not counted
+
+
+@torch.no_grad()
+def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limit: int = 100) -> dict:
+    """Choose the grouping's NMS kernel and centre threshold on a validation split: the pair of
+    ``GROUPING_GRID`` with the best F1 of class-agnostic IoU >= 0.5 matches (``2 m / (ground truth +
+    detections)``: a split object costs a miss and a false positive, two merged objects a miss), on the first
+    ``limit`` images at the network resolution. Sets them in ``model.config`` and returns
+    {"nms_kernel", "centre_threshold", "f1", "detection_rate", "images", "grid": [rows]}."""
+    from dataclasses import replace
+
+    from tablesim.eval.metrics import match_detections
+    from tablesim.learn.model import group_instances, prepare_input
+
+    model.eval()
+    frames = []
+    for k in range(min(limit, len(ds))):
+        rgb, depth, inst, classes = ds.load(k)
+        out = model(torch.from_numpy(prepare_input(rgb, depth))[None].to(device))
+        gts = [inst == j + 1 for j in range(len(classes)) if (inst == j + 1).sum() >= MIN_GT_PIXELS]
+        frames.append((torch.softmax(out["semantic"][0], 0).cpu(), out["centre"][0, 0].cpu(), out["offset"][0].cpu(),
+                       gts))
+    rows = []
+    for kernel in GROUPING_GRID["nms_kernel"]:
+        for thr in GROUPING_GRID["centre_threshold"]:
+            c = replace(model.config, nms_kernel=kernel, centre_threshold=thr)
+            n_gt = n_det = n_match = 0
+            for sem, centre, offset, gts in frames:
+                found = group_instances(sem, centre, offset, c)
+                m = match_detections(gts, [0] * len(gts), [f.mask for f in found], [0] * len(found),
+                                     [f.score for f in found])
+                n_gt, n_det, n_match = n_gt + len(gts), n_det + len(found), n_match + m.n_matched
+            rows.append({"nms_kernel": kernel, "centre_threshold": thr, "f1": 2 * n_match / max(1, n_gt + n_det),
+                         "detection_rate": n_match / max(1, n_gt), "detections": n_det, "ground_truth": n_gt})
+    best = max(rows, key=lambda r: (round(r["f1"], 6), r["detection_rate"]))
+    model.config.nms_kernel, model.config.centre_threshold = best["nms_kernel"], best["centre_threshold"]
+    return {**best, "images": len(frames), "grid": rows}
+
+
 def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     """Train (or continue) a segmenter; returns {"out", "epoch", "history", "params", ...}."""
     from tablesim.catalog import load_catalog
@@ -278,5 +330,24 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
         val_txt = f", val {row['val_loss']:.4f}" if val_ds is not None else ""
         log(f"epoch {epoch + 1}/{cfg.epochs}: train {row['train_loss']:.4f}{val_txt} "
             f"({seconds:.0f} s, {row['samples_per_s']:.1f} samples/s)")
+    classifier_history = []
+    ran = start_epoch < cfg.epochs  # the network changed: an earlier classifier no longer applies
+    if val_ds is not None and (ran or "calibration" not in model.config.extra):
+        cal = calibrate_grouping(model, val_ds, device)
+        model.config.extra = {**model.config.extra, "calibration": {k: v for k, v in cal.items() if k != "grid"}}
+        log(f"grouping calibrated on {cal['images']} {cfg.val_split} images: NMS kernel {cal['nms_kernel']}, centre "
+            f"threshold {cal['centre_threshold']} (F1 {cal['f1']:.3f}, detection rate {cal['detection_rate']:.3f})")
+        kept = build_classifier(ckpt, out) if ckpt is not None and not ran else None  # still fits the network
+        save_checkpoint(out, model, names, ids, max(start_epoch, cfg.epochs), step, opt, train_config=asdict(cfg),
+                        history=history, classifier=kept,
+                        classifier_history=ckpt.get("classifier_history") if kept is not None else None)
+    if cfg.classifier_epochs and (ran or ckpt is None or "classifier" not in ckpt):
+        classifier, classifier_history = train_classifier(train_ds, val_ds, len(names), cfg.classifier_epochs,
+                                                          cfg.seed, device, log=log)
+        save_checkpoint(out, model, names, ids, max(start_epoch, cfg.epochs), step, opt, train_config=asdict(cfg),
+                        history=history, classifier=classifier, classifier_history=classifier_history)
+    elif ckpt is not None and not ran:
+        classifier_history = list(ckpt.get("classifier_history", []))
     return {"out": str(out), "epoch": max(start_epoch, cfg.epochs), "step": step, "history": history,
-            "step_losses": step_losses, "params": count_parameters(model), "csv": str(csv_path), "png": str(png_path)}
+            "step_losses": step_losses, "params": count_parameters(model), "csv": str(csv_path), "png": str(png_path),
+            "classifier_history": classifier_history}

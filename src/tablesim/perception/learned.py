@@ -3,7 +3,10 @@
 Runs the network of :mod:`tablesim.learn.model` at its training resolution (the frame is resized to it; the
 network was trained for the default camera's field of view, so a camera of another fov changes the apparent
 object sizes), groups instances there and upsamples every mask to the frame's full resolution (bilinear on
-the instance's mask, threshold 0.5). It uses only rgb and depth: ``needs_truth`` is False.
+the instance's mask, threshold 0.5). When the checkpoint holds the second-stage instance classifier
+(:mod:`tablesim.learn.classify`) it decides each instance's class, and the score is the centre peak x the
+classifier's probability; otherwise the network's per-pixel votes do. It uses only rgb and depth:
+``needs_truth`` is False.
 """
 
 from __future__ import annotations
@@ -16,8 +19,10 @@ import numpy as np
 from tablesim.errors import ConfigError
 from tablesim.perception.types import Detection
 
-TRAIN_HINT = ("tablesim generate --out data/seg_train --num 2000 --preset clutter --seed 101 --width 320 "
-              "--height 240 --fy 214.8 --workers 2 && tablesim train --data data/seg_train --out model.pt")
+TRAIN_HINT = ("tablesim generate --out data/seg_train --num 2000 --preset clutter --seed 101 "
+              "--split train=0.9,val=0.1 --workers 2 && tablesim train --data data/seg_train --epochs 6 "
+              "--augment medium --out model.pt (the README's 'Training the learned segmenter' has the shipped "
+              "model's commands)")
 
 
 def default_checkpoint() -> Path:
@@ -39,7 +44,7 @@ class LearnedSegmenter:
                  min_score: float = 0.0):
         import torch
 
-        from tablesim.learn.checkpoint import build_model, load_checkpoint
+        from tablesim.learn.checkpoint import build_classifier, build_model, load_checkpoint
 
         if checkpoint_path is None:
             path = default_checkpoint()
@@ -55,13 +60,16 @@ class LearnedSegmenter:
         self.device = torch.device(device)
         data = load_checkpoint(path)
         self.model = build_model(data, path).to(self.device)
+        classifier = build_classifier(data, path)
+        self.classifier = classifier.to(self.device) if classifier is not None else None
         self.config = self.model.config
         self.class_names = tuple(data["class_names"])
         self.category_ids = tuple(int(c) for c in data["category_ids"])
         self.threshold, self.min_score = threshold, float(min_score)
 
     def predict(self, rgb: np.ndarray, depth: np.ndarray):
-        """Raw heads at the network resolution: (sem_prob (K+1, h, w), centre (h, w), offset (2, h, w)) tensors."""
+        """Raw heads at the network resolution: (sem_prob (K+1, h, w), centre (h, w), offset (2, h, w)) tensors,
+        and the frame's rgb and depth at that resolution."""
         import torch
 
         from tablesim.learn.data import resize_sample
@@ -75,10 +83,10 @@ class LearnedSegmenter:
         with torch.inference_mode():
             out = self.model(x)
             sem = torch.softmax(out["semantic"][0], 0).cpu()
-        return sem, out["centre"][0, 0].cpu(), out["offset"][0].cpu()
+        return sem, out["centre"][0, 0].cpu(), out["offset"][0].cpu(), rgb_s, depth_s
 
     def __call__(self, rgb, depth, camera=None, truth=None, rng=None) -> list[Detection]:
-        from tablesim.learn.model import group_instances
+        from tablesim.learn.model import Instance, group_instances
 
         rgb = np.asarray(rgb)
         depth = np.asarray(depth, dtype=np.float32)
@@ -87,9 +95,17 @@ class LearnedSegmenter:
         if depth.shape != rgb.shape[:2]:
             raise ConfigError(f"expected depth of the image's shape {rgb.shape[:2]}, found {depth.shape}")
         H, W = depth.shape
-        sem, centre, offset = self.predict(rgb, depth)
+        sem, centre, offset, rgb_s, depth_s = self.predict(rgb, depth)
+        instances = group_instances(sem, centre, offset, self.config, self.threshold)
+        if self.classifier is not None and instances:
+            from tablesim.learn.classify import classify_instances
+
+            probs = classify_instances(self.classifier, rgb_s, depth_s, [i.mask for i in instances])
+            instances = [Instance(i.mask, int(p.argmax()) + 1, i.peak * float(p.max()), i.peak)
+                         for i, p in zip(instances, probs)]
+            instances.sort(key=lambda i: -i.score)
         out = []
-        for inst in group_instances(sem, centre, offset, self.config, self.threshold):
+        for inst in instances:
             if inst.score < self.min_score:
                 continue
             small = inst.mask.astype(np.float32)

@@ -1,0 +1,277 @@
+"""The second stage of the learned segmenter: a per-instance shape classifier.
+
+The panoptic network (:mod:`tablesim.learn.model`) finds and groups instances well, but a dense per-pixel class
+is a weak use of shape: a pixel on a cup's side looks like one on a jug's. This stage looks at one grouped
+instance at a time, as Mask R-CNN's box head does: a square window around the instance (``CROP`` px, the box
+plus a margin), scale-normalised, with channels
+
+- ``mask`` (the instance's pixels), ``relief`` (depth minus the instance's median depth, / ``RELIEF`` m, clipped
+  to +-3), the two surface slopes of :func:`tablesim.learn.model.surface_slopes` and ``shade`` (grey level
+  minus the instance's mean: shading shows shape, the hue is random per scene) -- all zero off the mask;
+
+and the instance's metric size as scalars (median depth, box width and height, the square root of the visible
+area and the three principal extents of its back-projected surface points, all in m, from the depth and the
+presets' focal length), which is what tells ``box`` from ``box_small`` and a cube from a small box.
+
+Training crops come from the ground-truth visible masks of the training images, mirrored at random
+(``AUGMENT``: the geometric warps of the medium and heavy presets -- scale, shear, rotation -- would break the
+relation between an object's pixel size, its depth and its shape that this stage relies on), each jittered
+(a random 0-2 px erosion or dilation of the mask, a shifted and rescaled window) so the classifier also accepts
+the slightly imperfect masks the grouping produces.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from tablesim.learn.model import FY_RATIO, surface_slopes
+
+CROP = 32  # px: the classifier's window
+MARGIN = 0.15  # share of the box size added on each side
+RELIEF = 0.05  # m: relief channel scale
+CHANNELS = 5  # mask, relief, slope x, slope y, shade
+SCALARS = 7  # median depth, box width, box height, sqrt(area), 3 principal extents (m)
+AUGMENT = "flip"  # the preset the classifier's training images go through
+EXTENT_POINTS = 400  # surface points (at most) behind the principal extents
+
+
+@dataclass
+class ClassifierConfig:
+    num_classes: int = 10
+    crop: int = CROP
+    widths: tuple[int, ...] = (16, 32, 64)
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["widths"] = list(self.widths)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ClassifierConfig:
+        known = {k: v for k, v in d.items() if k in cls.__dataclass_fields__}
+        if "widths" in known:
+            known["widths"] = tuple(int(w) for w in known["widths"])
+        return cls(**known)
+
+
+def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop: int = CROP,
+                      jitter: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """One instance -> (``(CHANNELS, crop, crop)`` float32 window, ``(SCALARS,)`` float32 sizes), or None when the
+    mask has no pixel with depth.
+
+    ``rgb`` (h, w, 3) uint8, ``depth`` (h, w) float32 m (0 = missing) and ``mask`` (h, w) bool, all at the
+    network resolution; ``jitter`` (training only) perturbs the mask and the window. The work is done on a
+    sub-image around the instance.
+    """
+    mask = np.asarray(mask, bool)
+    h, w = mask.shape
+    ys, xs = np.nonzero(mask)
+    if len(ys) == 0:
+        return None
+    pad = 4 + int(0.7 * max(ys.max() - ys.min(), xs.max() - xs.min()))
+    oy, ox = max(0, ys.min() - pad), max(0, xs.min() - pad)
+    sub = (slice(oy, min(h, ys.max() + 1 + pad)), slice(ox, min(w, xs.max() + 1 + pad)))
+    m, d = mask[sub], np.asarray(depth[sub], np.float32)
+    if jitter is not None:
+        r = int(jitter.integers(-2, 3))
+        if r:
+            k = np.ones((2 * abs(r) + 1,) * 2, np.uint8)
+            m2 = (cv2.dilate if r > 0 else cv2.erode)(m.astype(np.uint8), k) > 0
+            if m2.sum() >= 6:
+                m = m2
+    valid = m & (d > 0) & np.isfinite(d)
+    if not valid.any():
+        return None
+    ys, xs = np.nonzero(m)
+    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    side = max(y1 - y0, x1 - x0) * (1 + 2 * MARGIN)
+    cy, cx = (y0 + y1) / 2, (x0 + x1) / 2
+    if jitter is not None:
+        side *= float(jitter.uniform(0.9, 1.15))
+        cy += float(jitter.normal(0, 0.05)) * side
+        cx += float(jitter.normal(0, 0.05)) * side
+    side = max(side, 4.0)
+    f = FY_RATIO * h
+    z = np.where(valid, d, 0).astype(np.float32)
+    z_med = float(np.median(d[valid]))
+    grey = rgb[sub].astype(np.float32).mean(2) / 255.0
+    planes = np.zeros((CHANNELS,) + m.shape, np.float32)
+    planes[0] = m
+    planes[1] = np.where(valid, np.clip((z - z_med) / RELIEF, -3, 3), 0)
+    planes[2:4] = np.where(valid, surface_slopes(z, valid, f), 0)
+    planes[4] = np.where(m, grey - grey[m].mean(), 0) * 4.0
+    # the window as an affine warp: (cx - side/2, cy - side/2) .. + side  ->  0 .. crop
+    s = crop / side
+    M = np.array([[s, 0, crop / 2 - s * cx], [0, s, crop / 2 - s * cy]], np.float32)
+    window = np.stack([cv2.warpAffine(p, M, (crop, crop), flags=cv2.INTER_LINEAR, borderValue=0) for p in planes])
+    px_m = z_med / f  # metres per pixel at the instance's depth
+    sizes = [z_med, (x1 - x0) * px_m, (y1 - y0) * px_m, math.sqrt(m.sum()) * px_m]
+    extents = principal_extents(d, valid, f, centre=((h - 1) / 2 - oy, (w - 1) / 2 - ox))
+    return window, np.array(sizes + list(extents), np.float32)
+
+
+def principal_extents(depth: np.ndarray, valid: np.ndarray, f: float, centre=None) -> np.ndarray:
+    """(3,) the 5-95 % spreads (m) of the ``valid`` pixels' back-projected points along their principal axes,
+    largest first (focal length ``f`` px, principal point ``centre`` (row, col), default the image centre;
+    evenly subsampled points)."""
+    vs, us = np.nonzero(valid)
+    step = max(1, len(vs) // EXTENT_POINTS)
+    vs, us = vs[::step], us[::step]
+    if len(vs) < 4:
+        return np.zeros(3, np.float32)
+    h, w = depth.shape
+    cy, cx = ((h - 1) / 2, (w - 1) / 2) if centre is None else centre
+    z = depth[vs, us].astype(np.float64)
+    pts = np.stack([(us - cx) * z / f, (vs - cy) * z / f, z], 1)
+    pts -= pts.mean(0)
+    _, _, vt = np.linalg.svd(pts, full_matrices=False)
+    proj = pts @ vt.T
+    spread = np.percentile(proj, 95, axis=0) - np.percentile(proj, 5, axis=0)
+    return np.sort(spread)[::-1].astype(np.float32)
+
+
+class InstanceClassifier(nn.Module):
+    """(B, CHANNELS, crop, crop) windows and (B, SCALARS) sizes -> (B, K) class logits."""
+
+    SCALAR_SCALE = (1.0,) + (10.0,) * (SCALARS - 1)  # depth in m, sizes in dm: inputs near unit scale
+
+    def __init__(self, config: ClassifierConfig):
+        super().__init__()
+        self.config = config
+        layers, cin = [], CHANNELS
+        for c in config.widths:
+            layers += [nn.Conv2d(cin, c, 3, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(True),
+                       nn.Conv2d(c, c, 3, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(True), nn.MaxPool2d(2)]
+            cin = c
+        self.features = nn.Sequential(*layers)
+        self.register_buffer("scalar_scale", torch.tensor(self.SCALAR_SCALE), persistent=False)
+        self.mlp = nn.Sequential(nn.Linear(cin + SCALARS, 96), nn.ReLU(True), nn.Dropout(0.1),
+                                 nn.Linear(96, config.num_classes))
+
+    def forward(self, window: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
+        x = self.features(window)
+        x = torch.cat([F.adaptive_avg_pool2d(x, 1).flatten(1), scalars * self.scalar_scale], 1)
+        return self.mlp(x)
+
+
+def mirror(window: torch.Tensor) -> torch.Tensor:
+    """(B, CHANNELS, S, S) windows mirrored left-right (the x slope changes sign): a view of the mirrored scene."""
+    out = torch.flip(window, dims=(-1,))
+    out[:, 2] = -out[:, 2]
+    return out
+
+
+@torch.no_grad()
+def classify_instances(model: InstanceClassifier, rgb: np.ndarray, depth: np.ndarray, masks) -> np.ndarray:
+    """(N, K) class probabilities of N instance masks of one frame (network resolution), the mean over each
+    window and its mirror image (the catalog's objects have a mirror plane); a mask without depth gets a uniform
+    row."""
+    K = model.config.num_classes
+    feats = [instance_features(rgb, depth, m, model.config.crop) for m in masks]
+    probs = np.full((len(feats), K), 1.0 / K, np.float32)
+    ok = [i for i, f in enumerate(feats) if f is not None]
+    if ok:
+        dev = next(model.parameters()).device
+        win = torch.from_numpy(np.stack([feats[i][0] for i in ok])).to(dev)
+        sca = torch.from_numpy(np.stack([feats[i][1] for i in ok])).to(dev)
+        model.eval()
+        p = torch.softmax(model(torch.cat([win, mirror(win)]), torch.cat([sca, sca])), 1)
+        probs[ok] = (0.5 * (p[:len(ok)] + p[len(ok):])).cpu().numpy()
+    return probs
+
+
+# ------------------------------------------------------------------------------------------------ training
+
+
+def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: int = 6):
+    """Every ground-truth instance of a :class:`tablesim.learn.data.SegmentationDataset` as classifier inputs:
+    (windows (N, C, S, S), scalars (N, SCALARS), labels (N,) 0-based). Epoch ``epoch``'s augmentation and
+    jitter are drawn from ``(seed, epoch, image)``, so a run's crops do not depend on anything else."""
+    ds.set_epoch(epoch)
+    wins, scas, labels = [], [], []
+    for k in range(len(ds)):
+        if jitter:
+            rgb, depth, inst, classes = ds.augmented(k)
+        else:
+            rgb, depth, inst, classes = ds.load(k)
+        rng = np.random.default_rng(np.random.SeedSequence([seed, epoch, k, 7])) if jitter else None
+        for j, cls in enumerate(classes):
+            m = inst == j + 1
+            if m.sum() < min_pixels:
+                continue
+            f = instance_features(rgb, depth, m, jitter=rng)
+            if f is None:
+                continue
+            wins.append(f[0])
+            scas.append(f[1])
+            labels.append(cls - 1)
+    if not wins:
+        return (np.zeros((0, CHANNELS, CROP, CROP), np.float32), np.zeros((0, SCALARS), np.float32),
+                np.zeros(0, np.int64))
+    return np.stack(wins), np.stack(scas), np.array(labels, np.int64)
+
+
+def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int, device, lr: float = 2e-3,
+                     batch_size: int = 128, jitter: bool = True, log=print) -> tuple[InstanceClassifier, list[dict]]:
+    """Fit an :class:`InstanceClassifier` on the ground-truth instances of ``train_ds`` (fresh ``AUGMENT`` and
+    jitter every epoch; ``jitter=False``: the plain crops); returns it (eval mode) and per-epoch rows
+    {epoch, train_loss, train_acc, instances, seconds, val_acc}."""
+    import copy
+    import time
+
+    from tablesim.sensors import augmentation
+
+    train_ds = copy.copy(train_ds)  # shares the image cache; only the augmentation differs
+    train_ds.augment, train_ds.augmenter = AUGMENT, augmentation(AUGMENT, train_ds.seed)
+    torch.manual_seed(seed + 17)
+    model = InstanceClassifier(ClassifierConfig(num_classes=num_classes)).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
+    val = collect_crops(val_ds, 0, seed, jitter=False) if val_ds is not None else None
+    history, step = [], 0
+    for epoch in range(epochs):
+        t0 = time.perf_counter()
+        win, sca, lab = collect_crops(train_ds, epoch, seed, jitter=jitter)
+        order = np.random.default_rng(np.random.SeedSequence([seed, epoch, 11])).permutation(len(lab))
+        total = epochs * math.ceil(len(lab) / batch_size)
+        model.train()
+        loss_sum, correct = 0.0, 0
+        for b0 in range(0, len(order), batch_size):
+            idx = order[b0:b0 + batch_size]
+            for g in opt.param_groups:
+                g["lr"] = lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(1.0, step / max(1, total)))))
+            w, s, y = (torch.from_numpy(a[idx]).to(device) for a in (win, sca, lab))
+            logits = model(w, s)
+            loss = F.cross_entropy(logits, y, label_smoothing=0.05)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step += 1
+            loss_sum += float(loss.detach()) * len(idx)
+            correct += int((logits.argmax(1) == y).sum())
+        row = {"epoch": epoch + 1, "train_loss": loss_sum / max(1, len(lab)), "train_acc": correct / max(1, len(lab)),
+               "instances": len(lab), "seconds": round(time.perf_counter() - t0, 2)}
+        if val is not None and len(val[2]):
+            row["val_acc"] = accuracy(model, *val, device=device)
+        history.append(row)
+        val_txt = f", val acc {row['val_acc']:.3f}" if "val_acc" in row else ""
+        log(f"classifier epoch {epoch + 1}/{epochs}: loss {row['train_loss']:.4f}, train acc {row['train_acc']:.3f}"
+            f"{val_txt} ({row['seconds']:.0f} s, {len(lab)} instances)")
+    return model.eval(), history
+
+
+@torch.no_grad()
+def accuracy(model: InstanceClassifier, win, sca, lab, device="cpu", batch_size: int = 512) -> float:
+    model.eval()
+    correct = 0
+    for b0 in range(0, len(lab), batch_size):
+        w = torch.from_numpy(win[b0:b0 + batch_size]).to(device)
+        s = torch.from_numpy(sca[b0:b0 + batch_size]).to(device)
+        correct += int((model(w, s).argmax(1).cpu().numpy() == lab[b0:b0 + batch_size]).sum())
+    return correct / max(1, len(lab))
