@@ -234,3 +234,18 @@ def test_classifier_fits_the_training_instances(dataset):
     assert len(crops[2]) >= 20 and len(hist) == 30
     assert hist[-1]["train_loss"] < 0.5 * hist[0]["train_loss"]
     assert accuracy(model, *crops) >= 0.9
+
+
+def test_evaluate_takes_a_trained_checkpoint(dataset, tmp_path):
+    from tablesim.eval.harness import EvalConfig, evaluate
+    from tablesim.perception.segment import make_segmenter
+
+    out = tmp_path / "m.pt"
+    train(_cfg(dataset, out, max_steps=2, val_split=None, classifier_epochs=1), log=lambda *_: None)
+    assert make_segmenter("learned", out).path == out
+    with pytest.raises(ConfigError, match="checkpoint is for the learned segmenter"):
+        make_segmenter("gt", out)
+    report = evaluate(EvalConfig(data=str(dataset), split="val", segmenter="learned", checkpoint=str(out)),
+                      tmp_path / "ev", workers=1, show_progress=False)
+    assert report["config"]["checkpoint"] == str(out) and report["segmentation"]["n_gt"] > 0
+    assert f"checkpoint `{out}`" in (tmp_path / "ev" / "report.md").read_text()

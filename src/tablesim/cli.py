@@ -87,7 +87,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         return 0
 
     cfg = EvalConfig(
-        data=args.data, split=args.split, segmenter=args.segmenter, refine=args.refine,
+        data=args.data, split=args.split, segmenter=args.segmenter, checkpoint=args.checkpoint, refine=args.refine,
         pose=tuple(p.strip() for p in args.pose.split(",") if p.strip()), tracker=args.tracker,
         track_seconds=_floats(args.track_seconds), motion=args.motion, reinit=not args.no_reinit,
         noise=args.noise, augment=args.augment,
@@ -175,6 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--data", required=True, help="a dataset written by tablesim generate")
     ev.add_argument("--split", default="val")
     ev.add_argument("--segmenter", default="gt", help="gt, degraded, color, learned")
+    ev.add_argument("--checkpoint", default=None,
+                    help="weights of the learned segmenter (a tablesim train checkpoint; default: the shipped one)")
     ev.add_argument("--refine", default="none", help="none or don (Difference-of-Normals edge refinement)")
     ev.add_argument("--pose", default="mask", help="comma-separated pose stages: mask, mask_ray, mesh")
     ev.add_argument("--tracker", default="none", help="none, particle, gaussian or particle,gaussian: replay each "

@@ -59,6 +59,7 @@ class EvalConfig:
     data: str
     split: str = "val"
     segmenter: str = "gt"
+    checkpoint: str | None = None  # the learned segmenter's weights (default: the shipped checkpoint)
     refine: str = "none"
     pose: tuple[str, ...] = ("mask",)
     tracker: str = "none"  # none, particle, gaussian, or both comma-separated
@@ -77,7 +78,7 @@ class EvalConfig:
         from tablesim.perception.segment import make_segmenter
         from tablesim.sensors import AUGMENT_PRESETS, DEPTH_NOISE_MODELS
 
-        make_segmenter(self.segmenter)
+        make_segmenter(self.segmenter, self.checkpoint)
         if self.refine not in ("none", "don"):
             raise ConfigError(f"unknown refinement {self.refine!r}; expected one of: none, don")
         bad = [p for p in self.pose if p not in POSE_KINDS]
@@ -249,7 +250,7 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
     from tablesim.perception.segment import make_segmenter
 
     split = DatasetReader(cfg.data).split(cfg.split)
-    segmenter, catalog = make_segmenter(cfg.segmenter), load_catalog()
+    segmenter, catalog = make_segmenter(cfg.segmenter, cfg.checkpoint), load_catalog()
     refiner = None
     if cfg.refine == "don":
         from tablesim.perception.refine import DonRefiner

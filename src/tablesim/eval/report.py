@@ -132,7 +132,9 @@ def markdown(report: dict, cfg) -> str:
     lines = [
         f"# Evaluation: `{cfg.data}` split `{cfg.split}`",
         "",
-        f"{report['images']} images; segmenter `{cfg.segmenter}`, refine `{cfg.refine}`, depth noise `{cfg.noise}`, "
+        f"{report['images']} images; segmenter `{cfg.segmenter}`"
+        f"{f' (checkpoint `{cfg.checkpoint}`)' if getattr(cfg, 'checkpoint', None) else ''}, refine `{cfg.refine}`, "
+        f"depth noise `{cfg.noise}`, "
         f"augmentation `{cfg.augment}`, seed {cfg.seed}; {report['seconds']:.1f} s.",
         "",
         "## Segmentation (paper Tables 1 and 2; thesis detection and error rate)",

@@ -129,7 +129,13 @@ SEGMENTERS = {"gt": GroundTruthSegmenter, "degraded": DegradedSegmenter, "color"
 PLANNED: dict[str, str] = {}
 
 
-def make_segmenter(name: str):
+def make_segmenter(name: str, checkpoint=None):
+    """A segmenter by name; ``checkpoint`` (a path) picks the learned segmenter's weights (default: shipped)."""
+    if checkpoint is not None and name != "learned":
+        raise ConfigError(f"a checkpoint is for the learned segmenter; found segmenter {name!r} with checkpoint "
+                          f"{checkpoint}")
+    if name == "learned":
+        return LearnedSegmenter(checkpoint)
     if name in SEGMENTERS:
         return SEGMENTERS[name]()
     if name in PLANNED:
