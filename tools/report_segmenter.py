@@ -1,0 +1,91 @@
+"""Write the "## Learned segmenter accuracy" section of docs/benchmarks.md from `tablesim evaluate` reports.
+
+    .venv/bin/python tools/report_segmenter.py --run "thesis test=data/eval_learned_thesis" \
+        --run "thesis, medium TTA=data/eval_learned_thesis_medium" ... --write
+
+Each ``--run NAME=FOLDER`` is one evaluate run (its report.json). The section gives, per run, the command (from
+its stored config), detection rate, error rate, COCO mask mAP / AP50 / AP75 and mean IoU (the thesis' Table 4.2
+layout: one row per run), then per class the mask AP and IoU of every run (thesis Table 4.6 layout).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_render import machine, write_section  # noqa: E402
+
+SECTION = "## Learned segmenter accuracy"
+
+
+def load(folder) -> dict:
+    path = Path(folder) / "report.json"
+    if not path.is_file():
+        raise SystemExit(f"expected an evaluate report at {path}, found none")
+    return json.loads(path.read_text())
+
+
+def command(r: dict, out: str) -> str:
+    c = r["config"]
+    parts = [f".venv/bin/tablesim evaluate --data {c['data']} --split {c['split']} --segmenter {c['segmenter']}"]
+    if c.get("checkpoint"):
+        parts.append(f"--checkpoint {c['checkpoint']}")
+    if c.get("augment", "none") != "none":
+        parts.append(f"--augment {c['augment']}")
+    if c.get("noise", "none") != "none":
+        parts.append(f"--noise {c['noise']}")
+    if c.get("limit"):
+        parts.append(f"--limit {c['limit']}")
+    return " ".join(parts) + f" --out {out}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", action="append", required=True, help="NAME=FOLDER of one evaluate run")
+    ap.add_argument("--note", action="append", default=[], help="a paragraph to add under the tables")
+    ap.add_argument("--write", action="store_true")
+    args = ap.parse_args(argv)
+    runs = []
+    for spec in args.run:
+        if "=" not in spec:
+            raise SystemExit(f"expected --run NAME=FOLDER, found {spec!r}")
+        name, folder = spec.split("=", 1)
+        runs.append((name, folder, load(folder)))
+    lines = [SECTION, "", f"Machine: {machine()}. Targets: detection rate >= 98 %, error rate <= 0.2 % (thesis "
+             "Mask R-CNN: 92.7 % and 0.16 %). Detection = a visible object matched by a mask of IoU >= 0.5 (any "
+             "class); error rate = matched objects given the wrong class.", "",
+             "| run | images | objects | detection rate % | error rate % | mask mAP | AP50 | AP75 | mean IoU |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, _, r in runs:
+        s = r["segmentation"]
+        ap_ = s["mask_ap"]
+        lines.append(f"| {name} | {r['images']} | {s['n_gt']} | {s['detection_rate']:.1f} | {s['error_rate']:.1f} | "
+                     f"{ap_['mAP']:.3f} | {ap_['AP50']:.3f} | {ap_['AP75']:.3f} | {s['iou']['mean']:.3f} |")
+    classes = []
+    for _, _, r in runs:
+        classes += [c for c in r["segmentation"]["iou"]["per_class"] if c not in classes]
+    lines += ["", "Per class, mask AP / mean IoU:", "",
+              "| class | " + " | ".join(name for name, _, _ in runs) + " |", "|---|" + "---:|" * len(runs)]
+    for c in classes:
+        cells = []
+        for _, _, r in runs:
+            s = r["segmentation"]
+            a, i = s["mask_ap"]["per_class"].get(c), s["iou"]["per_class"].get(c)
+            cells.append("-" if a is None else f"{a:.3f} / {i:.3f}")
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    lines += ["", "Commands:", ""] + [f"- {name}: `{command(r, folder)}`" for name, folder, r in runs]
+    for note in args.note:
+        lines += ["", note]
+    text = "\n".join(lines)
+    print(text)
+    if args.write:
+        print(f"wrote {write_section(text)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
