@@ -45,7 +45,8 @@ def _iou(a, b):
 
 def test_targets_group_back_to_the_instances(dataset):
     ds = SegmentationDataset(dataset, "train", RES, "none")
-    cfg = ModelConfig(num_classes=len(ds.classes), width=RES[0], height=RES[1], min_pixels=1)
+    # the raw grouping: an occluder may cut a visible mask in two, which the largest-component step would trim
+    cfg = ModelConfig(num_classes=len(ds.classes), width=RES[0], height=RES[1], min_pixels=1, largest_component=False)
     checked = 0
     for k in range(len(ds)):
         _, _, inst, classes = ds.load(k)
@@ -249,3 +250,16 @@ def test_evaluate_takes_a_trained_checkpoint(dataset, tmp_path):
                       tmp_path / "ev", workers=1, show_progress=False)
     assert report["config"]["checkpoint"] == str(out) and report["segmentation"]["n_gt"] > 0
     assert f"checkpoint `{out}`" in (tmp_path / "ev" / "report.md").read_text()
+
+
+def test_largest_component_drops_stray_pixels():
+    from tablesim.learn.model import largest_component
+
+    m = np.zeros((20, 30), bool)
+    m[2:10, 2:12] = True  # the object
+    m[15:17, 25:27] = True  # strays elsewhere
+    m[18, 5] = True
+    np.testing.assert_array_equal(largest_component(m), m & (np.arange(20)[:, None] < 12))
+    one = np.zeros((5, 5), bool)
+    one[1:3, 1:3] = True
+    np.testing.assert_array_equal(largest_component(one), one)

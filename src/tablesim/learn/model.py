@@ -11,10 +11,11 @@ connections back to 1/2); three heads at 1/2 resolution, upsampled bilinearly to
 - ``offset``: (B, 2, h, w) vector (dy, dx) in input-resolution pixels from each pixel to its instance centre.
 
 :func:`group_instances` turns them into instances: centre peaks by max-pool NMS above a threshold; every
-foreground pixel (background probability under one half) joins the peak nearest to ``pixel + offset``; the
-class is the majority of the object-class votes inside the instance; the score is peak height x the mean
-probability of that class inside.
-Hues are random per scene, so the classes must be told apart by shape (and size through depth).
+foreground pixel (background probability under one half) joins the peak nearest to ``pixel + offset``, and
+each instance keeps its largest connected component (``largest_component``); the class is the majority of the
+object-class votes inside the instance; the score is peak height x the mean probability of that class inside
+(a checkpoint with the second-stage classifier of :mod:`tablesim.learn.classify` replaces class and
+confidence). Hues are random per scene, so the classes must be told apart by shape (and size through depth).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ DEPTH_MEAN, DEPTH_STD = 1.0, 0.5  # metres: table scenes sit about 0.5-1.5 m fro
 IN_CHANNELS = 7
 FY_RATIO = 0.895  # the presets' focal length / image height: the slopes assume this field of view
 SLOPE_CLIP = 4.0
+GROUPING_VERSION = 2  # bumped when group_instances changes (2: largest connected component); see calibration
 
 
 @dataclass
@@ -50,6 +52,8 @@ class ModelConfig:
     nms_kernel: int = 5
     top_k: int = 64
     min_pixels: int = 6  # instances smaller than this (network resolution) are dropped
+    largest_component: bool = True  # keep each instance's largest connected part (drops stray pixels, and the
+    # smaller parts of an object an occluder cuts in two)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -240,6 +244,17 @@ def find_centres(centre: torch.Tensor, threshold: float, kernel: int, top_k: int
     return torch.stack([ys, xs], 1)
 
 
+def largest_component(mask: np.ndarray) -> np.ndarray:
+    """(h, w) bool -> its largest 8-connected component: stray pixels whose offsets pointed at this centre from
+    elsewhere would otherwise stretch the instance's box and size."""
+    import cv2
+
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 2:
+        return mask
+    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
 @torch.no_grad()
 def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.Tensor, config: ModelConfig,
                     threshold: float | None = None) -> list[Instance]:
@@ -274,6 +289,8 @@ def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.
         sel = assign == j
         mask = torch.zeros(h, w, dtype=torch.bool)
         mask[ys[sel], xs[sel]] = True
+        if config.largest_component:
+            mask = torch.from_numpy(largest_component(mask.numpy()))
         conf = float(sem_prob[cls][mask].mean())
         peak = float(np.clip(float(peak_val[j]), 0.0, 1.0))
         out.append(Instance(mask.numpy(), cls, peak * conf, peak))

@@ -9,7 +9,8 @@ epoch appends a row to ``<out stem>_losses.csv``, redraws ``<out stem>_losses.pn
 model init, shuffling (per epoch) and augmentation (per epoch and image) all come from ``seed``.
 
 After the network's last epoch, :func:`calibrate_grouping` picks the grouping's NMS kernel and centre threshold
-on the validation split (stored in the model config, ``extra["calibration"]`` records the choice), then the
+on the validation split (stored in the model config, ``extra["calibration"]`` records the choice and the
+grouping version, so resuming a checkpoint calibrated for an older grouping calibrates again), then the
 second-stage instance classifier (:mod:`tablesim.learn.classify`) is fit on the training images' ground-truth
 instances for ``classifier_epochs`` and stored in the same checkpoint. Resuming a finished network whose
 checkpoint lacks either step does just that step.
@@ -32,7 +33,7 @@ from tablesim.errors import ConfigError
 from tablesim.learn.checkpoint import build_classifier, load_checkpoint, save_checkpoint
 from tablesim.learn.classify import train_classifier
 from tablesim.learn.data import SegmentationDataset
-from tablesim.learn.model import ModelConfig, PanopticNet, count_parameters
+from tablesim.learn.model import GROUPING_VERSION, ModelConfig, PanopticNet, count_parameters
 from tablesim.sensors import AUGMENT_PRESETS
 
 LOSS_KEYS = ("loss", "semantic", "class", "centre", "offset")
@@ -332,9 +333,11 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
             f"({seconds:.0f} s, {row['samples_per_s']:.1f} samples/s)")
     classifier_history = []
     ran = start_epoch < cfg.epochs  # the network changed: an earlier classifier no longer applies
-    if val_ds is not None and (ran or "calibration" not in model.config.extra):
+    calibrated = model.config.extra.get("calibration", {}).get("grouping")
+    if val_ds is not None and (ran or calibrated != GROUPING_VERSION):
         cal = calibrate_grouping(model, val_ds, device)
-        model.config.extra = {**model.config.extra, "calibration": {k: v for k, v in cal.items() if k != "grid"}}
+        record = {**{k: v for k, v in cal.items() if k != "grid"}, "grouping": GROUPING_VERSION}
+        model.config.extra = {**model.config.extra, "calibration": record}
         log(f"grouping calibrated on {cal['images']} {cfg.val_split} images: NMS kernel {cal['nms_kernel']}, centre "
             f"threshold {cal['centre_threshold']} (F1 {cal['f1']:.3f}, detection rate {cal['detection_rate']:.3f})")
         kept = build_classifier(ckpt, out) if ckpt is not None and not ran else None  # still fits the network
