@@ -263,3 +263,29 @@ def test_largest_component_drops_stray_pixels():
     one = np.zeros((5, 5), bool)
     one[1:3, 1:3] = True
     np.testing.assert_array_equal(largest_component(one), one)
+
+
+def test_split_halves_of_one_surface_are_merged(monkeypatch):
+    """Two touching instances are joined when the classifier is surer of their union and the surface runs on
+    across their border; not when one stands in front of the other, nor when they do not touch."""
+    import tablesim.learn.classify as C
+
+    def fake_classify(model, rgb, depth, masks):  # sure of anything of 200 px or more, unsure of less
+        return np.array([[0.99, 0.01] if m.sum() >= 200 else [0.6, 0.4] for m in masks])
+
+    monkeypatch.setattr(C, "classify_instances", fake_classify)
+    depth = np.full((40, 60), 1.0, np.float32)
+    a, b, far = (np.zeros((40, 60), bool) for _ in range(3))
+    a[10:20, 10:20], b[10:20, 20:30], far[30:35, 50:55] = True, True, True
+    rgb = np.zeros((40, 60, 3), np.uint8)
+    probs = fake_classify(None, rgb, depth, [a, b, far])
+    assert C.border_depth_step(depth, a, b) == 0 and C.border_depth_step(depth, a, far) == np.inf
+    masks, p, groups = C.merge_splits(None, rgb, depth, [a, b, far], probs)
+    assert sorted(map(sorted, groups)) == [[0, 1], [2]]
+    np.testing.assert_array_equal(masks[groups.index([0, 1])], a | b)
+    assert p.shape == (2, 2)
+    stepped = depth.copy()
+    stepped[b] = 1.05  # b is 5 cm behind a: two objects
+    assert C.border_depth_step(stepped, a, b) == pytest.approx(0.05, abs=1e-6)
+    _, _, groups = C.merge_splits(None, rgb, stepped, [a, b, far], probs)
+    assert groups == [[0], [1], [2]]

@@ -187,6 +187,63 @@ def classify_instances(model: InstanceClassifier, rgb: np.ndarray, depth: np.nda
     return probs
 
 
+MERGE_CONFIDENCE = 0.97  # a union of two touching instances is one object when the classifier is this sure
+MERGE_DEPTH_STEP = 0.006  # m: ... and the surface runs on across their border (median depth step under this)
+
+
+def border_depth_step(depth: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Median |depth difference| (m) between 4-neighbour pixel pairs across the border of masks ``a`` and ``b``
+    (inf when they share no border or it has no depth): small where one surface was cut in two, large where one
+    object stands in front of another."""
+    steps = []
+    for dy, dx in ((0, 1), (1, 0)):
+        h, w = depth.shape
+        p, q = (slice(0, h - dy), slice(0, w - dx)), (slice(dy, h), slice(dx, w))
+        za, zb = depth[p], depth[q]
+        ok = (za > 0) & (zb > 0)
+        pairs = ((a[p] & b[q]) | (b[p] & a[q])) & ok
+        steps.append(np.abs(za[pairs] - zb[pairs]))
+    steps = np.concatenate(steps)
+    return float(np.median(steps)) if len(steps) else float("inf")
+
+
+def merge_splits(model: InstanceClassifier, rgb: np.ndarray, depth: np.ndarray, masks, probs: np.ndarray,
+                 min_confidence: float = MERGE_CONFIDENCE):
+    """Join instances the grouping split in two (a large object can get two centre peaks).
+
+    ``masks`` N (h, w) bool instance masks of one frame and ``probs`` their (N, K) class probabilities. Each
+    touching pair whose surface runs on across the border (:func:`border_depth_step` under
+    ``MERGE_DEPTH_STEP``) is scored by the classifier on its union; while some union is more certain than both
+    parts and at least ``min_confidence``, the surest one is merged. Returns (masks, probs, groups):
+    the merged masks, their probabilities and, per mask, the indices of the input instances it joins.
+    """
+    masks = [np.asarray(m, bool) for m in masks]
+    probs = [np.asarray(p) for p in probs]
+    groups = [[i] for i in range(len(masks))]
+    kernel = np.ones((3, 3), np.uint8)
+    tried: dict[tuple, np.ndarray] = {}
+    while len(masks) > 1:
+        grown = [cv2.dilate(m.astype(np.uint8), kernel) > 0 for m in masks]
+        pairs = [(a, b) for a in range(len(masks)) for b in range(a + 1, len(masks)) if (grown[a] & masks[b]).any()
+                 and border_depth_step(depth, masks[a], masks[b]) < MERGE_DEPTH_STEP]
+        best = None
+        for a, b in pairs:
+            key = tuple(sorted(groups[a] + groups[b]))
+            if key not in tried:
+                tried[key] = classify_instances(model, rgb, depth, [masks[a] | masks[b]])[0]
+            pu = tried[key]
+            conf = float(pu.max())
+            if conf >= min_confidence and conf > max(float(probs[a].max()), float(probs[b].max())):
+                if best is None or conf > best[0]:
+                    best = (conf, a, b, pu)
+        if best is None:
+            break
+        _, a, b, pu = best
+        masks[a], probs[a], groups[a] = masks[a] | masks[b], pu, groups[a] + groups[b]
+        del masks[b], probs[b], groups[b]
+    return masks, np.array(probs).reshape(len(masks), -1), groups
+
+
 # ------------------------------------------------------------------------------------------------ training
 
 

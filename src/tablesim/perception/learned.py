@@ -5,7 +5,9 @@ network was trained for the default camera's field of view, so a camera of anoth
 object sizes), groups instances there and upsamples every mask to the frame's full resolution (bilinear on
 the instance's mask, threshold 0.5). When the checkpoint holds the second-stage instance classifier
 (:mod:`tablesim.learn.classify`) it decides each instance's class, and the score is the centre peak x the
-classifier's probability; otherwise the network's per-pixel votes do. It uses only rgb and depth:
+classifier's probability, and touching instances whose union the classifier is surer of than of either part
+are joined (:func:`tablesim.learn.classify.merge_splits`: a large object can get two centre peaks); otherwise
+the network's per-pixel votes decide the class. It uses only rgb and depth:
 ``needs_truth`` is False.
 """
 
@@ -98,11 +100,13 @@ class LearnedSegmenter:
         sem, centre, offset, rgb_s, depth_s = self.predict(rgb, depth)
         instances = group_instances(sem, centre, offset, self.config, self.threshold)
         if self.classifier is not None and instances:
-            from tablesim.learn.classify import classify_instances
+            from tablesim.learn.classify import classify_instances, merge_splits
 
             probs = classify_instances(self.classifier, rgb_s, depth_s, [i.mask for i in instances])
-            instances = [Instance(i.mask, int(p.argmax()) + 1, i.peak * float(p.max()), i.peak)
-                         for i, p in zip(instances, probs)]
+            masks, probs, groups = merge_splits(self.classifier, rgb_s, depth_s, [i.mask for i in instances], probs)
+            instances = [Instance(m, int(p.argmax()) + 1, peak * float(p.max()), peak)
+                         for m, p, peak in ((m, p, max(instances[j].peak for j in g))
+                                            for m, p, g in zip(masks, probs, groups))]
             instances.sort(key=lambda i: -i.score)
         out = []
         for inst in instances:
