@@ -16,7 +16,8 @@ SEED = 9001
 @pytest.fixture(scope="module")
 def segmenter():
     if not default_checkpoint().is_file():
-        pytest.fail(f"the shipped checkpoint {default_checkpoint()} is missing")
+        pytest.fail(f"the shipped checkpoint {default_checkpoint()} is missing (see the README: Training the "
+                    "learned segmenter)")
     return LearnedSegmenter()
 
 
@@ -28,7 +29,7 @@ def frames():
 
     out = []
     with Renderer(640, 480) as r:
-        for k, preset in enumerate(["thesis", "clutter", "thesis", "clutter"]):
+        for k, preset in enumerate(["thesis", "clutter"] * 3):
             scene = sample_scene(load_preset(preset), sample_rng(SEED, k))
             out.append(r.render(scene, amodal=False))
     return out
