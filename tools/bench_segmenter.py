@@ -60,7 +60,24 @@ def training_record(seg: LearnedSegmenter) -> list[str]:
             f"{cfg.get('seed')}, {cfg.get('width')}x{cfg.get('height')} input, on {', '.join(data_dirs)}; "
             f"{seconds / 60:.1f} min of training epochs; final train loss {hist[-1]['train_loss']:.3f}"
             + (f", val loss {hist[-1]['val_loss']:.3f}" if hist and hist[-1].get("val_loss") not in (None, "")
-               else "") + "."]
+               else "") + "." + classifier_record(data)]
+
+
+def classifier_record(data: dict) -> str:
+    """The second stage's training (epochs, minutes, final accuracies) and the grouping calibration, if any."""
+    out = ""
+    hist = data.get("classifier_history") or []
+    if hist:
+        seconds = sum(float(r.get("seconds", 0)) for r in hist)
+        val = f", val accuracy {hist[-1]['val_acc']:.3f}" if "val_acc" in hist[-1] else ""
+        out += (f" Instance classifier: {len(hist)} epochs, {seconds / 60:.1f} min, {hist[-1]['instances']} "
+                f"ground-truth instances per epoch, train accuracy {hist[-1]['train_acc']:.3f}{val} (on "
+                f"ground-truth masks).")
+    cal = (data.get("model_config") or {}).get("extra", {}).get("calibration")
+    if cal:
+        out += (f" Grouping calibrated on {cal['images']} val images: NMS kernel {cal['nms_kernel']}, centre "
+                f"threshold {cal['centre_threshold']} (F1 {cal['f1']:.3f}).")
+    return out
 
 
 def main(argv=None) -> int:
@@ -98,7 +115,7 @@ def main(argv=None) -> int:
              "| per 640x480 frame | median ms | p90 ms | x bare rgb render |", "|---|---:|---:|---:|",
              f"| network (resize + forward) | {np.median(net_ms):.1f} | {np.percentile(net_ms, 90):.1f} | "
              f"{np.median(net_ms) / bare_ms:.2f} |",
-             f"| segmenter call (+ grouping, full-resolution masks) | {np.median(ms):.1f} | "
+             f"| segmenter call (+ grouping, instance classifier, full-resolution masks) | {np.median(ms):.1f} | "
              f"{np.percentile(ms, 90):.1f} | {np.median(ms) / bare_ms:.2f} |", "",
              f"Bare `mujoco.Renderer` rgb pass of the same scenes: {bare_ms:.1f} ms.", ""]
     rec = training_record(seg)
