@@ -75,7 +75,7 @@ def main(argv=None) -> int:
         for _, _, r in runs:
             s = r["segmentation"]
             a, i = s["mask_ap"]["per_class"].get(c), s["iou"]["per_class"].get(c)
-            cells.append("-" if a is None else f"{a:.3f} / {i:.3f}")
+            cells.append(" / ".join("-" if v is None else f"{v:.3f}" for v in (a, i)))
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
     lines += ["", "Commands:", ""] + [f"- {name}: `{command(r, folder)}`" for name, folder, r in runs]
     for note in args.note:
