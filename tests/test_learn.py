@@ -109,6 +109,8 @@ def test_overfit_checkpoint_resume_and_segmenter(dataset, tmp_path):
     data = load_checkpoint(out)
     assert data["epoch"] == 6 and "optimizer" in data and len(data["class_names"]) == 10
     assert len(data["classifier_history"]) == 2 and "classifier" in data
+    clf_rows = list(csv.DictReader(open(tmp_path / "model_classifier.csv")))
+    assert [int(r["epoch"]) for r in clf_rows] == [1, 2] and 0 <= float(clf_rows[-1]["val_acc"]) <= 1
     cal = data["model_config"]["extra"]["calibration"]  # chosen on the val split, stored in the config
     assert data["model_config"]["nms_kernel"] == cal["nms_kernel"] and 0 <= cal["detection_rate"] <= 1
 

@@ -166,12 +166,17 @@ CSV_FIELDS = ("epoch", *(f"train_{k}" for k in LOSS_KEYS), *(f"val_{k}" for k in
 
 
 def write_csv(path: Path, history: list[dict]) -> None:
+    write_rows(path, history, CSV_FIELDS)
+
+
+def write_rows(path: Path, history: list[dict], fields) -> None:
+    """Per-epoch rows to a CSV file, atomically (missing values left empty)."""
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         for row in history:
-            w.writerow({k: row.get(k, "") for k in CSV_FIELDS})
+            w.writerow({k: row.get(k, "") for k in fields})
     os.replace(tmp, path)
 
 
@@ -347,6 +352,8 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     if cfg.classifier_epochs and (ran or ckpt is None or "classifier" not in ckpt):
         classifier, classifier_history = train_classifier(train_ds, val_ds, len(names), cfg.classifier_epochs,
                                                           cfg.seed, device, log=log)
+        write_rows(out.with_name(out.stem + "_classifier.csv"), classifier_history,
+                   ("epoch", "train_loss", "train_acc", "val_acc", "instances", "seconds"))
         save_checkpoint(out, model, names, ids, max(start_epoch, cfg.epochs), step, opt, train_config=asdict(cfg),
                         history=history, classifier=classifier, classifier_history=classifier_history)
     elif ckpt is not None and not ran:
