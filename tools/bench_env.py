@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 from tablesim.envs.policies import ScriptedGraspPolicy, run_episode  # noqa: E402
 from tablesim.envs.tabletop import TableTopEnv  # noqa: E402
 
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import machine, publish  # noqa: E402
 
 SECTION = "## Environment"
 RESETS = 3  # timed resets per row (after one warm-up)
@@ -137,10 +137,7 @@ def main(argv=None) -> int:
             f"{statistics.fmean([sec]):.2f} s per episode).\n"
         )
     text = "\n".join(parts)
-    print(text)
-    if not args.no_write:
-        print(f"updated {write_section(text)}")
-    return 0
+    return publish(text, not args.no_write)
 
 
 if __name__ == "__main__":

@@ -35,7 +35,7 @@ from tablesim.envs.policies import ScriptedGraspPolicy  # noqa: E402
 from tablesim.envs.tabletop import TableTopEnv  # noqa: E402
 from tablesim.perception.pipeline import Pipeline  # noqa: E402
 
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import machine, publish  # noqa: E402
 
 SECTION = "## Grasping with perceived poses"
 
@@ -129,10 +129,7 @@ def main(argv=None) -> int:
         row("perceived", seen),
         "",
     ])
-    print(text)
-    if args.write:
-        print(f"updated {write_section(text)}")
-    return 0
+    return publish(text, args.write)
 
 
 if __name__ == "__main__":

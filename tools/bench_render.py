@@ -100,6 +100,14 @@ def table(times: dict[str, list[float]]) -> str:
     return "\n".join(lines)
 
 
+def publish(text: str, write: bool) -> int:
+    """Print a section and, when asked, put it into docs/benchmarks.md; the tools' exit status (0)."""
+    print(text)
+    if write:
+        print(f"updated {write_section(text)}")
+    return 0
+
+
 def write_section(text: str, section: str | None = None) -> Path:
     """Replace (or append) a section of docs/benchmarks.md with ``text``; the section is named by ``section``
     or, by default, by the text's own first line (its ``## ...`` heading)."""
@@ -115,7 +123,7 @@ def write_section(text: str, section: str | None = None) -> Path:
     if section in body:
         start = body.index(section)
         nxt = body.find("\n## ", start + len(section))
-        body = body[:start] + text + (body[nxt:] if nxt >= 0 else "\n")
+        body = body[:start] + text.rstrip("\n") + "\n" + (body[nxt:] if nxt >= 0 else "")  # one blank line
     else:
         body = body.rstrip("\n") + "\n\n" + text
     path.parent.mkdir(exist_ok=True)
@@ -140,10 +148,7 @@ def main(argv=None) -> int:
         "`bare *` rows are MuJoCo's own `mujoco.Renderer` on the same scenes (first 5 samples), one mode per "
         "render, for reference. Our ids and depth come from one segmentation pass, read together.\n"
     )
-    print(text)
-    if not args.no_write:
-        print(f"updated {write_section(text)}")
-    return 0
+    return publish(text, not args.no_write)
 
 
 if __name__ == "__main__":

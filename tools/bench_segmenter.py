@@ -27,7 +27,7 @@ from tablesim.render import Renderer  # noqa: E402
 from tablesim.scene import load_preset, sample_scene  # noqa: E402
 from tablesim.seeding import sample_rng  # noqa: E402
 
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import machine, publish  # noqa: E402
 
 SECTION = "## Learned segmenter"
 
@@ -122,10 +122,7 @@ def main(argv=None) -> int:
     if rec:
         lines += rec + [""]
     text = "\n".join(lines)
-    print(text)
-    if args.write:
-        print(f"wrote {write_section(text)}")
-    return 0
+    return publish(text, args.write)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ from tablesim.render import Renderer  # noqa: E402
 from tablesim.scene import load_preset, sample_scene  # noqa: E402
 from tablesim.seeding import sample_rng  # noqa: E402
 
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import machine, publish  # noqa: E402
 
 SECTION = "## Tracking rate"
 
@@ -96,10 +96,7 @@ def main(argv=None) -> int:
                      f"{med / args.objects:.2f} | {med / bare:.2f} |")
     lines += ["", f"Bare `mujoco.Renderer` depth pass of the same scenes: {bare:.1f} ms.", ""]
     text = "\n".join(lines)
-    print(text)
-    if args.write:
-        print(f"wrote {write_section(text)}")
-    return 0
+    return publish(text, args.write)
 
 
 if __name__ == "__main__":

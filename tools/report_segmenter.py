@@ -11,36 +11,16 @@ layout: one row per run), then per class the mask AP and IoU of every run (thesi
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_render import machine, write_section  # noqa: E402
+from eval_reports import evaluate_command, load_report  # noqa: E402
+
+from bench_render import machine, publish  # noqa: E402
 
 SECTION = "## Learned segmenter accuracy"
-
-
-def load(folder) -> dict:
-    path = Path(folder) / "report.json"
-    if not path.is_file():
-        raise SystemExit(f"expected an evaluate report at {path}, found none")
-    return json.loads(path.read_text())
-
-
-def command(r: dict, out: str) -> str:
-    c = r["config"]
-    parts = [f".venv/bin/tablesim evaluate --data {c['data']} --split {c['split']} --segmenter {c['segmenter']}"]
-    if c.get("checkpoint"):
-        parts.append(f"--checkpoint {c['checkpoint']}")
-    if c.get("augment", "none") != "none":
-        parts.append(f"--augment {c['augment']}")
-    if c.get("noise", "none") != "none":
-        parts.append(f"--noise {c['noise']}")
-    if c.get("limit"):
-        parts.append(f"--limit {c['limit']}")
-    return " ".join(parts) + f" --out {out}"
 
 
 def main(argv=None) -> int:
@@ -54,7 +34,7 @@ def main(argv=None) -> int:
         if "=" not in spec:
             raise SystemExit(f"expected --run NAME=FOLDER, found {spec!r}")
         name, folder = spec.split("=", 1)
-        runs.append((name, folder, load(folder)))
+        runs.append((name, folder, load_report(folder)))
     lines = [SECTION, "", f"Machine: {machine()}. Targets: detection rate >= 98 %, error rate <= 0.2 % (thesis "
              "Mask R-CNN: 92.7 % and 0.16 %). Detection = a visible object matched by a mask of IoU >= 0.5 (any "
              "class); error rate = matched objects given the wrong class.", "",
@@ -77,14 +57,11 @@ def main(argv=None) -> int:
             a, i = s["mask_ap"]["per_class"].get(c), s["iou"]["per_class"].get(c)
             cells.append(" / ".join("-" if v is None else f"{v:.3f}" for v in (a, i)))
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
-    lines += ["", "Commands:", ""] + [f"- {name}: `{command(r, folder)}`" for name, folder, r in runs]
+    lines += ["", "Commands:", ""] + [f"- {name}: `{evaluate_command(r, folder)}`" for name, folder, r in runs]
     for note in args.note:
         lines += ["", note]
     text = "\n".join(lines)
-    print(text)
-    if args.write:
-        print(f"wrote {write_section(text)}")
-    return 0
+    return publish(text, args.write)
 
 
 if __name__ == "__main__":

@@ -11,33 +11,16 @@ and 3 s, particle beside gaussian) and the moving protocol over time with and wi
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_render import machine, write_section  # noqa: E402
+from eval_reports import evaluate_command, load_report  # noqa: E402
+
+from bench_render import machine, publish  # noqa: E402
 
 SECTION = "## Tracking accuracy"
-
-
-def load(folder) -> dict:
-    path = Path(folder) / "report.json"
-    if not path.is_file():
-        raise SystemExit(f"expected an evaluate report at {path}, found none")
-    return json.loads(path.read_text())
-
-
-def command(r: dict, out: str) -> str:
-    c = r["config"]
-    parts = [f".venv/bin/tablesim evaluate --data {c['data']} --split {c['split']} --pose {','.join(c['pose'])}",
-             f"--tracker {c['tracker']}", f"--motion {c['motion']}"]
-    if not c["reinit"]:
-        parts.append("--no-reinit")
-    if c.get("limit"):
-        parts.append(f"--limit {c['limit']}")
-    return " ".join(parts) + f" --out {out}"
 
 
 def static_table(r: dict) -> list[str]:
@@ -88,28 +71,26 @@ def main(argv=None) -> int:
     ap.add_argument("--moving-noreinit", required=True)
     ap.add_argument("--write", action="store_true")
     args = ap.parse_args(argv)
-    st, mv, mn = load(args.static), load(args.moving), load(args.moving_noreinit)
+    st, mv, mn = load_report(args.static), load_report(args.moving), load_report(args.moving_noreinit)
     text = "\n".join([
         SECTION, "",
-        f"Machine: {machine()}. Ground-truth masks initialise mesh pose on the first frame (`--segmenter gt`, so the "
-        f"tracking is measured, not the segmenter); the trackers then run at {st['config']['hz']:g} Hz on depth alone.",
+        f"Machine: {machine()}. Segmenter `{st['config']['segmenter']}` + mesh pose initialise the tracks on the first "
+        f"frame (with `gt` the tracking is measured, not the segmenter); the trackers then run at "
+        f"{st['config']['hz']:g} Hz on depth alone.",
         "",
         f"**Static protocol** (thesis: objects at rest, poses after 1 s and 3 s), {st['images']} images: "
-        f"`{command(st, args.static)}`. ADD-S AUC (YCB-Video, up to 10 cm) and % ADD-S < 2 cm. Thesis (DBOT "
+        f"`{evaluate_command(st, args.static)}`. ADD-S AUC (YCB-Video, up to 10 cm) and % ADD-S < 2 cm. Thesis (DBOT "
         "particle tracker after 3 s): AUC 93.6, < 2 cm 96.6; target >= 96 / >= 99 % after 1 s.", "",
         *static_table(st), "",
         f"Re-initialisations: {reinits(st)}.", "",
         f"**Moving protocol** (objects slide and turn, an arm sweeps through the view), {mv['images']} images: "
-        f"`{command(mv, args.moving)}` and the same with `--no-reinit` (`{args.moving_noreinit}`). Lost % = share "
-        "of tracks flagged lost at that time.", "",
+        f"`{evaluate_command(mv, args.moving)}` and `{evaluate_command(mn, args.moving_noreinit)}`. Lost % = share of "
+        "tracks flagged lost at that time.", "",
         *over_time(mv, mn), "",
         f"Pose tables of the moving runs (per class, 1 s and 3 s): `{args.moving}/report.md`, "
         f"`{args.moving_noreinit}/report.md`.",
     ])
-    print(text)
-    if args.write:
-        print(f"wrote {write_section(text)}")
-    return 0
+    return publish(text, args.write)
 
 
 if __name__ == "__main__":

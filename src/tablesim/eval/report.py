@@ -133,7 +133,7 @@ def markdown(report: dict, cfg) -> str:
         f"# Evaluation: `{cfg.data}` split `{cfg.split}`",
         "",
         f"{report['images']} images; segmenter `{cfg.segmenter}`"
-        f"{f' (checkpoint `{cfg.checkpoint}`)' if getattr(cfg, 'checkpoint', None) else ''}, refine `{cfg.refine}`, "
+        f"{f' (checkpoint `{cfg.checkpoint}`)' if cfg.checkpoint else ''}, refine `{cfg.refine}`, "
         f"depth noise `{cfg.noise}`, "
         f"augmentation `{cfg.augment}`, seed {cfg.seed}; {report['seconds']:.1f} s.",
         "",

@@ -221,20 +221,27 @@ def merge_splits(model: InstanceClassifier, rgb: np.ndarray, depth: np.ndarray, 
     probs = [np.asarray(p) for p in probs]
     groups = [[i] for i in range(len(masks))]
     kernel = np.ones((3, 3), np.uint8)
-    tried: dict[tuple, np.ndarray] = {}
+    union_probs: dict[tuple, np.ndarray | None] = {}  # by joined input indices: None = not a candidate pair
+
+    def candidate(a: int, b: int) -> np.ndarray | None:
+        key = tuple(sorted(groups[a] + groups[b]))
+        if key not in union_probs:
+            touching = (cv2.dilate(masks[a].astype(np.uint8), kernel) > 0)[masks[b]].any()
+            same_surface = touching and border_depth_step(depth, masks[a], masks[b]) < MERGE_DEPTH_STEP
+            union_probs[key] = classify_instances(model, rgb, depth, [masks[a] | masks[b]])[0] if same_surface \
+                else None
+        return union_probs[key]
+
     while len(masks) > 1:
-        grown = [cv2.dilate(m.astype(np.uint8), kernel) > 0 for m in masks]
-        pairs = [(a, b) for a in range(len(masks)) for b in range(a + 1, len(masks)) if (grown[a] & masks[b]).any()
-                 and border_depth_step(depth, masks[a], masks[b]) < MERGE_DEPTH_STEP]
         best = None
-        for a, b in pairs:
-            key = tuple(sorted(groups[a] + groups[b]))
-            if key not in tried:
-                tried[key] = classify_instances(model, rgb, depth, [masks[a] | masks[b]])[0]
-            pu = tried[key]
-            conf = float(pu.max())
-            if conf >= min_confidence and conf > max(float(probs[a].max()), float(probs[b].max())):
-                if best is None or conf > best[0]:
+        for a in range(len(masks)):
+            for b in range(a + 1, len(masks)):
+                pu = candidate(a, b)
+                if pu is None:
+                    continue
+                conf = float(pu.max())
+                if conf >= min_confidence and conf > max(float(probs[a].max()), float(probs[b].max())) \
+                        and (best is None or conf > best[0]):
                     best = (conf, a, b, pu)
         if best is None:
             break

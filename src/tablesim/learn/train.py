@@ -225,7 +225,7 @@ def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limi
     for k in range(min(limit, len(ds))):
         rgb, depth, inst, classes = ds.load(k)
         out = model(torch.from_numpy(prepare_input(rgb, depth))[None].to(device))
-        gts = [inst == j + 1 for j in range(len(classes)) if (inst == j + 1).sum() >= MIN_GT_PIXELS]
+        gts = [m for m in (inst == j + 1 for j in range(len(classes))) if m.sum() >= MIN_GT_PIXELS]
         frames.append((torch.softmax(out["semantic"][0], 0).cpu(), out["centre"][0, 0].cpu(), out["offset"][0].cpu(),
                        gts))
     rows = []

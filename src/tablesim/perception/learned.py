@@ -104,9 +104,9 @@ class LearnedSegmenter:
 
             probs = classify_instances(self.classifier, rgb_s, depth_s, [i.mask for i in instances])
             masks, probs, groups = merge_splits(self.classifier, rgb_s, depth_s, [i.mask for i in instances], probs)
+            peaks = [max(instances[j].peak for j in g) for g in groups]  # a joined instance keeps its best peak
             instances = [Instance(m, int(p.argmax()) + 1, peak * float(p.max()), peak)
-                         for m, p, peak in ((m, p, max(instances[j].peak for j in g))
-                                            for m, p, g in zip(masks, probs, groups))]
+                         for m, p, peak in zip(masks, probs, peaks)]
             instances.sort(key=lambda i: -i.score)
         out = []
         for inst in instances:
