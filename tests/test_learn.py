@@ -1,6 +1,7 @@
 """The learned segmenter's groundwork: targets, network, training loop, checkpoints, segmenter interface."""
 
 import csv
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -127,6 +128,13 @@ def test_overfit_checkpoint_resume_and_segmenter(dataset, tmp_path):
     assert "optimizer" not in shipped and "classifier" not in shipped
     with_clf = export_checkpoint(tmp_path / "model.pt", tmp_path / "model_copy.pt")  # resumed without: none
     assert "classifier" not in load_checkpoint(with_clf)
+    for n, refit in ((1, True), (1, False), (2, True)):  # a finished network: its classifier is fit (again) only
+        lines = []  # when the stored one was fit for another number of epochs
+        res = train(_cfg(dataset, out, epochs=7, limit=8, batch_size=8, val_limit=3, classifier_epochs=n),
+                    resume=True, log=lines.append)
+        assert len(res["step_losses"]) == 0 and len(res["classifier_history"]) == n
+        assert any(t.startswith("classifier epoch") for t in lines) == refit
+        assert len(load_checkpoint(out)["classifier_history"]) == n
 
     from tablesim.dataset.reader import DatasetReader
     from tablesim.perception.learned import LearnedSegmenter
@@ -265,6 +273,35 @@ def test_largest_component_drops_stray_pixels():
     one = np.zeros((5, 5), bool)
     one[1:3, 1:3] = True
     np.testing.assert_array_equal(largest_component(one), one)
+
+
+def test_grouping_keeps_the_peaks_part_and_recovers_left_over_objects():
+    """An instance keeps its connected part that holds its peak, even where strays outnumber it; a small object
+    whose own peak was too weak, so its pixels went to a neighbour's peak and were cut off there, comes back as
+    an instance of its own (as do the strays)."""
+    h, w = 40, 60
+    big, small, peaked, strays = (np.zeros((h, w), bool) for _ in range(4))
+    big[5:25, 5:25] = True  # class 1, 400 px, peak (15, 15)
+    peaked[30:36, 7:13] = True  # class 2, 36 px, peak (33, 10)
+    strays[2:12, 48:58] = True  # class 2, 100 px whose offsets point at (33, 10)
+    small[30:36, 40:46] = True  # class 2, 36 px, peak under the threshold, offsets pointing at (15, 15)
+    sem = torch.zeros(3, h, w)
+    sem[0] = 1.0
+    centre, offset = torch.zeros(h, w), torch.zeros(2, h, w)
+    yy, xx = torch.meshgrid(torch.arange(h).float(), torch.arange(w).float(), indexing="ij")
+    for m, k, (cy, cx) in ((big, 1, (15, 15)), (peaked, 2, (33, 10)), (strays, 2, (33, 10)), (small, 2, (15, 15))):
+        t = torch.from_numpy(m)
+        sem[0][t], sem[k][t] = 0.0, 1.0
+        offset[0][t], offset[1][t] = cy - yy[t], cx - xx[t]
+    centre[15, 15], centre[33, 10], centre[33, 43] = 1.0, 0.8, 0.05
+    cfg = ModelConfig(num_classes=2, width=64, height=40, centre_threshold=0.1, min_pixels=4, orphan_pixels=24)
+    found = group_instances(sem, centre, offset, cfg)
+    assert len(found) == 4
+    for m, k, peak in ((big, 1, 1.0), (peaked, 2, 0.8), (strays, 2, 0.0), (small, 2, 0.05)):
+        f = [f for f in found if np.array_equal(f.mask, m)]
+        assert len(f) == 1 and f[0].class_index == k and f[0].peak == pytest.approx(peak)
+    off = group_instances(sem, centre, offset, replace(cfg, orphan_pixels=0))
+    assert sorted(int(f.mask.sum()) for f in off) == [36, 400]
 
 
 def test_split_halves_of_one_surface_are_merged(monkeypatch):

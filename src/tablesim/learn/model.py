@@ -12,10 +12,13 @@ connections back to 1/2); three heads at 1/2 resolution, upsampled bilinearly to
 
 :func:`group_instances` turns them into instances: centre peaks by max-pool NMS above a threshold; every
 foreground pixel (background probability under one half) joins the peak nearest to ``pixel + offset``, and
-each instance keeps its largest connected component (``largest_component``); the class is the majority of the
-object-class votes inside the instance; the score is peak height x the mean probability of that class inside
-(a checkpoint with the second-stage classifier of :mod:`tablesim.learn.classify` replaces class and
-confidence). Hues are random per scene, so the classes must be told apart by shape (and size through depth).
+each instance keeps the connected component that holds its peak (``largest_component``; the largest one when
+the peak lies outside); foreground left over (an object whose peak was suppressed or too weak, whose pixels
+went to a neighbour's peak and were cut off there) becomes instances of its own, one per connected component
+of at least ``orphan_pixels``. The class is the majority of the object-class votes inside the instance; the
+score is peak height x the mean probability of that class inside (a checkpoint with the second-stage
+classifier of :mod:`tablesim.learn.classify` replaces class and confidence). Hues are random per scene, so the
+classes must be told apart by shape (and size through depth).
 """
 
 from __future__ import annotations
@@ -34,7 +37,8 @@ DEPTH_MEAN, DEPTH_STD = 1.0, 0.5  # metres: table scenes sit about 0.5-1.5 m fro
 IN_CHANNELS = 7
 FY_RATIO = 0.895  # the presets' focal length / image height: the slopes assume this field of view
 SLOPE_CLIP = 4.0
-GROUPING_VERSION = 2  # bumped when group_instances changes (2: largest connected component); see calibration
+GROUPING_VERSION = 3  # bumped when group_instances changes (2: largest connected component, 3: the peak's component
+# and left-over foreground as instances); see calibration
 
 
 @dataclass
@@ -52,8 +56,9 @@ class ModelConfig:
     nms_kernel: int = 5
     top_k: int = 64
     min_pixels: int = 6  # instances smaller than this (network resolution) are dropped
-    largest_component: bool = True  # keep each instance's largest connected part (drops stray pixels, and the
-    # smaller parts of an object an occluder cuts in two)
+    largest_component: bool = True  # keep each instance's connected part that holds its peak (drops stray pixels,
+    # and the smaller parts of an object an occluder cuts in two)
+    orphan_pixels: int = 24  # left-over foreground components at least this large become instances (0 = never)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -244,15 +249,28 @@ def find_centres(centre: torch.Tensor, threshold: float, kernel: int, top_k: int
     return torch.stack([ys, xs], 1)
 
 
-def largest_component(mask: np.ndarray) -> np.ndarray:
-    """(h, w) bool -> its largest 8-connected component: stray pixels whose offsets pointed at this centre from
-    elsewhere would otherwise stretch the instance's box and size."""
+def largest_component(mask: np.ndarray, at: tuple[int, int] | None = None) -> np.ndarray:
+    """(h, w) bool -> its 8-connected component that holds pixel ``at`` (row, col), or its largest one when
+    ``at`` is None or outside the mask: stray pixels whose offsets pointed at this centre from elsewhere would
+    otherwise stretch the instance's box and size, and may even outnumber a small object's own pixels."""
     import cv2
 
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     if n <= 2:
         return mask
+    if at is not None and labels[at] > 0:
+        return labels == labels[at]
     return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
+def leftover_components(rest: np.ndarray, min_pixels: int) -> list[np.ndarray]:
+    """(h, w) bool foreground no instance holds -> its 8-connected components of at least ``min_pixels``."""
+    import cv2
+
+    if min_pixels <= 0 or int(rest.sum()) < min_pixels:
+        return []
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(rest.astype(np.uint8), connectivity=8)
+    return [labels == k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= min_pixels]
 
 
 @torch.no_grad()
@@ -270,29 +288,37 @@ def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.
     sem = sem_prob[1:].argmax(0) + 1
     fg = sem_prob[0] < 0.5
     peaks = find_centres(centre, thr, config.nms_kernel, config.top_k)
-    if len(peaks) == 0 or not bool(fg.any()):
+    if not bool(fg.any()):
         return []
     ys, xs = torch.nonzero(fg, as_tuple=True)
-    target = torch.stack([ys.float() + offset[0, ys, xs], xs.float() + offset[1, ys, xs]], 1)  # (P, 2)
-    assign = torch.cdist(target, peaks.float()).argmin(1)  # (P,)
-    classes = sem[ys, xs]
-    K1 = sem_prob.shape[0]
-    votes = torch.zeros(len(peaks), K1, dtype=torch.long)
-    votes.index_put_((assign, classes), torch.ones_like(assign), accumulate=True)
     out = []
+    if len(peaks):
+        target = torch.stack([ys.float() + offset[0, ys, xs], xs.float() + offset[1, ys, xs]], 1)  # (P, 2)
+        assign = torch.cdist(target, peaks.float()).argmin(1)  # (P,)
+    else:
+        assign = torch.zeros(0, dtype=torch.long)
+    counts = torch.bincount(assign, minlength=len(peaks))
     peak_val = centre[peaks[:, 0], peaks[:, 1]]
+    taken = np.zeros((h, w), bool)
     for j in range(len(peaks)):
-        n = int(votes[j].sum())
-        if n < config.min_pixels:
+        if int(counts[j]) < config.min_pixels:
             continue
-        cls = int(votes[j].argmax())
         sel = assign == j
-        mask = torch.zeros(h, w, dtype=torch.bool)
-        mask[ys[sel], xs[sel]] = True
+        mask = np.zeros((h, w), bool)
+        mask[ys[sel].numpy(), xs[sel].numpy()] = True
         if config.largest_component:
-            mask = torch.from_numpy(largest_component(mask.numpy()))
-        conf = float(sem_prob[cls][mask].mean())
-        peak = float(np.clip(float(peak_val[j]), 0.0, 1.0))
-        out.append(Instance(mask.numpy(), cls, peak * conf, peak))
+            mask = largest_component(mask, (int(peaks[j, 0]), int(peaks[j, 1])))
+        taken |= mask
+        out.append(_instance(mask, sem, sem_prob, float(peak_val[j])))
+    for mask in leftover_components(fg.numpy() & ~taken, config.orphan_pixels):
+        out.append(_instance(mask, sem, sem_prob, float(centre.numpy()[mask].max())))
     out.sort(key=lambda i: -i.score)
     return out
+
+
+def _instance(mask: np.ndarray, sem: torch.Tensor, sem_prob: torch.Tensor, peak: float) -> Instance:
+    """An instance of ``mask``: the majority class of ``sem`` inside, score peak x that class' mean probability."""
+    m = torch.from_numpy(mask)
+    cls = int(torch.bincount(sem[m], minlength=sem_prob.shape[0]).argmax())
+    peak = float(np.clip(peak, 0.0, 1.0))
+    return Instance(mask, cls, peak * float(sem_prob[cls][m].mean()), peak)

@@ -13,7 +13,8 @@ on the validation split (stored in the model config, ``extra["calibration"]`` re
 grouping version, so resuming a checkpoint calibrated for an older grouping calibrates again), then the
 second-stage instance classifier (:mod:`tablesim.learn.classify`) is fit on the training images' ground-truth
 instances for ``classifier_epochs`` and stored in the same checkpoint. Resuming a finished network whose
-checkpoint lacks either step does just that step.
+checkpoint lacks either step does just that step (a classifier fit for another number of epochs than asked for
+is fit again).
 """
 
 from __future__ import annotations
@@ -349,7 +350,8 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
         save_checkpoint(out, model, names, ids, max(start_epoch, cfg.epochs), step, opt, train_config=asdict(cfg),
                         history=history, classifier=kept,
                         classifier_history=ckpt.get("classifier_history") if kept is not None else None)
-    if cfg.classifier_epochs and (ran or ckpt is None or "classifier" not in ckpt):
+    fitted = len(ckpt.get("classifier_history", [])) if ckpt is not None and "classifier" in ckpt else None
+    if cfg.classifier_epochs and (ran or fitted != cfg.classifier_epochs):
         classifier, classifier_history = train_classifier(train_ds, val_ds, len(names), cfg.classifier_epochs,
                                                           cfg.seed, device, log=log)
         write_rows(out.with_name(out.stem + "_classifier.csv"), classifier_history,
