@@ -302,6 +302,9 @@ def test_grouping_keeps_the_peaks_part_and_recovers_left_over_objects():
         assert len(f) == 1 and f[0].class_index == k and f[0].peak == pytest.approx(peak)
     off = group_instances(sem, centre, offset, replace(cfg, orphan_pixels=0))
     assert sorted(int(f.mask.sum()) for f in off) == [36, 400]
+    no_peaks = group_instances(sem, torch.zeros(h, w), offset, cfg)  # every object is left over
+    assert sorted(int(f.mask.sum()) for f in no_peaks) == [36, 36, 100, 400]
+    assert all(f.peak == 0.0 for f in no_peaks)
 
 
 def test_split_halves_of_one_surface_are_merged(monkeypatch):
