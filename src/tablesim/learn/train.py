@@ -23,7 +23,7 @@ import csv
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -34,7 +34,14 @@ from tablesim.errors import ConfigError
 from tablesim.learn.checkpoint import build_classifier, load_checkpoint, save_checkpoint
 from tablesim.learn.classify import train_classifier
 from tablesim.learn.data import SegmentationDataset
-from tablesim.learn.model import GROUPING_VERSION, ModelConfig, PanopticNet, count_parameters
+from tablesim.learn.model import (
+    GROUPING_VERSION,
+    ModelConfig,
+    PanopticNet,
+    count_parameters,
+    group_instances,
+    prepare_input,
+)
 from tablesim.sensors import AUGMENT_PRESETS
 
 LOSS_KEYS = ("loss", "semantic", "class", "centre", "offset")
@@ -216,10 +223,7 @@ def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limi
     detections)``: a split object costs a miss and a false positive, two merged objects a miss), on the first
     ``limit`` images at the network resolution. Sets them in ``model.config`` and returns
     {"nms_kernel", "centre_threshold", "f1", "detection_rate", "images", "grid": [rows]}."""
-    from dataclasses import replace
-
     from tablesim.eval.metrics import match_detections
-    from tablesim.learn.model import group_instances, prepare_input
 
     model.eval()
     frames = []
@@ -339,6 +343,11 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
             f"({seconds:.0f} s, {row['samples_per_s']:.1f} samples/s)")
     classifier_history = []
     ran = start_epoch < cfg.epochs  # the network changed: an earlier classifier no longer applies
+
+    def save(classifier, classifier_history) -> None:  # the finished network, with this classifier (or none)
+        save_checkpoint(out, model, names, ids, max(start_epoch, cfg.epochs), step, opt, train_config=asdict(cfg),
+                        history=history, classifier=classifier, classifier_history=classifier_history)
+
     calibrated = model.config.extra.get("calibration", {}).get("grouping")
     if val_ds is not None and (ran or calibrated != GROUPING_VERSION):
         cal = calibrate_grouping(model, val_ds, device)
@@ -347,17 +356,14 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
         log(f"grouping calibrated on {cal['images']} {cfg.val_split} images: NMS kernel {cal['nms_kernel']}, centre "
             f"threshold {cal['centre_threshold']} (F1 {cal['f1']:.3f}, detection rate {cal['detection_rate']:.3f})")
         kept = build_classifier(ckpt, out) if ckpt is not None and not ran else None  # still fits the network
-        save_checkpoint(out, model, names, ids, max(start_epoch, cfg.epochs), step, opt, train_config=asdict(cfg),
-                        history=history, classifier=kept,
-                        classifier_history=ckpt.get("classifier_history") if kept is not None else None)
+        save(kept, ckpt.get("classifier_history") if kept is not None else None)
     fitted = len(ckpt.get("classifier_history", [])) if ckpt is not None and "classifier" in ckpt else None
     if cfg.classifier_epochs and (ran or fitted != cfg.classifier_epochs):
         classifier, classifier_history = train_classifier(train_ds, val_ds, len(names), cfg.classifier_epochs,
                                                           cfg.seed, device, log=log)
         write_rows(out.with_name(out.stem + "_classifier.csv"), classifier_history,
                    ("epoch", "train_loss", "train_acc", "val_acc", "instances", "seconds"))
-        save_checkpoint(out, model, names, ids, max(start_epoch, cfg.epochs), step, opt, train_config=asdict(cfg),
-                        history=history, classifier=classifier, classifier_history=classifier_history)
+        save(classifier, classifier_history)
     elif ckpt is not None and not ran:
         classifier_history = list(ckpt.get("classifier_history", []))
     return {"out": str(out), "epoch": max(start_epoch, cfg.epochs), "step": step, "history": history,

@@ -102,8 +102,9 @@ class LearnedSegmenter:
         if self.classifier is not None and instances:
             from tablesim.learn.classify import classify_instances, merge_splits
 
-            probs = classify_instances(self.classifier, rgb_s, depth_s, [i.mask for i in instances])
-            masks, probs, groups = merge_splits(self.classifier, rgb_s, depth_s, [i.mask for i in instances], probs)
+            masks = [i.mask for i in instances]
+            probs = classify_instances(self.classifier, rgb_s, depth_s, masks)
+            masks, probs, groups = merge_splits(self.classifier, rgb_s, depth_s, masks, probs)
             peaks = [max(instances[j].peak for j in g) for g in groups]  # a joined instance keeps its best peak
             instances = [Instance(m, int(p.argmax()) + 1, peak * float(p.max()), peak)
                          for m, p, peak in zip(masks, probs, peaks)]
