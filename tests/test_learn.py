@@ -13,10 +13,12 @@ from tablesim.learn.checkpoint import load_checkpoint  # noqa: E402
 from tablesim.learn.data import SegmentationDataset, build_targets, instance_map  # noqa: E402
 from tablesim.learn.model import (  # noqa: E402
     FY_RATIO,
+    GROUPING_VERSION,
     IN_CHANNELS,
     ModelConfig,
     PanopticNet,
     group_instances,
+    prepare_input,
     surface_slopes,
 )
 from tablesim.learn.train import TrainConfig, train  # noqa: E402
@@ -135,6 +137,16 @@ def test_overfit_checkpoint_resume_and_segmenter(dataset, tmp_path):
         assert len(res["step_losses"]) == 0 and len(res["classifier_history"]) == n
         assert any(t.startswith("classifier epoch") for t in lines) == refit
         assert len(load_checkpoint(out)["classifier_history"]) == n
+    assert "network_instances" in res["classifier_history"][-1]  # fit on the network's own masks as well
+    stale = load_checkpoint(out)  # calibrated for an older grouping: calibrated and fit again on its masks
+    stale["model_config"]["extra"]["calibration"]["grouping"] -= 1
+    torch.save(stale, out)
+    lines = []
+    train(_cfg(dataset, out, epochs=7, limit=8, batch_size=8, val_limit=3, classifier_epochs=2), resume=True,
+          log=lines.append)
+    assert any(t.startswith("grouping calibrated") for t in lines) and any(t.startswith("classifier epoch")
+                                                                            for t in lines)
+    assert load_checkpoint(out)["model_config"]["extra"]["calibration"]["grouping"] == GROUPING_VERSION
 
     from tablesim.dataset.reader import DatasetReader
     from tablesim.perception.learned import LearnedSegmenter
@@ -247,6 +259,47 @@ def test_classifier_fits_the_training_instances(dataset):
     assert accuracy(model, *crops) >= 0.9
 
 
+class _TruthNet(torch.nn.Module):
+    """A stand-in network whose heads are an image's exact targets (the instance map is looked up by input)."""
+
+    def __init__(self, ds, cfg):
+        super().__init__()
+        self.config, self.heads = cfg, {}
+        for k in range(len(ds)):
+            rgb, depth, inst, classes = ds.load(k)
+            key = torch.from_numpy(prepare_input(rgb, depth)).sum().item()
+            t = build_targets(inst, classes, cfg.centre_sigma)
+            sem = torch.nn.functional.one_hot(torch.from_numpy(t.semantic), cfg.num_classes + 1).permute(2, 0, 1)
+            self.heads[key] = {"semantic": 20.0 * sem[None].float(), "centre": torch.from_numpy(t.centre)[None, None],
+                               "offset": torch.from_numpy(t.offset)[None]}
+
+    def forward(self, x):
+        return self.heads[x.sum().item()]
+
+
+def test_network_instances_are_the_imperfect_ones_labelled_by_their_ground_truth(dataset):
+    from tablesim.learn.classify import collect_crops, network_instances
+
+    ds = SegmentationDataset(dataset, "train", RES, "none", cache=True)
+    cfg = ModelConfig(num_classes=len(ds.classes), width=RES[0], height=RES[1], min_pixels=1, largest_component=False,
+                      depth_step=0.0)
+    net = _TruthNet(ds, cfg)
+    assert network_instances(net, ds, "cpu") == []  # perfect masks: the ground-truth crops already cover them
+    found = network_instances(net, ds, "cpu", iou_range=(0.3, 1.01))
+    n_gt = sum(int(len(ds.load(k)[3])) for k in range(len(ds)))
+    assert len(found) >= 0.8 * n_gt
+    for k, mask, label in found:
+        _, _, inst, classes = ds.load(k)
+        ids = np.unique(inst[mask])
+        assert len(ids) == 1 and label == classes[ids[0] - 1] - 1
+        np.testing.assert_array_equal(mask, inst == ids[0])
+    crops = collect_crops(ds, 0, 0, jitter=False)
+    with_extra = collect_crops(ds, 0, 0, jitter=False, extra=found)
+    expected = [label for _, m, label in found if m.sum() >= 6]  # collect_crops' min_pixels
+    assert len(with_extra[2]) == len(crops[2]) + len(expected)
+    np.testing.assert_array_equal(with_extra[2][len(crops[2]):], expected)
+
+
 def test_evaluate_takes_a_trained_checkpoint(dataset, tmp_path):
     from tablesim.eval.harness import EvalConfig, evaluate
     from tablesim.perception.segment import make_segmenter
@@ -260,6 +313,39 @@ def test_evaluate_takes_a_trained_checkpoint(dataset, tmp_path):
                       tmp_path / "ev", workers=1, show_progress=False)
     assert report["config"]["checkpoint"] == str(out) and report["segmentation"]["n_gt"] > 0
     assert f"checkpoint `{out}`" in (tmp_path / "ev" / "report.md").read_text()
+
+
+def test_depth_continuous_part_cuts_masks_at_depth_jumps():
+    from tablesim.learn.model import depth_continuous_part
+
+    h, w = 30, 40
+    yy, xx = np.mgrid[0:h, 0:w]
+    depth = 1.0 + 0.02 * xx  # a steep but continuous ramp: 2 cm per pixel
+    depth[:, 25:] -= 0.3  # a thing 30 cm nearer on the right (the gripper holding the object)
+    depth[5, 10] = 0.0  # a pixel without depth joins its neighbours
+    mask = (yy >= 5) & (yy < 20) & (xx >= 5) & (xx < 32)
+    kept = depth_continuous_part(mask, depth, 0.04, at=(10, 10))
+    np.testing.assert_array_equal(kept, mask & (xx < 25))
+    np.testing.assert_array_equal(depth_continuous_part(mask, depth, 0.04, at=(10, 30)), mask & (xx >= 25))
+    np.testing.assert_array_equal(depth_continuous_part(mask, depth, 0.04), kept)  # no peak inside: the largest
+    np.testing.assert_array_equal(depth_continuous_part(mask, depth, 0.5, at=(10, 10)), mask)  # no jump that big
+    # a step under the ramp's: each column alone, but the pixel without depth bridges its neighbours' columns
+    np.testing.assert_array_equal(depth_continuous_part(mask, depth, 0.015, at=(10, 10)), mask & (abs(xx - 10) <= 1))
+    np.testing.assert_array_equal(depth_continuous_part(mask, depth, 0.015, at=(10, 20)), mask & (xx == 20))
+
+    # in the grouping: the part beyond the jump leaves the instance and becomes one of its own
+    sem = torch.zeros(2, h, w)
+    sem[1][torch.from_numpy(mask)] = 1.0
+    sem[0] = 1.0 - sem[1]
+    centre = torch.zeros(h, w)
+    centre[12, 15] = 1.0
+    offset = torch.stack([12.0 - torch.from_numpy(yy).float(), 15.0 - torch.from_numpy(xx).float()]) * sem[1]
+    cfg = ModelConfig(num_classes=1, width=48, height=32, centre_threshold=0.5, orphan_pixels=24)
+    masks = [i.mask for i in group_instances(sem, centre, offset, cfg, depth=depth.astype(np.float32))]
+    assert len(masks) == 2
+    np.testing.assert_array_equal(masks[0], mask & (xx < 25))
+    np.testing.assert_array_equal(masks[1], mask & (xx >= 25))
+    assert len(group_instances(sem, centre, offset, cfg)) == 1  # without depth: one instance
 
 
 def test_largest_component_drops_stray_pixels():

@@ -70,9 +70,11 @@ def classifier_record(data: dict) -> str:
     if hist:
         seconds = sum(float(r.get("seconds", 0)) for r in hist)
         val = f", val accuracy {hist[-1]['val_acc']:.3f}" if "val_acc" in hist[-1] else ""
-        out += (f" Instance classifier: {len(hist)} epochs, {seconds / 60:.1f} min, {hist[-1]['instances']} "
-                f"ground-truth instances per epoch, train accuracy {hist[-1]['train_acc']:.3f}{val} (on "
-                f"ground-truth masks).")
+        net = int(hist[-1].get("network_instances") or 0)
+        seen = (f"{hist[-1]['instances'] - net} ground-truth and {net} imperfect network instances" if net
+                else f"{hist[-1]['instances']} ground-truth instances")
+        out += (f" Instance classifier: {len(hist)} epochs, {seconds / 60:.1f} min, {seen} per epoch, train "
+                f"accuracy {hist[-1]['train_acc']:.3f}{val} (val: on ground-truth masks).")
     cal = (data.get("model_config") or {}).get("extra", {}).get("calibration")
     if cal:
         out += (f" Grouping calibrated on {cal['images']} val images: NMS kernel {cal['nms_kernel']}, centre "

@@ -254,12 +254,50 @@ def merge_splits(model: InstanceClassifier, rgb: np.ndarray, depth: np.ndarray, 
 # ------------------------------------------------------------------------------------------------ training
 
 
-def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: int = 6):
-    """Every ground-truth instance of a :class:`tablesim.learn.data.SegmentationDataset` as classifier inputs:
-    (windows (N, C, S, S), scalars (N, SCALARS), labels (N,) 0-based). Epoch ``epoch``'s augmentation and
-    jitter are drawn from ``(seed, epoch, image)``, so a run's crops do not depend on anything else."""
+MATCH_IOU = (0.3, 0.9)  # network instances whose best ground-truth IoU is in this range train the classifier
+
+
+@torch.no_grad()
+def network_instances(net, ds, device, iou_range: tuple[float, float] = MATCH_IOU) -> list[tuple[int, np.ndarray, int]]:
+    """The imperfect masks the classifier meets at test time: the network ``net``'s grouped instances on every
+    (unaugmented) image of ``ds`` whose best intersection over union with a ground-truth visible mask lies in
+    ``iou_range`` -- an object cut by the gripper, half of one split in two, one grown into its neighbour -- as
+    (image index, (h, w) bool mask, 0-based class of that ground truth). Near-perfect masks are left out: the
+    ground-truth crops already cover them."""
+    from tablesim.learn.model import group_instances, prepare_input
+
+    net.eval()
+    out = []
+    for k in range(len(ds)):
+        rgb, depth, inst, classes = ds.load(k)
+        heads = net(torch.from_numpy(prepare_input(rgb, depth))[None].to(device))
+        sem = torch.softmax(heads["semantic"][0], 0).cpu()
+        instances = group_instances(sem, heads["centre"][0, 0].cpu(), heads["offset"][0].cpu(), net.config,
+                                     depth=depth)
+        areas = np.bincount(inst.ravel(), minlength=len(classes) + 1)
+        for i in instances:
+            hits = np.bincount(inst[i.mask], minlength=len(classes) + 1)
+            iou = hits[1:] / np.maximum(1, areas[1:] + i.mask.sum() - hits[1:])
+            if len(iou) and iou_range[0] <= iou.max() < iou_range[1]:
+                out.append((k, i.mask, int(classes[int(iou.argmax())]) - 1))
+    return out
+
+
+def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: int = 6, extra=()):
+    """Every ground-truth instance of a :class:`tablesim.learn.data.SegmentationDataset`, and the ``extra``
+    (image index, mask, 0-based label) instances of :func:`network_instances` (mirrored at random), as
+    classifier inputs: (windows (N, C, S, S), scalars (N, SCALARS), labels (N,) 0-based). Epoch ``epoch``'s
+    augmentation and jitter are drawn from ``(seed, epoch, image)``, so a run's crops do not depend on anything
+    else."""
     ds.set_epoch(epoch)
     wins, scas, labels = [], [], []
+
+    def add(rgb, depth, m, label, rng):
+        if m.sum() >= min_pixels and (f := instance_features(rgb, depth, m, jitter=rng)) is not None:
+            wins.append(f[0])
+            scas.append(f[1])
+            labels.append(label)
+
     for k in range(len(ds)):
         if jitter:
             rgb, depth, inst, classes = ds.augmented(k)
@@ -267,15 +305,13 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
             rgb, depth, inst, classes = ds.load(k)
         rng = np.random.default_rng(np.random.SeedSequence([seed, epoch, k, 7])) if jitter else None
         for j, cls in enumerate(classes):
-            m = inst == j + 1
-            if m.sum() < min_pixels:
-                continue
-            f = instance_features(rgb, depth, m, jitter=rng)
-            if f is None:
-                continue
-            wins.append(f[0])
-            scas.append(f[1])
-            labels.append(cls - 1)
+            add(rgb, depth, inst == j + 1, cls - 1, rng)
+    for n, (k, m, label) in enumerate(extra):
+        rgb, depth, _, _ = ds.load(k)
+        rng = np.random.default_rng(np.random.SeedSequence([seed, epoch, k, n, 13])) if jitter else None
+        if rng is not None and rng.random() < 0.5:
+            rgb, depth, m = rgb[:, ::-1], depth[:, ::-1], m[:, ::-1]
+        add(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), np.ascontiguousarray(m), label, rng)
     if not wins:
         return (np.zeros((0, CHANNELS, CROP, CROP), np.float32), np.zeros((0, SCALARS), np.float32),
                 np.zeros(0, np.int64))
@@ -283,10 +319,12 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
 
 
 def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int, device, lr: float = 2e-3,
-                     batch_size: int = 128, jitter: bool = True, log=print) -> tuple[InstanceClassifier, list[dict]]:
-    """Fit an :class:`InstanceClassifier` on the ground-truth instances of ``train_ds`` (fresh ``AUGMENT`` and
-    jitter every epoch; ``jitter=False``: the plain crops); returns it (eval mode) and per-epoch rows
-    {epoch, train_loss, train_acc, instances, seconds, val_acc}."""
+                     batch_size: int = 128, jitter: bool = True, net=None,
+                     log=print) -> tuple[InstanceClassifier, list[dict]]:
+    """Fit an :class:`InstanceClassifier` on the ground-truth instances of ``train_ds`` and, given the network
+    ``net``, its imperfect instances there (:func:`network_instances`) (fresh ``AUGMENT`` and jitter every epoch;
+    ``jitter=False``: the plain crops); returns it (eval mode) and per-epoch rows
+    {epoch, train_loss, train_acc, instances, network_instances, seconds, val_acc}."""
     import copy
     import time
 
@@ -298,10 +336,16 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
     model = InstanceClassifier(ClassifierConfig(num_classes=num_classes)).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     val = collect_crops(val_ds, 0, seed, jitter=False) if val_ds is not None else None
+    extra = []
+    if net is not None:
+        t0 = time.perf_counter()
+        extra = network_instances(net, train_ds, device)
+        log(f"classifier: {len(extra)} imperfect network instances on {len(train_ds)} train images "
+            f"({time.perf_counter() - t0:.0f} s)")
     history, step = [], 0
     for epoch in range(epochs):
         t0 = time.perf_counter()
-        win, sca, lab = collect_crops(train_ds, epoch, seed, jitter=jitter)
+        win, sca, lab = collect_crops(train_ds, epoch, seed, jitter=jitter, extra=extra)
         order = np.random.default_rng(np.random.SeedSequence([seed, epoch, 11])).permutation(len(lab))
         total = epochs * math.ceil(len(lab) / batch_size)
         model.train()
@@ -320,7 +364,7 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
             loss_sum += float(loss.detach()) * len(idx)
             correct += int((logits.argmax(1) == y).sum())
         row = {"epoch": epoch + 1, "train_loss": loss_sum / max(1, len(lab)), "train_acc": correct / max(1, len(lab)),
-               "instances": len(lab), "seconds": round(time.perf_counter() - t0, 2)}
+               "instances": len(lab), "network_instances": len(extra), "seconds": round(time.perf_counter() - t0, 2)}
         if val is not None and len(val[2]):
             row["val_acc"] = accuracy(model, *val, device=device)
         history.append(row)

@@ -12,8 +12,10 @@ connections back to 1/2); three heads at 1/2 resolution, upsampled bilinearly to
 
 :func:`group_instances` turns them into instances: centre peaks by max-pool NMS above a threshold; every
 foreground pixel (background probability under one half) joins the peak nearest to ``pixel + offset``, and
-each instance keeps the connected component that holds its peak (``largest_component``; the largest one when
-the peak lies outside); foreground left over (an object whose peak was suppressed or too weak, whose pixels
+each instance keeps the part that is one surface with its peak (given the depth: no jump over ``depth_step``
+between neighbours, :func:`depth_continuous_part` -- a mask grown onto the gripper or onto the object in front
+is cut there) and then the connected component that holds its peak (``largest_component``; the largest one
+when the peak lies outside); foreground left over (an object whose peak was suppressed or too weak, whose pixels
 went to a neighbour's peak and were cut off there) becomes instances of its own, one per connected component
 of at least ``orphan_pixels``. The class is the majority of the object-class votes inside the instance; the
 score is peak height x the mean probability of that class inside (a checkpoint with the second-stage
@@ -37,8 +39,8 @@ DEPTH_MEAN, DEPTH_STD = 1.0, 0.5  # metres: table scenes sit about 0.5-1.5 m fro
 IN_CHANNELS = 7
 FY_RATIO = 0.895  # the presets' focal length / image height: the slopes assume this field of view
 SLOPE_CLIP = 4.0
-GROUPING_VERSION = 3  # bumped when group_instances changes (2: largest connected component, 3: the peak's component
-# and left-over foreground as instances); see calibration
+GROUPING_VERSION = 4  # bumped when group_instances changes (2: largest connected component, 3: the peak's component
+# and left-over foreground as instances, 4: instances cut at depth jumps); see calibration
 
 
 @dataclass
@@ -59,6 +61,7 @@ class ModelConfig:
     largest_component: bool = True  # keep each instance's connected part that holds its peak (drops stray pixels,
     # and the smaller parts of an object an occluder cuts in two)
     orphan_pixels: int = 24  # left-over foreground components at least this large become instances (0 = never)
+    depth_step: float = 0.04  # m: an instance is cut where neighbouring pixels' depths jump by more (0 = never)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -263,6 +266,41 @@ def largest_component(mask: np.ndarray, at: tuple[int, int] | None = None) -> np
     return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
 
 
+def depth_continuous_part(mask: np.ndarray, depth: np.ndarray, step: float,
+                          at: tuple[int, int] | None = None) -> np.ndarray:
+    """(h, w) bool mask -> its part that is one surface: the 4-connected component, joining neighbours whose
+    depths (m; 0 = missing, joins anything) differ by less than ``step``, that holds pixel ``at`` (the largest one
+    when ``at`` is None or outside). One object's visible surface runs on; where the mask crosses a jump in depth
+    it has grown onto another thing -- the gripper holding it, the object in front of it."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ys, xs = np.nonzero(mask)
+    if len(ys) < 2:
+        return mask
+    y0, x0 = ys.min(), xs.min()
+    m = mask[y0:ys.max() + 1, x0:xs.max() + 1]
+    z = np.asarray(depth[y0:ys.max() + 1, x0:xs.max() + 1], np.float64)
+    index = np.full(m.shape, -1, np.int64)
+    index[m] = np.arange(int(m.sum()))
+    rows, cols = [], []
+    for a, b in ((np.s_[:, :-1], np.s_[:, 1:]), (np.s_[:-1, :], np.s_[1:, :])):
+        za, zb = z[a], z[b]
+        join = m[a] & m[b] & ((za <= 0) | (zb <= 0) | (np.abs(za - zb) < step))
+        rows.append(index[a][join])
+        cols.append(index[b][join])
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    n = int(m.sum())
+    count, labels = connected_components(coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)), directed=False)
+    if count == 1:
+        return mask
+    inside = at is not None and mask[at]
+    keep = labels[index[at[0] - y0, at[1] - x0]] if inside else int(np.argmax(np.bincount(labels)))
+    out = np.zeros_like(mask)
+    out[ys, xs] = labels[index[ys - y0, xs - x0]] == keep
+    return out
+
+
 def leftover_components(rest: np.ndarray, min_pixels: int) -> list[np.ndarray]:
     """(h, w) bool foreground no instance holds -> its 8-connected components of at least ``min_pixels``."""
     import cv2
@@ -275,11 +313,12 @@ def leftover_components(rest: np.ndarray, min_pixels: int) -> list[np.ndarray]:
 
 @torch.no_grad()
 def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.Tensor, config: ModelConfig,
-                    threshold: float | None = None) -> list[Instance]:
+                    threshold: float | None = None, depth: np.ndarray | None = None) -> list[Instance]:
     """One image's heads -> instances (see the module docstring).
 
     ``sem_prob`` (K+1, h, w) class probabilities (softmax of the logits, or a one-hot target), ``centre`` (h, w),
-    ``offset`` (2, h, w) (dy, dx) px. Instances are ordered by descending score.
+    ``offset`` (2, h, w) (dy, dx) px; with the image's ``depth`` (h, w) m, each instance also keeps only its
+    :func:`depth_continuous_part` (``config.depth_step``). Instances are ordered by descending score.
     """
     thr = config.centre_threshold if threshold is None else threshold
     h, w = centre.shape
@@ -306,8 +345,11 @@ def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.
         sel = assign == j
         mask = np.zeros((h, w), bool)
         mask[ys[sel].numpy(), xs[sel].numpy()] = True
+        at = (int(peaks[j, 0]), int(peaks[j, 1]))
+        if depth is not None and config.depth_step > 0:
+            mask = depth_continuous_part(mask, depth, config.depth_step, at)
         if config.largest_component:
-            mask = largest_component(mask, (int(peaks[j, 0]), int(peaks[j, 1])))
+            mask = largest_component(mask, at)
         taken |= mask
         out.append(_instance(mask, sem, sem_prob, float(peak_val[j])))
     for mask in leftover_components(fg.numpy() & ~taken, config.orphan_pixels):

@@ -12,9 +12,9 @@ After the network's last epoch, :func:`calibrate_grouping` picks the grouping's 
 on the validation split (stored in the model config, ``extra["calibration"]`` records the choice and the
 grouping version, so resuming a checkpoint calibrated for an older grouping calibrates again), then the
 second-stage instance classifier (:mod:`tablesim.learn.classify`) is fit on the training images' ground-truth
-instances for ``classifier_epochs`` and stored in the same checkpoint. Resuming a finished network whose
-checkpoint lacks either step does just that step (a classifier fit for another number of epochs than asked for
-is fit again).
+instances and the network's own imperfect instances there for ``classifier_epochs`` and stored in the same
+checkpoint. Resuming a finished network whose checkpoint lacks either step does just that step (a classifier
+fit for another number of epochs than asked for, or before the grouping was calibrated again, is fit again).
 """
 
 from __future__ import annotations
@@ -232,14 +232,14 @@ def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limi
         out = model(torch.from_numpy(prepare_input(rgb, depth))[None].to(device))
         gts = [m for m in (inst == j + 1 for j in range(len(classes))) if m.sum() >= MIN_GT_PIXELS]
         frames.append((torch.softmax(out["semantic"][0], 0).cpu(), out["centre"][0, 0].cpu(), out["offset"][0].cpu(),
-                       gts))
+                       depth, gts))
     rows = []
     for kernel in GROUPING_GRID["nms_kernel"]:
         for thr in GROUPING_GRID["centre_threshold"]:
             c = replace(model.config, nms_kernel=kernel, centre_threshold=thr)
             n_gt = n_det = n_match = 0
-            for sem, centre, offset, gts in frames:
-                found = group_instances(sem, centre, offset, c)
+            for sem, centre, offset, depth, gts in frames:
+                found = group_instances(sem, centre, offset, c, depth=depth)
                 m = match_detections(gts, [0] * len(gts), [f.mask for f in found], [0] * len(found),
                                      [f.score for f in found])
                 n_gt, n_det, n_match = n_gt + len(gts), n_det + len(found), n_match + m.n_matched
@@ -349,20 +349,23 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
                         history=history, classifier=classifier, classifier_history=classifier_history)
 
     calibrated = model.config.extra.get("calibration", {}).get("grouping")
-    if val_ds is not None and (ran or calibrated != GROUPING_VERSION):
+    regrouped = val_ds is not None and calibrated != GROUPING_VERSION  # the classifier learns from its masks
+    if val_ds is not None and (ran or regrouped):
         cal = calibrate_grouping(model, val_ds, device)
         record = {**{k: v for k, v in cal.items() if k != "grid"}, "grouping": GROUPING_VERSION}
         model.config.extra = {**model.config.extra, "calibration": record}
         log(f"grouping calibrated on {cal['images']} {cfg.val_split} images: NMS kernel {cal['nms_kernel']}, centre "
             f"threshold {cal['centre_threshold']} (F1 {cal['f1']:.3f}, detection rate {cal['detection_rate']:.3f})")
-        kept = build_classifier(ckpt, out) if ckpt is not None and not ran else None  # still fits the network
+        # an earlier classifier still fits an unchanged network, unless it is to be fit again on the new grouping
+        refit = regrouped and cfg.classifier_epochs
+        kept = build_classifier(ckpt, out) if ckpt is not None and not ran and not refit else None
         save(kept, ckpt.get("classifier_history") if kept is not None else None)
     fitted = len(ckpt.get("classifier_history", [])) if ckpt is not None and "classifier" in ckpt else None
-    if cfg.classifier_epochs and (ran or fitted != cfg.classifier_epochs):
+    if cfg.classifier_epochs and (ran or regrouped or fitted != cfg.classifier_epochs):
         classifier, classifier_history = train_classifier(train_ds, val_ds, len(names), cfg.classifier_epochs,
-                                                          cfg.seed, device, log=log)
+                                                          cfg.seed, device, net=model, log=log)
         write_rows(out.with_name(out.stem + "_classifier.csv"), classifier_history,
-                   ("epoch", "train_loss", "train_acc", "val_acc", "instances", "seconds"))
+                   ("epoch", "train_loss", "train_acc", "val_acc", "instances", "network_instances", "seconds"))
         save(classifier, classifier_history)
     elif ckpt is not None and not ran:
         classifier_history = list(ckpt.get("classifier_history", []))

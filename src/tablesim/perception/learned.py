@@ -98,7 +98,7 @@ class LearnedSegmenter:
             raise ConfigError(f"expected depth of the image's shape {rgb.shape[:2]}, found {depth.shape}")
         H, W = depth.shape
         sem, centre, offset, rgb_s, depth_s = self.predict(rgb, depth)
-        instances = group_instances(sem, centre, offset, self.config, self.threshold)
+        instances = group_instances(sem, centre, offset, self.config, self.threshold, depth=depth_s)
         if self.classifier is not None and instances:
             from tablesim.learn.classify import classify_instances, merge_splits
 
