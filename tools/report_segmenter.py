@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     for name, _, r in runs:
         s = r["segmentation"]
         ap_ = s["mask_ap"]
-        lines.append(f"| {name} | {r['images']} | {s['n_gt']} | {s['detection_rate']:.1f} | {s['error_rate']:.1f} | "
+        lines.append(f"| {name} | {r['images']} | {s['n_gt']} | {s['detection_rate']:.1f} | {s['error_rate']:.2f} | "
                      f"{ap_['mAP']:.3f} | {ap_['AP50']:.3f} | {ap_['AP75']:.3f} | {s['iou']['mean']:.3f} |")
     classes = []
     for _, _, r in runs:

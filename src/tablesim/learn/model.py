@@ -241,11 +241,15 @@ class Instance:
 
 
 def find_centres(centre: torch.Tensor, threshold: float, kernel: int, top_k: int) -> torch.Tensor:
-    """(h, w) heatmap -> (N, 2) long (row, col) peaks: local maxima over ``kernel`` above ``threshold``."""
-    c = centre[None, None]
-    pooled = F.max_pool2d(c, kernel, stride=1, padding=kernel // 2)
-    keep = (c == pooled) & (c > threshold)
-    ys, xs = torch.nonzero(keep[0, 0], as_tuple=True)
+    """(h, w) heatmap -> (N, 2) long (row, col) peaks: local maxima over ``kernel`` (odd) above ``threshold``."""
+    import cv2
+
+    # the max over each kernel x kernel window (a grey-level dilation: torch's max_pool2d with a large kernel
+    # costs ~20 ms per frame on the CPU, this well under 1)
+    pooled = torch.from_numpy(cv2.dilate(np.ascontiguousarray(centre.numpy(), np.float32),
+                                         np.ones((kernel, kernel), np.uint8)))
+    keep = (centre == pooled) & (centre > threshold)
+    ys, xs = torch.nonzero(keep, as_tuple=True)
     if len(ys) > top_k:
         order = torch.argsort(centre[ys, xs], descending=True)[:top_k]
         ys, xs = ys[order], xs[order]
@@ -324,7 +328,7 @@ def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.
     h, w = centre.shape
     # foreground where the background is less likely than not; its class the likeliest object class. (An argmax
     # over background and K classes drops objects whose probability is split among similar classes.)
-    sem = sem_prob[1:].argmax(0) + 1
+    sem = sem_prob[1:].max(0).indices + 1  # (torch's argmax over the first dim is ten times slower)
     fg = sem_prob[0] < 0.5
     peaks = find_centres(centre, thr, config.nms_kernel, config.top_k)
     if not bool(fg.any()):
