@@ -13,7 +13,9 @@ and the instance's metric size as scalars (median depth, box width and height, t
 area and the three principal extents of its back-projected surface points, all in m, from the depth and the
 presets' focal length), which is what tells ``box`` from ``box_small`` and a cube from a small box.
 
-Training crops come from the ground-truth visible masks of the training images, mirrored at random
+Training crops come from the ground-truth visible masks of the training images and from the network's own
+imperfect instances there (:func:`network_instances`: cut by an occluder, split, grown into a neighbour,
+labelled by the object they overlap most), mirrored at random
 (``AUGMENT``: the geometric warps of the medium and heavy presets -- scale, shear, rotation -- would break the
 relation between an object's pixel size, its depth and its shape that this stage relies on), each jittered
 (a random 0-2 px erosion or dilation of the mask, a shifted and rescaled window) so the classifier also accepts
