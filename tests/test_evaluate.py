@@ -48,6 +48,8 @@ def test_report_files(gt_report):
     rows = list(csv.DictReader(open(out / "instances.csv")))
     assert len(rows) == 2 * report["segmentation"]["n_gt"]  # segmentation + mask_pose rows
     assert {r["stage"] for r in rows} == {"segmentation", "mask_pose"}
+    seg_rows = [r for r in rows if r["stage"] == "segmentation"]  # the gt segmenter names every object right
+    assert all(r["predicted"] == r["label"] and 0 < float(r["visib_fract"]) <= 1 for r in seg_rows)
     poses = list(csv.DictReader(open(out / "poses_mask_pose.csv")))
     assert len(poses) == report["segmentation"]["n_detections"]
     assert len(poses[0]["R"].split()) == 9 and len(poses[0]["t"].split()) == 3

@@ -11,7 +11,9 @@ layout: one row per run), then per class the mask AP and IoU of every run (thesi
 from __future__ import annotations
 
 import argparse
+import csv
 import sys
+from collections import Counter
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -57,11 +59,27 @@ def main(argv=None) -> int:
             a, i = s["mask_ap"]["per_class"].get(c), s["iou"]["per_class"].get(c)
             cells.append(" / ".join("-" if v is None else f"{v:.3f}" for v in (a, i)))
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    lines += ["", "Misses and wrong classes (from each run's instances.csv):", ""]
+    lines += [f"- {name}: {errors_summary(folder)}" for name, folder, _ in runs]
     lines += ["", "Commands:", ""] + [f"- {name}: `{evaluate_command(r, folder)}`" for name, folder, r in runs]
     for note in args.note:
         lines += ["", note]
     text = "\n".join(lines)
     return publish(text, args.write)
+
+
+def errors_summary(folder: str, top: int = 4, visible: float = 2 / 3) -> str:
+    """One line on a run's segmentation rows: the misses (and how many of them are under ``visible`` of their
+    area visible) and the most frequent wrong classes (true -> predicted)."""
+    rows = [r for r in csv.DictReader(open(Path(folder) / "instances.csv")) if r["stage"] == "segmentation"]
+    if not rows or "predicted" not in rows[0]:
+        return "instances.csv has no predicted classes (written by an older tablesim); evaluate again"
+    missed = [r for r in rows if r["detected"] != "True"]
+    hidden = sum(float(r["visib_fract"]) < visible for r in missed)
+    wrong = Counter((r["label"], r["predicted"]) for r in rows if r["predicted"] not in ("", r["label"]))
+    pairs = ", ".join(f"{a} -> {b} x{n}" for (a, b), n in wrong.most_common(top))
+    return (f"{len(missed)} missed ({hidden} of them under {visible:.0%} visible); {sum(wrong.values())} wrong"
+            + (f", most often {pairs}" if pairs else ""))
 
 
 if __name__ == "__main__":

@@ -189,8 +189,10 @@ def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None, es
     gt_iou = m.gt_iou
     ids = {"image_id": sample.image_id, "scene_id": sample.scene_id, "im_id": sample.im_id}
     for g_idx, g in enumerate(gts):
+        d = int(m.gt_to_det[g_idx])
         out.rows.append({**ids, "instance_id": g.instance_id, "label": g.label, "stage": "segmentation",
-                         "detected": bool(m.gt_to_det[g_idx] >= 0), "iou": float(gt_iou[g_idx])})
+                         "detected": d >= 0, "iou": float(gt_iou[g_idx]), "visib_fract": g.visib_fract,
+                         "predicted": detections[d].label if d >= 0 else ""})
     estimators = estimators if estimators is not None else make_pose_estimators(cfg.pose, catalog)
     base: dict[str, tuple[list, float]] = {}
     for stage, kind, offset in cfg.stages():

@@ -1,6 +1,7 @@
 """Evaluation reports: ``report.json``, ``report.md`` (tables laid out like the thesis' Tables 4.3/4.4 and the
-paper's Tables 1/2), ``curves.png`` (accuracy against threshold, thesis Fig. 4.4), ``instances.csv`` and
-``poses_STAGE.csv`` (BOP challenge results format: scene_id, im_id, obj_id, score, R, t in mm, time).
+paper's Tables 1/2), ``curves.png`` (accuracy against threshold, thesis Fig. 4.4), ``instances.csv`` (one row
+per ground-truth object and stage; segmentation rows also give the object's visible fraction and the class its
+matched detection ``predicted``) and ``poses_STAGE.csv`` (BOP challenge results format: scene_id, im_id, obj_id, score, R, t in mm, time).
 
 Per-class scores are over the detected instances of the class; a stage's "mean" is the mean of its per-class
 values (the thesis' "mean" row); "all" pools every instance. Percentages are 0..100; a score over no instance
@@ -269,7 +270,7 @@ def plot_curves(path: Path, report: dict, results) -> Path | None:
 
 
 INSTANCE_FIELDS = ("image_id", "scene_id", "im_id", "instance_id", "label", "stage", "detected", "adds_m", "add_m",
-                   "adds_t_m", "adds_r_m", "t_err_m", "r_err_deg", "iou")
+                   "adds_t_m", "adds_r_m", "t_err_m", "r_err_deg", "iou", "visib_fract", "predicted")
 
 
 def write_report(out: Path, cfg, report: dict, results) -> None:

@@ -266,16 +266,13 @@ def network_instances(net, ds, device, iou_range: tuple[float, float] = MATCH_IO
     ``iou_range`` -- an object cut by the gripper, half of one split in two, one grown into its neighbour -- as
     (image index, (h, w) bool mask, 0-based class of that ground truth). Near-perfect masks are left out: the
     ground-truth crops already cover them."""
-    from tablesim.learn.model import group_instances, prepare_input
+    from tablesim.learn.model import group_instances, image_heads
 
     net.eval()
     out = []
     for k in range(len(ds)):
         rgb, depth, inst, classes = ds.load(k)
-        heads = net(torch.from_numpy(prepare_input(rgb, depth))[None].to(device))
-        sem = torch.softmax(heads["semantic"][0], 0).cpu()
-        instances = group_instances(sem, heads["centre"][0, 0].cpu(), heads["offset"][0].cpu(), net.config,
-                                     depth=depth)
+        instances = group_instances(*image_heads(net, rgb, depth, device), net.config, depth=depth)
         areas = np.bincount(inst.ravel(), minlength=len(classes) + 1)
         for i in instances:
             hits = np.bincount(inst[i.mask], minlength=len(classes) + 1)
@@ -308,8 +305,11 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
         rng = np.random.default_rng(np.random.SeedSequence([seed, epoch, k, 7])) if jitter else None
         for j, cls in enumerate(classes):
             add(rgb, depth, inst == j + 1, cls - 1, rng)
+    loaded = None  # (index, rgb, depth): the extra instances come image by image
     for n, (k, m, label) in enumerate(extra):
-        rgb, depth, _, _ = ds.load(k)
+        if loaded is None or loaded[0] != k:
+            loaded = (k, *ds.load(k)[:2])
+        _, rgb, depth = loaded
         rng = np.random.default_rng(np.random.SeedSequence([seed, epoch, k, n, 13])) if jitter else None
         if rng is not None and rng.random() < 0.5:
             rgb, depth, m = rgb[:, ::-1], depth[:, ::-1], m[:, ::-1]

@@ -212,6 +212,14 @@ def prepare_input(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
     return out
 
 
+@torch.no_grad()
+def image_heads(net: nn.Module, rgb: np.ndarray, depth: np.ndarray, device="cpu"):
+    """One image at the network resolution through ``net`` -> the inputs of :func:`group_instances` on the CPU:
+    (sem_prob (K+1, h, w) softmax, centre (h, w), offset (2, h, w))."""
+    out = net(torch.from_numpy(prepare_input(rgb, depth))[None].to(device))
+    return torch.softmax(out["semantic"][0], 0).cpu(), out["centre"][0, 0].cpu(), out["offset"][0].cpu()
+
+
 def surface_slopes(z: np.ndarray, valid: np.ndarray, f: float | None = None) -> np.ndarray:
     """(2, H, W) dz/dx and dz/dy: central depth differences over the metres one pixel spans at that depth
     (``z / f``, default ``f = FY_RATIO * H``), clipped to +-``SLOPE_CLIP``; 0 where a neighbour has no depth."""

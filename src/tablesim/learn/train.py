@@ -40,7 +40,7 @@ from tablesim.learn.model import (
     PanopticNet,
     count_parameters,
     group_instances,
-    prepare_input,
+    image_heads,
 )
 from tablesim.sensors import AUGMENT_PRESETS
 
@@ -229,10 +229,8 @@ def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limi
     frames = []
     for k in range(min(limit, len(ds))):
         rgb, depth, inst, classes = ds.load(k)
-        out = model(torch.from_numpy(prepare_input(rgb, depth))[None].to(device))
         gts = [m for m in (inst == j + 1 for j in range(len(classes))) if m.sum() >= MIN_GT_PIXELS]
-        frames.append((torch.softmax(out["semantic"][0], 0).cpu(), out["centre"][0, 0].cpu(), out["offset"][0].cpu(),
-                       depth, gts))
+        frames.append((*image_heads(model, rgb, depth, device), depth, gts))
     rows = []
     for kernel in GROUPING_GRID["nms_kernel"]:
         for thr in GROUPING_GRID["centre_threshold"]:

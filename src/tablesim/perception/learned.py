@@ -72,20 +72,14 @@ class LearnedSegmenter:
     def predict(self, rgb: np.ndarray, depth: np.ndarray):
         """Raw heads at the network resolution: (sem_prob (K+1, h, w), centre (h, w), offset (2, h, w)) tensors,
         and the frame's rgb and depth at that resolution."""
-        import torch
-
         from tablesim.learn.data import resize_sample
-        from tablesim.learn.model import prepare_input
+        from tablesim.learn.model import image_heads
 
         c = self.config
         inst = np.zeros(depth.shape, np.uint16)
         rgb_s, depth_s, _ = resize_sample(np.ascontiguousarray(rgb), np.ascontiguousarray(depth, np.float32),
                                           inst, c.width, c.height)
-        x = torch.from_numpy(prepare_input(rgb_s, depth_s))[None].to(self.device)
-        with torch.inference_mode():
-            out = self.model(x)
-            sem = torch.softmax(out["semantic"][0], 0).cpu()
-        return sem, out["centre"][0, 0].cpu(), out["offset"][0].cpu(), rgb_s, depth_s
+        return (*image_heads(self.model, rgb_s, depth_s, self.device), rgb_s, depth_s)
 
     def __call__(self, rgb, depth, camera=None, truth=None, rng=None) -> list[Detection]:
         from tablesim.learn.model import Instance, group_instances
