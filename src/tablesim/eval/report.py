@@ -1,7 +1,8 @@
 """Evaluation reports: ``report.json``, ``report.md`` (tables laid out like the thesis' Tables 4.3/4.4 and the
 paper's Tables 1/2), ``curves.png`` (accuracy against threshold, thesis Fig. 4.4), ``instances.csv`` (one row
 per ground-truth object and stage; segmentation rows also give the object's visible fraction and the class its
-matched detection ``predicted``) and ``poses_STAGE.csv`` (BOP challenge results format: scene_id, im_id, obj_id, score, R, t in mm, time).
+matched detection ``predicted``) and ``poses_STAGE.csv`` (BOP challenge results format: scene_id, im_id,
+obj_id, score, R, t in mm, time).
 
 Per-class scores are over the detected instances of the class; a stage's "mean" is the mean of its per-class
 values (the thesis' "mean" row); "all" pools every instance. Percentages are 0..100; a score over no instance
