@@ -6,13 +6,13 @@ STAMP := $(VENV)/.installed-stamp
 
 .PHONY: setup demo test lint bench meshes clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	@command -v ldconfig >/dev/null && ldconfig -p | grep -q 'libEGL.so.1' || { \
 	  echo "libEGL not found: installing Mesa EGL (needs root and apt-get)"; \
 	  apt-get update -qq && apt-get install -y -qq libegl1 libgl1 libgles2 libegl-mesa0; }
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m pip install -q torch==2.13.0 -c constraints.txt
+	$(BIN)/python -m pip install -q -e '.[dev]' -c constraints.txt
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -321,12 +321,36 @@ def test_committed_assets_match_the_generator(tmp_path, monkeypatch):
     make_meshes.write_assets(make_meshes.build_all(), tmp_path)
     for name in ("models_info.json", "catalog.json"):
         fresh, committed = (json.loads((d / name).read_text()) for d in (tmp_path, assets_dir()))
+        if name == "catalog.json":
+            _equate_poses_up_to_symmetry(fresh, committed)
         _assert_json_close(fresh, committed, name)
     for path in sorted((assets_dir() / "meshes").glob("*.obj")):
         fresh, committed = (trimesh.load_mesh(p) for p in (tmp_path / "meshes" / path.name, path))
         assert len(fresh.faces) == len(committed.faces), path.name
         np.testing.assert_allclose(fresh.bounds, committed.bounds, atol=1e-8)
         np.testing.assert_allclose(fresh.volume, committed.volume, rtol=1e-7)
+
+
+def _equate_poses_up_to_symmetry(fresh: dict, committed: dict) -> None:
+    """Where the fresh stable poses are the committed ones up to order among equally likely poses and up to a
+    symmetry of the model (``B = A @ S``, S a listed discrete symmetry or a turn about the continuous axis z),
+    take the committed list: the same resting states. Among poses of equal probability (mirror images of a
+    mirror-symmetric mesh) the generator keeps the order trimesh lists them in, which changed between versions."""
+    info = json.loads((assets_dir() / "models_info.json").read_text())
+    for f, c in zip(fresh["classes"], committed["classes"], strict=True):
+        sym = info[str(c["category_id"])]
+        discrete = [np.eye(4)] + [np.reshape(d, (4, 4)) * [1, 1, 1, 1e-3] for d in sym.get("symmetries_discrete", [])]
+
+        def same(a, b, pa, pb):
+            S = np.linalg.inv(np.reshape(a, (4, 4))) @ np.reshape(b, (4, 4))
+            turn = bool(sym.get("symmetries_continuous")) and np.allclose(S[2], [0, 0, 1, 0], atol=1e-6)
+            return abs(pa - pb) < 1e-4 and (turn or any(np.allclose(S, D, atol=1e-6) for D in discrete))
+
+        pairs = list(zip(f["stable_poses"], f["stable_probs"]))
+        matched = [next((k for k, (a, pa) in enumerate(pairs) if same(a, b, pa, pb)), None)
+                   for b, pb in zip(c["stable_poses"], c["stable_probs"])]
+        if len(pairs) == len(matched) and None not in matched and len(set(matched)) == len(matched):
+            f["stable_poses"], f["stable_probs"] = c["stable_poses"], c["stable_probs"]
 
 
 def _assert_json_close(a, b, where: str) -> None:
