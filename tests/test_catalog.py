@@ -341,7 +341,7 @@ def _equate_poses_up_to_symmetry(fresh: dict, committed: dict) -> None:
         sym = info[str(c["category_id"])]
         discrete = [np.eye(4)] + [np.reshape(d, (4, 4)) * [1, 1, 1, 1e-3] for d in sym.get("symmetries_discrete", [])]
 
-        def same(a, b, pa, pb):
+        def same(a, b, pa, pb, sym=sym, discrete=discrete):
             S = np.linalg.inv(np.reshape(a, (4, 4))) @ np.reshape(b, (4, 4))
             turn = bool(sym.get("symmetries_continuous")) and np.allclose(S[2], [0, 0, 1, 0], atol=1e-6)
             return abs(pa - pb) < 1e-4 and (turn or any(np.allclose(S, D, atol=1e-6) for D in discrete))

@@ -14,6 +14,7 @@ from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 
 from tablesim.catalog import load_catalog
+from tablesim.codecs import uncompressed_rle
 from tablesim.dataset import bop, coco
 from tablesim.dataset.layout import BOP_DIR, COCO_DIR, parse_split, sample_paths, split_ranges
 from tablesim.dataset.sample import write_sample
@@ -189,8 +190,8 @@ def test_rle_counts_equal_bops_uncompressed_rle():
     for k in range(50):
         mask = rng.random((17, 23)) < (0.02 * k)
         mask[0, 0] = k % 2 == 1  # runs starting with foreground (a leading 0 count) too
-        assert bop.rle_counts(_rle(mask)["counts"]) == bop.uncompressed_rle(mask)["counts"]
-        assert np.array_equal(mask_utils.decode(mask_utils.frPyObjects(bop.uncompressed_rle(mask), 17, 23)), mask)
+        assert bop.rle_counts(_rle(mask)["counts"]) == uncompressed_rle(mask)["counts"]
+        assert np.array_equal(mask_utils.decode(mask_utils.frPyObjects(uncompressed_rle(mask), 17, 23)), mask)
 
 
 def test_coco_skips_a_constructed_invisible_record():

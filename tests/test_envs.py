@@ -342,3 +342,16 @@ def test_env_demo_writes_a_gif_of_head_and_overview_cameras(tmp_path):
         run_env_demo("random", out=tmp_path / "demo.mp4")
     with pytest.raises(ConfigError, match="unknown policy 'greedy'; expected one of: random, scripted"):
         run_env_demo("greedy", out=tmp_path / "x.gif")
+
+
+@pytest.mark.parametrize("gym_first", [False, True])
+def test_importing_tablesim_does_not_load_gymnasium_but_registers_the_envs(gym_first):
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            + ("import gymnasium\n" if gym_first
+               else "import tablesim.geometry\nassert 'gymnasium' not in sys.modules\n")
+            + "import tablesim\nimport gymnasium\n"
+            "assert {'tablesim/TableTop-v0', 'tablesim/Shelf-v0'} <= set(gymnasium.envs.registry)\n")
+    subprocess.run([sys.executable, "-c", code], check=True)

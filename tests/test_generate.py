@@ -118,15 +118,15 @@ def test_bad_options_are_clear_errors(one_worker, tmp_path):
 def test_noisy_depth_is_stored_and_the_clean_one_kept(tmp_path):
     import numpy as np
 
-    from tablesim.dataset.sample import png_to_depth
+    from tablesim.codecs import png_to_depth
     from tablesim.io import read_json, read_png
 
     cfg = GenerateConfig(num=2, preset="thesis", seed=1, noise="kinect", keep_clean_depth=True, split="train=1",
                          camera=dict(SMALL_CAMERA))
     generate(tmp_path / "noisy", cfg, show_progress=False)
     rec = read_json(tmp_path / "noisy" / "records" / "0000000.json")
-    noisy = png_to_depth(read_png(tmp_path / "noisy" / rec["depth"], "depth"))
-    clean = png_to_depth(read_png(tmp_path / "noisy" / rec["depth_clean"], "depth"))
+    noisy = png_to_depth(read_png(tmp_path / "noisy" / rec["depth"], "depth"), rec["depth_scale"])
+    clean = png_to_depth(read_png(tmp_path / "noisy" / rec["depth_clean"], "depth"), rec["depth_scale"])
     both = (noisy > 0) & (clean > 0)
     diff = np.abs(noisy - clean)[both]
     assert both.mean() > 0.5 and 0 < np.median(diff) < 0.03

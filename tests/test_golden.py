@@ -11,7 +11,7 @@ import json
 
 import pytest
 
-from golden import EVALUATIONS, GOLDEN_FILE, GENERATIONS, differences, evaluate_case, file_digests, generate_case, stack
+from golden import EVALUATIONS, GENERATIONS, GOLDEN_FILE, differences, evaluate_case, file_digests, generate_case, stack
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Hand-computed cases for tablesim.eval.metrics (pose errors, AUC, IoU, detection rates, COCO AP)."""
+"""Hand-computed cases for tablesim.metrics (pose errors, AUC, IoU, detection rates, COCO AP)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 from pycocotools import mask as mask_utils
 
+from tablesim import metrics as M
+from tablesim.codecs import encode_mask
+from tablesim.dataset.coco import load_coco
 from tablesim.errors import ConfigError
-from tablesim.eval import metrics as M
 
 
 def axis_angle(axis, angle_rad: float) -> np.ndarray:
@@ -376,7 +378,7 @@ def coco_fixture():
     annotations = []
     for image_id, items in masks.items():
         for cat, mask in items:
-            rle = M.encode_mask(mask)
+            rle = encode_mask(mask)
             annotations.append(
                 {
                     "id": len(annotations) + 1,
@@ -417,7 +419,9 @@ def test_coco_ground_truth_as_predictions_scores_one(capsys, tmp_path):
 
     path = tmp_path / "gt.json"
     path.write_text(json.dumps(gt))
-    assert M.coco_ap(path, results)["mAP"] == pytest.approx(1.0)
+    assert M.coco_ap(load_coco(path), results)["mAP"] == pytest.approx(1.0)
+    with pytest.raises(ConfigError, match="load_coco"):  # a path is not loaded behind the caller's back
+        M.coco_ap(path, results)
     from pycocotools.coco import COCO
 
     coco = COCO()

@@ -10,12 +10,12 @@ from gymnasium.utils.env_checker import check_env
 
 import tablesim.envs
 import tablesim.perception
+from tablesim import metrics
 from tablesim.catalog import load_catalog
 from tablesim.envs.perception_wrapper import PerceivedPolicy, PerceptionWrapper, perceived_info
 from tablesim.envs.policies import ScriptedGraspPolicy
 from tablesim.envs.tabletop import TableTopEnv
 from tablesim.errors import ConfigError
-from tablesim.eval import metrics
 from tablesim.geometry import make_pose
 from tablesim.perception.pipeline import Observation, Pipeline, truth_of
 from tablesim.perception.pose import MeshPose

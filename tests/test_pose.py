@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from tablesim import metrics
 from tablesim.catalog import load_catalog
-from tablesim.eval import metrics
 from tablesim.geometry import invert, make_pose, rot_z
 from tablesim.perception import registration as reg
 from tablesim.perception.pointcloud import (

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from tablesim.errors import ConfigError
-from tablesim.eval.metrics import iou
 from tablesim.geometry import Camera, CameraIntrinsics, make_pose
+from tablesim.metrics import iou
 from tablesim.perception.cloud_ops import organised_cloud, smallest_eigenvectors
 from tablesim.perception.refine import (
     DonRefiner,

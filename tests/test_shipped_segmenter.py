@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-from tablesim.eval import metrics  # noqa: E402
+from tablesim import metrics  # noqa: E402
 from tablesim.perception.learned import LearnedSegmenter, default_checkpoint  # noqa: E402
 
 # the training data used seeds 101 (clutter) and 102 (thesis); these scenes come from seed 9001

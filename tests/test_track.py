@@ -4,9 +4,9 @@
 import numpy as np
 import pytest
 
+from tablesim import metrics
 from tablesim.catalog import load_catalog
 from tablesim.errors import ConfigError
-from tablesim.eval import metrics
 from tablesim.perception.track import (
     TRACKERS,
     GaussianTracker,

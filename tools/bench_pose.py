@@ -27,9 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 
 import cpd_reference  # noqa: E402
+from tablesim import metrics  # noqa: E402
 from tablesim.catalog import load_catalog  # noqa: E402
 from tablesim.dataset.reader import DatasetReader  # noqa: E402
-from tablesim.eval import metrics  # noqa: E402
 from tablesim.perception.pointcloud import downsample_to, mask_points, remove_statistical_outliers  # noqa: E402
 from tablesim.perception.pose import MaskPose, MeshPose  # noqa: E402
 from tablesim.perception.types import Detection  # noqa: E402

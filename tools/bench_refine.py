@@ -29,8 +29,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 from scipy.optimize import linear_sum_assignment  # noqa: E402
 
+from tablesim import metrics  # noqa: E402
+from tablesim.codecs import encode_mask  # noqa: E402
 from tablesim.dataset.reader import DatasetReader  # noqa: E402
-from tablesim.eval import metrics  # noqa: E402
 from tablesim.perception.refine import DonRefiner, RefineConfig, don_segmentation, euclidean_segmentation  # noqa: E402
 from tablesim.perception.segment import DegradedSegmenter, GroundTruthSegmenter  # noqa: E402
 
@@ -89,7 +90,7 @@ def evaluate(root: Path, tuned: int, limit: int | None, cfg: RefineConfig) -> di
         for g in gts:
             labels[g.category_id] = g.label
             annotations.append({"id": len(annotations) + 1, "image_id": s.image_id, "category_id": g.category_id,
-                                "iscrowd": 0, "segmentation": metrics.encode_mask(g.mask_visib),
+                                "iscrowd": 0, "segmentation": encode_mask(g.mask_visib),
                                 "area": int(g.mask_visib.sum()), "bbox": list(_bbox(g.mask_visib))})
         gm, gl = [g.mask_visib for g in gts], [g.label for g in gts]
         for name, seg in segs.items():

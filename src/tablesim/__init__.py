@@ -4,7 +4,7 @@ from tablesim._gl import select_backend as _select_backend
 
 _select_backend()
 
-__version__ = "0.1.0"
+from tablesim.version import __version__  # noqa: E402
 
 from tablesim.errors import (  # noqa: E402
     AssetError,
@@ -17,6 +17,6 @@ from tablesim.errors import (  # noqa: E402
 
 __all__ = ["AssetError", "ConfigError", "DatasetError", "LayoutError", "RenderError", "TablesimError", "__version__"]
 
-from tablesim.envs import register_envs as _register_envs  # noqa: E402
+from tablesim._gym import register_envs_lazily as _register_envs_lazily  # noqa: E402
 
-_register_envs()
+_register_envs_lazily()

@@ -5,6 +5,8 @@ Every message says what was expected and what was found, so a user can fix the i
 
 from __future__ import annotations
 
+import inspect
+
 
 class TablesimError(Exception):
     """Base class of every error tablesim raises on purpose."""
@@ -33,3 +35,13 @@ class RenderError(TablesimError):
 def unknown(kind: str, name: object, valid) -> ConfigError:
     """Build the error for an unknown name: ``unknown('class', 'mug', names)``."""
     return ConfigError(f"unknown {kind} {name!r}; expected one of: {', '.join(sorted(map(str, valid)))}")
+
+
+def construct(cls, what: str, kwargs: dict):
+    """``cls(**kwargs)``, with unknown keyword options reported with the valid ones (``what`` names the choice,
+    e.g. ``"task 'pick'"``)."""
+    valid = [n for n in inspect.signature(cls).parameters if n != "name"]
+    bad = sorted(set(kwargs) - set(valid))
+    if bad:
+        raise ConfigError(f"unknown options {bad} for {what}; expected some of: {', '.join(valid)}")
+    return cls(**kwargs)

@@ -7,6 +7,7 @@ looks complete. Every reader raises ``DatasetError`` naming the file when it is 
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -80,3 +81,16 @@ def read_json(path: str | Path, error: type[Exception] = DatasetError, hint: str
         return json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise error(f"expected valid JSON in {path}, found a corrupt or truncated file ({exc}){hint}") from exc
+
+
+def json_ready(x):
+    """``x`` made JSON-ready, recursively: NaN -> None, numpy scalars -> Python numbers, tuples -> lists."""
+    if isinstance(x, dict):
+        return {k: json_ready(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_ready(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return None if math.isnan(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x

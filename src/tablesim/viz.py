@@ -24,7 +24,7 @@ def colorize_depth(depth: np.ndarray, lo: float | None = None, hi: float | None 
     return np.ascontiguousarray(img)
 
 
-def _palette(n: int) -> np.ndarray:
+def palette(n: int) -> np.ndarray:
     """N distinct RGB colours (golden-angle hues)."""
     hsv = np.stack([(np.arange(n) * 137.508 / 2) % 180, np.full(n, 200), np.full(n, 255)], 1).astype(np.uint8)
     return cv2.cvtColor(hsv[None], cv2.COLOR_HSV2RGB)[0]
@@ -42,7 +42,7 @@ def overlay_masks(rgb: np.ndarray, masks, labels, outlines=None, alpha: float = 
     """RGB (H, W, 3) uint8 with each mask tinted, an optional outline per mask (e.g. its amodal mask) and its
     label at the top-left of the mask (or of its outline when nothing is visible)."""
     img = rgb.astype(np.float32)
-    colours = _palette(len(masks) + 1)[1:]
+    colours = palette(len(masks) + 1)[1:]
     for m, c in zip(masks, colours):
         img[m] = (1 - alpha) * img[m] + alpha * c
     img = img.astype(np.uint8)
@@ -141,7 +141,7 @@ def draw_outlines(rgb: np.ndarray, silhouettes, labels, colours=None, dashed=Non
     """RGB (H, W, 3) uint8 with the outline of every (H, W) bool silhouette in its colour and its label beside
     it; ``dashed[i]`` draws outline i thin and grey (e.g. a lost track)."""
     img = np.ascontiguousarray(rgb.copy())
-    colours = colours if colours is not None else _palette(len(silhouettes) + 1)[1:]
+    colours = colours if colours is not None else palette(len(silhouettes) + 1)[1:]
     for k, (m, label) in enumerate(zip(silhouettes, labels)):
         if not m.any():
             continue

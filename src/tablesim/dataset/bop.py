@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from tablesim.catalog import MODELS_INFO_FILE
+from tablesim.codecs import png_to_depth_mm
 from tablesim.errors import AssetError, DatasetError
 from tablesim.geometry import invert
 from tablesim.io import atomic_write_bytes, read_json, read_png
@@ -293,16 +294,6 @@ def rle_counts(counts: str) -> list[int]:
     return out
 
 
-def uncompressed_rle(mask: np.ndarray) -> dict:
-    """bop_toolkit's ``binary_mask_to_rle``: column-major run lengths starting with a background run."""
-    flat = np.asarray(mask, dtype=bool).ravel(order="F")
-    counts = [] if flat.size == 0 or not flat[0] else [0]
-    if flat.size:
-        change = np.flatnonzero(np.concatenate(([True], flat[:-1] != flat[1:], [True])))
-        counts.extend(int(v) for v in np.diff(change))
-    return {"counts": counts, "size": [int(s) for s in mask.shape]}
-
-
 def scene_gt_coco(records: list[dict], categories: list[dict] | None = None, info: dict | None = None) -> dict:
     """bop_toolkit's ``calc_gt_coco`` output for one scene (bbox_type "amodal", use_all_gt).
 
@@ -454,7 +445,7 @@ def load_scene_gt_info(path: str | Path) -> dict[int, list[dict]]:
 
 def load_depth_mm(path: str | Path, depth_scale: float) -> np.ndarray:
     """A 16-bit depth PNG as (H, W) float32 millimetres: ``value * depth_scale`` (0 = no measurement)."""
-    return read_png(path, expect="depth").astype(np.float32) * np.float32(depth_scale)
+    return png_to_depth_mm(read_png(path, expect="depth"), depth_scale)
 
 
 _PLY_TYPES = {

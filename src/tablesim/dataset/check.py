@@ -1055,7 +1055,8 @@ class _Checker:
                           f"vertex inside the image")
 
     def _check_gt_coco(self, P: SamplePaths, gcoco, info_list, gt_list, shape, cache) -> None:
-        from tablesim.dataset.bop import IGNORE_VISIB_FRACT, uncompressed_rle
+        from tablesim.codecs import uncompressed_rle
+        from tablesim.dataset.bop import IGNORE_VISIB_FRACT
 
         images, anns = gcoco
         rel = f"{P.scene_dir}/scene_gt_coco.json"

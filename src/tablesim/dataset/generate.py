@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tablesim import __version__
+from tablesim.version import __version__
 from tablesim.dataset.layout import (
     BOP_DIR,
     COCO_DIR,

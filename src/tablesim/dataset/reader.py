@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tablesim.codecs import read_depth_png, read_mask_png
 from tablesim.dataset import bop
 from tablesim.dataset.generate import MANIFEST
 from tablesim.dataset.layout import BOP_DIR, parse_split, split_ranges
@@ -111,7 +112,7 @@ class SplitReader:
         cam = files.camera[im_id]
         K = cam["cam_K"]
         rgb = read_png(files.dir / "rgb" / f"{im_id:06d}.png", "rgb")
-        depth = bop.load_depth_mm(files.dir / "depth" / f"{im_id:06d}.png", cam["depth_scale"]) * MM
+        depth = read_depth_png(files.dir / "depth" / f"{im_id:06d}.png", cam["depth_scale"])
         H, W = depth.shape
         intr = CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
         T_cam_world = make_pose(cam["cam_R_w2c"], cam["cam_t_w2c"].ravel() * MM)
@@ -130,8 +131,8 @@ class SplitReader:
             gt_id=gt_id, label=cls.name, category_id=cls.category_id,
             T_cam_obj=make_pose(gt["cam_R_m2c"], gt["cam_t_m2c"].ravel() * MM),
             visib_fract=float(info["visib_fract"]),
-            mask_visib=read_png(files.dir / "mask_visib" / stem, "gray") > 0,
-            mask=read_png(files.dir / "mask" / stem, "gray") > 0,
+            mask_visib=read_mask_png(files.dir / "mask_visib" / stem),
+            mask=read_mask_png(files.dir / "mask" / stem),
             hue=hue,
         )
 

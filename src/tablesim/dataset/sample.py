@@ -22,21 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from tablesim.codecs import encode_mask, write_depth_png, write_mask_png
 from tablesim.dataset.layout import DEPTH_SCALE, SamplePaths
-from tablesim.eval.metrics import encode_mask
 from tablesim.frame import Frame
 from tablesim.io import write_json, write_png
-
-
-def depth_to_png(depth_m: np.ndarray, depth_scale: float = DEPTH_SCALE) -> np.ndarray:
-    """(H, W) float32 metres -> uint16 PNG values with ``value * depth_scale = mm`` (0 stays 0)."""
-    units = np.round(depth_m.astype(np.float64) * 1000.0 / depth_scale)
-    return np.clip(units, 0, np.iinfo(np.uint16).max).astype(np.uint16)
-
-
-def png_to_depth(values: np.ndarray, depth_scale: float = DEPTH_SCALE) -> np.ndarray:
-    """uint16 depth PNG values -> (H, W) float32 metres."""
-    return (values.astype(np.float64) * depth_scale / 1000.0).astype(np.float32)
 
 
 def _flat(T: np.ndarray) -> list[float]:
@@ -51,17 +40,17 @@ def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray
     """
     depth = frame.depth if depth is None else depth
     write_png(root / paths.rgb, frame.rgb)
-    write_png(root / paths.depth, depth_to_png(depth))
+    write_depth_png(root / paths.depth, depth, DEPTH_SCALE)
     clean = None
     if keep_clean_depth:
         clean = paths.depth_clean()
-        write_png(root / clean, depth_to_png(frame.depth))
+        write_depth_png(root / clean, frame.depth, DEPTH_SCALE)
     objects = []
     for o in frame.objects:
         gt = o.instance_id - 1
         visible, full = frame.visible_mask(o.instance_id), frame.amodal_mask(o.instance_id)
-        write_png(root / paths.mask(gt), full)
-        write_png(root / paths.mask_visib(gt), visible)
+        write_mask_png(root / paths.mask(gt), full)
+        write_mask_png(root / paths.mask_visib(gt), visible)
         objects.append({
             "gt_id": gt, "instance_id": o.instance_id, "label": o.label, "category_id": o.category_id,
             "name": o.name, "hue": round(float(o.hue), 6), "rgba": [round(float(c), 6) for c in o.rgba],

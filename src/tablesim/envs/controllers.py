@@ -19,7 +19,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from tablesim.errors import unknown
+from tablesim.errors import construct, unknown
 from tablesim.geometry import rot_z
 from tablesim.kinematics import (  # noqa: F401  (re-exported: controllers' public kinematics)
     DOWN,
@@ -130,11 +130,9 @@ CONTROLLERS = {"joint_delta": JointDeltaController, "ee_delta": EEDeltaControlle
 
 def make_controller(control_mode: str, **kwargs):
     """The controller of ``control_mode`` (``joint_delta`` or ``ee_delta``)."""
-    from tablesim.envs.tasks import _construct
-
     if control_mode not in CONTROLLERS:
         raise unknown("control_mode", control_mode, CONTROLLERS)
-    return _construct(CONTROLLERS[control_mode], f"control_mode {control_mode!r}", kwargs)
+    return construct(CONTROLLERS[control_mode], f"control_mode {control_mode!r}", kwargs)
 
 
 # ----------------------------------------------------------------------------------------- ready pose

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from tablesim.errors import ConfigError, unknown
+from tablesim.errors import construct, unknown
 from tablesim.geometry import transform
 
 SIDES = ("left", "right")
@@ -212,15 +212,4 @@ def make_task(task: str, **kwargs):
     """The task called ``task`` (``observe`` or ``pick``) with keyword options for its fields."""
     if task not in TASKS:
         raise unknown("task", task, TASKS)
-    return _construct(TASKS[task], f"task {task!r}", kwargs)
-
-
-def _construct(cls, what: str, kwargs: dict):
-    """``cls(**kwargs)``, with unknown keyword options reported with the valid ones."""
-    import inspect
-
-    valid = [n for n in inspect.signature(cls).parameters if n != "name"]
-    bad = sorted(set(kwargs) - set(valid))
-    if bad:
-        raise ConfigError(f"unknown options {bad} for {what}; expected some of: {', '.join(valid)}")
-    return cls(**kwargs)
+    return construct(TASKS[task], f"task {task!r}", kwargs)

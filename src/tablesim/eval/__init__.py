@@ -1,5 +1,5 @@
-"""Evaluation: pose, segmentation and tracking metrics (``tablesim.eval.metrics``) and the reports built on them.
+"""Evaluation: the harness that runs the perception stages on a dataset split, the tracking protocols and the
+reports. The metrics themselves live below every stage, in :mod:`tablesim.metrics`.
 
-Import the metrics module directly (``from tablesim.eval import metrics``); this package file stays empty of
-imports so that loading one evaluation module never pulls in the others.
+This package file stays empty of imports so that loading one evaluation module never pulls in the others.
 """

@@ -163,7 +163,7 @@ def _prepare_inputs(cfg: EvalConfig, sample):
 def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None, estimators=None,
                    tracking: dict | None = None) -> ImageResult:
     """Score one image; ``tracking`` (the chunk's renderer and stage objects) when trackers are configured."""
-    from tablesim.eval import metrics
+    from tablesim import codecs, metrics
 
     out = ImageResult()
     rgb, depth, gts, rng = _prepare_inputs(cfg, sample)
@@ -179,7 +179,7 @@ def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None, es
     for g in gts:
         out.gt_annotations.append({
             "image_id": sample.image_id, "category_id": g.category_id, "iscrowd": 0,
-            "segmentation": metrics.encode_mask(g.mask_visib), "area": int(g.mask_visib.sum()),
+            "segmentation": codecs.encode_mask(g.mask_visib), "area": int(g.mask_visib.sum()),
             "bbox": _bbox(g.mask_visib),
         })
     out.results = metrics.coco_results({sample.image_id: detections})
@@ -228,16 +228,9 @@ def _bbox(mask: np.ndarray) -> list[int]:
 
 
 def _pose_errors(est, gt, pts) -> dict:
-    from tablesim.eval import metrics
+    from tablesim import metrics
 
-    R_e, t_e = est.T_cam_obj[:3, :3], est.T_cam_obj[:3, 3]
-    R_g, t_g = gt.T_cam_obj[:3, :3], gt.T_cam_obj[:3, 3]
-    e = metrics.pose_errors_batch(R_e[None], t_e[None], R_g[None], t_g[None], pts)
-    row = {"t_err_m": float(e["translation_error"][0]), "adds_t_m": float(e["adds_position_only"][0])}
-    if est.has_rotation:
-        row.update(adds_m=float(e["adds"][0]), add_m=float(e["add"][0]), r_err_deg=float(e["rotation_error_deg"][0]),
-                   adds_r_m=float(e["adds_rotation_only"][0]))
-    return row
+    return metrics.pose_errors(est.T_cam_obj, gt.T_cam_obj, pts, est.has_rotation)
 
 
 def _bop_pose(sample, est, seconds: float) -> dict:
@@ -325,9 +318,9 @@ def evaluate_results(data: str | Path, split: str, results: str | Path, out: str
     """Score a COCO results file (e.g. from an outside segmenter) against a split's COCO ground truth:
     writes ``report.json`` with ``{"segmentation": {"mask_ap": ...}}``; a result naming an image or category
     the split does not have is a ConfigError before any scoring."""
-    from tablesim.eval.metrics import coco_ap
-    from tablesim.eval.report import _clean
-    from tablesim.io import read_json, write_json
+    from tablesim.dataset.coco import load_coco
+    from tablesim.io import json_ready, read_json, write_json
+    from tablesim.metrics import coco_ap
 
     root = Path(data)
     manifest = read_json(root / "dataset.json")
@@ -335,8 +328,8 @@ def evaluate_results(data: str | Path, split: str, results: str | Path, out: str
     if split not in coco_files:
         raise DatasetError(f"{root}: expected a COCO file for split {split!r}, found splits {sorted(coco_files)}")
     res = read_json(results, ConfigError)
-    ap = coco_ap(str(root / coco_files[split]), res, iou_type)
-    report = _clean({"config": {"data": str(data), "split": split, "results": str(results), "iou_type": iou_type},
+    ap = coco_ap(load_coco(root / coco_files[split]), res, iou_type)
+    report = json_ready({"config": {"data": str(data), "split": split, "results": str(results), "iou_type": iou_type},
                      "segmentation": {"mask_ap" if iou_type == "segm" else "bbox_ap": ap}})
     Path(out).mkdir(parents=True, exist_ok=True)
     write_json(Path(out) / "report.json", report, indent=2)

@@ -18,25 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from tablesim.io import write_json
-
-
-def _clean(x):
-    """JSON-ready: NaN -> None, numpy scalars -> Python, recursively."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, (float, np.floating)):
-        return None if math.isnan(float(x)) else float(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
+from tablesim.catalog import load_catalog
+from tablesim.dataset.coco import coco_categories
+from tablesim.io import json_ready, write_json
+from tablesim.metrics import accuracy_curve, adds_auc, coco_ap, fraction_below
 
 
 def _scores(rows: list[dict]) -> dict:
-    from tablesim.eval.metrics import adds_auc, fraction_below
-
     det = [r for r in rows if r["detected"] and "adds_t_m" in r]
     out = {"n": len(det), "t_auc": adds_auc([r["adds_t_m"] for r in det]) if det else math.nan}
     if det and "adds_m" in det[0]:
@@ -61,10 +49,6 @@ def _nanmean(values) -> float:
 
 
 def build_report(cfg, results, seconds: float) -> dict:
-    from tablesim.catalog import load_catalog
-    from tablesim.dataset.coco import coco_categories
-    from tablesim.eval.metrics import coco_ap
-
     catalog = load_catalog()
     rows = [r for res in results for r in res.rows]
     seg_rows = [r for r in rows if r["stage"] == "segmentation"]
@@ -99,14 +83,12 @@ def build_report(cfg, results, seconds: float) -> dict:
               "segmentation": segmentation, "pose": pose, "timing": timing}
     if cfg.trackers:
         report["tracking"] = tracking_section(cfg, results)
-    return _clean(report)
+    return json_ready(report)
 
 
 def tracking_section(cfg, results) -> dict:
     """Per tracker: over the frames, ADD-S AUC and < 2 cm of the tracked objects (objects no track covers
     excluded), the share of visible objects whose track is lost or missing, and re-initialisations."""
-    from tablesim.eval.metrics import adds_auc, fraction_below
-
     out = {}
     for name in cfg.trackers:
         entries = [c for r in results for c in r.curve if c["tracker"] == name]
@@ -246,8 +228,6 @@ def plot_curves(path: Path, report: dict, results) -> Path | None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from tablesim.eval.metrics import accuracy_curve
 
     fig, ax = plt.subplots(figsize=(6, 4.2), dpi=120)
     for stage, sc in report["pose"].items():

@@ -27,7 +27,7 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
     from tablesim.render import Renderer
     from tablesim.scene import load_preset, sample_scene
     from tablesim.seeding import sample_rng
-    from tablesim.viz import _palette, draw_outlines, model_silhouette, tile, write_gif
+    from tablesim.viz import draw_outlines, model_silhouette, palette, tile, write_gif
 
     out = Path(out)
     if out.suffix.lower() != ".gif":
@@ -45,7 +45,7 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
     rng = np.random.default_rng(seed)
     frames_iter = (static_frames(scene, renderer, hz, seconds) if motion == "static"
                    else moving_frames(scene, renderer, rng, hz, seconds))
-    colours = _palette(16)[1:]
+    colours = palette(16)[1:]
     images, reinit = [], dict.fromkeys(trackers, 0)
     try:
         for k, (t, frame) in enumerate(frames_iter):

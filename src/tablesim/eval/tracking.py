@@ -22,6 +22,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from tablesim.metrics import pose_errors
+
 ASSOCIATE_M = 0.05  # a track belongs to the nearest same-class object within this distance of its first pose
 
 
@@ -69,7 +71,6 @@ def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> t
     """Rows (one per visible object and scoring time), curve entries (one per frame) and per-frame pipeline
     seconds for one image and one tracker. ``stages`` holds the chunk's ``segmenter``, ``refiner`` (or None)
     and warmed-up ``mesh`` pose objects, shared by its images."""
-    from tablesim.eval.harness import _pose_errors
     from tablesim.eval.replay import replay_scene
     from tablesim.perception.pipeline import Pipeline
 
@@ -96,14 +97,15 @@ def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> t
         for o in visible:
             e = by_obj.get(o.instance_id)
             truth = frame.object(o.instance_id)
-            err = np.nan if e is None else _pose_errors(e, truth, catalog.get(o.label).model_points)["adds_m"]
+            pts = catalog.get(o.label).model_points
+            err = np.nan if e is None else pose_errors(e.T_cam_obj, truth.T_cam_obj, pts, e.has_rotation)["adds_m"]
             errs.append(err)
             lost.append(e is None or e.status == "lost")
             if k in score_at:
                 row = {**ids, "instance_id": o.instance_id, "label": o.label, "stage": stage_name(tracker, score_at[k]),
                        "detected": e is not None, "iou": np.nan}
                 if e is not None:
-                    row.update(_pose_errors(e, truth, catalog.get(o.label).model_points))
+                    row.update(pose_errors(e.T_cam_obj, truth.T_cam_obj, pts, e.has_rotation))
                     row["lost"] = e.status == "lost"
                 rows.append(row)
         curve.append({**ids, "tracker": tracker, "t": float(t), "adds_m": errs, "lost": lost,

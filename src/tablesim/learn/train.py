@@ -223,7 +223,7 @@ def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limi
     detections)``: a split object costs a miss and a false positive, two merged objects a miss), on the first
     ``limit`` images at the network resolution. Sets them in ``model.config`` and returns
     {"nms_kernel", "centre_threshold", "f1", "detection_rate", "images", "grid": [rows]}."""
-    from tablesim.eval.metrics import match_detections
+    from tablesim.metrics import match_detections
 
     model.eval()
     frames = []

@@ -12,7 +12,7 @@ points in the model frame, metres):
   truth, i.e. ``adds(R_gt, t_est, ...)`` and ``adds(R_est, t_gt, ...)``.
 - :func:`rotation_error_deg` / :func:`translation_error` -- bop_toolkit ``pose_error.re`` / ``pose_error.te``.
 - :func:`adds_batch`, :func:`add_batch`, :func:`pose_errors_batch` -- the same over many estimates of one class,
-  sharing one KD-tree of the model points.
+  sharing one KD-tree of the model points; :func:`pose_errors` -- all of them for one estimate, as a row.
 
 Scores over many errors (percent, 0..100):
 
@@ -27,7 +27,7 @@ Segmentation and detection:
 
 - :func:`iou` -- mask intersection over union (paper Eq. 2).
 - :func:`match_detections` / :func:`detection_rates` -- the thesis' detection rate and error rate (Sec. 4.3.2).
-- :func:`coco_results` / :func:`coco_ap` -- COCO results with compressed RLE (:func:`encode_mask`) and
+- :func:`coco_results` / :func:`coco_ap` -- COCO results with compressed RLE (:func:`tablesim.codecs.encode_mask`) and
   pycocotools' COCOeval AP.
 
 Conventions for edge cases, the same everywhere: a ratio over an empty set (the AUC of no errors, the detection
@@ -47,11 +47,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 from scipy.spatial import cKDTree
 
+from tablesim.codecs import as_bool, as_mask, describe, encode_mask
 from tablesim.errors import ConfigError
 
 __all__ = [
@@ -67,11 +67,11 @@ __all__ = [
     "coco_ap",
     "coco_results",
     "detection_rates",
-    "encode_mask",
     "fraction_below",
     "iou",
     "match_detections",
     "model_tree",
+    "pose_errors",
     "pose_errors_batch",
     "rotation_error_deg",
     "translation_error",
@@ -85,10 +85,6 @@ _CHUNK_POINTS = 2_000_000
 
 # ----------------------------------------------------------------------------------------------------------------
 # input checks
-
-
-def _describe(a: np.ndarray) -> str:
-    return f"an array of shape {a.shape} and dtype {a.dtype}"
 
 
 def _float_array(value, what: str) -> np.ndarray:
@@ -125,7 +121,7 @@ def _check_rotations(R: np.ndarray, what: str) -> None:
 def _rotation(R, what: str) -> np.ndarray:
     a = _float_array(R, what)
     if a.shape != (3, 3):
-        raise ConfigError(f"expected {what} as a 3x3 rotation matrix, found {_describe(a)}")
+        raise ConfigError(f"expected {what} as a 3x3 rotation matrix, found {describe(a)}")
     _check_rotations(a, what)
     return a
 
@@ -133,7 +129,7 @@ def _rotation(R, what: str) -> np.ndarray:
 def _translation(t, what: str) -> np.ndarray:
     a = _float_array(t, what)
     if a.shape not in ((3,), (3, 1), (1, 3)):
-        raise ConfigError(f"expected {what} as a translation of shape (3,) or (3, 1), found {_describe(a)}")
+        raise ConfigError(f"expected {what} as a translation of shape (3,) or (3, 1), found {describe(a)}")
     _check_finite(a, what)
     return a.reshape(3)
 
@@ -141,7 +137,7 @@ def _translation(t, what: str) -> np.ndarray:
 def _points(pts) -> np.ndarray:
     a = _float_array(pts, "pts")
     if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] == 0:
-        raise ConfigError(f"expected pts as (N, 3) model points in metres with N >= 1, found {_describe(a)}")
+        raise ConfigError(f"expected pts as (N, 3) model points in metres with N >= 1, found {describe(a)}")
     _check_finite(a, "pts")
     return a
 
@@ -151,7 +147,7 @@ def _rotations(R, what: str) -> np.ndarray:
     if a.shape == (3, 3):
         a = a[None]
     if a.ndim != 3 or a.shape[1:] != (3, 3):
-        raise ConfigError(f"expected {what} as (3, 3) or (M, 3, 3) rotation matrices, found {_describe(a)}")
+        raise ConfigError(f"expected {what} as (3, 3) or (M, 3, 3) rotation matrices, found {describe(a)}")
     _check_rotations(a, what)
     return a
 
@@ -163,7 +159,7 @@ def _translations(t, what: str) -> np.ndarray:
     if a.ndim == 3 and a.shape[1:] == (3, 1):
         a = a[..., 0]
     if a.ndim != 2 or a.shape[1] != 3:
-        raise ConfigError(f"expected {what} as (3,) or (M, 3) translations, found {_describe(a)}")
+        raise ConfigError(f"expected {what} as (3,) or (M, 3) translations, found {describe(a)}")
     _check_finite(a, what)
     return a
 
@@ -184,7 +180,7 @@ def _errors(errors, what: str = "errors") -> np.ndarray:
     if a.ndim == 0:
         a = a.reshape(1)
     if a.ndim != 1:
-        raise ConfigError(f"expected {what} as a 1-D sequence of distances, found {_describe(a)}")
+        raise ConfigError(f"expected {what} as a 1-D sequence of distances, found {describe(a)}")
     if np.isnan(a).any():
         raise ConfigError(
             f"expected {what} without NaN (use +inf for a failed or missed estimate), "
@@ -400,6 +396,22 @@ def pose_errors_batch(
 # scores over many errors
 
 
+def pose_errors(T_est: np.ndarray, T_gt: np.ndarray, pts, has_rotation: bool = True) -> dict:
+    """The errors of one estimate ``T_est`` (4, 4) against ``T_gt`` (4, 4), both camera-from-model in metres.
+
+    Returns ``{"t_err_m", "adds_t_m"}`` (translation error, position-only ADD-S) and, when the estimate has a
+    rotation, ``"adds_m", "add_m", "r_err_deg", "adds_r_m"`` too: the per-object row of an evaluation.
+    """
+    T_est, T_gt = np.asarray(T_est, dtype=np.float64), np.asarray(T_gt, dtype=np.float64)
+    R_e, t_e, R_g, t_g = T_est[:3, :3], T_est[:3, 3], T_gt[:3, :3], T_gt[:3, 3]
+    e = pose_errors_batch(R_e[None], t_e[None], R_g[None], t_g[None], pts)
+    row = {"t_err_m": float(e["translation_error"][0]), "adds_t_m": float(e["adds_position_only"][0])}
+    if has_rotation:
+        row.update(adds_m=float(e["adds"][0]), add_m=float(e["add"][0]), r_err_deg=float(e["rotation_error_deg"][0]),
+                   adds_r_m=float(e["adds_rotation_only"][0]))
+    return row
+
+
 def adds_auc(errors, max_threshold: float = 0.1) -> float:
     """Area under the accuracy-threshold curve of ``errors`` (metres) up to ``max_threshold``, in percent.
 
@@ -465,30 +477,13 @@ def accuracy_curve(errors, max_threshold: float = 0.1, n: int = 1001) -> tuple[n
 # masks and detections
 
 
-def _as_bool(a: np.ndarray, what: str) -> np.ndarray:
-    if a.dtype == bool:
-        return a
-    if np.issubdtype(a.dtype, np.number):
-        if not np.all((a == 0) | (a == 1)):
-            raise ConfigError(f"expected {what} as boolean (or 0/1) masks, found values other than 0 and 1")
-        return a.astype(bool)
-    raise ConfigError(f"expected {what} as boolean (or 0/1) masks, found {_describe(a)}")
-
-
-def _mask(mask, what: str) -> np.ndarray:
-    a = np.asarray(mask)
-    if a.ndim != 2:
-        raise ConfigError(f"expected {what} as an (H, W) mask, found {_describe(a)}")
-    return _as_bool(a, what)
-
-
 def _mask_stack(masks, what: str) -> np.ndarray:
     """(K, H, W) bool from an array (K, H, W) or a sequence of (H, W) masks; K may be 0."""
     if isinstance(masks, np.ndarray):
         if masks.ndim != 3:
-            raise ConfigError(f"expected {what} as (K, H, W) masks or a list of (H, W) masks, found {_describe(masks)}")
-        return _as_bool(masks, what)
-    items = [_mask(m, f"{what}[{k}]") for k, m in enumerate(masks)]
+            raise ConfigError(f"expected {what} as (K, H, W) masks or a list of (H, W) masks, found {describe(masks)}")
+        return as_bool(masks, what)
+    items = [as_mask(m, f"{what}[{k}]") for k, m in enumerate(masks)]
     if not items:
         return np.zeros((0, 0, 0), dtype=bool)
     shapes = {m.shape for m in items}
@@ -503,7 +498,7 @@ def iou(mask_a, mask_b) -> float:
     Two empty masks give 0.0, as pycocotools' ``maskUtils.iou`` and bop_toolkit's ``cou_mask`` (error 1.0) do:
     an empty prediction never counts as a match, so ``iou(a, a) == 1`` only for a non-empty ``a``.
     """
-    a, b = _mask(mask_a, "mask_a"), _mask(mask_b, "mask_b")
+    a, b = as_mask(mask_a, "mask_a"), as_mask(mask_b, "mask_b")
     if a.shape != b.shape:
         raise ConfigError(f"expected mask_a and mask_b of one shape, found {a.shape} and {b.shape}")
     union = np.count_nonzero(a | b)
@@ -675,13 +670,6 @@ def _int_id(value, what: str, minimum: int) -> int:
     return int(value)
 
 
-def encode_mask(mask) -> dict:
-    """COCO compressed RLE of an (H, W) boolean mask: ``{"size": [H, W], "counts": str}`` (JSON-ready)."""
-    m = _mask(mask, "mask")
-    rle = mask_utils.encode(np.asfortranarray(m.astype(np.uint8)))
-    return {"size": [int(rle["size"][0]), int(rle["size"][1])], "counts": rle["counts"].decode("ascii")}
-
-
 def coco_results(detections) -> list[dict]:
     """Detections as a COCO results list (the segm results format, JSON-ready).
 
@@ -722,10 +710,6 @@ def _quiet_coco(dataset: dict) -> COCO:
 def _gt_coco(coco_gt) -> COCO:
     if isinstance(coco_gt, COCO):
         return coco_gt
-    if isinstance(coco_gt, (str, Path)):
-        from tablesim.dataset.coco import load_coco  # checks the file and raises DatasetError
-
-        return load_coco(coco_gt)
     if isinstance(coco_gt, Mapping):
         for key in ("images", "annotations", "categories"):
             if not isinstance(coco_gt.get(key), list):
@@ -733,7 +717,9 @@ def _gt_coco(coco_gt) -> COCO:
                 raise ConfigError(f"expected a COCO ground-truth dict with a list {key!r}, found {found}")
         # COCOeval writes into the annotations it evaluates ('ignore', RLE segmentations): copy them
         return _quiet_coco({**coco_gt, "annotations": [dict(a) for a in coco_gt["annotations"]]})
-    raise ConfigError(f"expected coco_gt as a pycocotools COCO, a COCO dict or a path, found {type(coco_gt).__name__}")
+    hint = " (load a file with tablesim.dataset.coco.load_coco first)" if isinstance(coco_gt, (str, Path)) else ""
+    found = type(coco_gt).__name__
+    raise ConfigError(f"expected coco_gt as a pycocotools COCO or a COCO dict, found {found}{hint}")
 
 
 def _check_gt(gt: COCO, iou_type: str) -> None:
@@ -791,8 +777,9 @@ def _nan_if_missing(value: float) -> float:
 def coco_ap(coco_gt, results, iou_type: str = "segm") -> dict:
     """COCO average precision of ``results`` against ``coco_gt`` with pycocotools' COCOeval (quietly).
 
-    ``coco_gt`` is a ``pycocotools.coco.COCO``, a COCO dict or the path of a COCO file; ``results`` a list as
-    made by :func:`coco_results` (or the path of such a JSON file); ``iou_type`` ``"segm"`` or ``"bbox"``.
+    ``coco_gt`` is a ``pycocotools.coco.COCO`` (e.g. from ``tablesim.dataset.coco.load_coco``) or a COCO dict;
+    ``results`` a list as made by :func:`coco_results` (or the path of such a JSON file);
+    ``iou_type`` ``"segm"`` or ``"bbox"``.
     Every ground-truth image is evaluated (an image without results counts its objects as missed).
 
     Returns plain floats on COCO's own 0..1 scale (as the paper's Table 2 reports mAP 0.39 / 0.46):
