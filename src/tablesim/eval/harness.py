@@ -75,8 +75,9 @@ class EvalConfig:
     check: bool = True
 
     def __post_init__(self):
+        from tablesim.augment import AUGMENT_PRESETS
         from tablesim.perception.segment import make_segmenter
-        from tablesim.sensors import AUGMENT_PRESETS, DEPTH_NOISE_MODELS
+        from tablesim.sensors import DEPTH_NOISE_MODELS
 
         make_segmenter(self.segmenter, self.checkpoint)
         if self.refine not in ("none", "don"):
@@ -143,7 +144,8 @@ class ImageResult:
 
 def _prepare_inputs(cfg: EvalConfig, sample):
     """(rgb, depth, visible GT list) after the configured test-time noise and augmentation."""
-    from tablesim.sensors import apply_depth_noise, augmentation
+    from tablesim.augment import augmentation
+    from tablesim.sensors import apply_depth_noise
 
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, sample.image_id]))
     depth = sample.depth

@@ -330,7 +330,7 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
     import copy
     import time
 
-    from tablesim.sensors import augmentation
+    from tablesim.augment import augmentation
 
     train_ds = copy.copy(train_ds)  # shares the image cache; only the augmentation differs
     train_ds.augment, train_ds.augmenter = AUGMENT, augmentation(AUGMENT, train_ds.seed)

@@ -1,7 +1,7 @@
 """Training data for the learned segmenter: a torch ``Dataset`` over one split of a generated dataset.
 
 Each item is read through :class:`tablesim.dataset.reader.DatasetReader`, resized to the network resolution
-(rgb: area, depth and masks: nearest), augmented with a preset of :func:`tablesim.sensors.augmentation`
+(rgb: area, depth and masks: nearest), augmented with a preset of :func:`tablesim.augment.augmentation`
 (rgb, instance masks and depth move together) and turned into Panoptic-DeepLab targets by
 :func:`build_targets`. The augmentation of item ``i`` in epoch ``e`` is seeded by ``(seed, e, i)``, so the bytes
 do not depend on the number of loader workers, and a resumed run sees what an uninterrupted one would have.
@@ -17,9 +17,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from tablesim.augment import AUGMENT_PRESETS, augmentation
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.learn.model import prepare_input
-from tablesim.sensors import AUGMENT_PRESETS, augmentation
 
 SMALL_AREA = 0.003  # instances under this share of the image get SMALL_WEIGHT in the semantic loss
 SMALL_WEIGHT = 3.0

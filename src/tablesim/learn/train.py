@@ -30,6 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
+from tablesim.augment import AUGMENT_PRESETS
 from tablesim.errors import ConfigError
 from tablesim.learn.checkpoint import build_classifier, load_checkpoint, save_checkpoint
 from tablesim.learn.classify import train_classifier
@@ -42,7 +43,6 @@ from tablesim.learn.model import (
     group_instances,
     image_heads,
 )
-from tablesim.sensors import AUGMENT_PRESETS
 
 LOSS_KEYS = ("loss", "semantic", "class", "centre", "offset")
 
