@@ -4,8 +4,6 @@ from tablesim._gl import select_backend as _select_backend
 
 _select_backend()
 
-from tablesim.version import __version__  # noqa: E402
-
 from tablesim.errors import (  # noqa: E402
     AssetError,
     ConfigError,
@@ -14,6 +12,7 @@ from tablesim.errors import (  # noqa: E402
     RenderError,
     TablesimError,
 )
+from tablesim.version import __version__  # noqa: E402
 
 __all__ = ["AssetError", "ConfigError", "DatasetError", "LayoutError", "RenderError", "TablesimError", "__version__"]
 

@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-from tablesim.version import __version__
 from tablesim.dataset.layout import (
     BOP_DIR,
     COCO_DIR,
@@ -35,6 +34,7 @@ from tablesim.dataset.layout import (
 )
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.io import read_json, write_json
+from tablesim.version import __version__
 
 FORMATS = ("coco", "bop")
 BACKENDS = ("process", "ray")
