@@ -1,0 +1,47 @@
+"""The depth convention every stage shares, and its one validator.
+
+A depth image is an (H, W) float32 array of planar z in metres; 0 means no measurement (outside the sensor's
+range, a hole, a dropout); it is never NaN or infinite and never negative between stages. Pure numpy: the
+renderer, the sensor models, the dataset readers and the perception stages all import this.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tablesim.errors import ConfigError
+
+NONFINITE = ("raise", "zero")
+
+
+def check_depth(depth, shape=None, *, what: str = "depth", nonfinite: str = "raise") -> np.ndarray:
+    """``depth`` as (H, W) float32 metres, validated; raises ``ConfigError`` saying what was expected and found.
+
+    - ``depth``: a non-empty 2-D floating-point array (integer millimetre PNGs must be converted first).
+    - ``shape``: the camera's (H, W) the image must have, or None for any.
+    - ``what``: how the messages name the image (``"depth"``, ``"a depth image"``).
+    - ``nonfinite``: ``"raise"`` on NaN/inf, or ``"zero"`` to read them as no measurement (a new array).
+    - every value must be >= 0 m (after ``nonfinite="zero"``).
+
+    Returns the input itself when it is already float32 and needs no change, else a float32 copy.
+    """
+    if nonfinite not in NONFINITE:
+        raise ConfigError(f"expected nonfinite to be one of {', '.join(NONFINITE)}, found {nonfinite!r}")
+    depth = np.asarray(depth)
+    if depth.ndim != 2 or depth.size == 0:
+        raise ConfigError(f"expected {what} as a non-empty (H, W) array in metres, found shape {depth.shape}")
+    if not np.issubdtype(depth.dtype, np.floating):
+        raise ConfigError(f"expected {what} as floating point metres (0 = no measurement), found dtype {depth.dtype} "
+                          "(convert millimetre PNGs with depth * depth_scale / 1000 first)")
+    if shape is not None and depth.shape != tuple(shape):
+        raise ConfigError(f"expected {what} of the camera's shape {tuple(shape)}, found {depth.shape}")
+    depth = depth.astype(np.float32, copy=False)
+    finite = np.isfinite(depth)
+    if not finite.all():
+        if nonfinite == "raise":
+            raise ConfigError(f"expected finite {what} (0 = no measurement, never NaN/inf), found "
+                              f"{int((~finite).sum())} NaN or infinite pixel(s)")
+        depth = np.where(finite, depth, 0.0).astype(np.float32)
+    if (depth < 0).any():
+        raise ConfigError(f"expected {what} >= 0 m, found a minimum of {float(depth.min())}")
+    return depth
