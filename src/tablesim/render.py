@@ -24,6 +24,7 @@ import numpy as np
 from tablesim.errors import RenderError
 from tablesim.frame import Frame, ObjectState
 from tablesim.geometry import mask_bbox, project, transform
+from tablesim.sensors import cut_to_range
 
 
 def _gl_context(width: int, height: int):
@@ -139,13 +140,13 @@ class Renderer:
 
     def render_ids_depth(self, model, data, camera_id, geom_to_instance, near: float, far: float):
         """Visible instance ids (H, W) int32 (0 = background) and depth (H, W) float32 planar z in metres,
-        0 outside [near, far], from one segmentation draw (flat shading, so depth is exact per pixel)."""
+        0 outside [near, far] (``sensors.cut_to_range``), from one segmentation draw (flat shading, so depth is
+        exact per pixel)."""
         self._bind(model)
         self._draw(model, data, camera_id, segment=True)
         ids = self._read_segmentation(geom_to_instance, self._depth)
         depth = np.flipud(self._linear_depth(model, self._depth))
-        depth[(depth < near) | (depth > far)] = 0.0
-        return ids, np.ascontiguousarray(depth)
+        return ids, np.ascontiguousarray(cut_to_range(depth, near, far))
 
     @staticmethod
     def _linear_depth(model, buf: np.ndarray) -> np.ndarray:

@@ -1,7 +1,10 @@
-"""Depth sensor noise models and RGB augmentation presets.
+"""Depth sensor noise models, the depth sensor and RGB augmentation presets.
 
 Depth noise (pure numpy / OpenCV, plain arrays in and out)
 -----------------------------------------------------------
+``DepthSensor(noise, near=..., far=..., **params).read(frame, rng)``: a frame's depth as the sensor reads it
+(the noise model, then 0 outside [near, far]); the building blocks:
+
 ``apply_depth_noise(depth, K, model, rng, **params)`` with ``model`` one of :data:`DEPTH_NOISE_MODELS`:
 
 - ``"none"``: an unchanged copy.
@@ -40,6 +43,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from tablesim.depth import check_depth
 from tablesim.errors import ConfigError, unknown
 
 __all__ = [
@@ -48,10 +52,12 @@ __all__ = [
     "HEAVY_NOISE",
     "THESIS_NOISE",
     "Augmenter",
+    "DepthSensor",
     "KinectNoise",
     "ThesisNoise",
     "apply_depth_noise",
     "augmentation",
+    "cut_to_range",
     "depth_discontinuities",
     "depth_noise_model",
     "depth_noise_sigma",
@@ -72,20 +78,7 @@ AUGMENT_PRESETS = ("none", "flip", "medium", "heavy")
 # --------------------------------------------------------------------------------------------------------------
 
 
-def _check_depth(depth) -> np.ndarray:
-    depth = np.asarray(depth)
-    if depth.ndim != 2 or depth.size == 0:
-        raise ConfigError(f"depth must be a non-empty (H, W) array in metres; got shape {depth.shape}")
-    if not np.issubdtype(depth.dtype, np.floating):
-        raise ConfigError(
-            f"depth must be floating point metres (0 = no measurement); got dtype {depth.dtype} "
-            "(convert millimetre PNGs with depth * depth_scale / 1000 first)"
-        )
-    if not np.isfinite(depth).all():
-        raise ConfigError("depth must be finite (0 = no measurement, never NaN/inf); found non-finite values")
-    if (depth < 0).any():
-        raise ConfigError(f"depth must be >= 0 metres; found minimum {float(depth.min())}")
-    return depth.astype(np.float32, copy=False)
+_check_depth = check_depth  # the name the RGB augmentation below calls it by
 
 
 def _check_K(K) -> np.ndarray:
@@ -521,11 +514,53 @@ def apply_depth_noise(depth, K, model: str, rng: np.random.Generator, **params) 
     Returns a new float32 array of the same shape, 0 where a measurement is missing, never NaN; ``depth`` is not
     modified. ``params`` override the model's defaults (see :class:`KinectNoise`, :class:`ThesisNoise`).
     """
-    noise = depth_noise_model(model, **params)
+    return _apply_noise(depth_noise_model(model, **params), depth, K, rng)
+
+
+def _apply_noise(noise, depth, K, rng: np.random.Generator) -> np.ndarray:
+    """``noise`` (a parameter object of :func:`depth_noise_model`, None for "none") applied to ``depth``."""
     if noise is None:
         _check_K(K)
         return no_noise(depth)
     return noise.apply(depth, K, rng)
+
+
+def cut_to_range(depth: np.ndarray, near: float, far: float) -> np.ndarray:
+    """Set (H, W) float32 ``depth`` (m) to 0 = no measurement outside [near, far], in place; returns it.
+
+    The one range cut: the renderer's clean depth and every :class:`DepthSensor` reading go through it.
+    """
+    depth[(depth < near) | (depth > far)] = 0.0
+    return depth
+
+
+class DepthSensor:
+    """A depth camera: the noise model ``noise`` (one of :data:`DEPTH_NOISE_MODELS`, ``params`` overriding its
+    defaults, see :class:`KinectNoise`, :class:`ThesisNoise`) and the range [``near``, ``far``] metres outside
+    which it measures nothing (0).
+
+    ``read(frame, rng)`` returns a new frame (``dataclasses.replace``) whose depth is the sensor's reading of the
+    frame's clean depth: noise first (all randomness from ``rng``; "none" draws nothing), then the range cut.
+    The frame passed in is unchanged, so its clean depth stays available.
+    """
+
+    def __init__(self, noise: str = "none", *, near: float, far: float, **params):
+        near, far = float(near), float(far)
+        if not (math.isfinite(near) and math.isfinite(far) and 0 <= near < far):
+            raise ConfigError(f"expected a sensor range 0 <= near < far metres, found near={near}, far={far}")
+        self.noise, self.near, self.far = noise, near, far
+        self.model = depth_noise_model(noise, **params)
+
+    def __repr__(self) -> str:
+        return f"DepthSensor({self.noise!r}, near={self.near}, far={self.far})"
+
+    def measure(self, depth, K, rng: np.random.Generator) -> np.ndarray:
+        """(H, W) float32 reading (m, 0 = none) of a clean depth image seen through the 3x3 pinhole ``K``."""
+        return cut_to_range(_apply_noise(self.model, depth, K, rng), self.near, self.far)
+
+    def read(self, frame, rng: np.random.Generator):
+        """A copy of ``frame`` (any dataclass with ``depth`` and ``camera.K``) with the sensor's depth reading."""
+        return dataclasses.replace(frame, depth=self.measure(frame.depth, frame.camera.K, rng))
 
 
 def depth_noise_sigma(model: str, z, theta=0.0, fx: float | None = None, **params) -> np.ndarray:

@@ -35,6 +35,7 @@ from tablesim.dataset.layout import (
 )
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.io import read_json, write_json
+from tablesim.seeding import sample_rng, stream
 
 FORMATS = ("coco", "bop")
 BACKENDS = ("process", "ray")
@@ -97,7 +98,7 @@ class GenerateConfig:
 
 def noise_rng(seed: int, index: int) -> np.random.Generator:
     """The sensor-noise stream of sample ``index``: independent of the scene stream ``sample_rng``."""
-    return np.random.default_rng(np.random.SeedSequence([int(seed), int(index), 1]))
+    return stream(seed, index, purpose="depth_noise")
 
 
 # ------------------------------------------------------------------------------------------- workers
@@ -123,15 +124,13 @@ def render_sample(root: Path, cfg: GenerateConfig, index: int) -> dict:
     """Draw, render and write sample ``index``; returns its record."""
     from tablesim.dataset.sample import write_sample
     from tablesim.scene import sample_scene
-    from tablesim.seeding import sample_rng
-    from tablesim.sensors import apply_depth_noise
+    from tablesim.sensors import DepthSensor
 
     preset, renderer = _worker_state(cfg)
     scene = sample_scene(preset, sample_rng(cfg.seed, index))
     frame = renderer.render(scene)
-    depth = apply_depth_noise(frame.depth, frame.camera.K, cfg.noise, noise_rng(cfg.seed, index))
-    cam = frame.camera
-    depth[(depth < cam.near) | (depth > cam.far)] = 0.0  # noise may push values out of the sensor range
+    sensor = DepthSensor(cfg.noise, near=frame.camera.near, far=frame.camera.far)
+    depth = sensor.read(frame, noise_rng(cfg.seed, index)).depth
     paths = sample_paths(index, cfg.ranges())
     return write_sample(root, frame, paths, depth, keep_clean_depth=cfg.keep_clean_depth)
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from tablesim.errors import ConfigError, DatasetError
+from tablesim.seeding import stream
 
 POSE_KINDS = {"mask": "mask_pose", "mask_ray": "mask_pose_ray", "mesh": "mesh_pose"}
 
@@ -143,13 +144,12 @@ class ImageResult:
 
 def _prepare_inputs(cfg: EvalConfig, sample):
     """(rgb, depth, visible GT list) after the configured test-time noise and augmentation."""
-    from tablesim.sensors import apply_depth_noise, augmentation
+    from tablesim.sensors import DepthSensor, augmentation
 
-    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, sample.image_id]))
+    rng = stream(cfg.seed, sample.image_id, purpose="evaluation")
     depth = sample.depth
-    if cfg.noise != "none":
-        depth = apply_depth_noise(depth, sample.camera.K, cfg.noise, rng)
-        depth[(depth < sample.camera.near) | (depth > sample.camera.far)] = 0.0
+    if cfg.noise != "none":  # "none": the stored depth as it is (no copy, no second range cut)
+        depth = DepthSensor(cfg.noise, near=sample.camera.near, far=sample.camera.far).read(sample, rng).depth
     gts = [g for g in sample.gts if g.mask_visib.any()]
     rgb = sample.rgb
     if cfg.augment != "none":

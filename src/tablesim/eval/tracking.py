@@ -18,9 +18,10 @@ Per image (the dataset sample's scene rebuilt exactly by :func:`tablesim.eval.re
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 
 import numpy as np
+
+from tablesim.seeding import stream
 
 ASSOCIATE_M = 0.05  # a track belongs to the nearest same-class object within this distance of its first pose
 
@@ -39,14 +40,13 @@ def _frames(cfg, scene, renderer, rng):
 
 
 def _noisy(cfg, frame, image_id: int, k: int):
+    """Frame ``k`` of image ``image_id`` as the configured depth sensor reads it (the frame itself for "none")."""
     if cfg.noise == "none":
         return frame
-    from tablesim.sensors import apply_depth_noise
+    from tablesim.sensors import DepthSensor
 
-    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, image_id, k, 7]))
-    depth = apply_depth_noise(frame.depth, frame.camera.K, cfg.noise, rng)
-    depth[(depth < frame.camera.near) | (depth > frame.camera.far)] = 0.0
-    return replace(frame, depth=depth.astype(np.float32))
+    sensor = DepthSensor(cfg.noise, near=frame.camera.near, far=frame.camera.far)
+    return sensor.read(frame, stream(cfg.seed, image_id, k, purpose="track_depth_noise"))
 
 
 def _associate(estimates, objects, taken: dict) -> None:
@@ -75,7 +75,7 @@ def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> t
 
     index = sample.image_id - 1
     scene = replay_scene(cfg.data, index)
-    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, sample.image_id, 3]))
+    rng = stream(cfg.seed, sample.image_id, purpose="track_motion")
     pipe = Pipeline(stages["segmenter"], stages["refiner"], stages["mesh"], tracker, reinit=cfg.reinit,
                     catalog=catalog, seed=cfg.seed)
     ids = {"image_id": sample.image_id, "scene_id": sample.scene_id, "im_id": sample.im_id}
@@ -84,7 +84,7 @@ def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> t
     for k, (t, frame) in enumerate(_frames(cfg, scene, renderer, rng)):
         frame = _noisy(cfg, frame, sample.image_id, k)
         if k == 0:
-            estimates = pipe.initialize(frame, rng=np.random.default_rng([cfg.seed, sample.image_id]))
+            estimates = pipe.initialize(frame, rng=stream(cfg.seed, sample.image_id, purpose="evaluation"))
             visible = [o for o in frame.objects if o.px_count_visib > 0]
         else:
             t0 = time.perf_counter()

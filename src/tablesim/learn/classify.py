@@ -34,6 +34,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from tablesim.learn.model import FY_RATIO, surface_slopes
+from tablesim.seeding import stream
 
 CROP = 32  # px: the classifier's window
 MARGIN = 0.15  # share of the box size added on each side
@@ -302,7 +303,7 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
             rgb, depth, inst, classes = ds.augmented(k)
         else:
             rgb, depth, inst, classes = ds.load(k)
-        rng = np.random.default_rng(np.random.SeedSequence([seed, epoch, k, 7])) if jitter else None
+        rng = stream(seed, epoch, k, purpose="crop_jitter") if jitter else None
         for j, cls in enumerate(classes):
             add(rgb, depth, inst == j + 1, cls - 1, rng)
     loaded = None  # (index, rgb, depth): the extra instances come image by image
@@ -310,7 +311,7 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
         if loaded is None or loaded[0] != k:
             loaded = (k, *ds.load(k)[:2])
         _, rgb, depth = loaded
-        rng = np.random.default_rng(np.random.SeedSequence([seed, epoch, k, n, 13])) if jitter else None
+        rng = stream(seed, epoch, k, n, purpose="network_crop_jitter") if jitter else None
         if rng is not None and rng.random() < 0.5:
             rgb, depth, m = rgb[:, ::-1], depth[:, ::-1], m[:, ::-1]
         add(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), np.ascontiguousarray(m), label, rng)
@@ -348,7 +349,7 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
     for epoch in range(epochs):
         t0 = time.perf_counter()
         win, sca, lab = collect_crops(train_ds, epoch, seed, jitter=jitter, extra=extra)
-        order = np.random.default_rng(np.random.SeedSequence([seed, epoch, 11])).permutation(len(lab))
+        order = stream(seed, epoch, purpose="crop_order").permutation(len(lab))
         total = epochs * math.ceil(len(lab) / batch_size)
         model.train()
         loss_sum, correct = 0.0, 0

@@ -19,6 +19,7 @@ from torch.utils.data import Dataset
 
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.learn.model import prepare_input
+from tablesim.seeding import stream
 from tablesim.sensors import AUGMENT_PRESETS, augmentation
 
 SMALL_AREA = 0.003  # instances under this share of the image get SMALL_WEIGHT in the semantic loss
@@ -179,7 +180,7 @@ class SegmentationDataset(Dataset):
         if self.augment != "none":
             n = len(classes)
             masks = np.stack([inst == j + 1 for j in range(n)]) if n else np.zeros((0,) + inst.shape, bool)
-            rng = np.random.default_rng(np.random.SeedSequence([self.seed, self.epoch, k]))
+            rng = stream(self.seed, self.epoch, k, purpose="train_augment")
             rgb, masks, depth = self.augmenter(rgb, masks, depth, rng=rng)
             inst = instance_map(masks, inst.shape)
         return rgb, depth, inst, classes
