@@ -1,4 +1,4 @@
-"""The learned RGB-D instance segmenter (issue 6): ``LearnedSegmenter(checkpoint_path=None, device="cpu")``.
+"""The learned RGB-D instance segmenter: ``LearnedSegmenter(checkpoint_path=None, device="cpu")``.
 
 Runs the network of :mod:`tablesim.learn.model` at its training resolution (the frame is resized to it; the
 network was trained for the default camera's field of view, so a camera of another fov changes the apparent

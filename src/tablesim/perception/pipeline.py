@@ -1,4 +1,4 @@
-"""The perception pipeline: segment -> (refine) -> pose -> track on RGB-D frames, with re-detection (issue 9).
+"""The perception pipeline: segment -> (refine) -> pose -> track on RGB-D frames, re-detecting lost tracks.
 
 ``Pipeline(segmenter, refiner, pose, tracker)`` takes each stage as an object or a name:
 
@@ -33,6 +33,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from tablesim.depth import check_depth
 from tablesim.errors import ConfigError, unknown
 
 REINIT_RADIUS = 0.15  # m: a low-scoring track is restarted from a same-label detection at most this far away
@@ -128,15 +129,16 @@ def truth_of(frame) -> tuple | None:
 
 
 def usable_depth(frame) -> np.ndarray | None:
-    """The frame's depth as (H, W) float32 (non-finite values set to 0), or None when it has none usable."""
+    """The frame's depth as (H, W) float32 m (non-finite values set to 0 = no measurement), or None when it has
+    none usable: no depth, one that ``check_depth`` rejects (not the camera's shape, not floating point,
+    negative) or no measurement at all. A bad frame gives lost estimates, never an exception."""
     depth = getattr(frame, "depth", None)
     if depth is None:
         return None
-    depth = np.asarray(depth, dtype=np.float32)
-    if depth.shape != tuple(frame.camera.intrinsics.shape):
+    try:
+        depth = check_depth(depth, frame.camera.intrinsics.shape, nonfinite="zero")
+    except ConfigError:
         return None
-    if not np.isfinite(depth).all():
-        depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
     return depth if (depth > 0).any() else None
 
 

@@ -48,6 +48,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from tablesim.depth import check_depth
 from tablesim.errors import ConfigError
 from tablesim.perception.cloud_ops import (
     euclidean_clusters,
@@ -163,10 +164,11 @@ class RefineResult:
 # input checks
 
 
-def _check_depth(depth, camera) -> np.ndarray:
-    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or not np.issubdtype(depth.dtype, np.number):
-        found = f"shape {depth.shape} dtype {depth.dtype}" if isinstance(depth, np.ndarray) else type(depth).__name__
-        raise ConfigError(f"expected depth as an (H, W) float array in metres, found {found}")
+def _check_inputs(depth, camera) -> np.ndarray:
+    """``depth`` as (H, W) float32 m (``check_depth``, of the camera's shape when it has ``intrinsics``), after
+    checking the camera: a pinhole K whose principal point lies in the image and a rigid T_world_cam."""
+    intr = getattr(camera, "intrinsics", None)
+    d = check_depth(depth, None if intr is None else (intr.height, intr.width))
     K = getattr(camera, "K", None)
     try:
         K = np.asarray(K, dtype=np.float64)
@@ -174,27 +176,18 @@ def _check_depth(depth, camera) -> np.ndarray:
         raise ConfigError(f"expected a camera with a 3x3 matrix K, found {type(camera).__name__}") from None
     if K.shape != (3, 3) or not np.all(np.isfinite(K)):
         raise ConfigError(f"expected a finite 3x3 camera matrix K, found shape {K.shape}")
-    H, W = depth.shape
+    H, W = d.shape
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     if fx <= 0 or fy <= 0 or K[0, 1] != 0 or np.any(K[1:, 0] != 0) or K[2, 1] != 0 or K[2, 2] != 1:
         raise ConfigError(f"expected K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, found {K.tolist()}")
     if not (-0.5 <= cx <= W - 0.5 and -0.5 <= cy <= H - 0.5):
         raise ConfigError(f"expected the principal point inside the {W}x{H} depth image, found ({cx}, {cy})")
-    intr = getattr(camera, "intrinsics", None)
-    if intr is not None and (intr.height, intr.width) != (H, W):
-        raise ConfigError(f"expected depth of the camera's shape {(intr.height, intr.width)}, found {(H, W)}")
     T = np.asarray(getattr(camera, "T_world_cam", None), dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise ConfigError(f"expected a finite 4x4 camera pose T_world_cam, found shape {T.shape}")
     R = T[:3, :3]
     if np.abs(R.T @ R - np.eye(3)).max() > 1e-4:
         raise ConfigError("expected T_world_cam to hold a rotation matrix (R^T R = I)")
-    d = np.asarray(depth, dtype=np.float32)
-    if not np.all(np.isfinite(d)):
-        raise ConfigError(f"expected finite depth (0 = no measurement), found {int((~np.isfinite(d)).sum())} "
-                          f"NaN or infinite pixel(s)")
-    if (d < 0).any():
-        raise ConfigError(f"expected depth >= 0 m, found a minimum of {float(d.min())}")
     return d
 
 
@@ -290,8 +283,9 @@ def _roi_of(mask: np.ndarray, margin: int) -> tuple[int, int, int, int] | None:
             min(W, cols[-1] + margin + 1))
 
 
-class _Scene:
-    """The per-image state shared by the refiner and the baselines: cloud, validity, plane, workspace."""
+class _DepthCloud:
+    """One depth image as an organised cloud with its valid pixels, support plane and workspace above it: the
+    per-image state shared by the refiner and the baselines."""
 
     def __init__(self, depth: np.ndarray, camera, cfg: RefineConfig, roi_mask: np.ndarray | None = None):
         self.cfg = cfg
@@ -355,7 +349,7 @@ class _Scene:
         return int(max(1, round(self.cfg.max_window_px * self.sw))) + int(math.ceil(max_z_px)) + 2
 
 
-def _clusters_to_masks(labels: np.ndarray, sc: _Scene) -> list[np.ndarray]:
+def _clusters_to_masks(labels: np.ndarray, sc: _DepthCloud) -> list[np.ndarray]:
     cfg = sc.cfg
     flat = labels.ravel()
     sizes = np.bincount(flat[flat >= 0])
@@ -370,8 +364,8 @@ def euclidean_segmentation(depth: np.ndarray, camera, config: RefineConfig | Non
     return each Euclidean cluster (``cluster_tolerance``) of ``min..max_cluster_size`` pixels as an unlabelled
     (H, W) bool mask, largest first. No plane or no depth gives []."""
     cfg = config or RefineConfig()
-    d = _check_depth(depth, camera)
-    sc = _Scene(d, camera, cfg)
+    d = _check_inputs(depth, camera)
+    sc = _DepthCloud(d, camera, cfg)
     if sc.work is None:
         return []
     return _clusters_to_masks(euclidean_clusters(sc.P, sc.work, cfg.cluster_tolerance), sc)
@@ -381,8 +375,8 @@ def don_segmentation(depth: np.ndarray, camera, config: RefineConfig | None = No
     """Table 1 baseline "DoN": workspace points with Difference of Normals >= ``don_threshold``, clustered by
     Euclidean cluster extraction (PCL's DoN segmentation pipeline), as unlabelled (H, W) bool masks."""
     cfg = config or RefineConfig()
-    d = _check_depth(depth, camera)
-    sc = _Scene(d, camera, cfg)
+    d = _check_inputs(depth, camera)
+    sc = _DepthCloud(d, camera, cfg)
     if sc.work is None:
         return []
     H, W = sc.shape
@@ -403,7 +397,7 @@ class DonRefiner:
     def refine(self, detections, depth, camera) -> RefineResult:
         t0 = time.perf_counter()
         detections = list(detections)
-        d = _check_depth(depth, camera)
+        d = _check_inputs(depth, camera)
         masks = _check_masks(detections, d.shape)
         n = len(detections)
 
@@ -416,7 +410,7 @@ class DonRefiner:
         if not (d > 0).any():
             return unchanged("no_depth")
         union = np.logical_or.reduce(masks)
-        sc = _Scene(d, camera, self.config, roi_mask=union)
+        sc = _DepthCloud(d, camera, self.config, roi_mask=union)
         if not sc.valid.any():
             return unchanged("no_depth")
         if sc.work is None:
@@ -440,7 +434,7 @@ class DonRefiner:
         return RefineResult(out, "ok", tuple(added), tuple(notes), sc.plane, time.perf_counter() - t0)
 
     # steps 2-4: DoN edge region, uncovered edges, clusters, nearest-mask assignment
-    def _grow(self, sc: _Scene, masks, union, owner) -> list[np.ndarray | None]:
+    def _grow(self, sc: _DepthCloud, masks, union, owner) -> list[np.ndarray | None]:
         cfg = self.config
         H, W = sc.shape
         z_near = float(sc.depth[sc.work | union].min()) if (sc.work | union).any() else 1.0
@@ -504,7 +498,7 @@ class DonRefiner:
         return new
 
     # step 5: depth-guided close per object
-    def _close(self, sc: _Scene, masks, union, new, notes) -> list[np.ndarray | None]:
+    def _close(self, sc: _DepthCloud, masks, union, new, notes) -> list[np.ndarray | None]:
         cfg = self.config
         r = max(1, int(round(cfg.close_px * sc.sw)))
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))

@@ -1,4 +1,4 @@
-"""Multi-object 6D trackers on depth images, initialised from pose estimates (issue 9, after DBOT).
+"""Multi-object 6D trackers on depth images, initialised from pose estimates, after DBOT (depth-based object tracking).
 
 Both trackers keep each object's state in the world frame (pose and a damped constant-velocity motion) and
 score pose hypotheses with the same observation model, evaluated on projected model surface points instead
@@ -46,6 +46,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from tablesim.depth import check_depth
 from tablesim.errors import ConfigError, unknown
 
 TRACKERS = ("particle", "gaussian")
@@ -329,14 +330,12 @@ def _zbuffer(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: T
 
 
 def _as_view(depth, camera) -> _View | None:
-    """A view of the frame, or None when it has no usable depth."""
+    """A view of the frame, or None when it has no usable depth (None, or no finite measurement > 0); depth that
+    ``check_depth`` rejects (another shape than the camera's, not floating point, negative) raises."""
     if depth is None:
         return None
-    depth = np.asarray(depth, dtype=np.float32)
-    if depth.ndim != 2 or depth.shape != camera.intrinsics.shape:
-        raise ConfigError(f"expected a depth image of the camera's shape {camera.intrinsics.shape}, found "
-                          f"{depth.shape}")
-    if not np.isfinite(depth).all() or not (depth > 0).any():
+    depth = check_depth(depth, camera.intrinsics.shape, what="a depth image", nonfinite="zero")
+    if not (depth > 0).any():
         return None
     T = camera.T_cam_world
     return _View(depth, camera.K, T[:3, :3], T[:3, 3], T)
@@ -399,7 +398,7 @@ class _Tracker:
 
     def update(self, depth, camera, dt: float = 0.1) -> list[Track]:
         """Advance every tracking track by ``dt`` s and correct it with ``depth`` (H, W) m. A frame without
-        usable depth (None, all zero or not finite) marks every track lost."""
+        usable depth (None, or no finite value > 0) marks every track lost."""
         if dt <= 0:
             raise ConfigError(f"expected a positive time step dt, found {dt}")
         view = _as_view(depth, camera)
