@@ -91,15 +91,21 @@ class ColorSegmenter:
         cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
         return filled.astype(bool)
 
-    def split(self, mask: np.ndarray, k: int) -> list[np.ndarray]:
-        """Split ``mask`` into ``k`` instances by K-means on pixel coordinates (deterministic start)."""
+    def split(self, mask: np.ndarray, k: int, rng: np.random.Generator) -> list[np.ndarray]:
+        """Split ``mask`` into ``k`` instances by K-means on pixel coordinates: the most compact of three runs,
+        each started by k-means++ drawn from ``rng``."""
         v, u = np.nonzero(mask)
         if k <= 1 or len(u) < k:
             return [mask]
         pts = np.column_stack([u, v]).astype(np.float32)
         criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.1)
-        cv2.setRNGSeed(0)
-        _, labels, _ = cv2.kmeans(pts, k, None, criteria, 3, cv2.KMEANS_PP_CENTERS)
+        best = None
+        for _ in range(3):
+            start = _kmeans_pp_labels(pts, k, rng)
+            compactness, labels, _ = cv2.kmeans(pts, k, start, criteria, 1, cv2.KMEANS_USE_INITIAL_LABELS)
+            if best is None or compactness < best[0]:
+                best = (compactness, labels)
+        labels = best[1]
         out = []
         for j in range(k):
             m = np.zeros_like(mask)
@@ -111,6 +117,7 @@ class ColorSegmenter:
     def __call__(self, rgb, depth, camera, truth=None, rng=None) -> list[Detection]:
         if truth is None:
             raise ConfigError("the colour segmenter needs the scene's hue-to-label map (truth=...)")
+        rng = rng if rng is not None else np.random.default_rng(0)
         hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
         groups: dict[tuple, list] = {}
         for g in truth:
@@ -118,10 +125,25 @@ class ColorSegmenter:
                 groups.setdefault((round(g.hue, 3), g.label, g.category_id), []).append(g)
         out = []
         for (hue, label, cid), members in groups.items():
-            for m in self.split(self.hue_mask(hsv, hue), len(members)):
+            for m in self.split(self.hue_mask(hsv, hue), len(members), rng):
                 if m.sum() >= self.min_pixels:
                     out.append(Detection(label, cid, 1.0, m))
         return out
+
+
+def _kmeans_pp_labels(pts: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """(N, 1) int32 label of each of the (N, 2) points: its nearest of ``k`` k-means++ centres drawn from ``rng``
+    (the first uniformly, each next with probability proportional to the squared distance to the nearest one)."""
+    p = pts.astype(np.float64)
+    centres = [p[rng.integers(len(p))]]
+    d2 = ((p - centres[0]) ** 2).sum(1)
+    for _ in range(1, k):
+        total = d2.sum()
+        i = rng.choice(len(p), p=d2 / total) if total > 0 else rng.integers(len(p))
+        centres.append(p[i])
+        d2 = np.minimum(d2, ((p - p[i]) ** 2).sum(1))
+    dist = ((p[:, None, :] - np.asarray(centres)[None]) ** 2).sum(2)
+    return dist.argmin(1).astype(np.int32).reshape(-1, 1)
 
 
 SEGMENTERS = {"gt": GroundTruthSegmenter, "degraded": DegradedSegmenter, "color": ColorSegmenter,
