@@ -33,6 +33,7 @@ from tablesim.dataset.reader import DatasetReader  # noqa: E402
 from tablesim.eval import metrics  # noqa: E402
 from tablesim.perception.refine import DonRefiner, RefineConfig, don_segmentation, euclidean_segmentation  # noqa: E402
 from tablesim.perception.segment import DegradedSegmenter, GroundTruthSegmenter  # noqa: E402
+from tablesim.seeding import stream  # noqa: E402
 
 from bench_render import machine, write_section  # noqa: E402
 
@@ -93,7 +94,7 @@ def evaluate(root: Path, tuned: int, limit: int | None, cfg: RefineConfig) -> di
                                 "area": int(g.mask_visib.sum()), "bbox": list(_bbox(g.mask_visib))})
         gm, gl = [g.mask_visib for g in gts], [g.label for g in gts]
         for name, seg in segs.items():
-            rng = np.random.default_rng(np.random.SeedSequence([0, s.image_id]))  # the harness' seeding
+            rng = stream(0, s.image_id, purpose="evaluation")  # the harness' stream
             dets = seg(s.rgb, s.depth, s.camera, truth=gts, rng=rng)
             t0 = time.perf_counter()
             refined = refiner(dets, s.depth, s.camera)
