@@ -237,6 +237,60 @@ def test_depth_noise_errors():
         S.apply_depth_noise(d, K, "thesis", 3)
 
 
+# ---------------------------------------------------------------------------------------------- depth sensor
+def test_depth_sensor_reads_noise_then_range_cut_into_a_new_frame():
+    from dataclasses import replace
+
+    from tablesim.frame import Frame
+    from tablesim.geometry import Camera, CameraIntrinsics
+
+    d = scene_depth()
+    cam = Camera(CameraIntrinsics(W, H, F, F, K[0, 2], K[1, 2]), np.eye(4), 0.5, 1.0)
+    frame = Frame(np.zeros((H, W, 3), np.uint8), d, np.zeros((H, W), np.int32), cam, ())
+    sensor = S.DepthSensor("thesis", near=0.5, far=1.0, max_blur=0.0)
+    read = sensor.read(frame, np.random.default_rng(3))
+    want = S.apply_depth_noise(d, K, "thesis", np.random.default_rng(3), max_blur=0.0)
+    want[(want < 0.5) | (want > 1.0)] = 0.0
+    assert isinstance(read, Frame) and read.depth.dtype == np.float32 and np.array_equal(read.depth, want)
+    assert read.depth.min() == 0.0 and read.depth.max() <= 1.0 and np.array_equal(frame.depth, d)  # clean kept
+    assert read.rgb is frame.rgb and replace(read, depth=d).depth is d
+    ideal = S.DepthSensor(near=0.5, far=1.0).read(frame, np.random.default_rng(0)).depth
+    assert np.array_equal(ideal, np.where((d >= 0.5) & (d <= 1.0), d, 0.0))
+    with pytest.raises(ConfigError, match="near < far"):
+        S.DepthSensor("kinect", near=2.0, far=1.0)
+    with pytest.raises(ConfigError, match="depth noise model"):
+        S.DepthSensor("realsense", near=0.5, far=1.0)
+
+
+def test_check_depth_is_the_one_validator():
+    from tablesim.depth import check_depth
+
+    d = scene_depth()
+    assert check_depth(d) is d
+    nan = d.copy()
+    nan[0, 0] = np.nan
+    assert check_depth(nan, (H, W), nonfinite="zero")[0, 0] == 0.0
+    for arg, kw, msg in [(nan, {}, "1 NaN or infinite"), (-d, {}, "depth >= 0"), (d[None], {}, r"\(H, W\)"),
+                         (d.astype(np.uint16), {}, "floating"), (d, {"shape": (H, W + 1)}, "camera's shape")]:
+        with pytest.raises(ConfigError, match=msg):
+            check_depth(arg, **kw)
+
+
+def test_named_streams_keep_the_former_salts():
+    from tablesim import seeding
+
+    def draw(g):
+        return g.integers(0, 2**32, 4).tolist()
+
+    assert draw(seeding.stream(4, 2, purpose="depth_noise")) == draw(
+        np.random.default_rng(np.random.SeedSequence([4, 2, 1])))
+    assert draw(seeding.stream(4, 2, 5, purpose="track_depth_noise")) == draw(
+        np.random.default_rng(np.random.SeedSequence([4, 2, 5, 7])))
+    assert draw(seeding.sample_rng(4, 2)) == draw(np.random.default_rng(np.random.SeedSequence([4, 2])))
+    with pytest.raises(ConfigError, match="unknown random stream purpose 'noise'; expected one of: crop_jitter"):
+        seeding.stream(4, 2, purpose="noise")
+
+
 # ---------------------------------------------------------------------------------------------- augmentation
 
 
