@@ -16,28 +16,12 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from tablesim.depth import check_depth
 from tablesim.errors import ConfigError, unknown
 
 __all__ = ["AUGMENT_PRESETS", "Augmenter", "augmentation"]
 
 AUGMENT_PRESETS = ("none", "flip", "medium", "heavy")
-
-
-def _check_depth(depth) -> np.ndarray:
-    """``depth`` as (H, W) float32 metres (0 = no measurement); ConfigError when it is not one."""
-    depth = np.asarray(depth)
-    if depth.ndim != 2 or depth.size == 0:
-        raise ConfigError(f"depth must be a non-empty (H, W) array in metres; got shape {depth.shape}")
-    if not np.issubdtype(depth.dtype, np.floating):
-        raise ConfigError(
-            f"depth must be floating point metres (0 = no measurement); got dtype {depth.dtype} "
-            "(convert millimetre PNGs with depth * depth_scale / 1000 first)"
-        )
-    if not np.isfinite(depth).all():
-        raise ConfigError("depth must be finite (0 = no measurement, never NaN/inf); found non-finite values")
-    if (depth < 0).any():
-        raise ConfigError(f"depth must be >= 0 metres; found minimum {float(depth.min())}")
-    return depth.astype(np.float32, copy=False)
 
 
 def _check_rng(rng) -> np.random.Generator:
@@ -302,7 +286,7 @@ class Augmenter:
             if mask_stack.ndim != 3 or mask_stack.shape[1:] != (H, W):
                 raise ConfigError(f"masks must be (H, W) = {(H, W)} each; got shape {mask_stack.shape}")
         if depth is not None:
-            depth = _check_depth(depth)
+            depth = check_depth(depth)
             if depth.shape != (H, W):
                 raise ConfigError(f"depth must have the image's shape {(H, W)}; got {depth.shape}")
         if rng is not None:

@@ -1,7 +1,10 @@
-"""Depth sensor noise models (RGB augmentation: :mod:`tablesim.augment`).
+"""Depth sensor noise models and the depth sensor (RGB augmentation: :mod:`tablesim.augment`).
 
 Depth noise (pure numpy / OpenCV, plain arrays in and out)
 -----------------------------------------------------------
+``DepthSensor(noise, near=..., far=..., **params).read(frame, rng)``: a frame's depth as the sensor reads it
+(the noise model, then 0 outside [near, far]); the building blocks:
+
 ``apply_depth_noise(depth, K, model, rng, **params)`` with ``model`` one of :data:`DEPTH_NOISE_MODELS`:
 
 - ``"none"``: an unchanged copy.
@@ -30,15 +33,18 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from tablesim.depth import check_depth
 from tablesim.errors import ConfigError, unknown
 
 __all__ = [
     "DEPTH_NOISE_MODELS",
     "HEAVY_NOISE",
     "THESIS_NOISE",
+    "DepthSensor",
     "KinectNoise",
     "ThesisNoise",
     "apply_depth_noise",
+    "cut_to_range",
     "depth_discontinuities",
     "depth_noise_model",
     "depth_noise_sigma",
@@ -56,22 +62,6 @@ DEPTH_NOISE_MODELS = ("none", "kinect", "thesis", "heavy")
 # --------------------------------------------------------------------------------------------------------------
 # input checks and shared geometry
 # --------------------------------------------------------------------------------------------------------------
-
-
-def _check_depth(depth) -> np.ndarray:
-    depth = np.asarray(depth)
-    if depth.ndim != 2 or depth.size == 0:
-        raise ConfigError(f"depth must be a non-empty (H, W) array in metres; got shape {depth.shape}")
-    if not np.issubdtype(depth.dtype, np.floating):
-        raise ConfigError(
-            f"depth must be floating point metres (0 = no measurement); got dtype {depth.dtype} "
-            "(convert millimetre PNGs with depth * depth_scale / 1000 first)"
-        )
-    if not np.isfinite(depth).all():
-        raise ConfigError("depth must be finite (0 = no measurement, never NaN/inf); found non-finite values")
-    if (depth < 0).any():
-        raise ConfigError(f"depth must be >= 0 metres; found minimum {float(depth.min())}")
-    return depth.astype(np.float32, copy=False)
 
 
 def _check_K(K) -> np.ndarray:
@@ -326,7 +316,7 @@ class KinectNoise:
         return np.asarray(z, np.float64) ** 2 / (self.subpixel * fx * self.baseline)
 
     def apply(self, depth, K, rng: np.random.Generator) -> np.ndarray:
-        depth = _check_depth(depth)
+        depth = check_depth(depth)
         K = _check_K(K)
         rng = _check_rng(rng)
         H, W = depth.shape
@@ -433,7 +423,7 @@ class ThesisNoise:
         return self.max_amplitude / math.sqrt(3.0) if self.distribution == "uniform" else self.max_amplitude
 
     def apply(self, depth, K, rng: np.random.Generator) -> np.ndarray:
-        depth = _check_depth(depth)
+        depth = check_depth(depth)
         _check_K(K)
         rng = _check_rng(rng)
         H, W = depth.shape
@@ -483,7 +473,7 @@ def depth_noise_model(model: str, **params):
 
 def no_noise(depth, K=None, rng=None) -> np.ndarray:
     """An unchanged float32 copy of the depth image (model ``"none"``)."""
-    return np.array(_check_depth(depth), dtype=np.float32, copy=True)
+    return np.array(check_depth(depth), dtype=np.float32, copy=True)
 
 
 def kinect_noise(depth, K, rng: np.random.Generator, **params) -> np.ndarray:
@@ -507,11 +497,53 @@ def apply_depth_noise(depth, K, model: str, rng: np.random.Generator, **params) 
     Returns a new float32 array of the same shape, 0 where a measurement is missing, never NaN; ``depth`` is not
     modified. ``params`` override the model's defaults (see :class:`KinectNoise`, :class:`ThesisNoise`).
     """
-    noise = depth_noise_model(model, **params)
+    return _apply_noise(depth_noise_model(model, **params), depth, K, rng)
+
+
+def _apply_noise(noise, depth, K, rng: np.random.Generator) -> np.ndarray:
+    """``noise`` (a parameter object of :func:`depth_noise_model`, None for "none") applied to ``depth``."""
     if noise is None:
         _check_K(K)
         return no_noise(depth)
     return noise.apply(depth, K, rng)
+
+
+def cut_to_range(depth: np.ndarray, near: float, far: float) -> np.ndarray:
+    """Set (H, W) float32 ``depth`` (m) to 0 = no measurement outside [near, far], in place; returns it.
+
+    The one range cut: the renderer's clean depth and every :class:`DepthSensor` reading go through it.
+    """
+    depth[(depth < near) | (depth > far)] = 0.0
+    return depth
+
+
+class DepthSensor:
+    """A depth camera: the noise model ``noise`` (one of :data:`DEPTH_NOISE_MODELS`, ``params`` overriding its
+    defaults, see :class:`KinectNoise`, :class:`ThesisNoise`) and the range [``near``, ``far``] metres outside
+    which it measures nothing (0).
+
+    ``read(frame, rng)`` returns a new frame (``dataclasses.replace``) whose depth is the sensor's reading of the
+    frame's clean depth: noise first (all randomness from ``rng``; "none" draws nothing), then the range cut.
+    The frame passed in is unchanged, so its clean depth stays available.
+    """
+
+    def __init__(self, noise: str = "none", *, near: float, far: float, **params):
+        near, far = float(near), float(far)
+        if not (math.isfinite(near) and math.isfinite(far) and 0 <= near < far):
+            raise ConfigError(f"expected a sensor range 0 <= near < far metres, found near={near}, far={far}")
+        self.noise, self.near, self.far = noise, near, far
+        self.model = depth_noise_model(noise, **params)
+
+    def __repr__(self) -> str:
+        return f"DepthSensor({self.noise!r}, near={self.near}, far={self.far})"
+
+    def measure(self, depth, K, rng: np.random.Generator) -> np.ndarray:
+        """(H, W) float32 reading (m, 0 = none) of a clean depth image seen through the 3x3 pinhole ``K``."""
+        return cut_to_range(_apply_noise(self.model, depth, K, rng), self.near, self.far)
+
+    def read(self, frame, rng: np.random.Generator):
+        """A copy of ``frame`` (any dataclass with ``depth`` and ``camera.K``) with the sensor's depth reading."""
+        return dataclasses.replace(frame, depth=self.measure(frame.depth, frame.camera.K, rng))
 
 
 def depth_noise_sigma(model: str, z, theta=0.0, fx: float | None = None, **params) -> np.ndarray:
