@@ -84,7 +84,7 @@ def test_augmentation_scores_segmentation_only(dataset, tmp_path):
 
 
 def test_unavailable_stages_and_bad_input_are_refused_early(dataset, tmp_path):
-    with pytest.raises(ConfigError, match="unknown pose stage"):
+    with pytest.raises(ConfigError, match="unknown pose estimator 'pnp'"):
         EvalConfig(data=str(dataset), pose=("pnp",))
     with pytest.raises(ConfigError, match="unknown tracker 'kalman'"):
         EvalConfig(data=str(dataset), tracker="particle,kalman")
@@ -95,7 +95,7 @@ def test_unavailable_stages_and_bad_input_are_refused_early(dataset, tmp_path):
     if not (Path(__file__).resolve().parents[1] / "assets" / "models" / "segmenter.pt").exists():
         with pytest.raises(ConfigError, match="tablesim train"):
             EvalConfig(data=str(dataset), segmenter="learned")
-    with pytest.raises(ConfigError, match="unknown refinement"):
+    with pytest.raises(ConfigError, match="unknown refiner 'magic'"):
         EvalConfig(data=str(dataset), refine="magic")
     with pytest.raises(DatasetError, match="split"):
         evaluate(EvalConfig(data=str(dataset), split="test"), tmp_path / "x", show_progress=False)
@@ -118,14 +118,13 @@ def test_colour_segmenter_splits_one_hue_among_instances():
     import cv2
     import numpy as np
 
-    from tablesim.dataset.reader import GroundTruth
+    from tablesim.frame import Truth
     from tablesim.perception.segment import ColorSegmenter
 
     rgb = np.full((60, 100, 3), 128, np.uint8)
     cv2.circle(rgb, (25, 30), 10, (200, 40, 40), -1)  # two red discs: hue 0
     cv2.circle(rgb, (75, 30), 10, (200, 40, 40), -1)
-    truth = [GroundTruth(i, "sphere", 2, np.eye(4), 1.0, np.zeros((60, 100), bool), np.zeros((60, 100), bool), 0.0)
-             for i in range(2)]
+    truth = [Truth(i + 1, "sphere", 2, np.eye(4), np.zeros((60, 100), bool), 1.0, hue=0.0) for i in range(2)]
     dets = ColorSegmenter()(rgb, None, None, truth=truth)
     assert len(dets) == 2
     centres = sorted(np.argwhere(d.mask).mean(axis=0)[1] for d in dets)

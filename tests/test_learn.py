@@ -302,13 +302,13 @@ def test_network_instances_are_the_imperfect_ones_labelled_by_their_ground_truth
 
 def test_evaluate_takes_a_trained_checkpoint(dataset, tmp_path):
     from tablesim.eval.harness import EvalConfig, evaluate
-    from tablesim.perception.segment import make_segmenter
+    from tablesim.perception import stages
 
     out = tmp_path / "m.pt"
     train(_cfg(dataset, out, max_steps=2, val_split=None, classifier_epochs=1), log=lambda *_: None)
-    assert make_segmenter("learned", out).path == out
+    assert stages.build("segmenter", "learned", checkpoint=out).path == out
     with pytest.raises(ConfigError, match="checkpoint is for the learned segmenter"):
-        make_segmenter("gt", out)
+        stages.build("segmenter", "gt", checkpoint=out)
     report = evaluate(EvalConfig(data=str(dataset), split="val", segmenter="learned", checkpoint=str(out)),
                       tmp_path / "ev", workers=1, show_progress=False)
     assert report["config"]["checkpoint"] == str(out) and report["segmentation"]["n_gt"] > 0

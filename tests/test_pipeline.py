@@ -17,9 +17,9 @@ from tablesim.envs.tabletop import TableTopEnv
 from tablesim.errors import ConfigError
 from tablesim.eval import metrics
 from tablesim.geometry import make_pose
-from tablesim.perception.pipeline import Observation, Pipeline, truth_of
+from tablesim.perception.pipeline import Pipeline, truth_of
 from tablesim.perception.pose import MeshPose
-from tablesim.perception.types import PoseEstimate
+from tablesim.perception.types import Observation, PoseEstimate
 
 CAT = load_catalog()
 MIN_PIXELS = 60  # objects with at least this many visible pixels at 160x120 must be tracked

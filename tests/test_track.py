@@ -7,14 +7,8 @@ import pytest
 from tablesim.catalog import load_catalog
 from tablesim.errors import ConfigError
 from tablesim.eval import metrics
-from tablesim.perception.track import (
-    TRACKERS,
-    GaussianTracker,
-    exp_so3,
-    log_so3,
-    make_tracker,
-    mean_rotation,
-)
+from tablesim.perception import stages
+from tablesim.perception.track import GaussianTracker, exp_so3, log_so3, mean_rotation
 from tablesim.perception.types import PoseEstimate
 
 CATALOG = load_catalog()
@@ -77,11 +71,11 @@ def test_so3_helpers_round_trip():
     assert np.allclose(half, exp_so3([[0, 0, 0.4]])[0], atol=1e-9)
 
 
-@pytest.mark.parametrize("name", TRACKERS)
+@pytest.mark.parametrize("name", stages.names("tracker"))
 def test_objects_at_rest_stay_tracked_and_offsets_shrink(name, thesis_scene, renderer):
     frame = renderer.render(thesis_scene, amodal=False)
     ests = _perturbed(frame, np.random.default_rng(3))
-    tr = make_tracker(name, seed=1)
+    tr = stages.build("tracker", name, seed=1)
     tracks = tr.initialize(ests, frame.camera, frame.depth)
     before = [_adds(t.T_cam_obj, o) for o, t in _by_instance(frame, ests, tracks)]
     for _ in range(10):
@@ -93,7 +87,7 @@ def test_objects_at_rest_stay_tracked_and_offsets_shrink(name, thesis_scene, ren
     assert sorted(after)[-2] < 0.01 and np.median(after) < 0.005, (before, after)
 
 
-@pytest.mark.parametrize("name", TRACKERS)
+@pytest.mark.parametrize("name", stages.names("tracker"))
 def test_a_known_shift_is_recovered(name, thesis_scene, renderer):
     """An object starts 8 mm off along the table: the tracker pulls it back to the truth."""
     frame = renderer.render(thesis_scene, amodal=False)
@@ -101,7 +95,7 @@ def test_a_known_shift_is_recovered(name, thesis_scene, renderer):
         obj = next(o for o in frame.objects if o.label == label)
         T = obj.T_cam_obj.copy()
         T[:3, 3] += frame.camera.T_cam_world[:3, :3] @ np.array([0.008, 0.0, 0.0])
-        tr = make_tracker(name, seed=2)
+        tr = stages.build("tracker", name, seed=2)
         tr.initialize([PoseEstimate(obj.label, obj.category_id, T, 1.0, obj.instance_id)], frame.camera)
         errs = []
         for _ in range(15):
@@ -110,14 +104,14 @@ def test_a_known_shift_is_recovered(name, thesis_scene, renderer):
         assert np.mean(errs[-5:]) < 0.004, (label, errs)
 
 
-@pytest.mark.parametrize("name", TRACKERS)
+@pytest.mark.parametrize("name", stages.names("tracker"))
 def test_moving_objects_are_followed_or_flagged(name, renderer):
     """Objects slide and turn while an arm sweeps through the view: most are followed, and a track that is off
     by more than 3 cm never claims a good score (it is flagged, for the pipeline to re-detect)."""
     from tablesim.eval.replay import moving_frames
 
     scene = _scene(5, num_objects=4, exact=True, random_arms=False, arm_in_view=0.0)
-    tr = make_tracker(name, seed=0)
+    tr = stages.build("tracker", name, seed=0)
     errors, scores = [], []
     for k, (_, frame) in enumerate(moving_frames(scene, renderer, np.random.default_rng(0), hz=10, seconds=2.0,
                                                  max_speed=0.1, max_rate=0.5)):
@@ -137,8 +131,8 @@ def test_moving_objects_are_followed_or_flagged(name, renderer):
 def test_no_depth_and_objects_out_of_view_are_lost_not_raised(thesis_scene, renderer):
     frame = renderer.render(thesis_scene, amodal=False)
     ests = _perturbed(frame, np.random.default_rng(0), 0.0, 0.0)
-    for name in TRACKERS:
-        tr = make_tracker(name)
+    for name in stages.names("tracker"):
+        tr = stages.build("tracker", name)
         tr.initialize(ests, frame.camera, frame.depth)
         assert all(t.status == "lost" and t.score == 0 for t in tr.update(None, frame.camera))
         tr.initialize(ests, frame.camera, frame.depth)
@@ -158,12 +152,12 @@ def test_same_seed_same_tracks_and_bad_input(thesis_scene, renderer):
     ests = _perturbed(frame, np.random.default_rng(0))
     runs = []
     for _ in range(2):
-        tr = make_tracker("particle", seed=7)
+        tr = stages.build("tracker", "particle", seed=7)
         tr.initialize(ests, frame.camera)
         runs.append([t.T_world_obj for t in tr.update(frame.depth, frame.camera)])
     assert all(np.array_equal(a, b) for a, b in zip(*runs))
     with pytest.raises(ConfigError, match="tracker"):
-        make_tracker("kalman")
+        stages.build("tracker", "kalman")
     with pytest.raises(ConfigError, match="depth image of the camera's shape"):
         GaussianTracker().update(np.zeros((3, 3), np.float32), frame.camera)
     with pytest.raises(ConfigError, match="dt"):

@@ -55,7 +55,7 @@ def main(argv=None) -> None:
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     load_start = os.getloadavg()[0]
-    from tablesim.eval.harness import EvalConfig, _prepare_inputs
+    from tablesim.eval.harness import EvalConfig, prepare_inputs
 
     cat = load_catalog()
     split = DatasetReader(args.data).split(args.split)
@@ -87,7 +87,7 @@ def main(argv=None) -> None:
             err["mask_ray"].setdefault(g.label, []).append(dm)
             objs.append((g.label, s, k, d, 1000 * dt / len(dets), inits[k]))
         if args.noise != "none":
-            _, depth, gts_n, _ = _prepare_inputs(noise_cfg, smp)
+            _, depth, gts_n, _ = prepare_inputs(noise_cfg, smp)
             dets_n = [Detection(g.label, g.category_id, 1.0, g.mask_visib) for g in gts_n]
             t0 = time.perf_counter()
             res = est(dets_n, depth, smp.camera)

@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 
 from tablesim.eval.replay import moving_frames  # noqa: E402
-from tablesim.perception.track import TRACKERS, make_tracker  # noqa: E402
+from tablesim.perception import stages  # noqa: E402
 from tablesim.perception.types import PoseEstimate  # noqa: E402
 from tablesim.render import Renderer  # noqa: E402
 from tablesim.scene import load_preset, sample_scene  # noqa: E402
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
     camera = {"width": args.width, "height": args.height, "fy": 429.6 * args.height / 480}
     preset = load_preset("thesis", camera=camera, num_objects=args.objects, exact=True)
     renderer = Renderer(args.width, args.height)
-    per_frame = {t: [] for t in TRACKERS}
+    per_frame = {t: [] for t in stages.names("tracker")}
     depth_ms = []
     for s in range(args.scenes):
         scene = sample_scene(preset, sample_rng(args.seed, s))
@@ -73,8 +73,8 @@ def main(argv=None) -> int:
         frames = [f for _, f in moving_frames(scene, renderer, np.random.default_rng(s), 10.0, args.seconds)]
         first = frames[0]
         ests = [PoseEstimate(o.label, o.category_id, o.T_cam_obj, 1.0, o.instance_id) for o in first.objects]
-        for name in TRACKERS:
-            tr = make_tracker(name, seed=s)
+        for name in stages.names("tracker"):
+            tr = stages.build("tracker", name, seed=s)
             tr.initialize(ests, first.camera, first.depth)
             tr.update(frames[1].depth, frames[1].camera)  # warm-up (first-use caches)
             for f in frames[2:]:

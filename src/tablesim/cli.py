@@ -10,6 +10,7 @@ import sys
 import time
 
 from tablesim.errors import ConfigError, TablesimError
+from tablesim.perception import stages
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
@@ -118,11 +119,11 @@ def _cmd_track_demo(args: argparse.Namespace) -> int:
     from tablesim.eval.track_demo import run_track_demo
 
     trackers = tuple(t.strip() for t in args.tracker.split(",") if t.strip())
-    from tablesim.perception.track import TRACKERS
-
-    bad = [t for t in trackers if t not in TRACKERS]
-    if bad or not trackers:
-        raise ConfigError(f"expected --tracker particle, gaussian or both comma-separated, found {args.tracker!r}")
+    if not trackers:
+        raise ConfigError(f"expected --tracker {_listed('tracker')} or several comma-separated, found "
+                          f"{args.tracker!r}")
+    for t in trackers:
+        stages.validate("tracker", t)
     result = run_track_demo(args.out, trackers, args.preset, args.seed, args.motion, args.seconds, args.hz,
                             args.segmenter, args.width, args.height)
     again = ", ".join(f"{k} {v}" for k, v in result["reinitialized"].items())
@@ -134,6 +135,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from tablesim.learn.cli import main_train
 
     return main_train(args)
+
+
+def _listed(kind: str) -> str:
+    """The registered names of a stage kind for help texts: ``particle, gaussian``."""
+    return ", ".join(stages.names(kind))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -174,13 +180,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("evaluate", help="run perception stages on a dataset split and score them")
     ev.add_argument("--data", required=True, help="a dataset written by tablesim generate")
     ev.add_argument("--split", default="val")
-    ev.add_argument("--segmenter", default="gt", help="gt, degraded, color, learned")
+    ev.add_argument("--segmenter", default="gt", choices=stages.names("segmenter"))
     ev.add_argument("--checkpoint", default=None,
                     help="weights of the learned segmenter (a tablesim train checkpoint; default: the shipped one)")
-    ev.add_argument("--refine", default="none", help="none or don (Difference-of-Normals edge refinement)")
-    ev.add_argument("--pose", default="mask", help="comma-separated pose stages: mask, mask_ray, mesh")
-    ev.add_argument("--tracker", default="none", help="none, particle, gaussian or particle,gaussian: replay each "
-                    "image's scene and track its objects (initialised by segmenter + refine + mesh pose)")
+    ev.add_argument("--refine", default="none", choices=stages.names("refiner"),
+                    help="don: Difference-of-Normals edge refinement")
+    ev.add_argument("--pose", default="mask", help=f"comma-separated pose stages: {_listed('pose')}")
+    ev.add_argument("--tracker", default="none", help=f"none or comma-separated trackers ({_listed('tracker')}): "
+                    "replay each image's scene and track its objects (initialised by segmenter + refine + mesh pose)")
     ev.add_argument("--track-seconds", default="1,3", help="times (s) at which tracked poses are scored")
     ev.add_argument("--motion", default="static", help="tracking protocol: static (thesis: objects at rest) or "
                     "moving (objects slide and turn, an arm sweeps through the view)")
@@ -209,13 +216,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     td = sub.add_parser("track-demo", help="track a scene's objects and draw the tracked model outlines (GIF)")
     td.add_argument("--out", default="track.gif")
-    td.add_argument("--tracker", default="particle,gaussian", help="particle, gaussian or both (side by side)")
+    td.add_argument("--tracker", default="particle,gaussian",
+                    help=f"one or several comma-separated, side by side: {_listed('tracker')}")
     td.add_argument("--preset", default="thesis")
     td.add_argument("--seed", type=int, default=0)
     td.add_argument("--motion", default="moving", help="static or moving (objects slide, an arm sweeps)")
     td.add_argument("--seconds", type=float, default=3.0)
     td.add_argument("--hz", type=float, default=10.0)
-    td.add_argument("--segmenter", default="gt", help="initial detections: gt, degraded, color, learned")
+    td.add_argument("--segmenter", default="gt", choices=stages.names("segmenter"), help="initial detections")
     td.add_argument("--width", type=int, default=640)
     td.add_argument("--height", type=int, default=480)
     td.set_defaults(func=_cmd_track_demo)

@@ -1,5 +1,8 @@
 """Plain data handed from the renderer to every later stage: a rendered RGB-D ``Frame`` and its ground truth.
 
+``Truth`` is the one ground-truth record of an object in an image that perception and evaluation read: a
+``Frame`` gives it (``frame.truth``) and so does a dataset sample (``sample.gts``).
+
 Pure numpy, no MuJoCo: readers of datasets and perception code import this without a GL context.
 """
 
@@ -41,6 +44,30 @@ class ObjectState:
 
 
 @dataclass(frozen=True, eq=False)
+class Truth:
+    """Ground truth of one object instance in one image, as segmenters and scoring read it.
+
+    ``T_cam_obj`` 4x4 (m, OpenCV camera frame, model frame at the bounding-box centre); ``mask_visib`` (H, W) bool
+    visible pixels; ``visib_fract`` in [0, 1] (BOP's); ``mask`` (H, W) bool amodal silhouette or None when not
+    rendered; ``hue`` the object's colour hue in degrees or None when unknown.
+    """
+
+    instance_id: int
+    label: str
+    category_id: int
+    T_cam_obj: np.ndarray = field(repr=False)
+    mask_visib: np.ndarray = field(repr=False)
+    visib_fract: float = 0.0
+    mask: np.ndarray | None = field(default=None, repr=False)
+    hue: float | None = None
+
+    @property
+    def gt_id(self) -> int:
+        """The BOP ground-truth index: ``instance_id - 1``."""
+        return self.instance_id - 1
+
+
+@dataclass(frozen=True, eq=False)
 class Frame:
     """One rendered RGB-D frame with exact ground truth.
 
@@ -61,6 +88,13 @@ class Frame:
     @property
     def shape(self) -> tuple[int, int]:
         return self.depth.shape
+
+    @property
+    def truth(self) -> tuple[Truth, ...]:
+        """One ``Truth`` per object, in instance-id order (masks from ``instances`` and ``amodal``)."""
+        return tuple(Truth(o.instance_id, o.label, o.category_id, o.T_cam_obj, self.instances == o.instance_id,
+                           o.visib_fract, None if self.amodal is None else self.amodal[o.instance_id - 1], o.hue)
+                     for o in self.objects)
 
     def object(self, instance_id: int) -> ObjectState:
         if not 1 <= instance_id <= len(self.objects):

@@ -18,6 +18,7 @@ from tablesim.dataset import bop
 from tablesim.dataset.generate import MANIFEST
 from tablesim.dataset.layout import BOP_DIR, parse_split, split_ranges
 from tablesim.errors import DatasetError
+from tablesim.frame import Truth
 from tablesim.geometry import Camera, CameraIntrinsics, invert, make_pose
 from tablesim.io import read_json, read_png
 
@@ -25,26 +26,10 @@ MM = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
-class GroundTruth:
-    """One object instance of a sample: ``gt_id`` (BOP) = ``instance_id - 1``."""
-
-    gt_id: int
-    label: str
-    category_id: int
-    T_cam_obj: np.ndarray = field(repr=False)
-    visib_fract: float
-    mask_visib: np.ndarray = field(repr=False)  # (H, W) bool
-    mask: np.ndarray = field(repr=False)  # (H, W) bool, amodal
-    hue: float | None = None  # degrees, from the COCO annotation (None when the object has none: not visible)
-
-    @property
-    def instance_id(self) -> int:
-        return self.gt_id + 1
-
-
-@dataclass(frozen=True, eq=False)
 class Sample:
-    """One image of a split: rgb (H, W, 3) uint8, depth (H, W) float32 m (0 = none), camera, ground truth."""
+    """One image of a split: rgb (H, W, 3) uint8, depth (H, W) float32 m (0 = none), camera, ground truth (one
+    ``Truth`` per BOP gt entry, ``gt_id = instance_id - 1``; ``hue`` from the COCO annotation, None when the
+    object has none: not visible)."""
 
     split: str
     scene_id: int
@@ -53,7 +38,7 @@ class Sample:
     rgb: np.ndarray = field(repr=False)
     depth: np.ndarray = field(repr=False)
     camera: Camera
-    gts: tuple[GroundTruth, ...]
+    gts: tuple[Truth, ...]
 
 
 class DatasetReader:
@@ -122,15 +107,15 @@ class SplitReader:
         gts = tuple(self._gt(files, im_id, g, gt, hues.get((image_id, g))) for g, gt in enumerate(files.gt[im_id]))
         return Sample(self.split, scene_id, im_id, image_id, rgb, depth.astype(np.float32), camera, gts)
 
-    def _gt(self, files, im_id: int, gt_id: int, gt: dict, hue: float | None) -> GroundTruth:
+    def _gt(self, files, im_id: int, gt_id: int, gt: dict, hue: float | None) -> Truth:
         cls = self.reader.catalog.by_id(int(gt["obj_id"]))
         info = files.gt_info[im_id][gt_id]
         stem = f"{im_id:06d}_{gt_id:06d}.png"
-        return GroundTruth(
-            gt_id=gt_id, label=cls.name, category_id=cls.category_id,
+        return Truth(
+            instance_id=gt_id + 1, label=cls.name, category_id=cls.category_id,
             T_cam_obj=make_pose(gt["cam_R_m2c"], gt["cam_t_m2c"].ravel() * MM),
-            visib_fract=float(info["visib_fract"]),
             mask_visib=read_png(files.dir / "mask_visib" / stem, "gray") > 0,
+            visib_fract=float(info["visib_fract"]),
             mask=read_png(files.dir / "mask" / stem, "gray") > 0,
             hue=hue,
         )

@@ -82,7 +82,8 @@ class PerceptionWrapper(gym.Wrapper):
     # ------------------------------------------------------------------ helpers
     def _frame(self, obs: dict):
         """The observation as a pipeline frame: its rgb and depth, the env's camera and rendered ground truth."""
-        from tablesim.perception.pipeline import Observation, truth_of
+        from tablesim.perception.pipeline import truth_of
+        from tablesim.perception.types import Observation
 
         base = self.env.unwrapped
         rendered = getattr(base, "frame", None)

@@ -22,23 +22,15 @@ from pathlib import Path
 import numpy as np
 
 from tablesim.errors import ConfigError, DatasetError
-
-POSE_KINDS = {"mask": "mask_pose", "mask_ray": "mask_pose_ray", "mesh": "mesh_pose"}
+from tablesim.perception import stages
+from tablesim.perception.pipeline import Pipeline
+from tablesim.perception.types import Observation
 
 
 def make_pose_estimators(kinds, catalog) -> dict:
-    """One estimator per pose kind: ``mask`` (thesis centroid), ``mask_ray`` (centroid + per-class ray
-    shift), ``mesh`` (rigid CPD + ICP to the class model)."""
-    from tablesim.perception.pose import MaskPose, MeshPose
-
-    out = {}
-    for k in kinds:
-        if k == "mesh":
-            out[k] = MeshPose(catalog=catalog)
-            out[k].warmup()
-        else:
-            out[k] = MaskPose(bias="ray_class" if k == "mask_ray" else "none", catalog=catalog)
-    return out
+    """One estimator per pose kind (:mod:`tablesim.perception.stages`): ``mask`` (thesis centroid), ``mask_ray``
+    (centroid + per-class ray shift), ``mesh`` (rigid CPD + ICP to the class model, warmed up)."""
+    return {k: stages.build("pose", k, catalog=catalog) for k in kinds}
 
 
 def shifted(est, offset: float):
@@ -75,20 +67,14 @@ class EvalConfig:
     check: bool = True
 
     def __post_init__(self):
-        from tablesim.perception.segment import make_segmenter
         from tablesim.sensors import AUGMENT_PRESETS, DEPTH_NOISE_MODELS
 
-        make_segmenter(self.segmenter, self.checkpoint)
-        if self.refine not in ("none", "don"):
-            raise ConfigError(f"unknown refinement {self.refine!r}; expected one of: none, don")
-        bad = [p for p in self.pose if p not in POSE_KINDS]
-        if bad:
-            raise ConfigError(f"unknown pose stage {bad[0]!r}; expected some of: {', '.join(POSE_KINDS)}")
-        from tablesim.perception.track import TRACKERS
-
-        bad = [t for t in self.trackers if t not in TRACKERS]
-        if bad:
-            raise ConfigError(f"unknown tracker {bad[0]!r}; expected none or some of: {', '.join(TRACKERS)}")
+        stages.validate("segmenter", self.segmenter, self.checkpoint)
+        stages.validate("refiner", self.refine)
+        for p in self.pose:
+            stages.validate("pose", p)
+        for t in self.trackers:
+            stages.validate("tracker", t)
         if self.motion not in ("static", "moving"):
             raise ConfigError(f"unknown tracking protocol {self.motion!r}; expected static or moving")
         if self.trackers and (not self.track_seconds or min(self.track_seconds) <= 0 or self.hz <= 0):
@@ -120,8 +106,8 @@ class EvalConfig:
         if not self.pose_scored:
             return []
         if self.offsets == (0.0,):
-            return [(POSE_KINDS[k], k, 0.0) for k in self.pose]
-        return [(f"{POSE_KINDS[k]}{o:+.3f}", k, o) for k in self.pose for o in self.offsets]
+            return [(stages.report_name("pose", k), k, 0.0) for k in self.pose]
+        return [(f"{stages.report_name('pose', k)}{o:+.3f}", k, o) for k in self.pose for o in self.offsets]
 
 
 @dataclass
@@ -141,7 +127,7 @@ class ImageResult:
     curve: list[dict] = field(default_factory=list)  # tracking: one entry per tracker and frame
 
 
-def _prepare_inputs(cfg: EvalConfig, sample):
+def prepare_inputs(cfg: EvalConfig, sample):
     """(rgb, depth, visible GT list) after the configured test-time noise and augmentation."""
     from tablesim.sensors import apply_depth_noise, augmentation
 
@@ -160,20 +146,23 @@ def _prepare_inputs(cfg: EvalConfig, sample):
     return rgb, depth, gts, rng
 
 
-def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None, estimators=None,
+def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimators=None,
                    tracking: dict | None = None) -> ImageResult:
-    """Score one image; ``tracking`` (the chunk's renderer and stage objects) when trackers are configured."""
+    """Score one image: ``pipeline`` (segmenter and refiner, no tracker) detects, ``estimators`` (pose kind ->
+    estimator; default: built from ``cfg.pose``) pose; ``tracking`` (the chunk's renderer and stage objects) when
+    trackers are configured."""
     from tablesim.eval import metrics
 
     out = ImageResult()
-    rgb, depth, gts, rng = _prepare_inputs(cfg, sample)
-    t0 = time.perf_counter()
-    detections = segmenter(rgb, depth, sample.camera, truth=gts, rng=rng)
-    out.seconds["segment"] = time.perf_counter() - t0
-    if refiner is not None:
-        t1 = time.perf_counter()
-        detections = refiner.refine(detections, depth, sample.camera).detections
-        out.seconds["refine"] = time.perf_counter() - t1
+    rgb, depth, gts, rng = prepare_inputs(cfg, sample)
+    estimators = estimators if estimators is not None else make_pose_estimators(cfg.pose, catalog)
+    kinds = list(dict.fromkeys(kind for _, kind, _ in cfg.stages()))
+    found = pipeline.run_stages(Observation(rgb, depth, sample.camera, tuple(gts)), rng=rng,
+                                poses={k: estimators[k] for k in kinds})
+    detections = found.detections
+    out.seconds["segment"] = found.times["segment"]
+    if pipeline.refiner is not None:
+        out.seconds["refine"] = found.times["refine"]
     H, W = depth.shape
     out.image = {"id": sample.image_id, "width": W, "height": H, "file_name": f"{sample.scene_id}/{sample.im_id}"}
     for g in gts:
@@ -193,14 +182,9 @@ def evaluate_image(cfg: EvalConfig, sample, segmenter, catalog, refiner=None, es
         out.rows.append({**ids, "instance_id": g.instance_id, "label": g.label, "stage": "segmentation",
                          "detected": d >= 0, "iou": float(gt_iou[g_idx]), "visib_fract": g.visib_fract,
                          "predicted": detections[d].label if d >= 0 else ""})
-    estimators = estimators if estimators is not None else make_pose_estimators(cfg.pose, catalog)
-    base: dict[str, tuple[list, float]] = {}
     for stage, kind, offset in cfg.stages():
-        if kind not in base:
-            t1 = time.perf_counter()
-            base[kind] = (estimators[kind](detections, depth, sample.camera), time.perf_counter() - t1)
-        estimates = [shifted(e, offset) for e in base[kind][0]]
-        out.seconds[stage] = base[kind][1]
+        estimates = [shifted(e, offset) for e in found.poses[kind]]
+        out.seconds[stage] = found.times[kind]
         by_det = {e.detection: e for e in estimates}
         out.poses[stage] = [_bop_pose(sample, e, out.seconds[stage] / max(1, len(estimates))) for e in estimates]
         for g_idx, g in enumerate(gts):
@@ -249,25 +233,21 @@ def _bop_pose(sample, est, seconds: float) -> dict:
 def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
     from tablesim.catalog import load_catalog
     from tablesim.dataset.reader import DatasetReader
-    from tablesim.perception.segment import make_segmenter
 
     split = DatasetReader(cfg.data).split(cfg.split)
-    segmenter, catalog = make_segmenter(cfg.segmenter, cfg.checkpoint), load_catalog()
-    refiner = None
-    if cfg.refine == "don":
-        from tablesim.perception.refine import DonRefiner
-
-        refiner = DonRefiner()
+    catalog = load_catalog()
+    segmenter = stages.build("segmenter", cfg.segmenter, checkpoint=cfg.checkpoint)
+    pipeline = Pipeline(segmenter, cfg.refine, None, None, catalog=catalog, seed=cfg.seed)
     estimators = make_pose_estimators(cfg.pose, catalog) if cfg.pose_scored else {}
     tracking = None
     if cfg.trackers and indices:
         from tablesim.eval.tracking import renderer_for
 
         mesh = estimators.get("mesh") or make_pose_estimators(("mesh",), catalog)["mesh"]
-        tracking = {"renderer": renderer_for(split[indices[0]]), "segmenter": segmenter, "refiner": refiner,
-                    "mesh": mesh}
+        tracking = {"renderer": renderer_for(split[indices[0]]), "segmenter": pipeline.segmenter,
+                    "refiner": pipeline.refiner, "mesh": mesh}
     try:
-        return [evaluate_image(cfg, split[k], segmenter, catalog, refiner, estimators, tracking) for k in indices]
+        return [evaluate_image(cfg, split[k], pipeline, catalog, estimators, tracking) for k in indices]
     finally:
         if tracking is not None:
             tracking["renderer"].close()

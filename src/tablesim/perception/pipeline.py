@@ -1,15 +1,17 @@
-"""The perception pipeline: segment -> (refine) -> pose -> track on RGB-D frames, with re-detection (issue 9).
+"""The perception pipeline: segment -> (refine) -> pose -> track on RGB-D frames, with re-detection.
 
-``Pipeline(segmenter, refiner, pose, tracker)`` takes each stage as an object or a name:
+``Pipeline(segmenter, refiner, pose, tracker)`` takes each stage as a name of :mod:`tablesim.perception.stages`
+or an object (built or checked by :func:`tablesim.perception.stages.build`):
 
-- ``segmenter``: a name for :func:`tablesim.perception.segment.make_segmenter` (``gt``, ``degraded``, ``color``,
-  ``learned``) or a callable ``seg(rgb, depth, camera, truth=None, rng=None) -> list[Detection]``;
-- ``refiner``: None / ``"none"``, ``"don"`` (:class:`~tablesim.perception.refine.DonRefiner`) or an object with
-  ``refine(detections, depth, camera).detections`` or a callable ``(detections, depth, camera) -> detections``;
-- ``pose``: ``"mesh"`` (:class:`~tablesim.perception.pose.MeshPose`), ``"mask"`` (position only, so only without a
-  tracker) or a callable ``(detections, depth, camera) -> list[PoseEstimate]``;
-- ``tracker``: ``"particle"``, ``"gaussian"`` (:func:`~tablesim.perception.track.make_tracker`), None or an object
-  with the trackers' ``initialize`` / ``update`` / ``add`` / ``score`` interface.
+- ``segmenter``: ``gt``, ``degraded``, ``color``, ``learned`` or a callable
+  ``seg(rgb, depth, camera, truth=None, rng=None) -> list[Detection]``;
+- ``refiner``: None / ``"none"``, ``"don"`` (:class:`~tablesim.perception.refine.DonRefiner`) or a callable
+  ``(detections, depth, camera) -> detections``;
+- ``pose``: ``"mesh"`` (:class:`~tablesim.perception.pose.MeshPose`), ``"mask"`` / ``"mask_ray"`` (position
+  only, so only without a tracker), a callable ``(detections, depth, camera) -> list[PoseEstimate]``, or None
+  (no pose stage: detections only, no estimates; only without a tracker);
+- ``tracker``: ``"particle"``, ``"gaussian"``, None or an object with the trackers' ``initialize`` / ``update``
+  / ``add`` / ``score`` interface.
 
 ``initialize(frame)`` detects and starts one track per posed detection; ``update(frame, dt)`` advances the tracks,
 then, when some track is lost or scores under ``reinit_score`` (and ``reinit`` is on), detects once on that frame
@@ -17,114 +19,35 @@ and restarts those tracks from the new poses (same label, nearest to the track's
 ``REINIT_RADIUS``; a lost track may take any same-label detection that no other track covers), under their old
 ids; detections no track covers start new tracks, up to ``max_objects``. Without a tracker every ``update``
 detects afresh. A frame without usable depth (None, wrong shape, nothing > 0) never raises: every estimate is
-marked lost, and the next good frame re-detects.
+marked lost, and the next good frame re-detects. ``run_stages(frame)`` is one detection step on its own
+(segment -> refine -> pose, with per-stage times), as the evaluation harness runs it.
 
 A frame is anything with ``.rgb`` (H, W, 3) uint8, ``.depth`` (H, W) float32 m and ``.camera``
-(:class:`~tablesim.geometry.Camera`): a :class:`~tablesim.frame.Frame` or an :class:`Observation`. Segmenters that
-need the ground truth (``needs_truth``) get ``frame.truth`` or, for a ``Frame``, objects built from its
-``instances`` and ``objects``.
+(:class:`~tablesim.geometry.Camera`): a :class:`~tablesim.frame.Frame` or an
+:class:`~tablesim.perception.types.Observation`. Segmenters that need the ground truth (``needs_truth``) get
+``frame.truth`` (:class:`~tablesim.frame.Truth` per object).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
-from tablesim.errors import ConfigError, unknown
+from tablesim.errors import ConfigError
+from tablesim.perception import stages
+from tablesim.perception.pose import MaskPose
+from tablesim.perception.types import Detected, Estimate, StageTimes
 
 REINIT_RADIUS = 0.15  # m: a low-scoring track is restarted from a same-label detection at most this far away
 STAGES = ("segment", "refine", "pose", "track")
-REFINERS = ("none", "don")
-POSES = ("mesh", "mask")
-
-
-@dataclass(frozen=True, eq=False)
-class TruthObject:
-    """What the truth-reading segmenters need of one instance: class, (H, W) bool visible mask, hue (degrees)."""
-
-    label: str
-    category_id: int
-    mask_visib: np.ndarray = field(repr=False)
-    hue: float | None = None
-
-
-@dataclass(frozen=True, eq=False)
-class Observation:
-    """One RGB-D frame for the pipeline: ``rgb`` (H, W, 3) uint8 or None, ``depth`` (H, W) float32 m (0 = none)
-    or None, ``camera`` (``Camera``), optional ``truth`` (objects with label, category_id, mask_visib, hue)."""
-
-    rgb: np.ndarray | None = field(repr=False)
-    depth: np.ndarray | None = field(repr=False)
-    camera: object
-    truth: tuple | None = field(default=None, repr=False)
-
-
-@dataclass(frozen=True, eq=False)
-class Estimate:
-    """One perceived object: ``T_cam_obj`` / ``T_world_obj`` 4x4 (m; OpenCV camera / world), ``score`` in [0, 1]
-    (the tracker's depth support, or the pose fit without a tracker), ``status`` "tracking", "lost" or
-    "reinitialized" (restarted from a detection on this frame). ``has_rotation`` is False for position-only
-    poses. Equal when every field is (arrays compared by value)."""
-
-    track_id: int
-    label: str
-    category_id: int
-    T_cam_obj: np.ndarray = field(repr=False)
-    T_world_obj: np.ndarray = field(repr=False)
-    score: float
-    status: str
-    has_rotation: bool = True
-
-    def __eq__(self, other) -> bool:
-        if not isinstance(other, Estimate):
-            return NotImplemented
-        return ((self.track_id, self.label, self.category_id, self.score, self.status, self.has_rotation)
-                == (other.track_id, other.label, other.category_id, other.score, other.status, other.has_rotation)
-                and np.array_equal(self.T_cam_obj, other.T_cam_obj)
-                and np.array_equal(self.T_world_obj, other.T_world_obj))
-
-    __hash__ = None
-
-
-class StageTimes(Mapping):
-    """Seconds per stage of one call (read-only mapping). Timings are measurements, not state: two ``StageTimes``
-    compare equal when they time the same stages, so two runs of one seeded episode give equal infos (Gymnasium's
-    determinism check compares them)."""
-
-    def __init__(self, times: dict[str, float]):
-        self._times = dict(times)
-
-    def __getitem__(self, key: str) -> float:
-        return self._times[key]
-
-    def __iter__(self):
-        return iter(self._times)
-
-    def __len__(self) -> int:
-        return len(self._times)
-
-    def __eq__(self, other) -> bool:
-        return isinstance(other, StageTimes) and set(self) == set(other)
-
-    __hash__ = None
-
-    def __repr__(self) -> str:
-        return "StageTimes(" + ", ".join(f"{k}={v * 1000:.1f} ms" for k, v in self._times.items()) + ")"
 
 
 def truth_of(frame) -> tuple | None:
-    """``frame.truth`` if set, else one :class:`TruthObject` per object of a ``Frame`` (masks from ``instances``),
-    else None."""
+    """``frame.truth`` (a ``Frame``'s or an ``Observation``'s ``Truth`` records) as a tuple, or None."""
     truth = getattr(frame, "truth", None)
-    if truth is not None:
-        return tuple(truth)
-    inst, objects = getattr(frame, "instances", None), getattr(frame, "objects", None)
-    if inst is None or objects is None:
-        return None
-    return tuple(TruthObject(o.label, o.category_id, inst == o.instance_id, getattr(o, "hue", None)) for o in objects)
+    return tuple(truth) if truth is not None else None
 
 
 def usable_depth(frame) -> np.ndarray | None:
@@ -138,64 +61,6 @@ def usable_depth(frame) -> np.ndarray | None:
     if not np.isfinite(depth).all():
         depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
     return depth if (depth > 0).any() else None
-
-
-# ------------------------------------------------------------------------------------------------ stage builders
-
-
-def _segmenter(s):
-    if isinstance(s, str):
-        from tablesim.perception.segment import make_segmenter
-
-        return make_segmenter(s)
-    if callable(s):
-        return s
-    raise ConfigError(f"expected a segmenter name or a callable segmenter, found {s!r}")
-
-
-def _refiner(r):
-    if r is None or r == "none":
-        return None
-    if r == "don":
-        from tablesim.perception.refine import DonRefiner
-
-        return DonRefiner()
-    if isinstance(r, str):
-        raise unknown("refiner", r, REFINERS)
-    if hasattr(r, "refine") or callable(r):
-        return r
-    raise ConfigError(f"expected a refiner name, None or a refiner object, found {r!r}")
-
-
-def _pose(p, catalog):
-    if p == "mesh":
-        from tablesim.perception.pose import MeshPose
-
-        pose = MeshPose(catalog=catalog)
-        pose.warmup()
-        return pose
-    if p == "mask":
-        from tablesim.perception.pose import MaskPose
-
-        return MaskPose(catalog=catalog)
-    if isinstance(p, str):
-        raise unknown("pose estimator", p, POSES)
-    if callable(p):
-        return p
-    raise ConfigError(f"expected a pose estimator name or a callable estimator, found {p!r}")
-
-
-def _tracker(t, catalog, seed):
-    if t is None or t == "none":
-        return None
-    if isinstance(t, str):
-        from tablesim.perception.track import make_tracker
-
-        return make_tracker(t, catalog=catalog, seed=seed)
-    missing = [m for m in ("initialize", "update", "add", "score") if not hasattr(t, m)]
-    if missing:
-        raise ConfigError(f"expected a tracker with initialize/update/add/score, found {t!r} without {missing}")
-    return t
 
 
 # ------------------------------------------------------------------------------------------------ pipeline
@@ -218,15 +83,13 @@ class Pipeline:
         if not 0.0 <= reinit_score <= 1.0:
             raise ConfigError(f"expected reinit_score in [0, 1], found {reinit_score}")
         self.catalog = catalog or load_catalog()
-        self.segmenter = _segmenter(segmenter)
-        self.refiner = _refiner(refiner)
-        self.pose = _pose(pose, self.catalog)
-        self.tracker = _tracker(tracker, self.catalog, seed)
-        from tablesim.perception.pose import MaskPose
-
-        if self.tracker is not None and isinstance(self.pose, MaskPose):
-            raise ConfigError("a tracker needs full 6D poses; the mask pose gives positions only: use pose='mesh' "
-                              "or tracker=None")
+        self.segmenter = stages.build("segmenter", segmenter)
+        self.refiner = stages.build("refiner", refiner)
+        self.pose = None if pose is None else stages.build("pose", pose, catalog=self.catalog)
+        self.tracker = stages.build("tracker", tracker, catalog=self.catalog, seed=seed)
+        if self.tracker is not None and (self.pose is None or isinstance(self.pose, MaskPose)):
+            raise ConfigError(f"a tracker needs full 6D poses; found pose {pose!r} (the mask pose gives positions "
+                              f"only): use pose='mesh' or tracker=None")
         self.reinit_score, self.max_objects, self.reinit = float(reinit_score), int(max_objects), bool(reinit)
         self.rng = np.random.default_rng(seed)
         self.estimates: list[Estimate] = []
@@ -298,30 +161,49 @@ class Pipeline:
         depth = usable_depth(frame)
         return self._detect(frame, depth, dict.fromkeys(STAGES, 0.0)) if depth is not None else []
 
+    def run_stages(self, frame, rng: np.random.Generator | None = None, poses: dict | None = None) -> Detected:
+        """segment -> refine -> pose on one frame whose ``depth`` (H, W) m is used as given (see
+        :func:`usable_depth`); ``rng`` (default: the pipeline's) goes to segmenters that need the truth. ``poses``
+        (name -> estimator) replaces the pipeline's own pose stage (named ``"pose"``), e.g. to run several
+        estimators on the same detections. Returns :class:`~tablesim.perception.types.Detected`."""
+        if getattr(frame, "depth", None) is None:
+            raise ConfigError("expected a frame with a depth image, found depth None")
+        return self._stages(frame, frame.depth, self.rng if rng is None else rng, poses)
+
     # --------------------------------------------------------------------------------------------- stages
     def _detect(self, frame, depth, times: dict) -> list:
-        camera = frame.camera
+        found = self._stages(frame, depth, self.rng, None)
+        times.update(found.times)
+        return found.poses.get("pose", [])
+
+    def _stages(self, frame, depth, rng, poses) -> Detected:
+        if poses is None:
+            poses = {} if self.pose is None else {"pose": self.pose}
+        times = {}
         t = time.perf_counter()
+        dets = self._segment(frame, depth, rng)
+        times["segment"] = time.perf_counter() - t
+        t = time.perf_counter()
+        if self.refiner is not None and dets:
+            dets = self.refiner(dets, depth, frame.camera)
+        times["refine"] = time.perf_counter() - t
+        out = {}
+        for name, estimator in poses.items():
+            t = time.perf_counter()
+            out[name] = estimator(list(dets), depth, frame.camera) if dets else []
+            times[name] = time.perf_counter() - t
+        return Detected(list(dets), out, StageTimes(times))
+
+    def _segment(self, frame, depth, rng) -> list:
         if getattr(self.segmenter, "needs_truth", False):
             truth = truth_of(frame)
             if truth is None:
                 raise ConfigError("this segmenter needs the ground truth: give a Frame (instances, objects) or an "
                                   "Observation with truth=...")
-            dets = self.segmenter(getattr(frame, "rgb", None), depth, camera, truth=truth, rng=self.rng)
-        elif getattr(frame, "rgb", None) is None:
-            dets = []  # an image segmenter without an image finds nothing
-        else:
-            dets = self.segmenter(frame.rgb, depth, camera)
-        times["segment"] = time.perf_counter() - t
-        t = time.perf_counter()
-        if self.refiner is not None and dets:
-            r = self.refiner
-            dets = r.refine(dets, depth, camera).detections if hasattr(r, "refine") else r(dets, depth, camera)
-        times["refine"] = time.perf_counter() - t
-        t = time.perf_counter()
-        poses = self.pose(list(dets), depth, camera) if dets else []
-        times["pose"] = time.perf_counter() - t
-        return poses
+            return self.segmenter(getattr(frame, "rgb", None), depth, frame.camera, truth=truth, rng=rng)
+        if getattr(frame, "rgb", None) is None:
+            return []  # an image segmenter without an image finds nothing
+        return self.segmenter(frame.rgb, depth, frame.camera)
 
     def _restart(self, tracks, need, poses, camera, depth):
         """Match pose estimates to the tracks that need them; restart those and start new tracks.

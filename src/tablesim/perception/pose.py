@@ -428,6 +428,3 @@ class MeshPose:
             results.append((T, score, "ok" if ok else "did_not_converge"))
         return results
 
-
-POSE_ESTIMATORS = {"mask": MaskPose, "mesh": MeshPose}
-PLANNED: dict[str, str] = {}

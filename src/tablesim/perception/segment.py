@@ -5,6 +5,9 @@
 - ``ColorSegmenter``: the thesis' colour-threshold proof of concept, given the scene's hue-to-label map.
 - ``DegradedSegmenter``: ground-truth masks eroded by a few pixels with a noisy boundary (seeded), imitating a
   low-resolution mask head such as Mask R-CNN's 28x28 one; the edge-refinement stage is measured with it.
+
+The learned segmenter is :mod:`tablesim.perception.learned`; :mod:`tablesim.perception.stages` builds all of them
+by name.
 """
 
 from __future__ import annotations
@@ -13,7 +16,6 @@ import cv2
 import numpy as np
 
 from tablesim.errors import ConfigError
-from tablesim.perception.learned import LearnedSegmenter
 from tablesim.perception.types import Detection
 
 
@@ -122,23 +124,3 @@ class ColorSegmenter:
                 if m.sum() >= self.min_pixels:
                     out.append(Detection(label, cid, 1.0, m))
         return out
-
-
-SEGMENTERS = {"gt": GroundTruthSegmenter, "degraded": DegradedSegmenter, "color": ColorSegmenter,
-              "learned": LearnedSegmenter}
-PLANNED: dict[str, str] = {}
-
-
-def make_segmenter(name: str, checkpoint=None):
-    """A segmenter by name; ``checkpoint`` (a path) picks the learned segmenter's weights (default: shipped)."""
-    if checkpoint is not None and name != "learned":
-        raise ConfigError(f"a checkpoint is for the learned segmenter; found segmenter {name!r} with checkpoint "
-                          f"{checkpoint}")
-    if name == "learned":
-        return LearnedSegmenter(checkpoint)
-    if name in SEGMENTERS:
-        return SEGMENTERS[name]()
-    if name in PLANNED:
-        raise ConfigError(f"segmenter {name!r} is not available yet ({PLANNED[name]}); use one of: "
-                          f"{', '.join(SEGMENTERS)}")
-    raise ConfigError(f"unknown segmenter {name!r}; expected one of: {', '.join([*SEGMENTERS, *PLANNED])}")

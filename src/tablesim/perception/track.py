@@ -46,9 +46,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from tablesim.errors import ConfigError, unknown
-
-TRACKERS = ("particle", "gaussian")
+from tablesim.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -640,12 +638,3 @@ def _apply(T0: np.ndarray, x: np.ndarray) -> np.ndarray:
     T[:3, 3] = T0[:3, 3] + x[:3]
     T[:3, :3] = exp_so3(x[3:6])[0] @ T0[:3, :3]
     return T
-
-
-def make_tracker(name: str, **kwargs) -> _Tracker:
-    """``particle`` or ``gaussian``."""
-    if name == "particle":
-        return ParticleTracker(**kwargs)
-    if name == "gaussian":
-        return GaussianTracker(**kwargs)
-    raise unknown("tracker", name, TRACKERS)
