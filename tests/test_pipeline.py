@@ -252,3 +252,15 @@ def test_the_wrapper_needs_image_observations(mesh_pose):
     with pytest.raises(ConfigError, match="obs_mode"):
         PerceptionWrapper(env, make_pipeline(mesh_pose))
     env.close()
+
+
+def test_run_stages_gives_detections_poses_and_times(frame, mesh_pose):
+    p = Pipeline("degraded", "don", None, None, catalog=CAT)
+    assert p.pose is None
+    a = p.run_stages(frame, rng=np.random.default_rng(4), poses={"mesh": mesh_pose})
+    b = p.run_stages(frame, rng=np.random.default_rng(4), poses={"mesh": mesh_pose})
+    assert a.detections and len(a.poses["mesh"]) == len(a.detections)
+    assert [d.mask.sum() for d in a.detections] == [d.mask.sum() for d in b.detections]  # the rng given is used
+    assert list(a.times) == ["segment", "refine", "mesh"] and a.times["refine"] > 0
+    assert p.run_stages(frame).poses == {}  # no pose stage of its own
+    assert p.initialize(frame) == []

@@ -128,7 +128,8 @@ class ImageResult:
 
 
 def prepare_inputs(cfg: EvalConfig, sample):
-    """(rgb, depth, visible GT list) after the configured test-time noise and augmentation."""
+    """(rgb, depth, visible ``Truth`` list, rng) after the configured test-time noise and augmentation; the rng
+    (seeded by ``(seed, image_id)``) goes on to the segmenter."""
     from tablesim.sensors import apply_depth_noise, augmentation
 
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, sample.image_id]))

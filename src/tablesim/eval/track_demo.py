@@ -22,8 +22,8 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
     """Write the GIF; returns {"path", "frames", "reinitialized": {tracker: count}}."""
     from tablesim.catalog import load_catalog
     from tablesim.eval.replay import moving_frames, static_frames
+    from tablesim.perception import stages
     from tablesim.perception.pipeline import Pipeline
-    from tablesim.perception.pose import MeshPose
     from tablesim.render import Renderer
     from tablesim.scene import load_preset, sample_scene
     from tablesim.seeding import sample_rng
@@ -38,8 +38,7 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
     fy = 429.6 * height / 480
     scene = sample_scene(load_preset(preset, camera={"width": width, "height": height, "fy": fy}),
                          sample_rng(seed, 0))
-    mesh = MeshPose(catalog=catalog)
-    mesh.warmup()
+    mesh = stages.build("pose", "mesh", catalog=catalog)
     pipes = {t: Pipeline(segmenter, None, mesh, t, catalog=catalog, seed=seed) for t in trackers}
     renderer = Renderer(width, height)
     rng = np.random.default_rng(seed)
