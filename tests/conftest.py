@@ -10,8 +10,10 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import tablesim  # noqa: E402, F401  (selects the GL backend before mujoco is imported)
+from tablesim.camera import DEFAULT_CAMERA  # noqa: E402
 
-SMALL_CAMERA = {"width": 160, "height": 120, "fy": 0.895 * 120}
+#: The preset camera overrides of the small test images: the default camera at 160x120 (fy 107.4 px).
+SMALL_CAMERA = {"width": 160, "height": 120, "fy": DEFAULT_CAMERA.scaled(160, 120).fy}
 
 
 @pytest.fixture(scope="session")
@@ -24,7 +26,7 @@ def renderer():
 
 
 def small_preset(name: str = "thesis", **overrides):
-    from tablesim.scene import load_preset
+    from tablesim.presets import load_preset
 
     return load_preset(name, camera=dict(SMALL_CAMERA), **overrides)
 

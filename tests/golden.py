@@ -20,8 +20,10 @@ import tempfile
 from importlib import metadata
 from pathlib import Path
 
+from tablesim.camera import DEFAULT_CAMERA
+
 GOLDEN_FILE = Path(__file__).parent / "golden" / "golden.json"
-CAMERA = {"width": 160, "height": 120, "fy": 0.895 * 120}
+CAMERA = {"width": 160, "height": 120, "fy": DEFAULT_CAMERA.scaled(160, 120).fy}  # 107.4 px
 
 #: name -> GenerateConfig keywords (one worker; the worker count never changes the bytes, tested elsewhere).
 GENERATIONS = {

@@ -58,7 +58,8 @@ def _write_annotations(root, records, catalog, polygons=False):
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory, renderer):
-    from tablesim.scene import load_preset, sample_scene
+    from tablesim.presets import load_preset
+    from tablesim.scene import sample_scene
     from tablesim.seeding import sample_rng
 
     root = tmp_path_factory.mktemp("formats")

@@ -12,11 +12,11 @@ from tablesim.errors import AssetError, ConfigError  # noqa: E402
 from tablesim.learn.checkpoint import load_checkpoint  # noqa: E402
 from tablesim.learn.data import SegmentationDataset, build_targets, instance_map  # noqa: E402
 from tablesim.learn.model import (  # noqa: E402
-    FY_RATIO,
     GROUPING_VERSION,
     IN_CHANNELS,
     ModelConfig,
     PanopticNet,
+    feature_focal,
     group_instances,
     prepare_input,
     surface_slopes,
@@ -213,7 +213,7 @@ def test_surface_slopes_of_a_tilted_plane():
     """A plane Z = z0 + s X seen by the presets' camera has dz/dX = s: the slope channel reads s near the centre,
     0 across rows, and 0 next to missing depth."""
     H, W, z0, s = 60, 80, 1.0, 0.5
-    f = FY_RATIO * H
+    f = feature_focal(H, W)
     u = np.arange(W) - (W - 1) / 2
     # the ray through column u meets the plane where Z = z0 + s * Z * u / f
     z = np.repeat((z0 / (1 - s * u / f))[None], H, 0).astype(np.float32)
@@ -235,7 +235,7 @@ def test_instance_features_measure_metric_size():
     mask[50:60, 70:90] = True
     rgb = np.full((H, W, 3), 128, np.uint8)
     window, scalars = instance_features(rgb, depth, mask)
-    px = 1.0 / (FY_RATIO * H)
+    px = 1.0 / feature_focal(H, W)
     assert window.shape == (CHANNELS, CROP, CROP)
     np.testing.assert_allclose(scalars[:4], [1.0, 20 * px, 10 * px, np.sqrt(200) * px], rtol=1e-5)
     # a flat patch: no depth extent; its two in-plane 5-95 % spreads are most of the 19 and 9 pixel-centre spans

@@ -212,8 +212,9 @@ def test_depth_noise_level_and_masked_smoothing():
 
 @pytest.fixture(scope="module")
 def rendered():
+    from tablesim.presets import load_preset
     from tablesim.render import Renderer
-    from tablesim.scene import load_preset, sample_scene
+    from tablesim.scene import sample_scene
     from tablesim.seeding import sample_rng
 
     preset = load_preset("thesis", camera={"width": 320, "height": 240, "fy": 214.8}, num_objects=7, exact=True)

@@ -9,6 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from tablesim.camera import DEFAULT_CAMERA
 from tablesim.errors import ConfigError
 from tablesim.eval.metrics import iou
 from tablesim.geometry import Camera, CameraIntrinsics, make_pose
@@ -47,7 +48,7 @@ BOXES = [  # (lo, hi) corners in the world, metres: two boxes touching at x = 0,
 
 def raycast(boxes=BOXES, width=320, height=240, eye=(0.0, -0.55, 0.75), plane_z=0.0):
     """(depth (H, W) float32, instance ids (H, W) int, Camera) of the boxes on the plane z = ``plane_z``."""
-    intr = CameraIntrinsics.centred(width, height, fy=0.895 * height)
+    intr = CameraIntrinsics.centred(width, height, fy=DEFAULT_CAMERA.scaled(width, height).fy)
     T = look_at(eye, (0.0, 0.04, 0.0))
     cam = Camera(intr, T, 0.1, 7.0)
     u, v = np.meshgrid(np.arange(width), np.arange(height))
@@ -236,11 +237,12 @@ def test_unrefinable_input_comes_back_unchanged(synthetic):
 
 
 def _frames(preset_name: str, seeds):
+    from tablesim.presets import load_preset
     from tablesim.render import Renderer
-    from tablesim.scene import load_preset, sample_scene
+    from tablesim.scene import sample_scene
     from tablesim.seeding import sample_rng
 
-    preset = load_preset(preset_name, camera={"width": 320, "height": 240, "fy": 0.895 * 240})
+    preset = load_preset(preset_name, camera=DEFAULT_CAMERA.scaled(320, 240))
     out = []
     with Renderer(320, 240) as r:
         for i in seeds:

@@ -4,17 +4,9 @@ import pytest
 from tablesim import paths
 from tablesim.errors import AssetError, ConfigError, LayoutError
 from tablesim.geometry import hue_distance, rgb_to_hsv255
-from tablesim.scene import (
-    SV_RANGE,
-    Preset,
-    _background_hues_of,
-    draw_scene,
-    hue_margin,
-    load_preset,
-    preset_names,
-    sample_hues,
-    sample_scene,
-)
+from tablesim.placement import SV_RANGE, hue_margin, sample_hues
+from tablesim.presets import Preset, load_preset, preset_names
+from tablesim.scene import _background_hues_of, draw_scene, sample_scene
 from tablesim.seeding import sample_rng
 
 from conftest import small_preset
@@ -96,9 +88,9 @@ def test_same_seed_same_scene_and_different_seed_differs():
 def test_arms_are_random_and_held():
     p = small_preset("thesis", num_objects=2, exact=True)
     s1, s2 = draw_scene(p, sample_rng(0, 0)), draw_scene(p, sample_rng(0, 1))
-    from tablesim.scene import _arm_ranges
+    from tablesim.scene import arm_ranges
 
-    ranges = _arm_ranges(s1.model)
+    ranges = arm_ranges(s1.model)
     q1 = np.array([s1.data.qpos[a] for a, *_ in ranges])
     q2 = np.array([s2.data.qpos[a] for a, *_ in ranges])
     assert np.abs(q1 - q2).max() > 0.1

@@ -23,8 +23,9 @@ def segmenter():
 
 @pytest.fixture(scope="module")
 def frames():
+    from tablesim.presets import load_preset
     from tablesim.render import Renderer
-    from tablesim.scene import load_preset, sample_scene
+    from tablesim.scene import sample_scene
     from tablesim.seeding import sample_rng
 
     out = []

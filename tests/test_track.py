@@ -31,7 +31,8 @@ def renderer():
 
 
 def _scene(seed: int, **overrides):
-    from tablesim.scene import load_preset, sample_scene
+    from tablesim.presets import load_preset
+    from tablesim.scene import sample_scene
     from tablesim.seeding import sample_rng
 
     return sample_scene(load_preset("thesis", camera=dict(CAMERA), **overrides), sample_rng(seed, 0))

@@ -24,8 +24,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from tablesim.dataset.generate import GenerateConfig, generate  # noqa: E402
+from tablesim.presets import load_preset  # noqa: E402
 from tablesim.render import Renderer  # noqa: E402
-from tablesim.scene import load_preset, sample_scene  # noqa: E402
+from tablesim.scene import sample_scene  # noqa: E402
 from tablesim.seeding import sample_rng  # noqa: E402
 
 from bench_render import machine, write_section  # noqa: E402

@@ -24,8 +24,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
+from tablesim.camera import DEFAULT_CAMERA  # noqa: E402
+from tablesim.presets import load_preset  # noqa: E402
 from tablesim.render import Renderer  # noqa: E402
-from tablesim.scene import load_preset, sample_scene  # noqa: E402
+from tablesim.scene import sample_scene  # noqa: E402
 from tablesim.seeding import sample_rng  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,7 +70,7 @@ def machine() -> str:
 
 
 def run(preset_name: str, samples: int, width: int, height: int) -> tuple[dict[str, list[float]], dict]:
-    preset = load_preset(preset_name, camera={"width": width, "height": height, "fy": 0.895 * height})
+    preset = load_preset(preset_name, camera=DEFAULT_CAMERA.scaled(width, height))
     times: dict[str, list[float]] = {}
     extra = {"layers": [], "objects": []}
     with Renderer(width, height) as renderer:

@@ -23,8 +23,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 
 from tablesim.perception.learned import LearnedSegmenter  # noqa: E402
+from tablesim.presets import load_preset  # noqa: E402
 from tablesim.render import Renderer  # noqa: E402
-from tablesim.scene import load_preset, sample_scene  # noqa: E402
+from tablesim.scene import sample_scene  # noqa: E402
 from tablesim.seeding import sample_rng  # noqa: E402
 
 from bench_render import machine, publish  # noqa: E402

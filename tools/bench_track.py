@@ -23,11 +23,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 
+from tablesim.camera import DEFAULT_CAMERA  # noqa: E402
 from tablesim.eval.replay import moving_frames  # noqa: E402
 from tablesim.perception.track import TRACKERS, make_tracker  # noqa: E402
 from tablesim.perception.types import PoseEstimate  # noqa: E402
+from tablesim.presets import load_preset  # noqa: E402
 from tablesim.render import Renderer  # noqa: E402
-from tablesim.scene import load_preset, sample_scene  # noqa: E402
+from tablesim.scene import sample_scene  # noqa: E402
 from tablesim.seeding import sample_rng  # noqa: E402
 
 from bench_render import machine, publish  # noqa: E402
@@ -62,7 +64,7 @@ def main(argv=None) -> int:
     ap.add_argument("--write", action="store_true")
     args = ap.parse_args(argv)
 
-    camera = {"width": args.width, "height": args.height, "fy": 429.6 * args.height / 480}
+    camera = {"width": args.width, "height": args.height, "fy": DEFAULT_CAMERA.scaled(args.width, args.height).fy}
     preset = load_preset("thesis", camera=camera, num_objects=args.objects, exact=True)
     renderer = Renderer(args.width, args.height)
     per_frame = {t: [] for t in TRACKERS}

@@ -12,18 +12,23 @@ import time
 from tablesim.errors import ConfigError, TablesimError
 
 
+def _camera_overrides(args: argparse.Namespace) -> dict:
+    """The ``--width/--height/--fy`` given, as keys replacing the preset's camera block (``CameraConfig`` fields)."""
+    return {k: v for k, v in (("width", args.width), ("height", args.height), ("fy", args.fy)) if v}
+
+
 def _cmd_show(args: argparse.Namespace) -> int:
     from tablesim.io import write_png
+    from tablesim.presets import load_preset
     from tablesim.render import Renderer
-    from tablesim.scene import load_preset, sample_scene
+    from tablesim.scene import sample_scene
     from tablesim.seeding import sample_rng
     from tablesim.viz import contact_sheet
 
     overrides = {}
     if args.num is not None:
         overrides.update(num_objects=args.num, exact=True)
-    camera = {k: v for k, v in (("width", args.width), ("height", args.height), ("fy", args.fy)) if v}
-    preset = load_preset(args.preset, camera=camera, **overrides)
+    preset = load_preset(args.preset, camera=_camera_overrides(args), **overrides)
     t0 = time.perf_counter()
     scene = sample_scene(preset, sample_rng(args.seed, args.index))
     intr = scene.intrinsics
@@ -47,7 +52,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
 def _cmd_generate(args: argparse.Namespace) -> int:
     from tablesim.dataset.generate import GenerateConfig, format_summary, generate
 
-    camera = {k: v for k, v in (("width", args.width), ("height", args.height), ("fy", args.fy)) if v}
+    camera = _camera_overrides(args)
     cfg = GenerateConfig(
         num=args.num, preset=args.preset, seed=args.seed, split=args.split,
         formats=tuple(f.strip() for f in args.format.split(",") if f.strip()), noise=args.noise,

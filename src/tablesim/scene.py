@@ -1,11 +1,12 @@
 """Compose tabletop scenes with ``mujoco.MjSpec``: base world + sampled objects, hues, lights, arm poses.
 
-A scene is drawn from a ``Preset`` (``scenes/presets/*.yaml``) and a ``numpy.random.Generator``:
+A scene is drawn from a ``Preset`` (``tablesim.presets``, ``scenes/presets/*.yaml``) and a
+``numpy.random.Generator``:
 
-1. choose the objects (classes, count), their unique hues (``sample_hues``) and the light;
-2. lay them out on the furniture's ``workspace`` sites: ``spread`` (no overlaps, stable resting poses, uniform
-   yaw; the thesis) or ``clutter`` (a tight cluster along the camera's line of sight, some dropped tilted, so
-   they touch, lean and occlude; the boundary-detection paper's harsh cases);
+1. choose the objects (classes, count), their unique hues (``tablesim.placement.sample_hues``) and the light;
+2. lay them out on the furniture's ``workspace`` sites (``tablesim.placement``): ``spread`` (no overlaps, stable
+   resting poses, uniform yaw; the thesis) or ``clutter`` (a tight cluster along the camera's line of sight,
+   some dropped tilted, so they touch, lean and occlude; the boundary-detection paper's harsh cases);
 3. compose and compile the model, put the arms in random joint poses clear of furniture and objects;
 4. let physics settle (bounded time) and redraw the whole sample when an object fell off its board, left
    the camera's view, ended on the robot or did not come to rest.
@@ -13,6 +14,7 @@ A scene is drawn from a ``Preset`` (``scenes/presets/*.yaml``) and a ``numpy.ran
 Frames: world z up; ``T_world_obj`` maps model points (metres, model frame at the bounding-box centre)
 into the world. Each object is one body with a free joint and one mesh geom at the body origin, so the
 body pose is the model pose (MuJoCo re-centres mesh vertices but moves the geom frame to compensate).
+The head camera is the preset's ``CameraConfig`` (``tablesim.camera``), mounted as the MJCF camera it names.
 """
 
 from __future__ import annotations
@@ -20,170 +22,33 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
-import yaml
 
 from tablesim import paths
 from tablesim.catalog import Catalog, ObjectClass, load_catalog
-from tablesim.errors import AssetError, ConfigError, LayoutError, unknown
-from tablesim.geometry import (
-    R_GL_CV,
-    Camera,
-    CameraIntrinsics,
-    hsv255_to_rgb,
-    hue_distance,
-    make_pose,
-    mat_to_quat,
-    project,
-    quat_to_mat,
-    rgb_to_hsv255,
-    rot_z,
-    transform,
-)
+from tablesim.errors import AssetError, LayoutError
+from tablesim.geometry import R_GL_CV, Camera, make_pose, mat_to_quat, project, rgb_to_hsv255, rot_z, transform
 from tablesim.kinematics import ARM_JOINTS
+from tablesim.placement import Surface, layout_clutter, layout_spread, sample_colours, sample_hues
+from tablesim.presets import SURFACE_SITES, Preset, load_preset
 
 ROBOT_ROOT = "robot"
-CAMERA_NAME = "head_camera"
 GRIPPERS = ("left_gripper", "right_gripper")
-SURFACE_SITES = {"table": ("workspace",), "shelf": ("workspace_0", "workspace_1")}
 
-#: Hue margin (degrees) kept from every saturated background colour, and the saturation (0..255) above
-#: which a background colour counts as having a hue at all (greys, whites and blacks do not).
-HUE_MARGIN_DEG = 15.0
+#: Saturation (0..255) above which a background colour counts as having a hue at all (greys, whites and
+#: blacks do not).
 BACKGROUND_MIN_SATURATION = 40.0
-SV_RANGE = (120, 180)  # the thesis' rule for saturation and value, of 255
 
 #: Object contact: sliding, torsional and rolling friction (condim 6 so spheres and cylinders stop rolling).
 OBJECT_FRICTION = (0.9, 0.005, 0.0005)
-SPAWN_LIFT = 0.002  # m above the support when spawned
 REST_LIN_VEL = 0.005  # m/s: an object slower than this (and REST_ANG_VEL) is at rest
 REST_ANG_VEL = 0.05  # rad/s
 SHADOW_CLIP = 3.0  # x extent: the key light's shadow map covers the floor in view too (no acne there)
 ARM_CAMERA_CLEARANCE = 0.6  # m: no arm part in the camera's view closer than this
-
-
-# --------------------------------------------------------------------------------------------- presets
-
-
-@dataclass(frozen=True)
-class Preset:
-    """A layout recipe; see ``scenes/presets/*.yaml`` for the documented fields."""
-
-    name: str
-    scene: str = "table"
-    classes: tuple[str, ...] = ()
-    num_objects: int = 7
-    exact: bool = False
-    repeats: bool = False
-    layout: str = "spread"
-    min_gap: float = 0.02
-    cluster_radius: float = 0.11
-    tilted_fraction: float = 0.3
-    upright: float = 0.0
-    arm_in_view: float = 0.0
-    random_arms: bool = True
-    random_lights: bool = True
-    camera: dict = field(default_factory=lambda: {"width": 640, "height": 480, "fy": 429.6})
-    settle_time: float = 3.0
-    max_redraws: int = 25
-
-    def __post_init__(self):
-        if self.scene not in SURFACE_SITES:
-            raise unknown("scene", self.scene, SURFACE_SITES)
-        if self.layout not in ("spread", "clutter"):
-            raise unknown("layout", self.layout, ("spread", "clutter"))
-        if not isinstance(self.num_objects, int) or self.num_objects < 1:
-            raise ConfigError(f"expected num_objects >= 1, found {self.num_objects!r}")
-        if not self.classes:
-            raise ConfigError(f"preset {self.name!r}: expected a non-empty list of classes, found none")
-        if not self.repeats and self.exact and self.num_objects > len(self.classes):
-            raise ConfigError(
-                f"preset {self.name!r}: {self.num_objects} objects without repeats need as many classes, "
-                f"found {len(self.classes)}: {', '.join(self.classes)}"
-            )
-
-    def intrinsics(self) -> CameraIntrinsics:
-        c = self.camera
-        w, h = int(c.get("width", 640)), int(c.get("height", 480))
-        fy = float(c.get("fy", 0.895 * h))
-        fx = float(c.get("fx", fy))
-        cx, cy = float(c.get("cx", (w - 1) / 2)), float(c.get("cy", (h - 1) / 2))
-        if abs(fx - fy) > 1e-9 or abs(cx - (w - 1) / 2) > 1e-9 or abs(cy - (h - 1) / 2) > 1e-9:
-            raise ConfigError(
-                "expected a camera with fx == fy and the principal point at the image centre "
-                f"((W-1)/2, (H-1)/2) = ({(w - 1) / 2}, {(h - 1) / 2}); found fx={fx}, fy={fy}, cx={cx}, cy={cy}"
-            )
-        return CameraIntrinsics.centred(w, h, fy)
-
-    def shadow_size(self) -> int:
-        """Shadow-map side in texels: ``camera.shadow_size`` if given, else 4096 at 640 px image width scaled
-        with the width to a power of two (at least 1024). The map dominates the colour pass on a software
-        renderer (at 320x240: 128 ms with 4096, 67 ms with 2048), and a smaller image needs no finer one."""
-        if "shadow_size" in self.camera:
-            return int(self.camera["shadow_size"])
-        width = int(self.camera.get("width", 640))
-        return int(max(1024, min(4096, 2 ** round(math.log2(4096 * width / 640)))))
-
-    @property
-    def sensor_range(self) -> tuple[float, float]:
-        return float(self.camera.get("near", 0.4)), float(self.camera.get("far", 7.0))
-
-
-def preset_names() -> list[str]:
-    return sorted(p.stem for p in (paths.scenes_dir() / "presets").glob("*.yaml"))
-
-
-def load_preset(name_or_path: str | Path, **overrides) -> Preset:
-    """A ``Preset`` by name (``thesis``, ``clutter``, ``grasp4``, ``shelf``) or from a YAML file path.
-
-    ``overrides`` replace fields (e.g. ``num_objects=3``); ``camera`` overrides merge into the camera dict.
-    """
-    path = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        path = paths.scenes_dir() / "presets" / f"{name_or_path}.yaml"
-        if not path.is_file():
-            raise unknown("preset", name_or_path, preset_names())
-    if not path.is_file():
-        raise ConfigError(f"expected a preset YAML file at {path}, found none")
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"preset file {path} is not valid YAML: {exc}") from exc
-    known = {f.name for f in fields(Preset)}
-    bad = sorted(set(raw) - known)
-    if bad:
-        raise ConfigError(
-            f"preset file {path}: unknown keys {bad}; expected some of {sorted(known - {'name'})}"
-        )
-    raw["classes"] = tuple(raw.get("classes", ()))
-    preset = Preset(name=path.stem, **raw)
-    camera = {**preset.camera, **overrides.pop("camera", {})}
-    return replace(preset, camera=camera, **overrides)
-
-
-# ------------------------------------------------------------------------------------------- surfaces
-
-
-@dataclass(frozen=True)
-class Surface:
-    """A horizontal board objects may be placed on: centre (3,) at the top surface, yaw axes, half sizes."""
-
-    name: str
-    centre: np.ndarray
-    axes: np.ndarray  # (2, 2): columns are the site's x and y axes in world xy
-    half: np.ndarray  # (2,) half extents in m
-
-    @property
-    def area(self) -> float:
-        return float(4.0 * self.half[0] * self.half[1])
-
-    def to_world(self, uv: np.ndarray) -> np.ndarray:
-        """World xy of local board coordinates ``uv`` (..., 2) in metres from the centre."""
-        return self.centre[:2] + uv @ self.axes.T
 
 
 def scene_path(scene: str) -> Path:
@@ -194,8 +59,8 @@ def scene_path(scene: str) -> Path:
 
 
 @functools.lru_cache(maxsize=8)
-def _base_info(path: str) -> tuple[tuple[Surface, ...], np.ndarray]:
-    """Surfaces of a base scene and its head camera position (world, m)."""
+def _base_info(path: str, mount: str) -> tuple[tuple[Surface, ...], np.ndarray]:
+    """Surfaces of a base scene and the position (world, m) of its camera named ``mount``."""
     try:
         model = mujoco.MjModel.from_xml_path(path)
     except ValueError as exc:
@@ -211,13 +76,11 @@ def _base_info(path: str) -> tuple[tuple[Surface, ...], np.ndarray]:
         surfaces.append(
             Surface(name, data.site_xpos[sid].copy(), R[:2, :2].copy(), model.site_size[sid, :2].copy())
         )
-    cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME)
+    cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, mount)
     if cid < 0:
-        raise AssetError(f"scene file {path}: expected a camera named {CAMERA_NAME!r}, found none")
+        raise AssetError(f"scene file {path}: expected a camera named {mount!r}, found none")
     return tuple(surfaces), data.cam_xpos[cid].copy()
 
-
-# ----------------------------------------------------------------------------------------------- hues
 
 
 def background_hues(model: mujoco.MjModel, exclude_geoms=()) -> np.ndarray:
@@ -229,150 +92,6 @@ def background_hues(model: mujoco.MjModel, exclude_geoms=()) -> np.ndarray:
         colours.append(model.mat_rgba[:, :3])
     hsv = rgb_to_hsv255(np.concatenate(colours))
     return np.unique(np.round(hsv[hsv[:, 1] >= BACKGROUND_MIN_SATURATION, 0], 3))
-
-
-def hue_margin(n: int) -> float:
-    """Margin kept from background hues: ``HUE_MARGIN_DEG``, shrunk for many objects to stay feasible."""
-    return min(HUE_MARGIN_DEG, 90.0 / n)
-
-
-def sample_hues(n: int, background: np.ndarray, rng: np.random.Generator, tries: int = 500) -> np.ndarray:
-    """N hues (degrees) split evenly around the circle from a random start, all ``hue_margin(n)`` away
-    from every background hue (the thesis rule; the start is redrawn until that holds)."""
-    margin = hue_margin(n)
-    for _ in range(tries):
-        hues = (rng.uniform(0.0, 360.0) + np.arange(n) * 360.0 / n) % 360.0
-        if len(background) == 0 or hue_distance(hues[:, None], background[None, :]).min() >= margin:
-            return hues
-    raise LayoutError(
-        f"could not find {n} hues {margin:.1f} deg away from the background hues {background.round(1).tolist()}"
-    )
-
-
-def sample_colours(hues: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """RGBA (n, 4) in [0, 1] for ``hues``; saturation and value uniform in ``SV_RANGE`` (of 255)."""
-    sv = rng.integers(SV_RANGE[0], SV_RANGE[1] + 1, size=(len(hues), 2))
-    rgb = hsv255_to_rgb(np.column_stack([hues, sv]))
-    return np.column_stack([rgb, np.ones(len(hues))])
-
-
-# -------------------------------------------------------------------------------------------- layouts
-
-
-@dataclass(frozen=True)
-class Placement:
-    """How an object starts: its class, initial ``T_world_obj`` and the surface index it belongs to."""
-
-    cls: ObjectClass
-    T_world_obj: np.ndarray
-    surface: int
-
-
-def _footprint(cls: ObjectClass, R: np.ndarray) -> tuple[np.ndarray, float, float, float]:
-    """For the object rotated by ``R``: footprint centre offset (2,), footprint radius, bottom and top z
-    of the rotated model (m, relative to the model origin)."""
-    P = cls.vertices @ R.T
-    c = (P[:, :2].min(0) + P[:, :2].max(0)) / 2.0
-    return c, float(np.linalg.norm(P[:, :2] - c, axis=1).max()), float(P[:, 2].min()), float(P[:, 2].max())
-
-
-def _rest_rotation(cls: ObjectClass, rng: np.random.Generator, upright: float = 0.0) -> np.ndarray:
-    """A stable resting orientation turned by a uniform yaw: with probability ``upright`` the pose closest
-    to upright (model z up), otherwise one drawn by its drop probability."""
-    if rng.uniform() < upright:
-        k = int(np.argmax([np.trace(T[:3, :3]) for T in cls.stable_poses]))
-    else:
-        k = rng.choice(len(cls.stable_probs), p=cls.stable_probs)
-    return rot_z(rng.uniform(-math.pi, math.pi)) @ cls.stable_poses[k][:3, :3]
-
-
-def _random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """Uniform random rotation (normalized Gaussian quaternion)."""
-    q = rng.normal(size=4)
-    return quat_to_mat(q / np.linalg.norm(q))
-
-
-def layout_spread(
-    classes, surfaces, rng, gap: float, upright: float = 0.0, tries: int = 200, restarts: int = 30
-) -> list[Placement]:
-    """Stable poses at non-overlapping positions (footprint circles ``gap`` apart) on the surfaces.
-
-    Objects are placed largest first by rejection sampling; when one finds no room the whole layout restarts.
-    """
-    rotations = [_rest_rotation(c, rng, upright) for c in classes]
-    feet = [_footprint(c, R) for c, R in zip(classes, rotations)]
-    need = sum(math.pi * (r + gap / 2) ** 2 for _, r, _, _ in feet)
-    room = sum(s.area for s in surfaces)
-    if need > 0.5 * room:
-        raise LayoutError(
-            f"{len(classes)} objects need about {need:.3f} m^2 of board without overlaps, but the workspace "
-            f"holds {room:.3f} m^2 (at most half can be filled); use fewer objects"
-        )
-    order = sorted(range(len(classes)), key=lambda i: -feet[i][1])
-    for _ in range(restarts):
-        spots = _place_discs([feet[i][1] for i in order], surfaces, rng, gap, tries)
-        if spots is not None:
-            break
-    else:
-        raise LayoutError(
-            f"could not place {len(classes)} objects without overlaps on {room:.3f} m^2 of workspace "
-            f"in {restarts} attempts; use fewer objects"
-        )
-    out: list[Placement | None] = [None] * len(classes)
-    for i, (k, xy) in zip(order, spots):
-        c, _, zmin, _ = feet[i]
-        pos = np.array([*(xy - c), surfaces[k].centre[2] - zmin + SPAWN_LIFT])
-        out[i] = Placement(classes[i], make_pose(rotations[i], pos), k)
-    return out
-
-
-def _place_discs(radii, surfaces, rng, gap: float, tries: int):
-    """(surface index, world xy) for discs of ``radii`` inside the surfaces, ``gap`` apart; None if stuck."""
-    weights = np.array([s.area for s in surfaces]) / sum(s.area for s in surfaces)
-    placed: list[tuple[int, np.ndarray, float]] = []
-    for r in radii:
-        for _ in range(tries):
-            k = int(rng.choice(len(surfaces), p=weights))
-            s = surfaces[k]
-            if np.any(s.half <= r):
-                continue
-            xy = s.to_world(rng.uniform(-(s.half - r), s.half - r))
-            if all(k != k2 or np.linalg.norm(xy - xy2) >= r + r2 + gap for k2, xy2, r2 in placed):
-                placed.append((k, xy, r))
-                break
-        else:
-            return None
-    return [(k, xy) for k, xy, _ in placed]
-
-
-def layout_clutter(
-    classes, surfaces, rng, camera_pos, radius: float, tilted: float, upright: float = 0.0
-) -> list[Placement]:
-    """A tight cluster stretched along the camera's line of sight; objects stacked in z where their
-    footprints overlap so nothing starts inside anything, some tilted so they lean after the drop."""
-    s = surfaces[int(rng.integers(len(surfaces)))]
-    k = next(i for i, t in enumerate(surfaces) if t is s)
-    margin = np.maximum(s.half - radius - 0.04, 0.0)
-    centre = s.to_world(rng.uniform(-margin, margin))
-    view = centre - camera_pos[:2]
-    view /= np.linalg.norm(view)
-    across = np.array([-view[1], view[0]])
-    out, columns = [], []  # columns: (xy, radius, top z)
-    for cls in classes:
-        R = _random_rotation(rng) if rng.uniform() < tilted else _rest_rotation(cls, rng, upright)
-        c, r, zmin, zmax = _footprint(cls, R)
-        for _ in range(50):
-            xy = centre + rng.uniform(-radius, radius) * view + rng.uniform(-0.6, 0.6) * radius * across
-            if all(np.linalg.norm(xy - xy2) >= 0.5 * (r + r2) for xy2, r2, _ in columns):
-                break
-        floor = s.centre[2]
-        for xy2, r2, top in columns:
-            if np.linalg.norm(xy - xy2) < r + r2:
-                floor = max(floor, top + 0.004)
-        z = floor - zmin + SPAWN_LIFT
-        columns.append((xy, r, z + zmax))
-        out.append(Placement(cls, make_pose(R, np.array([*(xy - c), z])), k))
-    return out
 
 
 # --------------------------------------------------------------------------------------------- scenes
@@ -406,7 +125,7 @@ class Scene:
         self.preset = preset
         self.surfaces: tuple[Surface, ...] = tuple(surfaces)
         self.intrinsics = preset.intrinsics()
-        self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME)
+        self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, preset.camera.mount)
         root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_ROOT)
         if root < 0:
             raise AssetError(f"expected a robot root body named {ROBOT_ROOT!r} in the scene, found none")
@@ -422,8 +141,8 @@ class Scene:
     def camera(self) -> Camera:
         """The head camera at the current state: intrinsics, ``T_world_cam`` (OpenCV frame), sensor range."""
         R = self.data.cam_xmat[self.camera_id].reshape(3, 3) @ R_GL_CV
-        near, far = self.preset.sensor_range
-        return Camera(self.intrinsics, make_pose(R, self.data.cam_xpos[self.camera_id]), near, far)
+        c = self.preset.camera
+        return Camera(self.intrinsics, make_pose(R, self.data.cam_xpos[self.camera_id]), c.near, c.far)
 
     def T_world_obj(self, obj: SceneObject) -> np.ndarray:
         return make_pose(self.data.xmat[obj.body_id].reshape(3, 3), self.data.xpos[obj.body_id])
@@ -499,9 +218,9 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
     preset has the same assets and one render context serves them all."""
     spec = mujoco.MjSpec.from_file(str(scene_path(preset.scene)))
     intr = preset.intrinsics()
-    cam = spec.camera(CAMERA_NAME)
+    cam = spec.camera(preset.camera.mount)
     if cam is None:
-        raise AssetError(f"scene {preset.scene!r}: expected a camera named {CAMERA_NAME!r}, found none")
+        raise AssetError(f"scene {preset.scene!r}: expected a camera named {preset.camera.mount!r}, found none")
     cam.fovy = math.degrees(intr.fovy)
     spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, intr.width)
     spec.visual.global_.offheight = max(spec.visual.global_.offheight, intr.height)
@@ -550,7 +269,7 @@ def _apply_lights(spec: mujoco.MjSpec, lights: dict) -> None:
         fill.diffuse = [lights["fill"]] * 3
 
 
-def _arm_ranges(model) -> list[tuple[int, int, float, float]]:
+def arm_ranges(model) -> list[tuple[int, int, float, float]]:
     """(qpos address, actuator id, low, high) for every arm joint and gripper finger actuator."""
     out = []
     for name in ARM_JOINTS:
@@ -576,7 +295,7 @@ def pose_arms(scene: Scene, rng: np.random.Generator | None, tries: int = 200) -
         mujoco.mj_resetDataKeyframe(m, d, key)
     base_qpos = d.qpos.copy()
     _place_objects_qpos(scene, base_qpos)
-    ranges = _arm_ranges(m)
+    ranges = arm_ranges(m)
     everything = np.arange(m.ngeom)  # arms must not touch furniture, objects, the torso or each other
     for attempt in range(tries if rng is not None else 1):
         d.qpos[:] = base_qpos
@@ -664,7 +383,7 @@ def _scene_objects(model, placements, colours, hues) -> list[SceneObject]:
 def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None = None) -> Scene:
     """One attempt: choose, lay out, compose, pose the arms. Not settled yet."""
     catalog = catalog or load_catalog()
-    surfaces, cam_pos = _base_info(str(scene_path(preset.scene)))
+    surfaces, cam_pos = _base_info(str(scene_path(preset.scene)), preset.camera.mount)
     classes = _choose_classes(preset, catalog, rng)
     if preset.layout == "spread":
         placements = layout_spread(classes, surfaces, rng, preset.min_gap, preset.upright)

@@ -422,10 +422,10 @@ class _Checker:
         if seed != cfg.seed:
             self.add(MANIFEST, f"expected 'seed' to equal config.seed {cfg.seed}, found {seed!r}")
         try:
-            from tablesim.scene import load_preset
+            from tablesim.presets import load_preset
 
             preset = load_preset(cfg.preset, camera=dict(cfg.camera))
-            near, far = preset.sensor_range
+            near, far = preset.camera.near, preset.camera.far
             self.sensor_mm = (near * 1000.0, far * 1000.0)
             self.config_intrinsics = preset.intrinsics()
         except Exception as exc:  # a preset that moved or changed: the dataset's own files are still checked

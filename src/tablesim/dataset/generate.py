@@ -57,7 +57,7 @@ class GenerateConfig:
     keep_clean_depth: bool = False
     polygons: bool = False
     shard_size: int = 10
-    camera: dict = field(default_factory=dict)  # overrides of the preset camera (width, height, fy)
+    camera: dict = field(default_factory=dict)  # keys replacing the preset's camera block (CameraConfig fields)
 
     def __post_init__(self):
         if not isinstance(self.num, int) or self.num < 1:
@@ -106,8 +106,8 @@ _WORKER: dict = {}  # per process: the renderer and preset, reused across shards
 
 
 def _worker_state(cfg: GenerateConfig):
+    from tablesim.presets import load_preset
     from tablesim.render import Renderer
-    from tablesim.scene import load_preset
 
     key = (cfg.preset, json.dumps(cfg.camera, sort_keys=True))
     if _WORKER.get("key") != key:
@@ -300,7 +300,7 @@ def generate(out: str | Path, cfg: GenerateConfig, workers: int = 1, backend: st
         raise ConfigError(f"unknown backend {backend!r}; expected one of: {', '.join(BACKENDS)}")
     if workers < 1:
         raise ConfigError(f"expected --workers >= 1, found {workers}")
-    from tablesim.scene import load_preset
+    from tablesim.presets import load_preset
 
     load_preset(cfg.preset, camera=dict(cfg.camera)).intrinsics()  # fail early on a bad preset or camera
     root = Path(out)

@@ -39,7 +39,8 @@ from tablesim.envs.controllers import GRIPPER_OPEN, LIMIT_MARGIN, SIDES, arm_ind
 from tablesim.envs.tasks import make_task
 from tablesim.errors import ConfigError, unknown
 from tablesim.geometry import make_pose, mat_to_quat
-from tablesim.scene import load_preset, sample_scene, scene_path
+from tablesim.presets import load_preset
+from tablesim.scene import sample_scene, scene_path
 
 OBS_MODES = ("rgbd", "rgbd_seg", "state")
 RENDER_MODES = ("rgb_array", "depth_array")
@@ -49,7 +50,6 @@ PHYSICS_DT = 0.002  # s, the scenes' timestep
 MAX_JOINT_SPEED = 10.0  # rad/s, bound of the joint velocity observation
 JOINT_RANGE_SLACK = 0.05  # rad added to the joint ranges for the observation bounds (soft limits)
 POSITION_BOUND = 3.0  # m: object positions are clipped to |x|, |y| <= 3, -1 <= z <= 3
-PRESET_HEIGHT = 480  # the preset camera's fy is for this height; other heights scale fy
 
 
 class TableTopEnv(gym.Env):
@@ -59,7 +59,7 @@ class TableTopEnv(gym.Env):
 
     Parameters
     ----------
-    preset : preset name or YAML path (``tablesim.scene.load_preset``)
+    preset : preset name or YAML path (``tablesim.presets.load_preset``)
     num_objects : objects per scene (the preset's ``exact`` rule applies); None = the preset's
     obs_mode : ``rgbd`` | ``rgbd_seg`` | ``state``
     control_mode : ``joint_delta`` | ``ee_delta``
@@ -124,9 +124,8 @@ class TableTopEnv(gym.Env):
     # ------------------------------------------------------------------ configuration
     @staticmethod
     def _make_preset(name, num_objects, width, height, fy, random_arms):
-        base = load_preset(name)
         if fy is None:
-            fy = float(base.camera.get("fy", 0.895 * PRESET_HEIGHT)) * height / PRESET_HEIGHT
+            fy = load_preset(name).camera.scaled(width, height).fy
         overrides = {"random_arms": bool(random_arms)}
         if num_objects is not None:
             overrides["num_objects"] = int(num_objects)
@@ -145,7 +144,7 @@ class TableTopEnv(gym.Env):
             obs["object_category"] = spaces.Box(0, K, (n,), np.int64)
         else:
             obs["rgb"] = spaces.Box(0, 255, (H, W, 3), np.uint8)
-            obs["depth"] = spaces.Box(0.0, self.preset.sensor_range[1], (H, W), np.float32)
+            obs["depth"] = spaces.Box(0.0, self.preset.camera.far, (H, W), np.float32)
             if self.obs_mode == "rgbd_seg":
                 obs["segmentation"] = spaces.Box(0, n, (H, W), np.int32)
         obs.update(self.task.observation_space(n, K, self.obs_mode == "state"))

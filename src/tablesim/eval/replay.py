@@ -26,7 +26,8 @@ from tablesim.io import read_json
 def replay_scene(data_dir: str | Path, index: int):
     """The settled ``Scene`` of sample ``index`` of the dataset in ``data_dir``, rebuilt from its config."""
     from tablesim.dataset.generate import MANIFEST, GenerateConfig
-    from tablesim.scene import load_preset, sample_scene
+    from tablesim.presets import load_preset
+    from tablesim.scene import sample_scene
     from tablesim.seeding import sample_rng
 
     cfg = GenerateConfig.from_dict(read_json(Path(data_dir) / MANIFEST)["config"])
@@ -62,11 +63,11 @@ def moving_frames(scene, renderer, rng: np.random.Generator, hz: float = 10.0, s
                   max_speed: float = 0.3, max_rate: float = math.pi / 2, arm: str = "left"):
     """(time s, Frame) with objects on smooth paths (``max_speed`` m/s, ``max_rate`` rad/s) and one arm
     sweeping; objects are moved kinematically (qpos set, ``mj_forward``), so they keep their height."""
-    from tablesim.scene import _arm_ranges
+    from tablesim.scene import arm_ranges
 
     m, d = scene.model, scene.data
     paths = _paths(scene, rng, max_speed, max_rate)
-    joints = [r for r in _arm_ranges(m) if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, r[1]).startswith(arm)]
+    joints = [r for r in arm_ranges(m) if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, r[1]).startswith(arm)]
     q_arm0 = np.array([d.qpos[adr] for adr, *_ in joints])
     sweep = np.array([0.35 * (hi - lo) for _, _, lo, hi in joints]) * rng.uniform(-1, 1, size=len(joints))
     for k in range(int(round(seconds * hz)) + 1):

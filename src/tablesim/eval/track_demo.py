@@ -24,8 +24,9 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
     from tablesim.eval.replay import moving_frames, static_frames
     from tablesim.perception.pipeline import Pipeline
     from tablesim.perception.pose import MeshPose
+    from tablesim.presets import load_preset
     from tablesim.render import Renderer
-    from tablesim.scene import load_preset, sample_scene
+    from tablesim.scene import sample_scene
     from tablesim.seeding import sample_rng
     from tablesim.viz import _palette, draw_outlines, model_silhouette, tile, write_gif
 
@@ -35,7 +36,7 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
     if motion not in ("static", "moving"):
         raise ConfigError(f"unknown tracking protocol {motion!r}; expected static or moving")
     catalog = load_catalog()
-    fy = 429.6 * height / 480
+    fy = load_preset(preset).camera.scaled(width, height).fy
     scene = sample_scene(load_preset(preset, camera={"width": width, "height": height, "fy": fy}),
                          sample_rng(seed, 0))
     mesh = MeshPose(catalog=catalog)

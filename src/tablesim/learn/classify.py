@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from tablesim.learn.model import FY_RATIO, surface_slopes
+from tablesim.learn.model import feature_focal, surface_slopes
 
 CROP = 32  # px: the classifier's window
 MARGIN = 0.15  # share of the box size added on each side
@@ -100,7 +100,7 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
         cy += float(jitter.normal(0, 0.05)) * side
         cx += float(jitter.normal(0, 0.05)) * side
     side = max(side, 4.0)
-    f = FY_RATIO * h
+    f = feature_focal(h, w)
     z = np.where(valid, d, 0).astype(np.float32)
     z_med = float(np.median(d[valid]))
     grey = rgb[sub].astype(np.float32).mean(2) / 255.0

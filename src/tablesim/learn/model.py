@@ -32,12 +32,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from tablesim.camera import DEFAULT_CAMERA, CameraConfig
 from tablesim.errors import ConfigError
 
 RGB_MEAN, RGB_STD = 0.45, 0.25
 DEPTH_MEAN, DEPTH_STD = 1.0, 0.5  # metres: table scenes sit about 0.5-1.5 m from the head camera
 IN_CHANNELS = 7
-FY_RATIO = 0.895  # the presets' focal length / image height: the slopes assume this field of view
+#: The camera whose field of view the slope and size features assume: the networks are trained on frames of the
+#: default head camera resized to the network resolution (see :func:`feature_focal`).
+FEATURE_CAMERA = DEFAULT_CAMERA
 SLOPE_CLIP = 4.0
 GROUPING_VERSION = 4  # bumped when group_instances changes (2: largest connected component, 3: the peak's component
 # and left-over foreground as instances, 4: instances cut at depth jumps); see calibration
@@ -220,11 +223,17 @@ def image_heads(net: nn.Module, rgb: np.ndarray, depth: np.ndarray, device="cpu"
     return torch.softmax(out["semantic"][0], 0).cpu(), out["centre"][0, 0].cpu(), out["offset"][0].cpu()
 
 
+def feature_focal(height: int, width: int, camera: CameraConfig = FEATURE_CAMERA) -> float:
+    """Focal length (px) of ``camera`` resized to ``height`` x ``width`` px: the ``f`` of the features."""
+    return camera.scaled(width, height).fy
+
+
 def surface_slopes(z: np.ndarray, valid: np.ndarray, f: float | None = None) -> np.ndarray:
     """(2, H, W) dz/dx and dz/dy: central depth differences over the metres one pixel spans at that depth
-    (``z / f``, default ``f = FY_RATIO * H``), clipped to +-``SLOPE_CLIP``; 0 where a neighbour has no depth."""
+    (``z / f``, default ``f = feature_focal(H, W)``), clipped to +-``SLOPE_CLIP``; 0 where a neighbour has no
+    depth."""
     if f is None:
-        f = FY_RATIO * z.shape[0]
+        f = feature_focal(*z.shape)
     out = np.zeros((2,) + z.shape, np.float32)
     span = np.maximum(z, 1e-3) * 2.0 / f  # metres between the two neighbours
     ok_x = valid[:, 2:] & valid[:, :-2] & valid[:, 1:-1]

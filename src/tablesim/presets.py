@@ -1,0 +1,141 @@
+"""Scene presets: the ``Preset`` recipe a scene is drawn from, read from ``scenes/presets/*.yaml``.
+
+A preset names the base scene, the object classes and how many, the layout (``spread`` or ``clutter``) and
+its parameters, the arm and light randomisation, the settling budget and the head camera (a
+``tablesim.camera.CameraConfig`` parsed from the YAML's ``camera:`` block). Loading a preset imports no MuJoCo.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+import yaml
+
+from tablesim import paths
+from tablesim.camera import CameraConfig
+from tablesim.errors import ConfigError, unknown
+from tablesim.geometry import CameraIntrinsics
+
+#: Base scenes (``scenes/<name>.xml``) and the names of their board sites objects are placed on.
+SURFACE_SITES = {"table": ("workspace",), "shelf": ("workspace_0", "workspace_1")}
+LAYOUTS = ("spread", "clutter")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A layout recipe; see ``scenes/presets/*.yaml`` for the documented fields."""
+
+    name: str
+    scene: str = "table"
+    classes: tuple[str, ...] = ()
+    num_objects: int = 7
+    exact: bool = False
+    repeats: bool = False
+    layout: str = "spread"
+    min_gap: float = 0.02
+    cluster_radius: float = 0.11
+    tilted_fraction: float = 0.3
+    upright: float = 0.0
+    arm_in_view: float = 0.0
+    random_arms: bool = True
+    random_lights: bool = True
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    settle_time: float = 3.0
+    max_redraws: int = 25
+
+    def __post_init__(self):
+        if self.scene not in SURFACE_SITES:
+            raise unknown("scene", self.scene, SURFACE_SITES)
+        if self.layout not in LAYOUTS:
+            raise unknown("layout", self.layout, LAYOUTS)
+        if not isinstance(self.num_objects, int) or self.num_objects < 1:
+            raise ConfigError(f"expected num_objects >= 1, found {self.num_objects!r}")
+        if not self.classes:
+            raise ConfigError(f"preset {self.name!r}: expected a non-empty list of classes, found none")
+        if not self.repeats and self.exact and self.num_objects > len(self.classes):
+            raise ConfigError(
+                f"preset {self.name!r}: {self.num_objects} objects without repeats need as many classes, "
+                f"found {len(self.classes)}: {', '.join(self.classes)}"
+            )
+        if not isinstance(self.camera, CameraConfig):
+            raise ConfigError(f"preset {self.name!r}: expected camera to be a CameraConfig, found {self.camera!r}")
+
+    def intrinsics(self) -> CameraIntrinsics:
+        """The head camera as the renderer draws it. MuJoCo's camera has one field of view and an image-centred
+        principal point, so a camera with fx != fy or an off-centre principal point is refused."""
+        c = self.camera
+        if not c.is_centred:
+            raise ConfigError(
+                "expected a camera with fx == fy and the principal point at the image centre "
+                f"((W-1)/2, (H-1)/2) = ({(c.width - 1) / 2}, {(c.height - 1) / 2}); "
+                f"found fx={c.fx}, fy={c.fy}, cx={c.cx}, cy={c.cy}"
+            )
+        return CameraIntrinsics.centred(c.width, c.height, c.fy)
+
+    def shadow_size(self) -> int:
+        """Shadow-map side in texels: ``camera.shadow_size`` if given, else 4096 at 640 px image width scaled
+        with the width to a power of two (at least 1024). The map dominates the colour pass on a software
+        renderer (at 320x240: 128 ms with 4096, 67 ms with 2048), and a smaller image needs no finer one."""
+        if self.camera.shadow_size is not None:
+            return self.camera.shadow_size
+        return int(max(1024, min(4096, 2 ** round(math.log2(4096 * self.camera.width / 640)))))
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in (paths.scenes_dir() / "presets").glob("*.yaml"))
+
+
+def load_preset(name_or_path: str | Path, **overrides) -> Preset:
+    """A ``Preset`` by name (``thesis``, ``clutter``, ``grasp4``, ``shelf``) or from a YAML file path.
+
+    ``overrides`` replace fields (e.g. ``num_objects=3``); a ``camera`` override is either a dict whose keys
+    replace those of the YAML's camera block before it is parsed (``{"width": 320, "height": 240, "fy": 214.8}``)
+    or a whole ``CameraConfig``.
+    """
+    path = _preset_path(name_or_path)
+    raw = _read_yaml(path)
+    known = {f.name for f in fields(Preset)}
+    bad = sorted(set(raw) - known)
+    if bad:
+        raise ConfigError(
+            f"preset file {path}: unknown keys {bad}; expected some of {sorted(known - {'name'})}"
+        )
+    raw["classes"] = tuple(raw.get("classes", ()))
+    raw["camera"] = _camera(path.stem, raw.get("camera", {}), overrides.pop("camera", {}))
+    return replace(Preset(name=path.stem, **raw), **overrides)
+
+
+def _preset_path(name_or_path: str | Path) -> Path:
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        path = paths.scenes_dir() / "presets" / f"{name_or_path}.yaml"
+        if not path.is_file():
+            raise unknown("preset", name_or_path, preset_names())
+    if not path.is_file():
+        raise ConfigError(f"expected a preset YAML file at {path}, found none")
+    return path
+
+
+def _read_yaml(path: Path) -> dict:
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"preset file {path} is not valid YAML: {exc}") from exc
+    if not isinstance(raw, dict):
+        raise ConfigError(f"preset file {path}: expected a mapping of preset fields, found {raw!r}")
+    return raw
+
+
+def _camera(name: str, block, override) -> CameraConfig:
+    """The preset's camera: ``override`` itself when it is a ``CameraConfig``, else the YAML ``block`` with the
+    override dict's keys replaced, parsed."""
+    if isinstance(override, CameraConfig):
+        return override
+    where = f"preset {name!r} camera"
+    for what, d in (("block", block), ("override", override)):
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"{where}: expected the {what} to be a mapping of camera fields, found {d!r}")
+    return CameraConfig.from_dict({**block, **override}, where=where)

@@ -1,0 +1,93 @@
+import math
+import subprocess
+import sys
+
+import pytest
+
+from tablesim.camera import DEFAULT_CAMERA, CameraConfig
+from tablesim.errors import ConfigError
+from tablesim.presets import load_preset
+
+
+def test_default_camera_is_the_thesis_head_camera():
+    c = DEFAULT_CAMERA
+    assert (c.width, c.height, c.fx, c.fy, c.cx, c.cy) == (640, 480, 429.6, 429.6, 319.5, 239.5)
+    assert (c.near, c.far, c.mount, c.shadow_size) == (0.4, 7.0, "head_camera", None)
+    assert c.is_centred and c.size == (640, 480)
+    assert math.isclose(c.intrinsics().fovy, 2 * math.atan(240 / 429.6))
+
+
+def test_a_camera_without_fy_keeps_the_default_field_of_view():
+    for w, h in ((160, 120), (320, 240), (1280, 960), (640, 360)):
+        c = CameraConfig(w, h)
+        assert c.fy == DEFAULT_CAMERA.scaled(w, h).fy and c.fx == c.fy
+        assert (c.cx, c.cy) == ((w - 1) / 2, (h - 1) / 2)
+    assert CameraConfig(160, 120).fy == 0.895 * 120  # the thesis camera's focal length per pixel of height
+
+
+def test_scaled_keeps_the_field_of_view_and_the_pixel_centre_convention():
+    c = CameraConfig(640, 480, fx=500.0, fy=430.0, cx=330.0, cy=250.0, near=0.3, far=5.0, mount="m")
+    s = c.scaled(160, 120)
+    assert (s.width, s.height, s.fx, s.fy) == (160, 120, 125.0, 107.5)
+    assert (s.cx, s.cy) == ((330.0 + 0.5) / 4 - 0.5, (250.0 + 0.5) / 4 - 0.5)
+    assert (s.near, s.far, s.mount) == (0.3, 5.0, "m")
+    a, b = c.intrinsics(), s.intrinsics()
+    assert math.isclose(a.fovy, b.fovy)
+    k = a.scaled(0.25)
+    assert (k.fx, k.fy, k.cx, k.cy) == (b.fx, b.fy, b.cx, b.cy)
+    assert DEFAULT_CAMERA.scaled(160, 120).is_centred
+    assert DEFAULT_CAMERA.scaled(640, 480) == DEFAULT_CAMERA
+
+
+def test_the_config_holds_the_full_K():
+    c = CameraConfig.from_dict({"width": 320, "height": 240, "fx": 220.0, "fy": 214.8, "cx": 150.0, "cy": 121.0})
+    K = c.intrinsics().K
+    assert K.tolist() == [[220.0, 0.0, 150.0], [0.0, 214.8, 121.0], [0.0, 0.0, 1.0]]
+    assert not c.is_centred
+
+
+def test_from_dict_parses_yaml_and_cli_values():
+    c = CameraConfig.from_dict({"width": 320.0, "height": 240, "fy": 214, "near": 0.5, "far": 6, "mount": "head_camera",
+                                "shadow_size": 2048})
+    assert (c.width, c.height, c.fy, c.fx, c.near, c.far, c.shadow_size) == (320, 240, 214.0, 214.0, 0.5, 6.0, 2048)
+    assert isinstance(c.width, int) and isinstance(c.fy, float)
+    assert CameraConfig.from_dict({}) == DEFAULT_CAMERA
+
+
+@pytest.mark.parametrize("d, match", [
+    ({"widht": 320}, r"camera: unknown keys \['widht'\]; expected some of \['width', 'height'"),
+    ({"width": 320.5}, r"camera.width: expected a whole number, found 320.5"),
+    ({"width": "640"}, r"camera.width: expected a whole number, found '640'"),
+    ({"fy": "wide"}, r"camera.fy: expected a number, found 'wide'"),
+    ({"fy": True}, r"camera.fy: expected a number, found True"),
+    ({"width": 0}, r"expected a positive image size in pixels, found 0x480"),
+    ({"fy": -1.0}, r"expected positive focal lengths, found fx=-1.0, fy=-1.0"),
+    ({"near": 8.0}, r"expected a sensor range 0 <= near < far \(m\), found near=8.0, far=7.0"),
+    ({"mount": 3}, r"camera.mount: expected the MJCF camera's name \(text\), found 3"),
+    ({"shadow_size": 0}, r"expected shadow_size to be a positive number of texels, found 0"),
+    ([640, 480], r"camera: expected a mapping of camera fields, found \[640, 480\]"),
+])
+def test_bad_camera_blocks_are_clear_errors(d, match):
+    with pytest.raises(ConfigError, match=match):
+        CameraConfig.from_dict(d)
+
+
+def test_presets_parse_their_camera_block_and_overrides():
+    p = load_preset("thesis")
+    assert p.camera == DEFAULT_CAMERA
+    small = load_preset("thesis", camera={"width": 160, "height": 120, "fy": 107.4})
+    assert small.camera == DEFAULT_CAMERA.scaled(160, 120)
+    assert small.intrinsics() == DEFAULT_CAMERA.scaled(160, 120).intrinsics()
+    assert load_preset("thesis", camera={"fy": 400.0}).camera.fx == 400.0  # fx follows an overridden fy
+    whole = CameraConfig(320, 240, near=0.5)
+    assert load_preset("clutter", camera=whole).camera is whole
+    with pytest.raises(ConfigError, match=r"preset 'thesis' camera.fy: expected a number, found 'x'"):
+        load_preset("thesis", camera={"fy": "x"})
+    with pytest.raises(ConfigError, match=r"preset 'thesis' camera: unknown keys \['zoom'\]"):
+        load_preset("thesis", camera={"zoom": 2})
+
+
+def test_presets_and_the_camera_import_no_mujoco():
+    code = "import sys, tablesim.presets, tablesim.placement, tablesim.camera; print('mujoco' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
