@@ -134,10 +134,10 @@ def check_config(problems: Problems, sensor: Sensor, config, seed) -> GenerateCo
     if seed != cfg.seed:
         problems.add(MANIFEST, f"expected 'seed' to equal config.seed {cfg.seed}, found {seed!r}")
     try:
-        from tablesim.scene import load_preset  # imports mujoco
+        from tablesim.presets import load_preset
 
         preset = load_preset(cfg.preset, camera=dict(cfg.camera))
-        near, far = preset.sensor_range
+        near, far = preset.camera.near, preset.camera.far
         sensor.range_mm = (near * 1000.0, far * 1000.0)
         sensor.intrinsics = preset.intrinsics()
     except Exception as exc:  # a preset that moved or changed: the dataset's own files are still checked
