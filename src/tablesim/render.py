@@ -16,11 +16,14 @@ All images are flipped once so row 0 is the top row.
 from __future__ import annotations
 
 import hashlib
+import importlib
 import time
+import warnings
 
 import mujoco
 import numpy as np
 
+from tablesim._gl import GL_HELP, select_backend
 from tablesim.errors import RenderError
 from tablesim.frame import Frame, ObjectState
 from tablesim.geometry import mask_bbox, project, transform
@@ -28,10 +31,7 @@ from tablesim.sensors import cut_to_range
 
 
 def _gl_context(width: int, height: int):
-    import importlib
-    import warnings
 
-    from tablesim._gl import GL_HELP, select_backend
 
     backend = select_backend()
     try:

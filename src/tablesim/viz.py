@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from PIL import Image
 
 from tablesim.frame import Frame
 from tablesim.geometry import mask_bbox, project, transform
@@ -116,7 +117,6 @@ def contact_sheet(frame: Frame, axis_lengths) -> np.ndarray:
 
 def write_gif(path, frames: list[np.ndarray], fps: float):
     """Write ``frames`` ((H, W, 3) uint8) as a looping GIF at ``fps`` frames per second; returns ``path``."""
-    from PIL import Image
 
     images = [Image.fromarray(f) for f in frames]
     images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)

@@ -23,7 +23,10 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
+from tablesim.catalog import load_catalog
+from tablesim.dataset import bop, coco
 from tablesim.dataset.layout import (
     BOP_DIR,
     COCO_DIR,
@@ -32,10 +35,14 @@ from tablesim.dataset.layout import (
     sample_paths,
     split_ranges,
 )
+from tablesim.dataset.sample import write_sample
 from tablesim.errors import ConfigError, DatasetError
-from tablesim.io import read_json, write_json
+from tablesim.io import read_json, read_png, write_json, write_png
+from tablesim.presets import load_preset
 from tablesim.seeding import sample_rng, stream
+from tablesim.sensors import DEPTH_NOISE_MODELS, DepthSensor
 from tablesim.version import __version__
+from tablesim.viz import overlay_masks, tile
 
 FORMATS = ("coco", "bop")
 BACKENDS = ("process", "ray")
@@ -73,7 +80,6 @@ class GenerateConfig:
         if bad or not self.formats:
             raise ConfigError(f"expected formats from {', '.join(FORMATS)}, found {', '.join(self.formats) or 'none'}")
         parse_split(self.split)
-        from tablesim.sensors import DEPTH_NOISE_MODELS
 
         if self.noise not in DEPTH_NOISE_MODELS:
             raise ConfigError(f"unknown noise model {self.noise!r}; expected one of: {', '.join(DEPTH_NOISE_MODELS)}")
@@ -107,7 +113,6 @@ _WORKER: dict = {}  # per process: the renderer and preset, reused across shards
 
 
 def _worker_state(cfg: GenerateConfig):
-    from tablesim.presets import load_preset
     from tablesim.render import Renderer
 
     key = (cfg.preset, json.dumps(cfg.camera, sort_keys=True))
@@ -122,9 +127,7 @@ def _worker_state(cfg: GenerateConfig):
 
 def render_sample(root: Path, cfg: GenerateConfig, index: int) -> dict:
     """Draw, render and write sample ``index``; returns its record."""
-    from tablesim.dataset.sample import write_sample
     from tablesim.scene import sample_scene
-    from tablesim.sensors import DepthSensor
 
     preset, renderer = _worker_state(cfg)
     scene = sample_scene(preset, sample_rng(cfg.seed, index))
@@ -206,8 +209,6 @@ def load_records(root: Path, cfg: GenerateConfig) -> list[dict]:
 
 def merge(root: Path, cfg: GenerateConfig, records: list[dict]) -> dict:
     """Write the annotation files, the preview and the manifest from the records; return the manifest."""
-    from tablesim.catalog import load_catalog
-    from tablesim.dataset import bop, coco
 
     catalog = load_catalog()
     by_split: dict[str, list[dict]] = {name: [] for name in cfg.ranges()}
@@ -260,8 +261,6 @@ def summarize(records: list[dict]) -> dict:
 
 def write_preview(root: Path, records: list[dict]) -> Path:
     """A grid of samples with their visible masks, labels and amodal outlines, read back from the files."""
-    from tablesim.io import read_png, write_png
-    from tablesim.viz import overlay_masks, tile
 
     tiles = []
     for r in records:
@@ -299,7 +298,6 @@ def generate(out: str | Path, cfg: GenerateConfig, workers: int = 1, backend: st
         raise ConfigError(f"unknown backend {backend!r}; expected one of: {', '.join(BACKENDS)}")
     if workers < 1:
         raise ConfigError(f"expected --workers >= 1, found {workers}")
-    from tablesim.presets import load_preset
 
     load_preset(cfg.preset, camera=dict(cfg.camera)).intrinsics()  # fail early on a bad preset or camera
     root = Path(out)
@@ -328,7 +326,6 @@ class _progress:
 
     def __enter__(self):
         if self.enabled:
-            from tqdm import tqdm
 
             self.bar = tqdm(total=self.total, initial=self.total - self.todo, unit="sample", dynamic_ncols=True)
         return self

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tablesim.catalog import load_catalog
 from tablesim.codecs import read_depth_png, read_mask_png
 from tablesim.dataset import bop
 from tablesim.dataset.generate import MANIFEST
@@ -61,7 +62,6 @@ class DatasetReader:
 
     @cached_property
     def catalog(self):
-        from tablesim.catalog import load_catalog
 
         return load_catalog()
 

@@ -27,6 +27,8 @@ from gymnasium import spaces
 
 from tablesim.errors import ConfigError
 from tablesim.geometry import invert, mat_to_quat, quat_to_mat
+from tablesim.perception.pipeline import Pipeline, truth_of
+from tablesim.perception.types import Observation
 
 POSITION_BOUND = 3.0  # m, as TableTopEnv's object_pose: |x|, |y| <= 3, -1 <= z <= 3
 IMAGE_MODES = ("rgbd", "rgbd_seg")
@@ -47,7 +49,6 @@ class PerceptionWrapper(gym.Wrapper):
             raise ConfigError(f"the perception wrapper needs an image obs_mode ({', '.join(IMAGE_MODES)}), "
                               f"found {mode!r}")
         if pipeline is None:
-            from tablesim.perception.pipeline import Pipeline
 
             pipeline = Pipeline("gt", None, "mesh", "particle")
         self.pipeline = pipeline
@@ -82,8 +83,6 @@ class PerceptionWrapper(gym.Wrapper):
     # ------------------------------------------------------------------ helpers
     def _frame(self, obs: dict):
         """The observation as a pipeline frame: its rgb and depth, the env's camera and rendered ground truth."""
-        from tablesim.perception.pipeline import truth_of
-        from tablesim.perception.types import Observation
 
         base = self.env.unwrapped
         rendered = getattr(base, "frame", None)

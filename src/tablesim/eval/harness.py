@@ -15,17 +15,30 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
+from tablesim import codecs, metrics
+from tablesim.augment import AUGMENT_PRESETS, augmentation
+from tablesim.catalog import load_catalog
+from tablesim.dataset.check import check_dataset
+from tablesim.dataset.coco import load_coco
+from tablesim.dataset.reader import DatasetReader
 from tablesim.errors import ConfigError, DatasetError
+from tablesim.eval.report import build_report, write_report
+from tablesim.eval.tracking import renderer_for, stage_name, track_image
+from tablesim.geometry import mask_bbox
+from tablesim.io import json_ready, read_json, write_json
+from tablesim.metrics import coco_ap
 from tablesim.perception import stages
 from tablesim.perception.pipeline import Pipeline
 from tablesim.perception.types import Observation
 from tablesim.seeding import stream
+from tablesim.sensors import DEPTH_NOISE_MODELS, DepthSensor
 
 
 def make_pose_estimators(kinds, catalog) -> dict:
@@ -38,7 +51,6 @@ def shifted(est, offset: float):
     """``est`` with its translation moved ``offset`` m along the viewing ray (away from the camera if > 0)."""
     if offset == 0.0 or est.status == "too_few_points":
         return est
-    from dataclasses import replace
 
     T = est.T_cam_obj.copy()
     T[:3, 3] += offset * T[:3, 3] / np.linalg.norm(T[:3, 3])
@@ -68,8 +80,6 @@ class EvalConfig:
     check: bool = True
 
     def __post_init__(self):
-        from tablesim.augment import AUGMENT_PRESETS
-        from tablesim.sensors import DEPTH_NOISE_MODELS
 
         stages.validate("segmenter", self.segmenter, self.checkpoint)
         stages.validate("refiner", self.refine)
@@ -94,7 +104,6 @@ class EvalConfig:
 
     def track_stages(self) -> list[str]:
         """``particle@1s``-style stage names: one per tracker and scoring time."""
-        from tablesim.eval.tracking import stage_name
 
         return [stage_name(t, s) for t in self.trackers for s in self.track_seconds]
 
@@ -132,8 +141,6 @@ class ImageResult:
 def prepare_inputs(cfg: EvalConfig, sample):
     """(rgb, depth, visible ``Truth`` list, rng) after the configured test-time noise and augmentation; the rng
     (seeded by ``(seed, image_id)``) goes on to the segmenter."""
-    from tablesim.augment import augmentation
-    from tablesim.sensors import DepthSensor
 
     rng = stream(cfg.seed, sample.image_id, purpose="evaluation")
     depth = sample.depth
@@ -142,7 +149,6 @@ def prepare_inputs(cfg: EvalConfig, sample):
     gts = [g for g in sample.gts if g.mask_visib.any()]
     rgb = sample.rgb
     if cfg.augment != "none":
-        from dataclasses import replace
 
         rgb, masks, depth = augmentation(cfg.augment)(rgb, [g.mask_visib for g in gts], depth, rng=rng)
         gts = [replace(g, mask_visib=m) for g, m in zip(gts, masks) if m.any()]
@@ -154,7 +160,6 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
     """Score one image: ``pipeline`` (segmenter and refiner, no tracker) detects, ``estimators`` (pose kind ->
     estimator; default: built from ``cfg.pose``) pose; ``tracking`` (the chunk's renderer and stage objects) when
     trackers are configured."""
-    from tablesim import codecs, metrics
 
     out = ImageResult()
     rgb, depth, gts, rng = prepare_inputs(cfg, sample)
@@ -199,7 +204,6 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
                 row.update(_pose_errors(est, g, catalog.get(g.label).model_points))
             out.rows.append(row)
     for name in cfg.trackers:
-        from tablesim.eval.tracking import track_image
 
         rows, curve, secs = track_image(cfg, sample, name, tracking["renderer"], catalog, tracking)
         out.rows += rows
@@ -209,13 +213,11 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
 
 
 def _bbox(mask: np.ndarray) -> list[int]:
-    from tablesim.geometry import mask_bbox
 
     return list(mask_bbox(mask))
 
 
 def _pose_errors(est, gt, pts) -> dict:
-    from tablesim import metrics
 
     return metrics.pose_errors(est.T_cam_obj, gt.T_cam_obj, pts, est.has_rotation)
 
@@ -227,8 +229,6 @@ def _bop_pose(sample, est, seconds: float) -> dict:
 
 
 def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
-    from tablesim.catalog import load_catalog
-    from tablesim.dataset.reader import DatasetReader
 
     split = DatasetReader(cfg.data).split(cfg.split)
     catalog = load_catalog()
@@ -237,7 +237,6 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
     estimators = make_pose_estimators(cfg.pose, catalog) if cfg.pose_scored else {}
     tracking = None
     if cfg.trackers and indices:
-        from tablesim.eval.tracking import renderer_for
 
         mesh = estimators.get("mesh") or make_pose_estimators(("mesh",), catalog)["mesh"]
         tracking = {"renderer": renderer_for(split[indices[0]]), "segmenter": pipeline.segmenter,
@@ -251,13 +250,11 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
 
 def validate(cfg: EvalConfig):
     """Fail before any long work: the dataset must load, have the split, and pass ``tablesim check``."""
-    from tablesim.dataset.reader import DatasetReader
 
     root = Path(cfg.data)
     if not (root / "dataset.json").is_file():
         raise DatasetError(f"expected a tablesim dataset (with dataset.json) at {root}, found none")
     if cfg.check:
-        from tablesim.dataset.check import check_dataset
 
         problems = check_dataset(root, max_problems=10)
         if problems:
@@ -268,7 +265,6 @@ def validate(cfg: EvalConfig):
 
 def evaluate(cfg: EvalConfig, out: str | Path, workers: int = 1, show_progress: bool = True) -> dict:
     """Run and score ``cfg``; write the report files into ``out``; return the report dict."""
-    from tablesim.eval.report import build_report, write_report
 
     split = validate(cfg)
     n = len(split) if cfg.limit is None else min(cfg.limit, len(split))
@@ -292,7 +288,6 @@ def evaluate(cfg: EvalConfig, out: str | Path, workers: int = 1, show_progress: 
 
 
 def _bar(total: int, enabled: bool):
-    from tqdm import tqdm
 
     return tqdm(total=total, unit="image", disable=not enabled, dynamic_ncols=True)
 
@@ -301,9 +296,6 @@ def evaluate_results(data: str | Path, split: str, results: str | Path, out: str
     """Score a COCO results file (e.g. from an outside segmenter) against a split's COCO ground truth:
     writes ``report.json`` with ``{"segmentation": {"mask_ap": ...}}``; a result naming an image or category
     the split does not have is a ConfigError before any scoring."""
-    from tablesim.dataset.coco import load_coco
-    from tablesim.io import json_ready, read_json, write_json
-    from tablesim.metrics import coco_ap
 
     root = Path(data)
     manifest = read_json(root / "dataset.json")

@@ -19,16 +19,16 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from tablesim.dataset.generate import MANIFEST, GenerateConfig
 from tablesim.geometry import mat_to_quat, quat_to_mat, rot_z
 from tablesim.io import read_json
+from tablesim.presets import load_preset
+from tablesim.seeding import sample_rng
 
 
 def replay_scene(data_dir: str | Path, index: int):
     """The settled ``Scene`` of sample ``index`` of the dataset in ``data_dir``, rebuilt from its config."""
-    from tablesim.dataset.generate import MANIFEST, GenerateConfig
-    from tablesim.presets import load_preset
     from tablesim.scene import sample_scene
-    from tablesim.seeding import sample_rng
 
     cfg = GenerateConfig.from_dict(read_json(Path(data_dir) / MANIFEST)["config"])
     return sample_scene(load_preset(cfg.preset, camera=dict(cfg.camera)), sample_rng(cfg.seed, index))

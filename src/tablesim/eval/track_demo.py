@@ -13,22 +13,22 @@ from pathlib import Path
 
 import numpy as np
 
+from tablesim.catalog import load_catalog
 from tablesim.errors import ConfigError
+from tablesim.perception import stages
+from tablesim.perception.pipeline import Pipeline
+from tablesim.presets import load_preset
+from tablesim.seeding import sample_rng
+from tablesim.viz import draw_outlines, model_silhouette, palette, tile, write_gif
 
 
 def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussian"), preset: str = "thesis",
                    seed: int = 0, motion: str = "moving", seconds: float = 3.0, hz: float = 10.0,
                    segmenter: str = "gt", width: int = 640, height: int = 480) -> dict:
     """Write the GIF; returns {"path", "frames", "reinitialized": {tracker: count}}."""
-    from tablesim.catalog import load_catalog
     from tablesim.eval.replay import moving_frames, static_frames
-    from tablesim.perception import stages
-    from tablesim.perception.pipeline import Pipeline
-    from tablesim.presets import load_preset
     from tablesim.render import Renderer
     from tablesim.scene import sample_scene
-    from tablesim.seeding import sample_rng
-    from tablesim.viz import draw_outlines, model_silhouette, palette, tile, write_gif
 
     out = Path(out)
     if out.suffix.lower() != ".gif":

@@ -22,7 +22,9 @@ import time
 import numpy as np
 
 from tablesim.metrics import pose_errors
+from tablesim.perception.pipeline import Pipeline
 from tablesim.seeding import stream
+from tablesim.sensors import DepthSensor
 
 ASSOCIATE_M = 0.05  # a track belongs to the nearest same-class object within this distance of its first pose
 
@@ -44,7 +46,6 @@ def _noisy(cfg, frame, image_id: int, k: int):
     """Frame ``k`` of image ``image_id`` as the configured depth sensor reads it (the frame itself for "none")."""
     if cfg.noise == "none":
         return frame
-    from tablesim.sensors import DepthSensor
 
     sensor = DepthSensor(cfg.noise, near=frame.camera.near, far=frame.camera.far)
     return sensor.read(frame, stream(cfg.seed, image_id, k, purpose="track_depth_noise"))
@@ -71,7 +72,6 @@ def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> t
     seconds for one image and one tracker. ``stages`` holds the chunk's ``segmenter``, ``refiner`` (or None)
     and warmed-up ``mesh`` pose objects, shared by its images."""
     from tablesim.eval.replay import replay_scene
-    from tablesim.perception.pipeline import Pipeline
 
     index = sample.image_id - 1
     scene = replay_scene(cfg.data, index)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import torch
 
+from tablesim.catalog import load_catalog
 from tablesim.errors import AssetError, ConfigError
 from tablesim.learn.model import ModelConfig, PanopticNet
 
@@ -76,7 +77,6 @@ def load_checkpoint(path, map_location="cpu", catalog=None, check_classes: bool 
         raise AssetError(f"{path}: checkpoint is missing {missing}")
     if check_classes:
         if catalog is None:
-            from tablesim.catalog import load_catalog
 
             catalog = load_catalog()
         want = (list(catalog.names), [int(c) for c in catalog.category_ids])

@@ -24,7 +24,9 @@ the slightly imperfect masks the grouping produces.
 
 from __future__ import annotations
 
+import copy
 import math
+import time
 from dataclasses import asdict, dataclass
 
 import cv2
@@ -33,6 +35,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from tablesim.augment import augmentation
 from tablesim.learn.model import feature_focal, surface_slopes
 from tablesim.seeding import stream
 
@@ -328,10 +331,7 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
     ``net``, its imperfect instances there (:func:`network_instances`) (fresh ``AUGMENT`` and jitter every epoch;
     ``jitter=False``: the plain crops); returns it (eval mode) and per-epoch rows
     {epoch, train_loss, train_acc, instances, network_instances, seconds, val_acc}."""
-    import copy
-    import time
 
-    from tablesim.augment import augmentation
 
     train_ds = copy.copy(train_ds)  # shares the image cache; only the augmentation differs
     train_ds.augment, train_ds.augmenter = AUGMENT, augmentation(AUGMENT, train_ds.seed)

@@ -18,6 +18,7 @@ import torch
 from torch.utils.data import Dataset
 
 from tablesim.augment import AUGMENT_PRESETS, augmentation
+from tablesim.dataset.reader import DatasetReader
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.learn.model import prepare_input
 from tablesim.seeding import stream
@@ -111,7 +112,6 @@ class SegmentationDataset(Dataset):
 
     def __init__(self, root, split: str = "train", resolution: tuple[int, int] = (320, 240), augment: str = "none",
                  seed: int = 0, classes=None, sigma: float = 2.0, limit: int | None = None, cache: bool = False):
-        from tablesim.dataset.reader import DatasetReader
 
         if augment not in AUGMENT_PRESETS:
             raise ConfigError(f"unknown augmentation preset {augment!r}; expected one of: {', '.join(AUGMENT_PRESETS)}")

@@ -27,9 +27,12 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from torch import nn
 
 from tablesim.camera import DEFAULT_CAMERA, CameraConfig
@@ -259,7 +262,6 @@ class Instance:
 
 def find_centres(centre: torch.Tensor, threshold: float, kernel: int, top_k: int) -> torch.Tensor:
     """(h, w) heatmap -> (N, 2) long (row, col) peaks: local maxima over ``kernel`` (odd) above ``threshold``."""
-    import cv2
 
     # the max over each kernel x kernel window (a grey-level dilation: torch's max_pool2d with a large kernel
     # costs ~20 ms per frame on the CPU, this well under 1)
@@ -277,7 +279,6 @@ def largest_component(mask: np.ndarray, at: tuple[int, int] | None = None) -> np
     """(h, w) bool -> its 8-connected component that holds pixel ``at`` (row, col), or its largest one when
     ``at`` is None or outside the mask: stray pixels whose offsets pointed at this centre from elsewhere would
     otherwise stretch the instance's box and size, and may even outnumber a small object's own pixels."""
-    import cv2
 
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     if n <= 2:
@@ -293,8 +294,6 @@ def depth_continuous_part(mask: np.ndarray, depth: np.ndarray, step: float,
     depths (m; 0 = missing, joins anything) differ by less than ``step``, that holds pixel ``at`` (the largest one
     when ``at`` is None or outside). One object's visible surface runs on; where the mask crosses a jump in depth
     it has grown onto another thing -- the gripper holding it, the object in front of it."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
 
     ys, xs = np.nonzero(mask)
     if len(ys) < 2:
@@ -324,7 +323,6 @@ def depth_continuous_part(mask: np.ndarray, depth: np.ndarray, step: float,
 
 def leftover_components(rest: np.ndarray, min_pixels: int) -> list[np.ndarray]:
     """(h, w) bool foreground no instance holds -> its 8-connected components of at least ``min_pixels``."""
-    import cv2
 
     if min_pixels <= 0 or int(rest.sum()) < min_pixels:
         return []

@@ -26,11 +26,13 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import cv2
 import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
 from tablesim.augment import AUGMENT_PRESETS
+from tablesim.catalog import load_catalog
 from tablesim.errors import ConfigError
 from tablesim.learn.checkpoint import build_classifier, load_checkpoint, save_checkpoint
 from tablesim.learn.classify import train_classifier
@@ -43,6 +45,7 @@ from tablesim.learn.model import (
     group_instances,
     image_heads,
 )
+from tablesim.metrics import match_detections
 
 LOSS_KEYS = ("loss", "semantic", "class", "centre", "offset")
 
@@ -135,7 +138,6 @@ def _to(batch: dict, device) -> dict:
 
 
 def _worker_init(_):
-    import cv2
 
     cv2.setNumThreads(1)
     torch.set_num_threads(1)
@@ -223,7 +225,6 @@ def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limi
     detections)``: a split object costs a miss and a false positive, two merged objects a miss), on the first
     ``limit`` images at the network resolution. Sets them in ``model.config`` and returns
     {"nms_kernel", "centre_threshold", "f1", "detection_rate", "images", "grid": [rows]}."""
-    from tablesim.metrics import match_detections
 
     model.eval()
     frames = []
@@ -250,7 +251,6 @@ def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limi
 
 def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     """Train (or continue) a segmenter; returns {"out", "epoch", "history", "params", ...}."""
-    from tablesim.catalog import load_catalog
 
     out = Path(cfg.out)
     ckpt = None

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from tablesim.errors import ConfigError
+from tablesim.paths import assets_dir
 from tablesim.perception.types import Detection
 
 TRAIN_HINT = ("tablesim generate --out data/seg_train --num 2000 --preset clutter --seed 101 "
@@ -29,7 +30,6 @@ TRAIN_HINT = ("tablesim generate --out data/seg_train --num 2000 --preset clutte
 
 def default_checkpoint() -> Path:
     """The shipped checkpoint: ``assets/models/segmenter.pt``."""
-    from tablesim.paths import assets_dir
 
     return assets_dir() / "models" / "segmenter.pt"
 

@@ -35,6 +35,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from tablesim.catalog import load_catalog
 from tablesim.depth import check_depth
 from tablesim.errors import ConfigError
 from tablesim.perception import stages
@@ -78,7 +79,6 @@ class Pipeline:
 
     def __init__(self, segmenter="gt", refiner=None, pose="mesh", tracker="particle", reinit_score: float = 0.3,
                  max_objects: int = 10, reinit: bool = True, catalog=None, seed: int = 0):
-        from tablesim.catalog import load_catalog
 
         if max_objects < 1:
             raise ConfigError(f"expected max_objects >= 1, found {max_objects}")

@@ -6,6 +6,7 @@ raise on small inputs: too few points simply come back unchanged (or empty).
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -100,7 +101,6 @@ def estimate_normals(points: np.ndarray, k: int = 12, viewpoint: np.ndarray | No
 
 def _box_sums(a: np.ndarray, r: int) -> np.ndarray:
     """Sum of ``a`` over the (2r+1)^2 window around every pixel (zero outside the array)."""
-    import cv2
 
     return cv2.boxFilter(a, -1, (2 * r + 1, 2 * r + 1), normalize=False, borderType=cv2.BORDER_CONSTANT)
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tablesim.catalog import load_catalog
 from tablesim.errors import ConfigError
 from tablesim.geometry import backproject, make_pose, rot_z
 from tablesim.perception import registration as reg
@@ -112,7 +113,6 @@ class MaskPose:
         if self.bias == "none":
             return self.offset
         if self._catalog is None:
-            from tablesim.catalog import load_catalog
 
             self._catalog = load_catalog()
         return self.offset + class_ray_offset(self._catalog.get(label))
@@ -247,7 +247,6 @@ class MeshPose:
                  icp_iters: int = 10, min_points: int = 30, outlier_k: int = 8, outlier_ratio: float = 2.0,
                  denoise_above: float = 0.004, denoise_target: float = 0.004, denoise_max_radius: int = 6):
         if catalog is None:
-            from tablesim.catalog import load_catalog
 
             catalog = load_catalog()
         if not 0.0 <= w < 1.0:

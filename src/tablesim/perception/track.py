@@ -46,6 +46,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from tablesim.catalog import load_catalog
 from tablesim.depth import check_depth
 from tablesim.errors import ConfigError
 
@@ -345,7 +346,6 @@ class _Tracker:
     name = "base"
 
     def __init__(self, config: TrackerConfig | None = None, catalog=None, seed: int = 0):
-        from tablesim.catalog import load_catalog
 
         self.config = config or TrackerConfig()
         self.catalog = catalog or load_catalog()

@@ -16,6 +16,7 @@ from tablesim.dataset.generate import VISIB_BINS, GenerateConfig
 from tablesim.dataset.layout import BOP_DIR, COCO_DIR
 from tablesim.errors import TablesimError
 from tablesim.io import read_json
+from tablesim.presets import load_preset
 
 MANIFEST = "dataset.json"
 MANIFEST_KEYS = ("tablesim_version", "config", "seed", "counts", "files")
@@ -134,7 +135,6 @@ def check_config(problems: Problems, sensor: Sensor, config, seed) -> GenerateCo
     if seed != cfg.seed:
         problems.add(MANIFEST, f"expected 'seed' to equal config.seed {cfg.seed}, found {seed!r}")
     try:
-        from tablesim.presets import load_preset
 
         preset = load_preset(cfg.preset, camera=dict(cfg.camera))
         near, far = preset.camera.near, preset.camera.far
