@@ -16,7 +16,7 @@ from pycocotools.coco import COCO
 from tablesim.catalog import load_catalog
 from tablesim.codecs import uncompressed_rle
 from tablesim.dataset import bop, coco
-from tablesim.dataset.layout import BOP_DIR, COCO_DIR, parse_split, sample_paths, split_ranges
+from tablesim.dataset.files import BOP_DIR, COCO_DIR, parse_split, sample_paths, split_ranges
 from tablesim.dataset.sample import write_sample
 from tablesim.errors import DatasetError
 from tablesim.geometry import mask_bbox

@@ -1,6 +1,6 @@
 """BOP annotation files (writers) and bop_toolkit-compatible loaders.
 
-Written under the BOP root (``DIR/bop``, see ``tablesim.dataset.layout``), in millimetres as BOP requires:
+Written under the BOP root (``DIR/bop``, see ``tablesim.dataset.files``), in millimetres as BOP requires:
 
 - ``camera.json``: ``cx, cy, depth_scale, fx, fy, height, width``.
 - ``models/obj_{id:06d}.ply``: the class mesh in mm with vertex normals (binary little-endian PLY with

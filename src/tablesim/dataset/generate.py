@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from tablesim.catalog import load_catalog
 from tablesim.dataset import bop, coco
-from tablesim.dataset.layout import (
+from tablesim.dataset.files import (
     BOP_DIR,
     COCO_DIR,
     RECORDS_DIR,

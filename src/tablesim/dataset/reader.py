@@ -17,8 +17,8 @@ import numpy as np
 from tablesim.catalog import load_catalog
 from tablesim.codecs import read_depth_png, read_mask_png
 from tablesim.dataset import bop
+from tablesim.dataset.files import BOP_DIR, parse_split, split_ranges
 from tablesim.dataset.generate import MANIFEST
-from tablesim.dataset.layout import BOP_DIR, parse_split, split_ranges
 from tablesim.errors import DatasetError
 from tablesim.frame import Truth
 from tablesim.geometry import Camera, CameraIntrinsics, invert, make_pose

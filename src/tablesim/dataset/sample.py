@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from tablesim.codecs import encode_mask, write_depth_png, write_mask_png
-from tablesim.dataset.layout import DEPTH_SCALE, SamplePaths
+from tablesim.dataset.files import DEPTH_SCALE, SamplePaths
 from tablesim.frame import Frame
 from tablesim.io import write_json, write_png
 

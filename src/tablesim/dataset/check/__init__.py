@@ -8,7 +8,7 @@ an exception. What it checks:
   every path it lists exists; the counts per split and per class match the COCO and BOP contents.
 - **COCO** (each split's file): loads in pycocotools (``coco.load_coco``: unique ids, no dangling references);
   categories are 1..K with the catalog's names; every image's ``file_name`` and ``depth_file`` exist, sit where
-  the layout puts them and decode to (height, width, 3) uint8 / (height, width) uint16; camera and depth scale
+  the file plan puts them and decode to (height, width, 3) uint8 / (height, width) uint16; camera and depth scale
   agree with BOP. For every annotation ``annToMask`` equals the BOP ``mask_visib`` PNG of the same object (found
   from the image's split/scene_id/im_id and the annotation's gt_id; with ``--polygons`` the mask with its holes
   filled), ``area`` is that mask's pixel count and ``bbox`` its box, ``category_id`` is a catalog id equal to
@@ -52,7 +52,7 @@ from tablesim.dataset.check.manifest import (
 from tablesim.dataset.check.report import Enough, Problem, Problems, Tally, format_problems, print_report
 from tablesim.dataset.check.scenes import Reference, check_split
 from tablesim.dataset.check.values import few
-from tablesim.dataset.layout import BOP_DIR, COCO_DIR
+from tablesim.dataset.files import BOP_DIR, COCO_DIR
 from tablesim.errors import TablesimError
 
 __all__ = ["Problem", "check_dataset", "format_problems", "main", "run_check"]

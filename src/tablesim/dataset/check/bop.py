@@ -24,7 +24,7 @@ from tablesim.dataset.bop import (
 from tablesim.dataset.check.images import ImageView, Model, Models, Sensor, depth_scale_ok
 from tablesim.dataset.check.report import Problems, Tally
 from tablesim.dataset.check.values import TOL_K, TOL_MODEL_MM, array, box, differs, few, integer, is_rotation, number
-from tablesim.dataset.layout import BOP_DIR
+from tablesim.dataset.files import BOP_DIR
 from tablesim.errors import TablesimError
 from tablesim.io import read_json
 

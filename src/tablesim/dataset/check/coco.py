@@ -1,5 +1,5 @@
 """Checks of each split's COCO file: it loads in pycocotools, its categories are the catalog's, its images sit
-where the layout puts them with BOP's camera, and each annotation's mask, area, box, class and pose agree with
+where the file plan puts them with BOP's camera, and each annotation's mask, area, box, class and pose agree with
 the BOP ground truth of the same object."""
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from tablesim.dataset.check.values import (
     number,
 )
 from tablesim.dataset.coco import load_coco
-from tablesim.dataset.layout import SamplePaths
+from tablesim.dataset.files import SamplePaths
 from tablesim.errors import DatasetError
 from tablesim.io import read_json
 
@@ -138,7 +138,7 @@ def check_categories(problems: Problems, catalog, rel: str, categories: list) ->
 
 
 def check_coco_image(problems: Problems, rel: str, img: dict, P: SamplePaths, cam: dict | None, camera, K, scale):
-    """A COCO image against the layout and BOP's camera (``camera.json``, the scene_camera entry ``cam``, the
+    """A COCO image against the file plan and BOP's camera (``camera.json``, the scene_camera entry ``cam``, the
     (3, 3) ``K`` and depth ``scale`` so far); (K, scale) completed from the image where BOP had none."""
     where = f"image {img['id']} ({P.split} scene {P.scene_id} im {P.im_id})"
     for key, want in (("file_name", P.rgb), ("depth_file", P.depth)):

@@ -11,7 +11,7 @@ import numpy as np
 
 from tablesim.dataset.check.report import Problems, Tally
 from tablesim.dataset.check.values import TOL_FRACTION, box, few, integer, is_rotation, mask_box, number
-from tablesim.dataset.layout import SamplePaths
+from tablesim.dataset.files import SamplePaths
 from tablesim.errors import DatasetError
 from tablesim.io import read_png
 

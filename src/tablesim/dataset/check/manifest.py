@@ -12,8 +12,8 @@ from tablesim.dataset.check.coco import Coco
 from tablesim.dataset.check.images import DEFAULT_SENSOR_RANGE_MM, Sensor, decode_once
 from tablesim.dataset.check.report import Problems, Tally
 from tablesim.dataset.check.values import integer
+from tablesim.dataset.files import BOP_DIR, COCO_DIR
 from tablesim.dataset.generate import VISIB_BINS, GenerateConfig
-from tablesim.dataset.layout import BOP_DIR, COCO_DIR
 from tablesim.errors import TablesimError
 from tablesim.io import read_json
 from tablesim.presets import load_preset
@@ -101,7 +101,7 @@ def check_files(problems: Problems, tally: Tally, files: dict, formats: list | N
         splits.setdefault(split, None)
     if bop_root is not None:
         if bop_root != BOP_DIR:
-            problems.add(MANIFEST, f"expected files.bop_root {BOP_DIR!r} (the layout's), found {bop_root!r}")
+            problems.add(MANIFEST, f"expected files.bop_root {BOP_DIR!r} (the file plan's), found {bop_root!r}")
         elif not (root / BOP_DIR).is_dir():
             problems.add(MANIFEST, f"lists the BOP root {BOP_DIR}/, which does not exist")
     preview = files.get("preview")

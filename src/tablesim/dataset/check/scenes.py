@@ -12,7 +12,7 @@ from tablesim.dataset.check.images import ImageView, Models, check_depth, check_
 from tablesim.dataset.check.manifest import Plan
 from tablesim.dataset.check.report import Problems, Tally
 from tablesim.dataset.check.values import few, integer
-from tablesim.dataset.layout import BOP_DIR, IMAGES_PER_SCENE, SamplePaths
+from tablesim.dataset.files import BOP_DIR, IMAGES_PER_SCENE, SamplePaths
 
 SCENE_FILES = ("scene_camera.json", "scene_gt.json", "scene_gt_info.json", "scene_gt_coco.json")
 IMAGE_DIRS = ("rgb", "depth", "mask", "mask_visib")
