@@ -91,3 +91,13 @@ def test_presets_and_the_camera_import_no_mujoco():
     code = "import sys, tablesim.presets, tablesim.placement, tablesim.camera; print('mujoco' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_a_preset_without_a_camera_block_has_the_default_camera(tmp_path):
+    path = tmp_path / "bare.yaml"
+    path.write_text("scene: table\nclasses: [cube]\n")
+    assert load_preset(path).camera == DEFAULT_CAMERA
+    assert load_preset(path, camera={"width": 160, "height": 120}).camera.fy == DEFAULT_CAMERA.fy  # as YAML's fy
+    path.write_text("scene: table\nclasses: [cube]\ncamera: [640, 480]\n")
+    with pytest.raises(ConfigError, match=r"preset 'bare' camera: expected the block to be a mapping"):
+        load_preset(path)

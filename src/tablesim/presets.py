@@ -15,13 +15,15 @@ from pathlib import Path
 import yaml
 
 from tablesim import paths
-from tablesim.camera import CameraConfig
+from tablesim.camera import DEFAULT_CAMERA, CameraConfig
 from tablesim.errors import ConfigError, unknown
 from tablesim.geometry import CameraIntrinsics
 
 #: Base scenes (``scenes/<name>.xml``) and the names of their board sites objects are placed on.
 SURFACE_SITES = {"table": ("workspace",), "shelf": ("workspace_0", "workspace_1")}
 LAYOUTS = ("spread", "clutter")
+#: The camera block of a preset file without one (overrides replace its keys, so a new size keeps this fy).
+DEFAULT_CAMERA_BLOCK = {"width": DEFAULT_CAMERA.width, "height": DEFAULT_CAMERA.height, "fy": DEFAULT_CAMERA.fy}
 
 
 @dataclass(frozen=True)
@@ -104,7 +106,8 @@ def load_preset(name_or_path: str | Path, **overrides) -> Preset:
             f"preset file {path}: unknown keys {bad}; expected some of {sorted(known - {'name'})}"
         )
     raw["classes"] = tuple(raw.get("classes", ()))
-    raw["camera"] = _camera(path.stem, raw.get("camera", {}), overrides.pop("camera", {}))
+    block = raw.get("camera")
+    raw["camera"] = _camera(path.stem, DEFAULT_CAMERA_BLOCK if block is None else block, overrides.pop("camera", {}))
     return replace(Preset(name=path.stem, **raw), **overrides)
 
 
