@@ -54,10 +54,18 @@ class CameraConfig:
             raise ConfigError(
                 f"camera: expected a positive image size in pixels, found {self.width!r}x{self.height!r}"
             )
+        self._fill_defaults()
+        self._check()
+
+    def _fill_defaults(self) -> None:
+        """Resolve the K entries left out (None): fy from the default field of view, fx = fy, centred."""
         fy = DEFAULT_FY * self.height / DEFAULT_HEIGHT if self.fy is None else self.fy
         defaults = {"fy": fy, "fx": fy, "cx": (self.width - 1) / 2, "cy": (self.height - 1) / 2}
         for name, value in defaults.items():
-            object.__setattr__(self, name, value if getattr(self, name) is None else getattr(self, name))
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+
+    def _check(self) -> None:
         if not (self.fx > 0 and self.fy > 0):
             raise ConfigError(f"camera: expected positive focal lengths, found fx={self.fx}, fy={self.fy}")
         if not 0 <= self.near < self.far:
