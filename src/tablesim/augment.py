@@ -18,16 +18,11 @@ import numpy as np
 
 from tablesim.depth import check_depth
 from tablesim.errors import ConfigError, unknown
+from tablesim.seeding import check_rng
 
 __all__ = ["AUGMENT_PRESETS", "Augmenter", "augmentation"]
 
 AUGMENT_PRESETS = ("none", "flip", "medium", "heavy")
-
-
-def _check_rng(rng) -> np.random.Generator:
-    if not isinstance(rng, np.random.Generator):
-        raise ConfigError(f"rng must be a numpy.random.Generator; got {type(rng).__name__}")
-    return rng
 
 
 
@@ -290,7 +285,7 @@ class Augmenter:
             if depth.shape != (H, W):
                 raise ConfigError(f"depth must have the image's shape {(H, W)}; got {depth.shape}")
         if rng is not None:
-            _check_rng(rng)
+            check_rng(rng)
         seed = (rng if rng is not None else self._rng).integers(0, 2**32, size=4, dtype=np.uint64)
 
         if self.preset == "none":

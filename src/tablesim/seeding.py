@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tablesim.errors import unknown
+from tablesim.errors import ConfigError, unknown
 
 #: purpose -> the salt appended to ``[seed, *ids]`` (None: nothing appended); see the module docstring.
 STREAMS: dict[str, int | None] = {
@@ -62,3 +62,10 @@ def stream(seed: int, *ids: int, purpose: str) -> np.random.Generator:
 def sample_rng(seed: int, index: int) -> np.random.Generator:
     """Generator for the scene of sample ``index`` of a run seeded with ``seed`` (both non-negative ints)."""
     return stream(seed, index, purpose="scene")
+
+
+def check_rng(rng) -> np.random.Generator:
+    """``rng`` itself if it is a ``numpy.random.Generator``, else ConfigError: randomness is always passed in."""
+    if not isinstance(rng, np.random.Generator):
+        raise ConfigError(f"rng must be a numpy.random.Generator; got {type(rng).__name__}")
+    return rng

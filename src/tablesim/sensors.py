@@ -35,6 +35,7 @@ import numpy as np
 
 from tablesim.depth import check_depth
 from tablesim.errors import ConfigError, unknown
+from tablesim.seeding import check_rng
 
 __all__ = [
     "DEPTH_NOISE_MODELS",
@@ -69,12 +70,6 @@ def _check_K(K) -> np.ndarray:
     if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
         raise ConfigError(f"K must be a finite 3x3 pinhole matrix with fx, fy > 0; got {K.tolist()}")
     return K
-
-
-def _check_rng(rng) -> np.random.Generator:
-    if not isinstance(rng, np.random.Generator):
-        raise ConfigError(f"rng must be a numpy.random.Generator; got {type(rng).__name__}")
-    return rng
 
 
 def depth_discontinuities(depth: np.ndarray, jump: float, holes: bool = True) -> np.ndarray:
@@ -318,7 +313,7 @@ class KinectNoise:
     def apply(self, depth, K, rng: np.random.Generator) -> np.ndarray:
         depth = check_depth(depth)
         K = _check_K(K)
-        rng = _check_rng(rng)
+        rng = check_rng(rng)
         H, W = depth.shape
         valid = depth > 0
         fx = float(self.disparity_fx or K[0, 0])
@@ -425,7 +420,7 @@ class ThesisNoise:
     def apply(self, depth, K, rng: np.random.Generator) -> np.ndarray:
         depth = check_depth(depth)
         _check_K(K)
-        rng = _check_rng(rng)
+        rng = check_rng(rng)
         H, W = depth.shape
         valid = depth > 0
         amp = self.max_amplitude * _smooth_field((H, W), self.field_cells, rng).astype(np.float64)
