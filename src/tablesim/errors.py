@@ -16,6 +16,10 @@ class ConfigError(TablesimError, ValueError):
     """A preset, option or argument is unknown or out of range."""
 
 
+class DepthUnitsError(ConfigError):
+    """A depth image is not in metres (an integer millimetre image, or values beyond the camera's far plane)."""
+
+
 class AssetError(TablesimError):
     """A mesh, scene or robot file is missing or broken."""
 

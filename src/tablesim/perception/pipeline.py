@@ -19,8 +19,9 @@ and restarts those tracks from the new poses (same label, nearest to the track's
 ``REINIT_RADIUS``; a lost track may take any same-label detection that no other track covers), under their old
 ids; detections no track covers start new tracks, up to ``max_objects``. Without a tracker every ``update``
 detects afresh. A frame without usable depth (None, wrong shape, nothing > 0) never raises: every estimate is
-marked lost, and the next good frame re-detects. ``run_stages(frame)`` is one detection step on its own
-(segment -> refine -> pose, with per-stage times), as the evaluation harness runs it.
+marked lost, and the next good frame re-detects. Depth in the wrong units (integer millimetres, or values mostly
+beyond the camera's far plane) and a frame without a camera raise a ``ConfigError``. ``run_stages(frame)`` is one
+detection step on its own (segment -> refine -> pose, with per-stage times), as the evaluation harness runs it.
 
 A frame is anything with ``.rgb`` (H, W, 3) uint8, ``.depth`` (H, W) float32 m and ``.camera``
 (:class:`~tablesim.geometry.Camera`): a :class:`~tablesim.frame.Frame` or an
@@ -37,7 +38,7 @@ import numpy as np
 
 from tablesim.catalog import load_catalog
 from tablesim.depth import check_depth
-from tablesim.errors import ConfigError
+from tablesim.errors import ConfigError, DepthUnitsError
 from tablesim.perception import stages
 from tablesim.perception.pose import MaskPose
 from tablesim.perception.types import Detected, Estimate, StageTimes
@@ -52,15 +53,29 @@ def truth_of(frame) -> tuple | None:
     return tuple(truth) if truth is not None else None
 
 
+def camera_of(frame):
+    """``frame.camera``, refused with a ``ConfigError`` when the frame has none (every stage needs it)."""
+    camera = getattr(frame, "camera", None)
+    if camera is None or getattr(camera, "intrinsics", None) is None:
+        raise ConfigError(f"expected a frame with a camera (tablesim.geometry.Camera: intrinsics, T_world_cam, "
+                          f"near, far), found {type(camera).__name__}")
+    return camera
+
+
 def usable_depth(frame) -> np.ndarray | None:
     """The frame's depth as (H, W) float32 m (non-finite values set to 0 = no measurement), or None when it has
-    none usable: no depth, one that ``check_depth`` rejects (not the camera's shape, not floating point,
-    negative) or no measurement at all. A bad frame gives lost estimates, never an exception."""
+    none usable: no depth, one that ``check_depth`` rejects (not the camera's shape, negative) or no measurement
+    at all; such a frame gives lost estimates. Depth in the wrong units (an integer millimetre image, or float
+    values mostly beyond the camera's far plane) raises :class:`~tablesim.errors.DepthUnitsError`, and a frame
+    without a camera a ``ConfigError``: those are the caller's mistakes, never a sensor dropout."""
+    camera = camera_of(frame)
     depth = getattr(frame, "depth", None)
     if depth is None:
         return None
     try:
-        depth = check_depth(depth, frame.camera.intrinsics.shape, nonfinite="zero")
+        depth = check_depth(depth, camera.intrinsics.shape, nonfinite="zero", far=getattr(camera, "far", None))
+    except DepthUnitsError:
+        raise
     except ConfigError:
         return None
     return depth if (depth > 0).any() else None
@@ -164,13 +179,16 @@ class Pipeline:
         return self._detect(frame, depth, dict.fromkeys(STAGES, 0.0)) if depth is not None else []
 
     def run_stages(self, frame, rng: np.random.Generator | None = None, poses: dict | None = None) -> Detected:
-        """segment -> refine -> pose on one frame whose ``depth`` (H, W) m is used as given (see
-        :func:`usable_depth`); ``rng`` (default: the pipeline's) goes to segmenters that need the truth. ``poses``
-        (name -> estimator) replaces the pipeline's own pose stage (named ``"pose"``), e.g. to run several
-        estimators on the same detections. Returns :class:`~tablesim.perception.types.Detected`."""
+        """segment -> refine -> pose on one frame whose ``depth`` (H, W) m of the camera's shape is used as
+        given (checked by ``check_depth``: a bad one raises, non-finite values read as 0); ``rng`` (default: the
+        pipeline's) goes to segmenters that need the truth. ``poses`` (name -> estimator) replaces the pipeline's
+        own pose stage (named ``"pose"``), e.g. to run several estimators on the same detections.
+        Returns :class:`~tablesim.perception.types.Detected`."""
+        camera = camera_of(frame)
         if getattr(frame, "depth", None) is None:
             raise ConfigError("expected a frame with a depth image, found depth None")
-        return self._stages(frame, frame.depth, self.rng if rng is None else rng, poses)
+        depth = check_depth(frame.depth, camera.intrinsics.shape, nonfinite="zero", far=getattr(camera, "far", None))
+        return self._stages(frame, depth, self.rng if rng is None else rng, poses)
 
     # --------------------------------------------------------------------------------------------- stages
     def _detect(self, frame, depth, times: dict) -> list:

@@ -165,10 +165,11 @@ class RefineResult:
 
 
 def _check_inputs(depth, camera) -> np.ndarray:
-    """``depth`` as (H, W) float32 m (``check_depth``, of the camera's shape when it has ``intrinsics``), after
+    """``depth`` as (H, W) float32 m (``check_depth``, of the camera's shape when it has ``intrinsics``, within
+    its far plane when it has ``far``), after
     checking the camera: a pinhole K whose principal point lies in the image and a rigid T_world_cam."""
     intr = getattr(camera, "intrinsics", None)
-    d = check_depth(depth, None if intr is None else (intr.height, intr.width))
+    d = check_depth(depth, None if intr is None else (intr.height, intr.width), far=getattr(camera, "far", None))
     K = getattr(camera, "K", None)
     try:
         K = np.asarray(K, dtype=np.float64)

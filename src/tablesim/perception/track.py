@@ -330,10 +330,12 @@ def _zbuffer(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: T
 
 def _as_view(depth, camera) -> _View | None:
     """A view of the frame, or None when it has no usable depth (None, or no finite measurement > 0); depth that
-    ``check_depth`` rejects (another shape than the camera's, not floating point, negative) raises."""
+    ``check_depth`` rejects (another shape than the camera's, not floating point metres, negative, mostly beyond
+    the camera's far plane) raises."""
     if depth is None:
         return None
-    depth = check_depth(depth, camera.intrinsics.shape, what="a depth image", nonfinite="zero")
+    depth = check_depth(depth, camera.intrinsics.shape, what="a depth image", nonfinite="zero",
+                        far=getattr(camera, "far", None))
     if not (depth > 0).any():
         return None
     T = camera.T_cam_world
