@@ -77,7 +77,7 @@ def without_timing(obj):
     """A report with its run-dependent entries (timings, seconds) removed, floats kept as they are."""
     if isinstance(obj, dict):
         return {k: without_timing(v) for k, v in obj.items()
-                if k not in ("timing", "seconds", "time", "tablesim_version")}
+                if k not in ("timing", "seconds", "time", "tablesim_version", "stack")}
     if isinstance(obj, list):
         return [without_timing(v) for v in obj]
     return obj

@@ -29,7 +29,7 @@ from tablesim.dataset.check import check_dataset
 from tablesim.dataset.coco import load_coco
 from tablesim.dataset.reader import DatasetReader
 from tablesim.errors import ConfigError, DatasetError
-from tablesim.eval.report import build_report, write_report
+from tablesim.eval.report import bop_pose, build_report, write_report
 from tablesim.eval.tracking import renderer_for, stage_name, track_image
 from tablesim.geometry import mask_bbox
 from tablesim.io import json_ready, read_json, write_json
@@ -194,7 +194,7 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
         estimates = [shifted(e, offset) for e in found.poses[kind]]
         out.seconds[stage] = found.times[kind]
         by_det = {e.detection: e for e in estimates}
-        out.poses[stage] = [_bop_pose(sample, e, out.seconds[stage] / max(1, len(estimates))) for e in estimates]
+        out.poses[stage] = [bop_pose(sample, e, out.seconds[stage] / max(1, len(estimates))) for e in estimates]
         for g_idx, g in enumerate(gts):
             d = int(m.gt_to_det[g_idx])
             row = {**ids, "instance_id": g.instance_id, "label": g.label, "stage": stage, "detected": d >= 0,
@@ -205,10 +205,11 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
             out.rows.append(row)
     for name in cfg.trackers:
 
-        rows, curve, secs = track_image(cfg, sample, name, tracking["renderer"], catalog, tracking)
+        rows, curve, secs, poses = track_image(cfg, sample, name, tracking["renderer"], catalog, tracking)
         out.rows += rows
         out.curve += curve
-        out.seconds[f"track_{name}"] = float(np.mean(secs)) if secs else 0.0
+        out.poses.update(poses)
+        out.seconds[name] = float(np.mean(secs)) if secs else 0.0
     return out
 
 
@@ -220,12 +221,6 @@ def _bbox(mask: np.ndarray) -> list[int]:
 def _pose_errors(est, gt, pts) -> dict:
 
     return metrics.pose_errors(est.T_cam_obj, gt.T_cam_obj, pts, est.has_rotation)
-
-
-def _bop_pose(sample, est, seconds: float) -> dict:
-    R, t = est.T_cam_obj[:3, :3], est.T_cam_obj[:3, 3] * 1000.0
-    return {"scene_id": sample.scene_id, "im_id": sample.im_id, "obj_id": est.category_id, "score": est.score,
-            "R": " ".join(f"{x:.9g}" for x in R.ravel()), "t": " ".join(f"{x:.6f}" for x in t), "time": seconds}
 
 
 def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:

@@ -7,6 +7,13 @@ obj_id, score, R, t in mm, time).
 Per-class scores are over the detected instances of the class; a stage's "mean" is the mean of its per-class
 values (the thesis' "mean" row); "all" pools every instance. Percentages are 0..100; a score over no instance
 is null. Position-only stages (the mask pose) have t scores only, and their "< 2 cm" is on position-only ADD-S.
+
+Stage names: a pose stage (``mesh_pose``) has one name in ``pose``, ``timing``, ``instances.csv`` and its
+``poses_mesh_pose.csv``. A tracker (``particle``) is one run scored at several times: ``timing.particle`` (mean
+pipeline seconds per frame) and ``tracking.particle`` (scores over time) name the tracker; ``pose["particle@1s"]``,
+the ``particle@1s`` rows of ``instances.csv`` and ``poses_particle@1s.csv`` (one row per estimate of the frame at
+1 s) name the tracker scored at 1 s. ``stack`` holds the versions that decide the numbers
+(:func:`tablesim.versions.stack`).
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +30,7 @@ from tablesim.catalog import load_catalog
 from tablesim.dataset.coco import coco_categories
 from tablesim.io import json_ready, write_json
 from tablesim.metrics import accuracy_curve, adds_auc, coco_ap, fraction_below
+from tablesim.versions import stack
 
 
 def _scores(rows: list[dict]) -> dict:
@@ -71,7 +80,7 @@ def build_report(cfg, results, seconds: float) -> dict:
     stages = [s for s, *_ in cfg.stages()] + cfg.track_stages()
     pose = {stage: _pose_section([r for r in rows if r["stage"] == stage], classes) for stage in stages}
     timing = {}
-    for stage in ["segment", "refine", *(s for s, *_ in cfg.stages()), *(f"track_{t}" for t in cfg.trackers)]:
+    for stage in ["segment", "refine", *(s for s, *_ in cfg.stages()), *cfg.trackers]:
         secs = [r.seconds[stage] for r in results if stage in r.seconds]
         if not secs:
             continue
@@ -80,10 +89,19 @@ def build_report(cfg, results, seconds: float) -> dict:
                          "per_object_s": float(np.sum(secs)) / n_obj if n_obj else math.nan}
     config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()}
     report = {"config": config, "images": len(results), "seconds": seconds, "classes": classes,
-              "segmentation": segmentation, "pose": pose, "timing": timing}
+              "segmentation": segmentation, "pose": pose, "timing": timing, "stack": report_stack(cfg)}
     if cfg.trackers:
         report["tracking"] = tracking_section(cfg, results)
     return json_ready(report)
+
+
+def report_stack(cfg) -> dict:
+    """:func:`tablesim.versions.stack`, plus ``torch``: the version of the torch that ran a learned stage (None
+    when no learned stage ran)."""
+    out = stack()
+    torch = sys.modules.get("torch") if getattr(cfg, "segmenter", None) == "learned" else None
+    out["torch"] = getattr(torch, "__version__", None)
+    return out
 
 
 def tracking_section(cfg, results) -> dict:
@@ -250,6 +268,17 @@ def plot_curves(path: Path, report: dict, results) -> Path | None:
     return path
 
 
+POSE_FIELDS = ("scene_id", "im_id", "obj_id", "score", "R", "t", "time")
+
+
+def bop_pose(sample, est, seconds: float) -> dict:
+    """One BOP 19 results row (``POSE_FIELDS``) of estimate ``est`` (``T_cam_obj`` in m, ``category_id``,
+    ``score``) on ``sample``'s image: R row-major, t in mm, ``seconds`` its share of the stage's time."""
+    R, t = est.T_cam_obj[:3, :3], est.T_cam_obj[:3, 3] * 1000.0
+    return {"scene_id": sample.scene_id, "im_id": sample.im_id, "obj_id": est.category_id, "score": est.score,
+            "R": " ".join(f"{x:.9g}" for x in R.ravel()), "t": " ".join(f"{x:.6f}" for x in t), "time": seconds}
+
+
 INSTANCE_FIELDS = ("image_id", "scene_id", "im_id", "instance_id", "label", "stage", "detected", "adds_m", "add_m",
                    "adds_t_m", "adds_r_m", "t_err_m", "r_err_deg", "iou", "visib_fract", "predicted")
 
@@ -268,7 +297,7 @@ def write_report(out: Path, cfg, report: dict, results) -> None:
             w.writerows(res.rows)
     for stage in report["pose"]:
         with open(out / f"poses_{stage}.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=("scene_id", "im_id", "obj_id", "score", "R", "t", "time"))
+            w = csv.DictWriter(f, fieldnames=POSE_FIELDS)
             w.writeheader()
             for res in results:
                 w.writerows(res.poses.get(stage, []))

@@ -11,7 +11,8 @@ Per image (the dataset sample's scene rebuilt exactly by :func:`tablesim.eval.re
 - A track belongs to the visible ground-truth object of its class nearest to its first pose (within
   ``ASSOCIATE_M``); objects without one count as not detected. At every ``track_seconds`` the current
   estimate is scored against the truth of that frame (stage ``particle@1s`` etc., the same rows as the pose
-  stages, so the report's per-class tables cover them). Every frame also adds a ``curve`` entry (ADD-S per
+  stages, so the report's per-class tables cover them, and one BOP results row per estimate of that frame in
+  ``poses_particle@1s.csv``). Every frame also adds a ``curve`` entry (ADD-S per
   object and whether its track is lost), from which the report draws AUC and lost-track rate over time.
 """
 
@@ -21,6 +22,7 @@ import time
 
 import numpy as np
 
+from tablesim.eval.report import bop_pose
 from tablesim.metrics import pose_errors
 from tablesim.perception.pipeline import Pipeline
 from tablesim.seeding import stream
@@ -67,10 +69,11 @@ def _associate(estimates, objects, taken: dict) -> None:
 
 
 def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> tuple[list[dict], list[dict],
-                                                                                     list[float]]:
-    """Rows (one per visible object and scoring time), curve entries (one per frame) and per-frame pipeline
-    seconds for one image and one tracker. ``stages`` holds the chunk's ``segmenter``, ``refiner`` (or None)
-    and warmed-up ``mesh`` pose objects, shared by its images."""
+                                                                                     list[float], dict]:
+    """Rows (one per visible object and scoring time), curve entries (one per frame), per-frame pipeline
+    seconds and BOP results rows (stage ``particle@1s`` -> one :func:`~tablesim.eval.report.bop_pose` row per
+    estimate at that time) for one image and one tracker. ``stages`` holds the chunk's ``segmenter``,
+    ``refiner`` (or None) and warmed-up ``mesh`` pose objects, shared by its images."""
     from tablesim.eval.replay import replay_scene
 
     index = sample.image_id - 1
@@ -80,7 +83,7 @@ def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> t
                     catalog=catalog, seed=cfg.seed)
     ids = {"image_id": sample.image_id, "scene_id": sample.scene_id, "im_id": sample.im_id}
     score_at = {int(round(s * cfg.hz)): s for s in cfg.track_seconds}
-    rows, curve, seconds, taken, visible = [], [], [], {}, None
+    rows, curve, seconds, taken, visible, poses = [], [], [], {}, None, {}
     for k, (t, frame) in enumerate(_frames(cfg, scene, renderer, rng)):
         frame = _noisy(cfg, frame, sample.image_id, k)
         if k == 0:
@@ -91,6 +94,10 @@ def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> t
             estimates = pipe.update(frame, 1.0 / cfg.hz)
             seconds.append(time.perf_counter() - t0)
         _associate(estimates, visible, taken)
+        if k in score_at:
+            frame_s = float(pipe.last_info["timings"]["total"])
+            poses[stage_name(tracker, score_at[k])] = [bop_pose(sample, e, frame_s / max(1, len(estimates)))
+                                                       for e in estimates]
         by_obj = {taken[e.track_id]: e for e in estimates if e.track_id in taken}
         errs, lost = [], []
         for o in visible:
@@ -109,7 +116,7 @@ def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> t
                 rows.append(row)
         curve.append({**ids, "tracker": tracker, "t": float(t), "adds_m": errs, "lost": lost,
                       "reinitialized": int(pipe.last_info.get("reinitialized", 0))})
-    return rows, curve, seconds
+    return rows, curve, seconds, poses
 
 
 def renderer_for(sample):
