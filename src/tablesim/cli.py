@@ -74,6 +74,9 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 def _cmd_check(args: argparse.Namespace) -> int:
     from tablesim.dataset.check import run_check
 
+    if args.max_problems is not None and args.max_problems < 1:
+        raise ConfigError(f"expected --max-problems >= 1 (or no --max-problems for no limit), found "
+                          f"{args.max_problems}")
     return run_check(args.dir, args.max_problems)
 
 
@@ -88,7 +91,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from tablesim.eval.harness import EvalConfig, evaluate, evaluate_results
 
     if args.results:
-        ap = evaluate_results(args.data, args.split, args.results, args.out)["segmentation"]["mask_ap"]
+        ap = evaluate_results(args.data, args.split, args.results, args.out,
+                              check=not args.skip_check)["segmentation"]["mask_ap"]
         print(f"mask mAP {ap['mAP']:.3f}, AP50 {ap['AP50']:.3f}, AP75 {ap['AP75']:.3f}; wrote {args.out}/report.json")
         return 0
 

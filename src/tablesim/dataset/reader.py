@@ -7,6 +7,7 @@ metres, 4x4 poses ``T_cam_obj`` (OpenCV camera frame).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -19,7 +20,7 @@ from tablesim.codecs import read_depth_png, read_mask_png
 from tablesim.dataset import bop
 from tablesim.dataset.files import BOP_DIR, parse_split, split_ranges
 from tablesim.dataset.generate import MANIFEST
-from tablesim.errors import DatasetError
+from tablesim.errors import ConfigError, DatasetError
 from tablesim.frame import Truth
 from tablesim.geometry import Camera, CameraIntrinsics, invert, make_pose
 from tablesim.io import read_json, read_png
@@ -66,8 +67,8 @@ class DatasetReader:
         return load_catalog()
 
     def split(self, name: str) -> SplitReader:
-        if name not in self.splits:
-            raise DatasetError(f"{self.root}: expected a split in {self.splits}, found {name!r}")
+        """The images of split ``name``; a DatasetError when the dataset has no such split or it has no images."""
+        images_in(self.manifest, name, self.root)
         return SplitReader(self, name)
 
 
@@ -82,7 +83,7 @@ class SplitReader:
         self.keys = [(s, i) for s in self.scene_ids for i in sorted(self._scenes[s].camera)]
         start = _split_ranges(reader.manifest)[split].start
         self._image_ids = {k: start + n + 1 for n, k in enumerate(self.keys)}
-        self._hues = _coco_hues(reader.root, reader.manifest["files"].get("coco", {}).get(split))
+        self._hues = _coco_hues(reader.root, reader.manifest["files"].get("coco", {}).get(split), split)
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -130,12 +131,39 @@ class _SceneFiles:
         self.gt_info = bop.load_scene_gt_info(scene / "scene_gt_info.json")
 
 
-def _coco_hues(root: Path, coco_path: str | None) -> dict[tuple[int, int], float]:
+def _coco_hues(root: Path, coco_path: str | None, split: str) -> dict[tuple[int, int], float]:
     """(image_id, gt_id) -> hue in degrees, from a COCO split file's extra annotation fields."""
     if not coco_path:
         return {}
-    data = read_json(root / coco_path)
+    data = read_json(inside(root, coco_path, f"the COCO file of split {split!r}"))
     return {(a["image_id"], a["gt_id"]): float(a["hue"]) for a in data.get("annotations", []) if "hue" in a}
+
+
+def inside(root: Path, rel, what: str) -> Path:
+    """``root / rel`` for a path ``rel`` listed in the manifest; a DatasetError when it leaves the dataset folder
+    (absolute, or climbing out with ``..``): a dataset reads only its own files."""
+    text = rel if isinstance(rel, str) else None
+    norm = os.path.normpath(text) if text else ""
+    if not text or os.path.isabs(text) or norm == os.pardir or norm.startswith(os.pardir + os.sep):
+        raise DatasetError(f"{root / MANIFEST}: expected {what} as a relative path inside the dataset folder, found "
+                           f"{rel!r}")
+    return root / norm
+
+
+def images_in(manifest: dict, split: str, root: Path) -> range:
+    """The sample index range of ``split`` (non-empty); a DatasetError naming the splits that have images when
+    the dataset has no such split or it got no images (e.g. ``val=0.1`` of 3 samples)."""
+    try:
+        ranges = _split_ranges(manifest)
+    except (KeyError, TypeError, ConfigError) as exc:
+        raise DatasetError(f"{root / MANIFEST}: expected config.num and config.split, found {exc!r}") from exc
+    have = [s for s, r in ranges.items() if len(r)]
+    if split not in ranges:
+        raise DatasetError(f"{root}: expected a split in {list(ranges)}, found {split!r}")
+    if split not in have:
+        raise DatasetError(f"{root}: expected split {split!r} to have images, found none (0 of "
+                           f"{manifest['config']['num']} samples); splits with images: {', '.join(have) or 'none'}")
+    return ranges[split]
 
 
 def _split_ranges(manifest: dict) -> dict[str, range]:

@@ -27,9 +27,9 @@ from tablesim.augment import AUGMENT_PRESETS, augmentation
 from tablesim.catalog import load_catalog
 from tablesim.dataset.check import check_dataset
 from tablesim.dataset.coco import load_coco
-from tablesim.dataset.reader import DatasetReader
+from tablesim.dataset.reader import DatasetReader, images_in, inside
 from tablesim.errors import ConfigError, DatasetError
-from tablesim.eval.report import bop_pose, build_report, write_report
+from tablesim.eval.report import bop_pose, build_report, prepare_out, write_report
 from tablesim.eval.tracking import renderer_for, stage_name, track_image
 from tablesim.geometry import mask_bbox
 from tablesim.io import json_ready, read_json, write_json
@@ -39,6 +39,7 @@ from tablesim.perception.pipeline import Pipeline
 from tablesim.perception.types import Observation
 from tablesim.seeding import stream
 from tablesim.sensors import DEPTH_NOISE_MODELS, DepthSensor
+from tablesim.versions import stack
 
 
 def make_pose_estimators(kinds, catalog) -> dict:
@@ -97,6 +98,9 @@ class EvalConfig:
             raise ConfigError(f"unknown noise model {self.noise!r}; expected one of: {', '.join(DEPTH_NOISE_MODELS)}")
         if self.augment not in AUGMENT_PRESETS:
             raise ConfigError(f"unknown augmentation {self.augment!r}; expected one of: {', '.join(AUGMENT_PRESETS)}")
+        if self.limit is not None and (isinstance(self.limit, bool) or not isinstance(self.limit, int)
+                                       or self.limit < 1):
+            raise ConfigError(f"expected --limit >= 1 (images) or none for all, found {self.limit!r}")
 
     @property
     def trackers(self) -> tuple[str, ...]:
@@ -243,24 +247,39 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
             tracking["renderer"].close()
 
 
-def validate(cfg: EvalConfig):
-    """Fail before any long work: the dataset must load, have the split, and pass ``tablesim check``."""
-
-    root = Path(cfg.data)
+def check_data(data: str | Path, check: bool = True) -> Path:
+    """The dataset root ``data``, after ``tablesim check`` (with ``check``); a DatasetError when it has no
+    ``dataset.json`` or the check finds problems (the first 10 are listed)."""
+    root = Path(data)
     if not (root / "dataset.json").is_file():
         raise DatasetError(f"expected a tablesim dataset (with dataset.json) at {root}, found none")
-    if cfg.check:
-
+    if check:
         problems = check_dataset(root, max_problems=10)
         if problems:
             listed = "\n  ".join(str(p) for p in problems)
             raise DatasetError(f"{root} fails `tablesim check` ({len(problems)}+ problems), e.g.:\n  {listed}")
-    return DatasetReader(root).split(cfg.split)
+    return root
+
+
+def validate(cfg: EvalConfig):
+    """Fail before any long work: the dataset must load, have the split (with images), and pass ``tablesim
+    check`` (unless ``cfg.check`` is off)."""
+    return DatasetReader(check_data(cfg.data, cfg.check)).split(cfg.split)
+
+
+def check_workers(workers) -> int:
+    """``workers`` (processes) as an int >= 1, else a ConfigError."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"expected --workers >= 1 (processes), found {workers!r}")
+    return workers
 
 
 def evaluate(cfg: EvalConfig, out: str | Path, workers: int = 1, show_progress: bool = True) -> dict:
-    """Run and score ``cfg``; write the report files into ``out``; return the report dict."""
+    """Run and score ``cfg``; write the report files into ``out`` (created, and checked writable, before any
+    work); return the report dict."""
 
+    check_workers(workers)
+    out = prepare_out(out)
     split = validate(cfg)
     n = len(split) if cfg.limit is None else min(cfg.limit, len(split))
     chunks = [list(range(s, min(s + 8, n))) for s in range(0, n, 8)]
@@ -278,7 +297,7 @@ def evaluate(cfg: EvalConfig, out: str | Path, workers: int = 1, show_progress: 
                 bar.update(len(c))
     bar.close()
     report = build_report(cfg, results, time.perf_counter() - t0)
-    write_report(Path(out), cfg, report, results)
+    write_report(out, cfg, report, results)
     return report
 
 
@@ -287,20 +306,23 @@ def _bar(total: int, enabled: bool):
     return tqdm(total=total, unit="image", disable=not enabled, dynamic_ncols=True)
 
 
-def evaluate_results(data: str | Path, split: str, results: str | Path, out: str | Path, iou_type: str = "segm"):
+def evaluate_results(data: str | Path, split: str, results: str | Path, out: str | Path, iou_type: str = "segm",
+                     check: bool = True):
     """Score a COCO results file (e.g. from an outside segmenter) against a split's COCO ground truth:
-    writes ``report.json`` with ``{"segmentation": {"mask_ap": ...}}``; a result naming an image or category
-    the split does not have is a ConfigError before any scoring."""
+    writes ``report.json`` with ``{"segmentation": {"mask_ap": ...}}``. As :func:`evaluate`, ``out`` is checked
+    and the dataset passes ``tablesim check`` (with ``check``) first; a split without images is a DatasetError,
+    and a result naming an image or category the split does not have is a ConfigError, before any scoring."""
 
-    root = Path(data)
+    out = prepare_out(out)
+    root = check_data(data, check)
     manifest = read_json(root / "dataset.json")
     coco_files = manifest.get("files", {}).get("coco", {})
     if split not in coco_files:
         raise DatasetError(f"{root}: expected a COCO file for split {split!r}, found splits {sorted(coco_files)}")
+    images_in(manifest, split, root)
     res = read_json(results, ConfigError)
-    ap = coco_ap(load_coco(root / coco_files[split]), res, iou_type)
+    ap = coco_ap(load_coco(inside(root, coco_files[split], "the COCO file of split " + repr(split))), res, iou_type)
     report = json_ready({"config": {"data": str(data), "split": split, "results": str(results), "iou_type": iou_type},
-                     "segmentation": {"mask_ap" if iou_type == "segm" else "bbox_ap": ap}})
-    Path(out).mkdir(parents=True, exist_ok=True)
-    write_json(Path(out) / "report.json", report, indent=2)
+                         "segmentation": {"mask_ap" if iou_type == "segm" else "bbox_ap": ap}, "stack": stack()})
+    write_json(out / "report.json", report, indent=2)
     return report

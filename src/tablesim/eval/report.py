@@ -22,12 +22,14 @@ import csv
 import dataclasses
 import math
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from tablesim.catalog import load_catalog
 from tablesim.dataset.coco import coco_categories
+from tablesim.errors import ConfigError
 from tablesim.io import json_ready, write_json
 from tablesim.metrics import accuracy_curve, adds_auc, coco_ap, fraction_below
 from tablesim.versions import stack
@@ -283,8 +285,25 @@ INSTANCE_FIELDS = ("image_id", "scene_id", "im_id", "instance_id", "label", "sta
                    "adds_t_m", "adds_r_m", "t_err_m", "r_err_deg", "iou", "visib_fract", "predicted")
 
 
+def prepare_out(out: str | Path) -> Path:
+    """The report folder ``out``, created (with its parents) and checked writable before any work; a
+    ConfigError saying why not (a file in the way, a read-only place, a full disk)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"expected --out to be a folder for the report, found a file at {out}")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out, prefix=".tablesim-write-test-"):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"expected --out {out} to be a folder tablesim can create and write the report into, "
+                          f"found {exc.strerror or type(exc).__name__}"
+                          f"{f' ({exc.filename})' if exc.filename else ''}") from exc
+    return out
+
+
 def write_report(out: Path, cfg, report: dict, results) -> None:
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_out(out)
     write_json(out / "report.json", report, indent=2)
     (out / "report.md").write_text(markdown(report, cfg))
     plot_curves(out / "curves.png", report, results)

@@ -17,6 +17,7 @@ checkpoint whose classes differ from the catalog's raises :class:`ConfigError`. 
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import torch
@@ -56,6 +57,18 @@ def save_checkpoint(path, model: torch.nn.Module, class_names, category_ids, epo
     return path
 
 
+def _load_reason(exc: Exception) -> str:
+    """torch's reason for refusing a file, without its advice to load with ``weights_only=False`` (tablesim never
+    loads pickles: a checkpoint is plain data)."""
+    text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))
+    if "weights_only" in text:
+        found = re.search(r"Unsupported global: GLOBAL (\S+)", text)
+        return (f"it needs the Python object {found.group(1)}, not plain data" if found
+                else "it holds Python objects, not plain data")
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    return (lines[0] if lines else "no reason given")[:200]
+
+
 def load_checkpoint(path, map_location="cpu", catalog=None, check_classes: bool = True) -> dict:
     """Read and validate a checkpoint; with ``check_classes`` its classes must equal the catalog's."""
     path = Path(path)
@@ -64,8 +77,8 @@ def load_checkpoint(path, map_location="cpu", catalog=None, check_classes: bool 
     try:
         data = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises many kinds (pickle, zip, EOF, runtime) for a broken file
-        raise AssetError(f"{path}: expected a tablesim segmenter checkpoint (torch.save file), found an unreadable "
-                         f"or corrupt file ({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from exc
+        raise AssetError(f"{path}: expected a tablesim segmenter checkpoint (torch.save file of plain data), found "
+                         f"an unreadable or corrupt file ({type(exc).__name__}: {_load_reason(exc)})") from exc
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         found = data.get("format") if isinstance(data, dict) else None
         raise AssetError(f"{path}: expected a tablesim segmenter checkpoint (format {FORMAT!r}), found "
