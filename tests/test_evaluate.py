@@ -54,6 +54,8 @@ def test_report_files(gt_report):
     assert len(poses) == report["segmentation"]["n_detections"]
     assert len(poses[0]["R"].split()) == 9 and len(poses[0]["t"].split()) == 3
     assert float(poses[0]["t"].split()[2]) > 400  # mm
+    stack = report["stack"]
+    assert stack["versions"]["numpy"] and stack["versions"]["mujoco"] and stack["torch"] is None  # no learned stage
 
 
 def test_degraded_segmenter_loses_boundary_pixels(dataset, tmp_path):
@@ -185,3 +187,8 @@ def test_tracking_protocols_score_tracked_poses_over_time(dataset, tmp_path, mot
     assert tracking["particle"]["t"] == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4])
     assert all(0 <= x <= 100 for tr in tracking.values() for x in tr["lost_rate"])
     assert (tmp_path / "tracking.png").is_file() and "Tracking over time" in (tmp_path / "report.md").read_text()
+    assert {"particle", "gaussian"} <= set(report["timing"])  # the tracker's name, as in report["tracking"]
+    for stage in stages:  # every scored stage writes its BOP results: one row per estimate at that time
+        poses = list(csv.DictReader(open(tmp_path / f"poses_{stage}.csv")))
+        assert len(poses) >= report["pose"][stage]["all"]["n"] > 0
+        assert len(poses[0]["R"].split()) == 9 and float(poses[0]["t"].split()[2]) > 400  # mm

@@ -316,10 +316,10 @@ def evaluate_results(data: str | Path, split: str, results: str | Path, out: str
     out = prepare_out(out)
     root = check_data(data, check)
     manifest = read_json(root / "dataset.json")
+    images_in(manifest, split, root)
     coco_files = manifest.get("files", {}).get("coco", {})
     if split not in coco_files:
         raise DatasetError(f"{root}: expected a COCO file for split {split!r}, found splits {sorted(coco_files)}")
-    images_in(manifest, split, root)
     res = read_json(results, ConfigError)
     ap = coco_ap(load_coco(inside(root, coco_files[split], "the COCO file of split " + repr(split))), res, iou_type)
     report = json_ready({"config": {"data": str(data), "split": split, "results": str(results), "iou_type": iou_type},

@@ -289,8 +289,10 @@ def prepare_out(out: str | Path) -> Path:
     """The report folder ``out``, created (with its parents) and checked writable before any work; a
     ConfigError saying why not (a file in the way, a read-only place, a full disk)."""
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"expected --out to be a folder for the report, found a file at {out}")
+    existing = next(p for p in (out, *out.parents) if p.exists() or p == Path(p.anchor or "."))
+    if existing.exists() and not existing.is_dir():
+        where = "" if existing == out else " in its path"
+        raise ConfigError(f"expected --out {out} to be a folder for the report, found a file at {existing}{where}")
     try:
         out.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=out, prefix=".tablesim-write-test-"):
