@@ -1,7 +1,7 @@
 """File IO with atomic writes and clear errors: PNG (8/16-bit) and JSON.
 
 Every writer writes a temporary file beside the target and renames it, so a crash never leaves a file that
-looks complete. Every reader raises ``DatasetError`` naming the file when it is missing, truncated or corrupt.
+looks complete. Written files get the permissions a plain ``open(path, "w")`` gives (``0o666`` less the umask). Every reader raises ``DatasetError`` naming the file when it is missing, truncated or corrupt.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ import json
 import math
 import os
 import tempfile
+import threading
 from pathlib import Path
 
 import cv2
@@ -17,15 +18,34 @@ import numpy as np
 
 from tablesim.errors import DatasetError
 
+_UMASK_LOCK = threading.Lock()
+
+
+def current_umask() -> int:
+    """The process's umask (permission bits), read without changing it where ``/proc`` tells it (Linux);
+    elsewhere set and restored at once under a lock."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    with _UMASK_LOCK:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
+    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``; the file gets mode
+    ``0o666 & ~umask``, as ``open(path, "w")`` would give it (``mkstemp`` alone gives 0o600)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        os.chmod(tmp, 0o666 & ~current_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
