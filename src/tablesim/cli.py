@@ -14,8 +14,9 @@ from tablesim.perception import stages
 
 
 def _camera_overrides(args: argparse.Namespace) -> dict:
-    """The ``--width/--height/--fy`` given, as keys replacing the preset's camera block (``CameraConfig`` fields)."""
-    return {k: v for k, v in (("width", args.width), ("height", args.height), ("fy", args.fy)) if v}
+    """The ``--width/--height/--fy`` given, as keys replacing the preset's camera block (``CameraConfig`` fields);
+    a value given as 0 or below is kept, so the camera refuses it (it is not taken for "not given")."""
+    return {k: v for k, v in (("width", args.width), ("height", args.height), ("fy", args.fy)) if v is not None}
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
@@ -61,7 +62,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     )
     try:
         result = generate(args.out, cfg, workers=args.workers, backend=args.backend, ray_address=args.ray_address,
-                          resume=args.resume, show_progress=not args.quiet)
+                          resume=args.resume, show_progress=not args.quiet,
+                          allow_other_versions=args.allow_other_versions)
     except KeyboardInterrupt:
         print(f"\ninterrupted: finished samples are kept; continue with the same command plus --resume "
               f"(tablesim generate --out {args.out} ... --resume)", file=sys.stderr)
@@ -175,6 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--backend", default="process", help="process (this machine) or ray (a Ray cluster)")
     gen.add_argument("--ray-address", default=None, help="address of an existing Ray cluster (default: local)")
     gen.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    gen.add_argument("--allow-other-versions", action="store_true",
+                     help="with --resume: go on (warning) when the libraries or GL renderer differ from the run's")
     gen.add_argument("--shard-size", type=int, default=10, help="samples per work unit")
     gen.add_argument("--width", type=int, default=None)
     gen.add_argument("--height", type=int, default=None)

@@ -1,11 +1,13 @@
 """File IO with atomic writes and clear errors: PNG (8/16-bit) and JSON.
 
 Every writer writes a temporary file beside the target and renames it, so a crash never leaves a file that
-looks complete. Written files get the permissions a plain ``open(path, "w")`` gives (``0o666`` less the umask). Every reader raises ``DatasetError`` naming the file when it is missing, truncated or corrupt.
+looks complete. Written files get the permissions a plain ``open(path, "w")`` gives (``0o666`` less the umask).
+Every reader raises ``DatasetError`` naming the file when it is missing, truncated or corrupt.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -51,6 +53,12 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def file_digest(path: str | Path) -> dict:
+    """``{"bytes": size, "sha256": hex digest}`` of the file at ``path`` (raises OSError when it is missing)."""
+    data = Path(path).read_bytes()
+    return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
 
 def encode_png(image: np.ndarray) -> bytes:

@@ -6,16 +6,22 @@ backend. Indices are cut into shards of ``shard_size``; a worker renders a shard
 sample's files, then its record (atomically, last). The merge then reads the records in index order and
 writes the COCO and BOP annotation files, the preview and ``dataset.json``.
 
-Resume: a run writes its config to ``records/config.json`` first; ``resume=True`` checks the config is the
-same and skips samples whose record exists, so an interrupted run finishes into the same bytes.
+Resume: a run writes its config to ``records/config.json`` and its software stack (``tablesim.versions.stack``)
+to ``records/stack.json`` first; ``resume=True`` checks the config is the same and the stack too (unless
+``allow_other_versions``), verifies each recorded sample's files against the sizes and sha256 digests in its
+record, and renders only the samples without an intact record, so an interrupted or damaged run finishes into
+the same bytes. A run that fails before any sample is done leaves ``--out`` as it found it (new or empty).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
 import os
+import shutil
 import time
+import warnings
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -35,18 +41,20 @@ from tablesim.dataset.files import (
     sample_paths,
     split_ranges,
 )
-from tablesim.dataset.sample import write_sample
+from tablesim.dataset.sample import sample_intact, write_sample
 from tablesim.errors import ConfigError, DatasetError
-from tablesim.io import read_json, read_png, write_json, write_png
+from tablesim.io import atomic_write_bytes, read_json, read_png, write_json, write_png
 from tablesim.presets import load_preset
 from tablesim.seeding import sample_rng, stream
 from tablesim.sensors import DEPTH_NOISE_MODELS, DepthSensor
 from tablesim.version import __version__
+from tablesim.versions import differences, stack
 from tablesim.viz import overlay_masks, tile
 
 FORMATS = ("coco", "bop")
 BACKENDS = ("process", "ray")
 CONFIG_FILE = f"{RECORDS_DIR}/config.json"
+STACK_FILE = f"{RECORDS_DIR}/stack.json"
 MANIFEST = "dataset.json"
 PREVIEW = "preview.png"
 VISIB_BINS = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0000001)
@@ -79,10 +87,19 @@ class GenerateConfig:
         bad = [f for f in self.formats if f not in FORMATS]
         if bad or not self.formats:
             raise ConfigError(f"expected formats from {', '.join(FORMATS)}, found {', '.join(self.formats) or 'none'}")
-        parse_split(self.split)
-
+        self._check_split()
         if self.noise not in DEPTH_NOISE_MODELS:
             raise ConfigError(f"unknown noise model {self.noise!r}; expected one of: {', '.join(DEPTH_NOISE_MODELS)}")
+
+    def _check_split(self) -> None:
+        """Every split must get at least one sample of ``num``."""
+        sizes = {name: len(r) for name, r in split_ranges(self.num, parse_split(self.split)).items()}
+        empty = [name for name, n in sizes.items() if n == 0]
+        if empty:
+            counts = ", ".join(f"{name} {n}" for name, n in sizes.items())
+            raise ConfigError(f"expected at least one sample in every split, found --split {self.split!r} with --num "
+                              f"{self.num} gives {counts} sample(s) ({', '.join(empty)} empty): raise --num or change "
+                              "the fractions")
 
     def as_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -160,15 +177,13 @@ def _init_process_worker() -> None:
 def _run_processes(root: Path, cfg: GenerateConfig, shards, workers: int, progress) -> None:
     if workers == 1:
         for shard in shards:
-            run_shard(str(root), cfg.as_dict(), list(shard))
-            progress(len(shard))
+            progress(len(shard), run_shard(str(root), cfg.as_dict(), list(shard)))
         return
     ctx = get_context("spawn")  # never fork after a GL context exists
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_process_worker) as pool:
         futures = {pool.submit(run_shard, str(root), cfg.as_dict(), list(s)): len(s) for s in shards}
         for fut in as_completed(futures):
-            fut.result()
-            progress(futures[fut])
+            progress(futures[fut], fut.result())
 
 
 def _run_ray(root: Path, cfg: GenerateConfig, shards, workers: int, address: str | None, progress) -> None:
@@ -186,8 +201,7 @@ def _run_ray(root: Path, cfg: GenerateConfig, shards, workers: int, address: str
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
-                ray.get(ref)
-                progress(pending.pop(ref))
+                progress(pending.pop(ref), ray.get(ref))
     finally:
         if started:
             ray.shutdown()
@@ -207,8 +221,10 @@ def load_records(root: Path, cfg: GenerateConfig) -> list[dict]:
     return records
 
 
-def merge(root: Path, cfg: GenerateConfig, records: list[dict]) -> dict:
-    """Write the annotation files, the preview and the manifest from the records; return the manifest."""
+def merge(root: Path, cfg: GenerateConfig, records: list[dict], software: dict | None = None) -> dict:
+    """Write the annotation files, the preview and the manifest from the records; return the manifest.
+    ``software``: the stack recorded as ``"stack"`` (default: this process's ``tablesim.versions.stack()``)."""
+    software = stack() if software is None else software
 
     catalog = load_catalog()
     by_split: dict[str, list[dict]] = {name: [] for name in cfg.ranges()}
@@ -231,6 +247,7 @@ def merge(root: Path, cfg: GenerateConfig, records: list[dict]) -> dict:
     write_preview(root, records[:6])
     manifest = {
         "tablesim_version": __version__,
+        "stack": software,
         "config": cfg.as_dict(),
         "seed": cfg.seed,
         "sensor_range": records[0]["depth_range"],
@@ -275,7 +292,44 @@ def write_preview(root: Path, records: list[dict]) -> Path:
 # ---------------------------------------------------------------------------------------------- main
 
 
-def _prepare(root: Path, cfg: GenerateConfig, resume: bool) -> None:
+def _io_error(root: Path, exc: OSError) -> DatasetError:
+    """The error of a failed write under ``root`` (read-only place, full disk, ...): what and how to go on."""
+    why = "the disk is full" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else (exc.strerror or str(exc))
+    return DatasetError(f"expected to write under {root}, found {why} ({exc.filename or root}); the samples already "
+                        "finished are kept: free space or fix the permissions, then rerun the same command with "
+                        "--resume")
+
+
+def make_out(root: Path) -> None:
+    """Create ``--out`` (with its parents) and check a file can be written there, before any work."""
+    if root.exists() and not root.is_dir():
+        raise ConfigError(f"expected --out to be a folder, found the file {root}")
+    above = next((p for p in root.parents if p.exists()), None)
+    if above is not None and not above.is_dir():
+        raise ConfigError(f"expected --out {root} to lie in a folder, found it below the file {above}")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(root / ".tablesim-write-test", b"tablesim").unlink()
+    except OSError as exc:
+        raise _io_error(root, exc) from exc
+
+
+def _check_stack(root: Path, software: dict, allow_other_versions: bool) -> None:
+    """Refuse (or, allowed, warn) to resume a run whose recorded stack differs from ``software``."""
+    path = root / STACK_FILE
+    old = read_json(path) if path.is_file() else {}
+    diff = differences(old, software) if old else ["the run recorded no versions (an older tablesim made it)"]
+    if not diff:
+        return
+    what = (f"--resume under another software stack than the run in {root} (old -> new): {'; '.join(diff)}; the "
+            "same seed gives the same bytes only on the same stack")
+    if not allow_other_versions:
+        raise ConfigError(f"{what}. Install the recorded versions, or pass --allow-other-versions to go on anyway")
+    warnings.warn(f"{what}; going on (--allow-other-versions)", RuntimeWarning, stacklevel=3)
+
+
+def _prepare(root: Path, cfg: GenerateConfig, resume: bool, software: dict, allow_other_versions: bool) -> bool:
+    """Check ``root`` against the run asked for and record the config and stack of a new run; True when new."""
     config_path = root / CONFIG_FILE
     if config_path.is_file():
         if not resume:
@@ -285,15 +339,58 @@ def _prepare(root: Path, cfg: GenerateConfig, resume: bool) -> None:
         if old != cfg.as_dict():
             diff = {k: (old.get(k), v) for k, v in cfg.as_dict().items() if old.get(k) != v}
             raise ConfigError(f"--resume with a different config than the run in {root}: {diff} (old, new)")
-    elif root.exists() and any(root.iterdir()):
+        _check_stack(root, software, allow_other_versions)
+        return False
+    if root.exists() and any(root.iterdir()):
         raise ConfigError(f"expected --out to be a new or empty folder, found {root} with other files")
-    else:
-        write_json(config_path, cfg.as_dict(), indent=2)
+    write_json(root / STACK_FILE, software, indent=2)
+    write_json(config_path, cfg.as_dict(), indent=2)
+    return True
+
+
+def drop_damaged(root: Path, cfg: GenerateConfig) -> list[int]:
+    """Remove the record of every sample whose files are missing or differ from the sizes and digests in its
+    record (or whose record is unreadable), so that it is rendered again; returns those sample indices."""
+    ranges, damaged = cfg.ranges(), []
+    for i in range(cfg.num):
+        path = root / sample_paths(i, ranges).record
+        if not path.is_file():
+            continue
+        try:
+            record = read_json(path)
+        except DatasetError:
+            record = None
+        if not (isinstance(record, dict) and record.get("index") == i and sample_intact(root, record)):
+            path.unlink()
+            damaged.append(i)
+    return damaged
+
+
+def _undo_new_run(root: Path) -> None:
+    """After a new run failed before any sample was done: remove what it wrote, leaving ``root`` empty."""
+    if any((root / RECORDS_DIR).glob("0*.json")):
+        return
+    for name in (RECORDS_DIR, BOP_DIR, COCO_DIR):
+        shutil.rmtree(root / name, ignore_errors=True)
+
+
+def _render(root: Path, cfg: GenerateConfig, todo: list[range], workers: int, backend: str,
+            ray_address: str | None, show_progress: bool) -> int:
+    """Render the shards ``todo``; returns the number of samples rendered."""
+    with _progress(cfg.num, sum(len(s) for s in todo), show_progress) as progress:
+        if backend == "ray":
+            _run_ray(root, cfg, todo, workers, ray_address, progress)
+        else:
+            _run_processes(root, cfg, todo, workers, progress)
+    return progress.count
 
 
 def generate(out: str | Path, cfg: GenerateConfig, workers: int = 1, backend: str = "process",
-             ray_address: str | None = None, resume: bool = False, show_progress: bool = True) -> dict:
-    """Generate (or finish) the dataset ``cfg`` under ``out``; returns the manifest plus run statistics."""
+             ray_address: str | None = None, resume: bool = False, show_progress: bool = True,
+             allow_other_versions: bool = False) -> dict:
+    """Generate (or finish) the dataset ``cfg`` under ``out``; returns the manifest plus run statistics.
+
+    ``allow_other_versions``: resume even when the recorded software stack differs (with a warning)."""
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; expected one of: {', '.join(BACKENDS)}")
     if workers < 1:
@@ -301,19 +398,28 @@ def generate(out: str | Path, cfg: GenerateConfig, workers: int = 1, backend: st
 
     load_preset(cfg.preset, camera=dict(cfg.camera)).intrinsics()  # fail early on a bad preset or camera
     root = Path(out)
-    _prepare(root, cfg, resume)
+    make_out(root)
+    software = stack()
+    try:
+        new = _prepare(root, cfg, resume, software, allow_other_versions)
+        damaged = [] if new else drop_damaged(root, cfg)
+    except OSError as exc:
+        raise _io_error(root, exc) from exc
     ranges = cfg.ranges()
     todo = [s for s in cfg.shards() if not all((root / sample_paths(i, ranges).record).is_file() for i in s)]
     t0 = time.perf_counter()
-    with _progress(cfg.num, sum(len(s) for s in todo), show_progress) as progress:
-        if backend == "ray":
-            _run_ray(root, cfg, todo, workers, ray_address, progress)
-        else:
-            _run_processes(root, cfg, todo, workers, progress)
-    t_render = time.perf_counter() - t0
-    manifest = merge(root, cfg, load_records(root, cfg))
+    try:
+        rendered = _render(root, cfg, todo, workers, backend, ray_address, show_progress)
+        t_render = time.perf_counter() - t0
+        manifest = merge(root, cfg, load_records(root, cfg), software)
+    except OSError as exc:
+        raise _io_error(root, exc) from exc
+    except BaseException:
+        if new:
+            _undo_new_run(root)
+        raise
     run = {"seconds": time.perf_counter() - t0, "render_seconds": t_render, "workers": workers,
-           "backend": backend, "rendered_shards": len(todo), "rendered_samples": progress.count}
+           "backend": backend, "rendered_shards": len(todo), "rendered_samples": rendered, "damaged_samples": damaged}
     return {**manifest, "run": run}
 
 
@@ -322,7 +428,7 @@ class _progress:
 
     def __init__(self, total: int, todo: int, enabled: bool):
         self.total, self.todo, self.enabled, self.bar = total, todo, enabled, None
-        self.count = 0  # samples handled in this run
+        self.count = 0  # samples rendered in this run
 
     def __enter__(self):
         if self.enabled:
@@ -330,8 +436,9 @@ class _progress:
             self.bar = tqdm(total=self.total, initial=self.total - self.todo, unit="sample", dynamic_ncols=True)
         return self
 
-    def __call__(self, n: int) -> None:
-        self.count += n
+    def __call__(self, n: int, rendered: int | None = None) -> None:
+        """``n`` samples of the bar handled, ``rendered`` of them rendered in this run (default: all)."""
+        self.count += n if rendered is None else rendered
         if self.bar is not None:
             self.bar.update(n)
 
@@ -350,6 +457,9 @@ def format_summary(result: dict) -> str:
     lines.append("visible fraction: " + "  ".join(f"{k}: {v}" for k, v in c["visib_fract_histogram"].items()))
     if run:
         rate = run["rendered_samples"] / run["render_seconds"] if run["render_seconds"] > 0 else float("inf")
-        lines.append(f"time: {run['seconds']:.1f} s ({rate:.1f} samples/s rendering, {run['workers']} "
-                     f"{run['backend']} worker(s))")
+        lines.append(f"time: {run['seconds']:.1f} s ({run['rendered_samples']} sample(s) rendered in this run, "
+                     f"{rate:.1f} samples/s, {run['workers']} {run['backend']} worker(s))")
+        if run.get("damaged_samples"):
+            lines.append(f"resume: rendered again {len(run['damaged_samples'])} sample(s) whose files were missing or "
+                         f"damaged: {', '.join(map(str, run['damaged_samples']))}")
     return "\n".join(lines)

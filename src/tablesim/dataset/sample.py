@@ -10,10 +10,12 @@ merge never re-reads images::
                   "T_cam_obj", "T_world_obj": 16 floats each (m, row-major),
                   "px_count_all", "px_count_visib", "px_count_valid", "visib_fract",
                   "bbox_obj", "bbox_visib": [x, y, w, h] px,
-                  "mask", "mask_visib": paths, "rle_visib": COCO compressed RLE {"size": [H, W], "counts": str}}]}
+                  "mask", "mask_visib": paths, "rle_visib": COCO compressed RLE {"size": [H, W], "counts": str}}],
+     "files": {path: {"bytes": size, "sha256": hex digest}} of every image and mask written (paths as above)}
 
 ``px_count_valid`` counts amodal-mask pixels with a depth measurement (BOP's definition), on the depth as
-written (after any noise). The record is written last and atomically: its presence means the sample is done.
+written (after any noise). The record is written last and atomically: its presence means the sample was done,
+and ``files`` tells whether its files are still intact (``sample_intact``; ``tablesim generate --resume``).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import numpy as np
 from tablesim.codecs import encode_mask, write_depth_png, write_mask_png
 from tablesim.dataset.files import DEPTH_SCALE, SamplePaths
 from tablesim.frame import Frame
-from tablesim.io import write_json, write_png
+from tablesim.io import file_digest, write_json, write_png
 
 
 def _flat(T: np.ndarray) -> list[float]:
@@ -68,5 +70,28 @@ def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray
         "cam_K": _flat(frame.camera.K), "depth_scale": DEPTH_SCALE, "T_world_cam": _flat(frame.camera.T_world_cam),
         "depth_range": [frame.camera.near, frame.camera.far], "objects": objects,
     }
+    record["files"] = {rel: file_digest(root / rel) for rel in written_files(record)}
     write_json(root / paths.record, record)
     return record
+
+
+def written_files(record: dict) -> list[str]:
+    """The relative paths of the images and masks a record's sample wrote, in writing order."""
+    files = [record["rgb"], record["depth"]] + ([record["depth_clean"]] if record.get("depth_clean") else [])
+    return files + [p for o in record["objects"] for p in (o["mask"], o["mask_visib"])]
+
+
+def sample_intact(root: Path, record: dict) -> bool:
+    """True when every file the record lists in ``files`` is there with its recorded size and sha256 (False for a
+    record without ``files``, e.g. one written by an older tablesim: it cannot be verified)."""
+    files = record.get("files") if isinstance(record, dict) else None
+    if not isinstance(files, dict) or not files:
+        return False
+    for rel, want in files.items():
+        path = root / rel
+        try:
+            if path.stat().st_size != want["bytes"] or file_digest(path) != want:
+                return False
+        except (OSError, TypeError, KeyError):
+            return False
+    return True
