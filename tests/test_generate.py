@@ -1,6 +1,7 @@
 import hashlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -9,8 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from tablesim.dataset.generate import GenerateConfig, generate
+from tablesim.dataset.generate import GenerateConfig, format_summary, generate
 from tablesim.errors import ConfigError
+from tablesim.versions import stack
 
 from conftest import SMALL_CAMERA
 
@@ -84,6 +86,44 @@ def test_resume_after_a_kill_gives_the_same_bytes(one_worker, tmp_path):
     for tmp in target.rglob("*.tmp"):  # a kill may leave a temporary file; it is never taken for a real one
         tmp.unlink()
     assert tree_hashes(target) == tree_hashes(out)
+
+
+def test_resume_renders_again_samples_whose_files_are_missing_or_damaged(one_worker, tmp_path):
+    out, _ = one_worker
+    target = tmp_path / "damaged"
+    shutil.copytree(out, target)
+    rec1, rec6 = (json.loads((target / "records" / f"{i:07d}.json").read_text()) for i in (1, 6))
+    (target / rec1["rgb"]).unlink()
+    mask = target / rec6["objects"][2]["mask_visib"]
+    mask.write_bytes(mask.read_bytes()[:40])
+    result = generate(target, CFG, resume=True, show_progress=False)
+    assert result["run"]["damaged_samples"] == [1, 6]
+    assert result["run"]["rendered_samples"] == 2, "samples/s counts only the samples rendered in this run"
+    assert "2 sample(s) rendered in this run" in format_summary(result)
+    assert tree_hashes(target) == tree_hashes(out)
+
+
+def test_records_list_their_files_and_the_manifest_its_stack(one_worker):
+    out, _ = one_worker
+    rec = json.loads((out / "records" / "0000000.json").read_text())
+    masks = {o[k] for o in rec["objects"] for k in ("mask", "mask_visib")}
+    assert set(rec["files"]) == {rec["rgb"], rec["depth"]} | masks
+    digest = rec["files"][rec["rgb"]]
+    assert digest == {"bytes": (out / rec["rgb"]).stat().st_size,
+                      "sha256": hashlib.sha256((out / rec["rgb"]).read_bytes()).hexdigest()}
+    manifest = json.loads((out / "dataset.json").read_text())
+    assert manifest["stack"] == json.loads((out / "records" / "stack.json").read_text()) == stack()
+    assert {"mujoco", "numpy", "opencv", "trimesh", "python"} <= set(manifest["stack"]["versions"])
+    assert manifest["stack"]["gl_backend"] == os.environ["MUJOCO_GL"] and manifest["stack"]["gl_renderer"]
+
+
+def test_written_files_have_the_umask_mode(tmp_path):
+    code = ("import os, sys; os.umask(0o027); from tablesim.dataset.generate import GenerateConfig, generate; "
+            "generate(sys.argv[1], GenerateConfig(num=1, preset='clutter', split='train=1', "
+            f"camera={dict(SMALL_CAMERA)!r}), show_progress=False)")
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "ds")], check=True, capture_output=True)
+    modes = {p.stat().st_mode & 0o777 for p in (tmp_path / "ds").rglob("*") if p.is_file()}
+    assert modes == {0o640}, "files get 0o666 less the umask, as open(..., 'w') gives them"
 
 
 def test_cli_generate_writes_the_same_dataset(one_worker, tmp_path):
