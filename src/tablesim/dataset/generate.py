@@ -43,6 +43,7 @@ from tablesim.seeding import sample_rng, stream
 from tablesim.sensors import DEPTH_NOISE_MODELS, DepthSensor
 from tablesim.version import __version__
 from tablesim.viz import overlay_masks, tile
+from tablesim.workers import exit_with_parent
 
 FORMATS = ("coco", "bop")
 BACKENDS = ("process", "ray")
@@ -153,8 +154,9 @@ def run_shard(root: str, cfg_dict: dict, indices: list[int]) -> int:
     return done
 
 
-def _init_process_worker() -> None:
+def _init_process_worker(parent_pid: int | None = None) -> None:
     os.environ.setdefault("LP_NUM_THREADS", "1")  # llvmpipe threads contend across workers
+    exit_with_parent(parent_pid)  # a killed parent must not leave its workers running
 
 
 def _run_processes(root: Path, cfg: GenerateConfig, shards, workers: int, progress) -> None:
@@ -164,7 +166,8 @@ def _run_processes(root: Path, cfg: GenerateConfig, shards, workers: int, progre
             progress(len(shard))
         return
     ctx = get_context("spawn")  # never fork after a GL context exists
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_process_worker) as pool:
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_process_worker,
+                             initargs=(os.getpid(),)) as pool:
         futures = {pool.submit(run_shard, str(root), cfg.as_dict(), list(s)): len(s) for s in shards}
         for fut in as_completed(futures):
             fut.result()

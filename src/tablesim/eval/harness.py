@@ -13,6 +13,7 @@ so only segmentation is scored then.
 
 from __future__ import annotations
 
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -39,6 +40,7 @@ from tablesim.perception.pipeline import Pipeline
 from tablesim.perception.types import Observation
 from tablesim.seeding import stream
 from tablesim.sensors import DEPTH_NOISE_MODELS, DepthSensor
+from tablesim.workers import exit_with_parent
 
 
 def make_pose_estimators(kinds, catalog) -> dict:
@@ -277,7 +279,8 @@ def evaluate(cfg: EvalConfig, out: str | Path, workers: int = 1, show_progress: 
             results.extend(_evaluate_chunk(cfg, c))
             bar.update(len(c))
     else:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=exit_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             for c, res in zip(chunks, pool.map(_evaluate_chunk, [cfg] * len(chunks), chunks)):
                 results.extend(res)
                 bar.update(len(c))
