@@ -98,7 +98,7 @@ def _check_all(problems: Problems, tally: Tally) -> None:
     if plan.bop:
         camera = problems.guarded(f"{BOP_DIR}/camera.json", check_camera, problems, sensor)
         problems.guarded(f"{BOP_DIR}/models/models_info.json", check_models, problems, tally, catalog, models)
-    ref = Reference(catalog, plan, camera, models, sensor.range_mm)
+    ref = Reference(catalog, plan, camera, models, sensor.range_mm, sensor.noise)
     for split, n in plan.splits.items():
         coco = _split_coco(problems, tally, catalog, plan, split)
         check_split(problems, tally, ref, split, n, coco)

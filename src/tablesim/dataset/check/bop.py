@@ -21,6 +21,7 @@ from tablesim.dataset.bop import (
     load_scene_gt_info,
     models_info,
 )
+from tablesim.dataset.check.content import sample_surface
 from tablesim.dataset.check.images import ImageView, Model, Models, Sensor, depth_scale_ok
 from tablesim.dataset.check.report import Problems, Tally
 from tablesim.dataset.check.values import TOL_K, TOL_MODEL_MM, array, box, differs, few, integer, is_rotation, number
@@ -113,7 +114,7 @@ def check_model(problems: Problems, tally: Tally, ply_rel: str, obj_id: int, ent
     if entry is not None:
         check_model_info(problems, ply_rel, obj_id, pts, entry)
     idx = np.unique(np.linspace(0, len(pts) - 1, min(len(pts), REPROJECTION_VERTICES)).round().astype(int))
-    return Model(pts[idx], float(np.linalg.norm(pts, axis=1).max()))
+    return Model(pts[idx], float(np.linalg.norm(pts, axis=1).max()), sample_surface(pts, model.get("faces")))
 
 
 def check_symmetries(problems: Problems, rel: str, obj_id: int, entry: dict) -> None:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tablesim.codecs import decode_segmentation
+from tablesim.dataset.check.content import check_hue
 from tablesim.dataset.check.images import ImageView, decode_once, depth_scale_ok
 from tablesim.dataset.check.report import Problems, Tally
 from tablesim.dataset.check.values import (
@@ -223,7 +224,8 @@ def check_annotation(problems: Problems, tally: Tally, ctx: AnnotationContext, v
                      gt: int, where: str) -> None:
     """One COCO annotation of GT ``gt``: its mask against the BOP mask_visib PNG, its fields, pose and info."""
     rel, P = ctx.coco.rel, view.P
-    check_annotation_mask(problems, tally, ctx, view, ann, gt, where)
+    visib = check_annotation_mask(problems, tally, ctx, view, ann, gt, where)
+    check_annotation_hue(problems, ctx, view, ann, visib, where)
     if ann["iscrowd"] != 0 or isinstance(ann["iscrowd"], bool):
         problems.add(rel, f"{where}: expected iscrowd 0, found {ann['iscrowd']!r}")
     if "instance_id" in ann and (integer(ann["instance_id"]) != gt + 1 or isinstance(ann["instance_id"], bool)):
@@ -248,9 +250,23 @@ def check_annotation(problems: Problems, tally: Tally, ctx: AnnotationContext, v
                               f"found {ann['visib_fract']!r}")
 
 
+def check_annotation_hue(problems: Problems, ctx: AnnotationContext, view: ImageView, ann: dict, visib,
+                         where: str) -> None:
+    """In hue mode (the annotation has a ``hue``, degrees): the rgb's mean hue under the (H, W) bool visible
+    mask ``visib`` (None: unknown) is that hue."""
+    hue = number(ann.get("hue"))
+    rgb = view.cache.get(view.P.rgb)
+    if hue is None or not 0.0 <= hue < 360.0 or rgb is None or visib is None or visib.shape != rgb.shape[:2]:
+        return
+    gt = integer(ann.get("gt_id"))
+    check_hue(problems, view.P.rgb, where, rgb, visib, hue, view.P.mask_visib(gt),
+              f"the hue of annotation {ann['id']} in {ctx.coco.rel}")
+
+
 def check_annotation_mask(problems: Problems, tally: Tally, ctx: AnnotationContext, view: ImageView, ann: dict,
-                          gt: int, where: str) -> None:
-    """pycocotools' annToMask of ``ann`` against the BOP mask_visib PNG; area and bbox against that mask."""
+                          gt: int, where: str):
+    """pycocotools' annToMask of ``ann`` against the BOP mask_visib PNG; area and bbox against that mask; the
+    (H, W) bool visible mask (the BOP PNG, else annToMask; None when neither decoded)."""
     rel, coco, img, P = ctx.coco.rel, ctx.coco, ctx.img, view.P
     H, W = int(img["height"]), int(img["width"])
     mask = None
@@ -277,6 +293,7 @@ def check_annotation_mask(problems: Problems, tally: Tally, ctx: AnnotationConte
                               f"{ann['area']!r}")
         if box(ann["bbox"]) != mask_box(base):
             problems.add(rel, f"{where}: expected bbox = the mask's box {mask_box(base)}, found {ann['bbox']!r}")
+    return base
 
 
 def check_coverage(problems: Problems, ctx: AnnotationContext, view: ImageView, by_gt: dict) -> None:

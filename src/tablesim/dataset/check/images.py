@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from tablesim.dataset.check.content import Surface, check_model_depth
 from tablesim.dataset.check.report import Problems, Tally
 from tablesim.dataset.check.values import TOL_FRACTION, box, few, integer, is_rotation, mask_box, number
 from tablesim.dataset.files import SamplePaths
@@ -31,6 +32,7 @@ class Model:
 
     pts: np.ndarray  # (<= REPROJECTION_VERTICES, 3) mm, model frame
     radius: float  # mm, largest vertex distance from the model origin
+    surface: Surface | None = None  # points on its surface for the model-depth check (None: not checked)
 
 
 @dataclass
@@ -48,6 +50,7 @@ class Sensor:
 
     range_mm: tuple[float, float] = DEFAULT_SENSOR_RANGE_MM
     intrinsics: object | None = None
+    noise: str | None = None  # the config's depth noise model (None: unknown, the largest tolerance)
 
 
 def decode_once(problems: Problems, tally: Tally, rel: str, expect: str, cache: dict | None = None, shape=None):
@@ -110,7 +113,8 @@ def check_depth(problems: Problems, rel: str, depth: np.ndarray, scale: float, s
 @dataclass(frozen=True)
 class ImageView:
     """What one image's GT checks share: its paths, camera (3, 3) ``K`` (None: unknown), depth in mm (None:
-    unknown), (H, W) ``shape``, the decoded PNG ``cache`` and the PNG names ``seen`` per image folder."""
+    unknown), (H, W) ``shape``, the decoded PNG ``cache``, the PNG names ``seen`` per image folder and the depth
+    ``noise`` model (None: unknown)."""
 
     P: SamplePaths
     K: np.ndarray | None
@@ -118,6 +122,7 @@ class ImageView:
     shape: tuple[int, int] | None
     cache: dict
     seen: dict
+    noise: str | None = None
 
 
 def check_gt(problems: Problems, tally: Tally, view: ImageView, gt: int, info, pose, models: Models,
@@ -178,6 +183,10 @@ def check_pose(problems: Problems, tally: Tally, view: ImageView, gt: int, pose:
     if model is not None and view.K is not None and amodal is not None:
         check_reprojection(problems, tally, rel, where, model, view.K, R, t, amodal, P.mask(gt))
     depth_mm = view.depth_mm
+    if model is not None and model.surface is not None and view.K is not None and depth_mm is not None \
+            and visib is not None:
+        check_model_depth(problems, P.depth, where, model.surface, view.K, R, t, visib, depth_mm, view.noise,
+                          P.mask_visib(gt))
     if model is not None and depth_mm is not None and visib is not None:
         sel = visib & (depth_mm > 0)
         if int(sel.sum()) >= DEPTH_POSE_MIN_PIXELS:

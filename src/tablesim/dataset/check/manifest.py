@@ -134,6 +134,7 @@ def check_config(problems: Problems, sensor: Sensor, config, seed) -> GenerateCo
         return None
     if seed != cfg.seed:
         problems.add(MANIFEST, f"expected 'seed' to equal config.seed {cfg.seed}, found {seed!r}")
+    sensor.noise = cfg.noise
     try:
 
         preset = load_preset(cfg.preset, camera=dict(cfg.camera))

@@ -21,13 +21,15 @@ IMAGE_DIRS = ("rgb", "depth", "mask", "mask_visib")
 @dataclass(frozen=True)
 class Reference:
     """What the scenes are checked against: the catalog (None when it did not load), the plan, ``camera.json``
-    (None when unusable; with ``K`` (3, 3) and ``shape`` (H, W)), the models and the sensor's depth range (mm)."""
+    (None when unusable; with ``K`` (3, 3) and ``shape`` (H, W)), the models, the sensor's depth range (mm) and
+    the depth noise model (None: unknown)."""
 
     catalog: object | None
     plan: Plan
     camera: dict | None
     models: Models
     sensor_mm: tuple[float, float]
+    noise: str | None = None
 
 
 @dataclass(frozen=True)
@@ -160,7 +162,7 @@ def check_image(problems: Problems, tally: Tally, ref: Reference, files: SceneFi
     depth_mm = None
     if depth is not None and scale is not None:
         depth_mm = check_depth(problems, P.depth, depth, scale, ref.sensor_mm)
-    view = ImageView(P, K, depth_mm, shape, cache, seen)
+    view = ImageView(P, K, depth_mm, shape, cache, seen, ref.noise)
 
     # ground truth per object
     if gt_list is not None and info_list is not None and len(gt_list) != len(info_list):
