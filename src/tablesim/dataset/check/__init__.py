@@ -23,12 +23,16 @@ an exception. What it checks:
   the image land in the amodal mask dilated by 1 px), ``cam_t_m2c`` z lies in the sensor's depth range and
   agrees with the depth image; ``depth_scale`` is positive and sane and depth values are in (0, 10000] mm where
   nonzero; every ``obj_id`` is in models_info; no stray files in ``rgb/ depth/ mask/ mask_visib/``.
+- **Content**: under each visible mask the stored depth agrees with the posed model's depth (a point-splat
+  z-buffer of the model's surface with cam_K and the pose; the median of stored - model within 20 mm plus the
+  config's noise std), and, in hue mode (annotations with ``hue``), the rgb's mean hue is the annotation's (within
+  20 deg, most pixels coloured): a black, grey or swapped rgb and a constant, shifted or swapped depth are found.
 
 Each PNG is decoded once (masks are shared between the COCO and BOP checks of an image). Every check appends to
 one :class:`~tablesim.dataset.check.report.Problems` collector; the modules, by topic: ``manifest`` (dataset.json),
 ``coco`` (the COCO files), ``bop`` (camera, models and scene files of the BOP tree), ``images`` (PNGs, GT masks and
-poses), ``scenes`` (the walk over splits, scenes and images), ``report`` (problems, tallies, the printed report),
-``values`` (reading JSON values).
+poses), ``content`` (depth against the posed model, hue under the masks), ``scenes`` (the walk over splits,
+scenes and images), ``report`` (problems, tallies, the printed report), ``values`` (reading JSON values).
 """
 
 

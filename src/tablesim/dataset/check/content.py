@@ -83,8 +83,18 @@ def noise_sigma_mm(noise: str | None, z_mm: float) -> float:
 
 
 def even_subset(n: int, cap: int = MAX_PIXELS) -> np.ndarray:
-    """Indices of at most ``cap`` of ``n`` items, evenly spread (deterministic)."""
-    return np.unique(np.linspace(0, n - 1, min(n, cap)).round().astype(np.int64)) if n else np.zeros(0, np.int64)
+    """Indices of at most ``cap`` of ``n`` items, evenly spread (deterministic, distinct)."""
+    if n <= cap:
+        return np.arange(n)
+    return np.floor(np.arange(cap) * (n / cap)).astype(np.int64)
+
+
+def box_slices(mask: np.ndarray) -> tuple[slice, slice]:
+    """Row and column slices of the (H, W) bool ``mask``'s box grown by 1 px (the whole image when empty)."""
+    x, y, w, h = cv2.boundingRect(mask.astype(np.uint8))
+    if w == 0:
+        return slice(None), slice(None)
+    return slice(max(y - 1, 0), y + h + 1), slice(max(x - 1, 0), x + w + 1)
 
 
 def inner(mask: np.ndarray) -> np.ndarray:
@@ -99,7 +109,10 @@ def check_model_depth(problems: Problems, depth_rel: str, where: str, surface: S
     """The stored depth (H, W) mm under the visible mask ``visib`` against the posed model's depth: the median
     of stored - model over the compared pixels within ``DEPTH_TOL_MM`` + the noise model's std at the pose's z."""
     rows, cols, z = model_depth(surface, K, R, t, visib.shape)
-    sel = inner(visib)[rows, cols] & (depth_mm[rows, cols] > 0)
+    core = np.zeros_like(visib)
+    rs, cs = box_slices(visib)
+    core[rs, cs] = inner(visib[rs, cs])
+    sel = core[rows, cols] & (depth_mm[rows, cols] > 0)
     if int(sel.sum()) < MIN_PIXELS:
         return
     pick = even_subset(int(sel.sum()))
@@ -131,10 +144,11 @@ def check_hue(problems: Problems, rgb_rel: str, where: str, rgb: np.ndarray, vis
               mask_rel: str, hue_from: str) -> None:
     """The mean hue of ``rgb`` under the visible mask ``visib`` within ``HUE_TOL_DEG`` of ``hue`` (degrees, from
     ``hue_from``), with most of the mask's pixels coloured."""
-    mask = inner(visib)
+    rs, cs = box_slices(visib)
+    mask = inner(visib[rs, cs])
     if int(mask.sum()) < MIN_PIXELS:
         return
-    found, frac = mean_hue(rgb, mask)
+    found, frac = mean_hue(rgb[rs, cs], mask)
     want = f"{where}: expected a mean hue of {hue:.1f} deg ({hue_from}, within {HUE_TOL_DEG:.0f} deg) under {mask_rel}"
     if found is None or frac < MIN_COLOURED_FRACTION:
         problems.add(rgb_rel, f"{want} with >= {MIN_COLOURED_FRACTION:.0%} of its pixels coloured (saturation >= "
