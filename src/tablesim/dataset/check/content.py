@@ -70,10 +70,12 @@ def model_depth(surface: Surface, K: np.ndarray, R: np.ndarray, t: np.ndarray, s
     uv = np.rint((P @ np.asarray(K, np.float64).T)[:, :2] / P[:, 2:3])
     inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
     uv, z = uv[inside].astype(np.int64), P[inside, 2]
-    order = np.argsort(z, kind="stable")
-    idx = uv[order, 1] * W + uv[order, 0]
-    idx, first = np.unique(idx, return_index=True)  # the nearest point of each pixel
-    return idx // W, idx % W, z[order][first]
+    idx = uv[:, 1] * W + uv[:, 0]
+    order = np.lexsort((z, idx))  # by pixel, nearest first
+    idx, z = idx[order], z[order]
+    first = np.ones(len(idx), bool)
+    first[1:] = idx[1:] != idx[:-1]  # the nearest point of each pixel
+    return idx[first] // W, idx[first] % W, z[first]
 
 
 def noise_sigma_mm(noise: str | None, z_mm: float) -> float:
