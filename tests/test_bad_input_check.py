@@ -127,6 +127,7 @@ def test_bad_content_is_found(clean, tmp_path, corrupt, rel, fragment):
 
 @pytest.mark.parametrize("noise", ["none", "kinect", "heavy"])
 def test_clean_dataset_with_noise_passes(tmp_path_factory, noise):
-    ds = small_dataset(tmp_path_factory, f"noise_{noise}", num=3, preset="clutter", noise=noise)
+    ds = small_dataset(tmp_path_factory, f"noise_{noise}", num=4, preset="clutter", noise=noise,
+                       split="train=0.5,val=0.5")
     problems = check_dataset(ds)
     assert problems == [], format_problems(problems)

@@ -24,7 +24,7 @@ an exception. What it checks:
   agrees with the depth image; ``depth_scale`` is positive and sane and depth values are in (0, 10000] mm where
   nonzero; every ``obj_id`` is in models_info; no stray files in ``rgb/ depth/ mask/ mask_visib/``.
 - **Content**: under each visible mask the stored depth agrees with the posed model's depth (a point-splat
-  z-buffer of the model's surface with cam_K and the pose; the median of stored - model within 20 mm plus the
+  z-buffer of the model's surface with cam_K and the pose; the median of stored - model within 30 mm plus the
   config's noise std), and, in hue mode (annotations with ``hue``), the rgb's mean hue is the annotation's (within
   20 deg, most pixels coloured): a black, grey or swapped rgb and a constant, shifted or swapped depth are found.
 

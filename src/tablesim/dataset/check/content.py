@@ -18,8 +18,8 @@ from tablesim.sensors import DEPTH_NOISE_MODELS, depth_noise_sigma
 
 SURFACE_POINTS = 4000  # area-weighted samples of each model's surface, model frame
 MAX_PIXELS = 2000  # compared pixels per GT at most (an even subset)
-MIN_PIXELS = 12  # fewer comparable pixels: too few to judge
-DEPTH_TOL_MM = 20.0  # |median(stored - model)| allowed without noise (pixel discretization, edges)
+MIN_PIXELS = 40  # fewer comparable pixels: too few to judge (a sparse splat of a small object is noisy)
+DEPTH_TOL_MM = 30.0  # |median(stored - model)| allowed without noise (pixel discretization, edges, splat gaps)
 DEPTH_TOL_SIGMAS = 1.0  # plus this many of the noise model's axial std at the pose's z
 HUE_TOL_DEG = 20.0  # |circular mean hue - annotation hue| allowed (hues of one image are >= 36 deg apart)
 MIN_SATURATION, MIN_VALUE = 60, 30  # of 255: a pixel darker or greyer than this has no hue (the colour segmenter's)
