@@ -120,9 +120,9 @@ def test_the_cli_prints_it_without_a_traceback(tmp_path, capsys):
 def test_a_run_failing_on_its_first_sample_does_not_block_a_rerun(tmp_path):
     out = tmp_path / "ds"
     tiny = ["generate", "--out", str(out), "--num", "2", "--split", "train=0.5,val=0.5", "--width", "8", "--height",
-            "6", "--quiet"]
+            "6", "--fy", "429.6", "--quiet"]
     args = build_parser().parse_args(tiny)
-    with pytest.raises(LayoutError, match="could not draw"):  # thesis at 8x6 px: no scene fits the view
+    with pytest.raises(LayoutError, match="could not draw"):  # 8x6 px at the 640x480 focal length: no scene fits
         args.func(args)
     assert not out.exists() or not any(out.iterdir()), "nothing of the failed run may stay"
     assert main(_argv(out, "--num", "2")) == 0

@@ -97,7 +97,18 @@ def test_a_preset_without_a_camera_block_has_the_default_camera(tmp_path):
     path = tmp_path / "bare.yaml"
     path.write_text("scene: table\nclasses: [cube]\n")
     assert load_preset(path).camera == DEFAULT_CAMERA
-    assert load_preset(path, camera={"width": 160, "height": 120}).camera.fy == DEFAULT_CAMERA.fy  # as YAML's fy
+    small = load_preset(path, camera={"width": 160, "height": 120}).camera
+    assert small.fy == pytest.approx(DEFAULT_CAMERA.fy / 4) and small.fx == small.fy  # same view, not zoomed 4x
     path.write_text("scene: table\nclasses: [cube]\ncamera: [640, 480]\n")
     with pytest.raises(ConfigError, match=r"preset 'bare' camera: expected the block to be a mapping"):
         load_preset(path)
+
+
+def test_a_new_image_size_alone_keeps_the_field_of_view():
+    """``--width/--height`` without a focal length: the same vertical field of view, fx = fy, centred."""
+    for w, h in [(160, 120), (320, 320), (1280, 720)]:
+        cam = load_preset("thesis", camera={"width": w, "height": h}).intrinsics()
+        assert cam.fy == pytest.approx(429.6 * h / 480) and cam.fx == cam.fy
+        assert (cam.cx, cam.cy) == ((w - 1) / 2, (h - 1) / 2)
+    given = load_preset("thesis", camera={"width": 160, "height": 120, "fy": 300.0}).intrinsics()
+    assert given.fy == 300.0  # a focal length that is given is kept

@@ -22,7 +22,7 @@ from tablesim.geometry import CameraIntrinsics
 #: Base scenes (``scenes/<name>.xml``) and the names of their board sites objects are placed on.
 SURFACE_SITES = {"table": ("workspace",), "shelf": ("workspace_0", "workspace_1")}
 LAYOUTS = ("spread", "clutter")
-#: The camera block of a preset file without one (overrides replace its keys, so a new size keeps this fy).
+#: The camera block of a preset file without one.
 DEFAULT_CAMERA_BLOCK = {"width": DEFAULT_CAMERA.width, "height": DEFAULT_CAMERA.height, "fy": DEFAULT_CAMERA.fy}
 
 
@@ -94,8 +94,8 @@ def load_preset(name_or_path: str | Path, **overrides) -> Preset:
     """A ``Preset`` by name (``thesis``, ``clutter``, ``grasp4``, ``shelf``) or from a YAML file path.
 
     ``overrides`` replace fields (e.g. ``num_objects=3``); a ``camera`` override is either a dict whose keys
-    replace those of the YAML's camera block before it is parsed (``{"width": 320, "height": 240, "fy": 214.8}``)
-    or a whole ``CameraConfig``.
+    replace those of the YAML's camera block before it is parsed (``{"width": 320, "height": 240, "fy": 214.8}``;
+    a new width/height without fx/fy/cx/cy keeps the preset's field of view) or a whole ``CameraConfig``.
     """
     path = _preset_path(name_or_path)
     raw = _read_yaml(path)
@@ -141,4 +141,20 @@ def _camera(name: str, block, override) -> CameraConfig:
     for what, d in (("block", block), ("override", override)):
         if not isinstance(d, Mapping):
             raise ConfigError(f"{where}: expected the {what} to be a mapping of camera fields, found {d!r}")
-    return CameraConfig.from_dict({**block, **override}, where=where)
+    camera = CameraConfig.from_dict({**block, **override}, where=where)
+    if {"width", "height"} & set(override) and not {"fx", "fy", "cx", "cy"} & set(override):
+        return _same_view(CameraConfig.from_dict({**block, **override, "width": block.get("width", camera.width),
+                                                  "height": block.get("height", camera.height)}, where=where),
+                          camera.width, camera.height)
+    return camera
+
+
+def _same_view(camera: CameraConfig, width: int, height: int) -> CameraConfig:
+    """``camera`` at another image size with the same vertical field of view (fy scaled with the height; fx = fy
+    and a centred principal point kept where the camera has them): a new size alone never zooms the view."""
+    scaled = camera.scaled(width, height)
+    if camera.fx == camera.fy:
+        scaled = replace(scaled, fx=scaled.fy)
+    if camera.is_centred:
+        scaled = replace(scaled, cx=(width - 1) / 2.0, cy=(height - 1) / 2.0)
+    return scaled
