@@ -114,10 +114,26 @@ def test_coco_round_trip_reproduces_masks_areas_and_boxes(dataset):
             assert ann["bbox"] == list(mask_bbox(truth))
             assert ann["bbox_amodal"] == list(mask_bbox(_mask(root, obj["mask"])))
             assert ann["category_id"] == obj["category_id"] and ann["iscrowd"] == 0
-            assert ann["instance_id"] == obj["instance_id"] == ann["gt_id"] + 1
+            assert ann["tablesim_instance_id"] == obj["instance_id"] == ann["gt_id"] + 1
             assert np.allclose(np.array(ann["T_cam_obj"]).ravel(), obj["T_cam_obj"])
             assert 0 < ann["visib_fract"] <= 1 and isinstance(ann["hue"], float)
     assert all(ids[0] == 1 for ids in all_ann_ids)
+
+
+#: names other tools reserve: COCO's own annotation keys (only as COCO means them) and FiftyOne's Detection
+#: attributes and names its COCO importer refuses ("Invalid attribute name 'instance_id'").
+RESERVED = {"id", "attributes", "label", "bounding_box", "mask", "mask_path", "confidence", "index", "tags",
+            "instance", "instance_id", "score", "filepath", "metadata"}
+COCO_KEYS = {"id", "image_id", "category_id", "segmentation", "area", "bbox", "iscrowd"}
+
+
+def test_coco_extra_fields_clash_with_no_reserved_name(dataset):
+    for split in ("train", "val"):
+        data = json.loads((dataset["root"] / COCO_DIR / f"{split}.json").read_text())
+        for ann in data["annotations"]:
+            assert set(ann) - COCO_KEYS == {"T_cam_obj", "visib_fract", "bbox_amodal", "hue", "tablesim_instance_id",
+                                            "gt_id"}
+            assert not (set(ann) - COCO_KEYS) & RESERVED
 
 
 def test_coco_images_point_at_the_stored_files(dataset):

@@ -10,7 +10,7 @@ Layout of a file written by :func:`build_coco` + :func:`write_coco`::
                  "split", "scene_id", "im_id": the image's place in the BOP tree}],
      "annotations": [{"id": 1.., "image_id", "category_id", "segmentation", "area", "bbox": [x, y, w, h],
                       "iscrowd": 0, "T_cam_obj": 4x4 (m), "visib_fract", "bbox_amodal": [x, y, w, h],
-                      "hue", "instance_id", "gt_id"}]}
+                      "hue", "tablesim_instance_id", "gt_id"}]}
 
 - ``segmentation`` is the visible mask as compressed RLE (``{"size": [H, W], "counts": str}``), exactly the
   mask in ``mask_visib/``; with ``polygons=True`` it is a list of polygons instead (see :func:`mask_to_polygons`:
@@ -143,7 +143,7 @@ def _annotation(obj: dict, ann_id: int, image: dict, polygons: bool, where: str)
         "visib_fract": float(_field(obj, "visib_fract", where)),
         "bbox_amodal": [int(v) for v in _field(obj, "bbox_obj", where)],
         "hue": float(_field(obj, "hue", where)),
-        "instance_id": int(_field(obj, "instance_id", where)),
+        "tablesim_instance_id": int(_field(obj, "instance_id", where)),
         "gt_id": int(_field(obj, "gt_id", where)),
     }
 

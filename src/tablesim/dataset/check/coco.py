@@ -228,8 +228,9 @@ def check_annotation(problems: Problems, tally: Tally, ctx: AnnotationContext, v
     check_annotation_hue(problems, ctx, view, ann, visib, where)
     if ann["iscrowd"] != 0 or isinstance(ann["iscrowd"], bool):
         problems.add(rel, f"{where}: expected iscrowd 0, found {ann['iscrowd']!r}")
-    if "instance_id" in ann and (integer(ann["instance_id"]) != gt + 1 or isinstance(ann["instance_id"], bool)):
-        problems.add(rel, f"{where}: expected instance_id = gt_id + 1 = {gt + 1}, found {ann['instance_id']!r}")
+    iid = ann.get("tablesim_instance_id")
+    if "tablesim_instance_id" in ann and (integer(iid) != gt + 1 or isinstance(iid, bool)):
+        problems.add(rel, f"{where}: expected tablesim_instance_id = gt_id + 1 = {gt + 1}, found {iid!r}")
     if "hue" in ann and not 0.0 <= (number(ann["hue"]) if number(ann["hue"]) is not None else -1.0) < 360.0:
         problems.add(rel, f"{where}: expected a hue in [0, 360), found {ann['hue']!r}")
     cid = ann["category_id"]
