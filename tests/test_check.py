@@ -89,6 +89,15 @@ def test_wrong_area_in_coco(ds):
     assert any("area" in p.message and f"annotation {ann['id']} " in p.message for p in problems), problems
 
 
+def test_wrong_instance_id_in_coco(ds):
+    coco, ann = coco_ann(ds, 2)
+    ann["tablesim_instance_id"] += 1
+    save(ds / "coco/train.json", coco)
+    problems = [p for p in check_dataset(ds) if p.path == "coco/train.json"]
+    assert any("tablesim_instance_id" in p.message and f"annotation {ann['id']} " in p.message
+               for p in problems), problems
+
+
 @pytest.mark.parametrize("rel", [f"{SCENE}/rgb/000001.png", f"{SCENE}/depth/000002.png",
                                  f"{SCENE}/mask/000000_000003.png", "bop/val/000000/mask_visib/000000_000000.png"])
 def test_truncated_png(ds, rel):

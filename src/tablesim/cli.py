@@ -82,6 +82,17 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return run_check(args.dir, args.max_problems)
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from tablesim.dataset.yolo import export_yolo
+
+    splits = [s.strip() for s in args.split.split(",") if s.strip()] if args.split else None
+    result = export_yolo(args.dir, args.out, splits)
+    for split, n in result["splits"].items():
+        print(f"{split}: {n['images']} images, {n['instances']} instances")
+    print(f"wrote {args.out}/images, {args.out}/labels and {result['data_yaml']}")
+    return 0
+
+
 def _floats(text: str) -> tuple[float, ...]:
     try:
         return tuple(float(x) for x in text.split(",") if x.strip())
@@ -251,6 +262,13 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("dir")
     check.add_argument("--max-problems", type=int, default=None, help="stop after this many problems")
     check.set_defaults(func=_cmd_check)
+
+    ex = sub.add_parser("export", help="write a dataset in another tool's layout (yolo: Ultralytics segmentation)")
+    ex.add_argument("format", choices=["yolo"], help="yolo: images/, labels/ (polygons) and data.yaml")
+    ex.add_argument("dir", help="a dataset written by tablesim generate (with its COCO files)")
+    ex.add_argument("--out", required=True, help="output folder (new or empty)")
+    ex.add_argument("--split", default=None, help="comma-separated splits (default: all)")
+    ex.set_defaults(func=_cmd_export)
     return parser
 
 
