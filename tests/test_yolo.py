@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import cv2
 import numpy as np
 import pytest
 import yaml
+from pycocotools import mask as mask_utils
 
 from tablesim.catalog import load_catalog
 from tablesim.cli import main
+from tablesim.dataset.coco import mask_to_polygons
 from tablesim.dataset.yolo import export_yolo, mask_polygon
 from tablesim.errors import DatasetError
 from tablesim.io import read_png
@@ -118,3 +121,39 @@ def test_cli_export_and_its_errors(exported, tmp_path, capsys):
     assert "expected a tablesim dataset" in capsys.readouterr().err
     with pytest.raises(DatasetError, match="expected splits among"):
         export_yolo(root, tmp_path / "w", ["test"])
+
+
+def test_polygon_coco_gives_the_same_labels(exported, tmp_path):
+    """A dataset generated with --polygons (COCO polygons, exact for masks without holes) exports the same labels."""
+    root = tmp_path / "ds"
+    shutil.copytree(exported["root"], root)
+    for split in SPLITS:
+        data = _coco(root, split)
+        for ann in data["annotations"]:
+            rle = {**ann["segmentation"], "counts": ann["segmentation"]["counts"].encode("ascii")}
+            ann["segmentation"] = mask_to_polygons(mask_utils.decode(rle).astype(bool))
+        (root / "coco" / f"{split}.json").write_text(json.dumps(data))
+    export_yolo(root, tmp_path / "y")
+    for split in SPLITS:
+        for label in (exported["out"] / "labels" / split).iterdir():
+            assert (tmp_path / "y" / "labels" / split / label.name).read_text() == label.read_text()
+
+
+def test_bad_inputs_give_dataset_errors(exported, tmp_path):
+    root = tmp_path / "ds"
+    shutil.copytree(exported["root"], root)
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(DatasetError, match="expected a new or empty output folder, found a file"):
+        export_yolo(root, tmp_path / "file")
+    with pytest.raises(DatasetError, match="could not write the YOLO export"):
+        export_yolo(root, tmp_path / "file" / "y")
+    data = _coco(root, "val")
+    del data["images"][0]["scene_id"]
+    (root / "coco" / "val.json").write_text(json.dumps(data))
+    with pytest.raises(DatasetError, match="expected tablesim COCO files"):
+        export_yolo(root, tmp_path / "y1", ["val"])
+    manifest = json.loads((root / "dataset.json").read_text())
+    manifest["files"]["coco"] = {}
+    (root / "dataset.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match="generate with --format coco,bop"):
+        export_yolo(root, tmp_path / "y2")

@@ -30,7 +30,7 @@ from pycocotools import mask as mask_utils
 
 from tablesim.dataset.generate import MANIFEST
 from tablesim.dataset.reader import inside
-from tablesim.errors import DatasetError
+from tablesim.errors import DatasetError, TablesimError
 from tablesim.io import atomic_write_bytes, read_json
 
 DIGITS = 6  # decimals of a normalised coordinate (1e-6 of the image size)
@@ -142,6 +142,20 @@ def export_yolo(dataset: str | Path, out: str | Path, splits: list[str] | None =
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise DatasetError(f"{out}: expected a new or empty output folder, found "
                            f"{'a file' if not out.is_dir() else 'a folder with files in it'}")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        return _export(root, out, coco_files, wanted)
+    except (KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, TablesimError):
+            raise
+        raise DatasetError(f"{root}: expected tablesim COCO files (images with scene_id, im_id, width, height; "
+                           f"annotations with category_id, segmentation), found {type(exc).__name__}: {exc}") from exc
+    except OSError as exc:
+        raise DatasetError(f"{out}: could not write the YOLO export: {exc.strerror or exc} "
+                           f"({exc.filename or out}); remove {out} and run the export again") from exc
+
+
+def _export(root: Path, out: Path, coco_files: dict[str, Path], wanted: list[str]) -> dict:
     names: dict[int, str] = {}
     summary: dict[str, dict] = {}
     for split in wanted:
