@@ -165,6 +165,14 @@ def test_mesh_pose_stage_scores_full_poses(dataset, tmp_path):
     assert mesh["adds_auc"] is not None and mesh["r_auc"] is not None
     assert mesh["t_auc"] >= report["pose"]["mask_pose"]["mean"]["t_auc"] - 5
     assert (tmp_path / "poses_mesh_pose.csv").is_file()
+    # BOP 19 MSSD/MSPD AR beside ADD-S: full poses only, 0..1, in report.md and instances.csv
+    every = report["pose"]["mesh_pose"]["all"]
+    assert 0 < every["ar_mssd"] <= 1 and 0 < every["ar_mspd"] <= 1
+    assert every["ar_mssd_mspd"] == pytest.approx((every["ar_mssd"] + every["ar_mspd"]) / 2)
+    assert report["pose"]["mask_pose"]["all"]["ar_mssd"] is None  # position only
+    assert "AR_MSSD" in (tmp_path / "report.md").read_text()
+    rows = [r for r in csv.DictReader(open(tmp_path / "instances.csv")) if r["stage"] == "mesh_pose"]
+    assert any(r["mssd_m"] for r in rows) and all(float(r["mssd_m"]) >= 0 for r in rows if r["mssd_m"])
 
 
 @pytest.mark.parametrize("motion", ["static", "moving"])

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from tablesim import codecs, metrics
+from tablesim import bop_metrics, codecs, metrics
 from tablesim.augment import AUGMENT_PRESETS, augmentation
 from tablesim.catalog import load_catalog
 from tablesim.dataset.check import check_dataset
@@ -196,6 +196,7 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
         out.rows.append({**ids, "instance_id": g.instance_id, "label": g.label, "stage": "segmentation",
                          "detected": d >= 0, "iou": float(gt_iou[g_idx]), "visib_fract": g.visib_fract,
                          "predicted": detections[d].label if d >= 0 else ""})
+    syms: dict = {}  # class name -> its BOP symmetry transformations, built on first use
     for stage, kind, offset in cfg.stages():
         estimates = [shifted(e, offset) for e in found.poses[kind]]
         out.seconds[stage] = found.times[kind]
@@ -208,6 +209,8 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
             est = by_det.get(d)
             if est is not None and est.status != "too_few_points":  # "did_not_converge" still has a pose
                 row.update(_pose_errors(est, g, catalog.get(g.label).model_points))
+                if est.has_rotation:
+                    row.update(_bop_errors(est, g, catalog.get(g.label), sample.camera.K, syms))
             out.rows.append(row)
     for name in cfg.trackers:
 
@@ -227,6 +230,18 @@ def _bbox(mask: np.ndarray) -> list[int]:
 def _pose_errors(est, gt, pts) -> dict:
 
     return metrics.pose_errors(est.T_cam_obj, gt.T_cam_obj, pts, est.has_rotation)
+
+
+def _bop_errors(est, gt, cls, K, syms: dict) -> dict:
+    """BOP 19 MSSD (m) and MSPD (px) of one estimate, with the class' model points and catalog symmetries
+    sampled as the BOP toolkit does (``bop_metrics.symmetry_transformations``, ``max_sym_disc_step`` 0.01)."""
+    if cls.name not in syms:
+        syms[cls.name] = bop_metrics.symmetry_transformations(cls.symmetries_discrete, cls.symmetries_continuous)
+    T_e, T_g = est.T_cam_obj, gt.T_cam_obj
+    args = (T_e[:3, :3], T_e[:3, 3], T_g[:3, :3], T_g[:3, 3])
+    mspd = bop_metrics.mspd(*args, K, cls.model_points, syms[cls.name])
+    return {"mssd_m": bop_metrics.mssd(*args, cls.model_points, syms[cls.name]),
+            "mspd_px": mspd if np.isfinite(mspd) else float("inf")}  # a point on the camera plane: failed
 
 
 def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:

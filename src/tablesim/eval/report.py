@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tablesim.bop_metrics import MSPD_THRESHOLDS, MSSD_THRESHOLDS, average_recall, normalize_mspd, normalize_mssd
 from tablesim.catalog import load_catalog
 from tablesim.dataset.coco import coco_categories
 from tablesim.errors import ConfigError
@@ -47,11 +48,42 @@ def _scores(rows: list[dict]) -> dict:
     return out
 
 
-def _pose_section(rows: list[dict], classes: list[str]) -> dict:
-    per_class = {c: _scores([r for r in rows if r["label"] == c]) for c in classes}
-    keys = ("adds_auc", "lt_2cm", "t_auc", "r_auc")
+#: BOP 19 targets: ground-truth instances visible at least this much (``test_targets_bop19.json``).
+BOP_VISIB_MIN = 0.1
+
+
+def _bop_ar(rows: list[dict], bop: dict) -> dict:
+    """BOP 19 AR_MSSD and AR_MSPD (0..1) of a stage's rows, and their mean ``ar_mssd_mspd`` (BOP 19's AR without
+    VSD). Targets: every ground-truth row visible at least BOP_VISIB_MIN (undetected ones count as misses, unlike
+    the ADD-S scores). Matching: the segmentation's one-to-one mask matching decides which estimate a target
+    gets, one estimate at most; the BOP toolkit instead matches by pose error among the top-scored estimates of
+    the image and class, which agrees where an image holds one instance of a class. Errors are normalized by
+    the class diameter (MSSD) and by 640 / image width (MSPD) as the toolkit does. Null for stages without
+    MSSD/MSPD (position-only and tracker stages)."""
+    out = dict.fromkeys(("ar_mssd", "ar_mspd", "ar_mssd_mspd"), math.nan)
+    rows = [r for r in rows if bop["visib"].get((r["image_id"], r["instance_id"]), 1.0) >= BOP_VISIB_MIN]
+    if not rows or not any("mssd_m" in r for r in rows):
+        return out
+    mssd, mspd = [], []
+    for r in rows:
+        has = "mssd_m" in r
+        mssd.append(([1.0], [[normalize_mssd(r["mssd_m"], bop["diameter"][r["label"]])]]) if has else
+                    ([], np.zeros((0, 1))))
+        mspd.append(([1.0], [[normalize_mspd(r["mspd_px"], bop["width"][r["image_id"]])]]) if has else
+                    ([], np.zeros((0, 1))))
+    out["ar_mssd"], out["ar_mspd"] = average_recall(mssd, MSSD_THRESHOLDS), average_recall(mspd, MSPD_THRESHOLDS)
+    out["ar_mssd_mspd"] = (out["ar_mssd"] + out["ar_mspd"]) / 2.0
+    return out
+
+
+def _pose_section(rows: list[dict], classes: list[str], bop: dict | None = None) -> dict:
+    def scores(subset):
+        return {**_scores(subset), **(_bop_ar(subset, bop) if bop is not None else {})}
+
+    per_class = {c: scores([r for r in rows if r["label"] == c]) for c in classes}
+    keys = ("adds_auc", "lt_2cm", "t_auc", "r_auc") + (("ar_mssd", "ar_mspd", "ar_mssd_mspd") if bop else ())
     mean = {k: _nanmean([per_class[c][k] for c in classes]) for k in keys}
-    return {"mean": mean, "all": _scores(rows), "per_class": per_class}
+    return {"mean": mean, "all": scores(rows), "per_class": per_class}
 
 
 def _nanmean(values) -> float:
@@ -80,7 +112,10 @@ def build_report(cfg, results, seconds: float) -> dict:
         "iou": {"mean": _nanmean(list(iou_per_class.values())), "per_class": iou_per_class},
     }
     stages = [s for s, *_ in cfg.stages()] + cfg.track_stages()
-    pose = {stage: _pose_section([r for r in rows if r["stage"] == stage], classes) for stage in stages}
+    bop = {"visib": {(r["image_id"], r["instance_id"]): r["visib_fract"] for r in seg_rows},
+           "width": {r.image["id"]: r.image["width"] for r in results},
+           "diameter": {c.name: c.diameter for c in catalog}}
+    pose = {stage: _pose_section([r for r in rows if r["stage"] == stage], classes, bop) for stage in stages}
     timing = {}
     for stage in ["segment", "refine", *(s for s, *_ in cfg.stages()), *cfg.trackers]:
         secs = [r.seconds[stage] for r in results if stage in r.seconds]
@@ -182,6 +217,20 @@ def markdown(report: dict, cfg) -> str:
                     sc = report["pose"][s]["mean"] if c == "mean" else report["pose"][s]["per_class"][c]
                     cells += [_fmt(sc["adds_auc"]), _fmt(sc["lt_2cm"])]
                 lines.append("| " + " | ".join(cells) + " |")
+        bop = [s for s in stages if report["pose"][s]["all"].get("ar_mssd") is not None]
+        if bop:
+            lines += ["", "## Pose: BOP 19 average recall of MSSD and MSPD, % (VSD not computed)", "",
+                      "| class | " + " | ".join(f"{s} AR_MSSD | {s} AR_MSPD" for s in bop) + " |",
+                      "|---|" + "---:|" * (2 * len(bop))]
+            for c in [*classes, "mean", "all"]:
+                cells = [c]
+                for s in bop:
+                    sc = report["pose"][s][c] if c in ("mean", "all") else report["pose"][s]["per_class"][c]
+                    cells += [_fmt(None if sc["ar_mssd"] is None else 100 * sc["ar_mssd"]),
+                              _fmt(None if sc["ar_mspd"] is None else 100 * sc["ar_mspd"])]
+                lines.append("| " + " | ".join(cells) + " |")
+            lines += ["", "Targets: ground-truth objects at least 10 % visible, undetected ones as misses; "
+                      "the estimate of a target is its mask-matched detection's (report.json `ar_*`, 0..1)."]
         if len(full) < len(stages):
             lines += ["", "Position-only stages (" + ", ".join(s for s in stages if s not in full) + ") have t "
                       "scores only; their < 2 cm on position-only ADD-S is in report.json."]
@@ -282,7 +331,8 @@ def bop_pose(sample, est, seconds: float) -> dict:
 
 
 INSTANCE_FIELDS = ("image_id", "scene_id", "im_id", "instance_id", "label", "stage", "detected", "adds_m", "add_m",
-                   "adds_t_m", "adds_r_m", "t_err_m", "r_err_deg", "iou", "visib_fract", "predicted")
+                   "adds_t_m", "adds_r_m", "t_err_m", "r_err_deg", "mssd_m", "mspd_px", "iou", "visib_fract",
+                   "predicted")
 
 
 def prepare_out(out: str | Path) -> Path:
