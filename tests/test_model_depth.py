@@ -1,0 +1,52 @@
+"""The MuJoCo model-depth renderer for VSD: hand-checked depths, and VSD 0 at the truth, 1 behind the surface."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tablesim import bop_metrics as B
+from tablesim.catalog import load_catalog
+from tablesim.errors import ConfigError
+from tablesim.eval.model_depth import ModelDepthRenderer
+from tablesim.geometry import CameraIntrinsics
+
+INTR = CameraIntrinsics.centred(160, 120, 107.4)
+
+
+def at(x=0.0, y=0.0, z=0.6) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = [x, y, z]
+    return T
+
+
+@pytest.fixture(scope="module")
+def cube_depths():
+    cube = load_catalog().get("cube")  # 5 cm, axis-aligned: its -z face faces the camera
+    with ModelDepthRenderer(INTR) as r:
+        yield cube, {name: r.depth(cube, T) for name, T in
+                     {"gt": at(), "right": at(x=0.01), "behind": at(z=0.7), "gone": at(z=-1.0)}.items()}
+
+
+def test_the_rendered_cube_face_is_at_its_planar_depth(cube_depths):
+    _, d = cube_depths
+    face = d["gt"][d["gt"] > 0]
+    assert face.size == pytest.approx((0.05 * 107.4 / 0.575) ** 2, rel=0.25)  # ~9.3 px square
+    assert np.allclose(face, 0.575, atol=1e-5)
+    assert not d["gone"].any()  # behind the camera: nothing
+
+
+def test_vsd_on_rendered_depth(cube_depths):
+    cube, d = cube_depths
+    test = d["gt"]  # the scene is the object alone
+    assert B.vsd(d["gt"], d["gt"], test, INTR.K, diameter=cube.diameter) == [0.0] * 10
+    assert B.vsd(d["behind"], d["gt"], test, INTR.K, diameter=cube.diameter) == [1.0] * 10
+    gt, right = d["gt"] > 0, d["right"] > 0
+    expected = (gt ^ right).sum() / (gt | right).sum()  # same depth where they overlap: only the non-overlap
+    assert B.vsd(d["right"], d["gt"], test, INTR.K, diameter=cube.diameter) == pytest.approx([expected] * 10)
+    assert 0 < expected < 1
+
+
+def test_an_off_centre_camera_is_refused():
+    with pytest.raises(ConfigError):
+        ModelDepthRenderer(CameraIntrinsics(160, 120, 100.0, 100.0, 70.0, 59.5))
