@@ -169,6 +169,8 @@ def test_mesh_pose_stage_scores_full_poses(dataset, tmp_path):
     every = report["pose"]["mesh_pose"]["all"]
     assert 0 < every["ar_mssd"] <= 1 and 0 < every["ar_mspd"] <= 1
     assert every["ar_mssd_mspd"] == pytest.approx((every["ar_mssd"] + every["ar_mspd"]) / 2)
+    assert 0 < every["ar_vsd"] <= 1
+    assert every["ar"] == pytest.approx((every["ar_vsd"] + every["ar_mssd"] + every["ar_mspd"]) / 3)
     assert report["pose"]["mask_pose"]["all"]["ar_mssd"] is None  # position only
     assert "AR_MSSD" in (tmp_path / "report.md").read_text()
     rows = [r for r in csv.DictReader(open(tmp_path / "instances.csv")) if r["stage"] == "mesh_pose"]

@@ -162,10 +162,11 @@ def prepare_inputs(cfg: EvalConfig, sample):
 
 
 def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimators=None,
-                   tracking: dict | None = None) -> ImageResult:
+                   tracking: dict | None = None, model_depth=None) -> ImageResult:
     """Score one image: ``pipeline`` (segmenter and refiner, no tracker) detects, ``estimators`` (pose kind ->
     estimator; default: built from ``cfg.pose``) pose; ``tracking`` (the chunk's renderer and stage objects) when
-    trackers are configured."""
+    trackers are configured; ``model_depth`` (an ``eval.model_depth.ModelDepthRenderer``) for VSD, which is left
+    out without it. VSD's test depth is the depth the pipeline saw (test-time noise included)."""
 
     out = ImageResult()
     rgb, depth, gts, rng = prepare_inputs(cfg, sample)
@@ -197,6 +198,7 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
                          "detected": d >= 0, "iou": float(gt_iou[g_idx]), "visib_fract": g.visib_fract,
                          "predicted": detections[d].label if d >= 0 else ""})
     syms: dict = {}  # class name -> its BOP symmetry transformations, built on first use
+    gt_depth: dict = {}  # ground-truth index -> the model's depth at the truth, rendered on first use
     for stage, kind, offset in cfg.stages():
         estimates = [shifted(e, offset) for e in found.poses[kind]]
         out.seconds[stage] = found.times[kind]
@@ -211,6 +213,12 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
                 row.update(_pose_errors(est, g, catalog.get(g.label).model_points))
                 if est.has_rotation:
                     row.update(_bop_errors(est, g, catalog.get(g.label), sample.camera.K, syms))
+                    if model_depth is not None:
+                        cls = catalog.get(g.label)
+                        if g_idx not in gt_depth:
+                            gt_depth[g_idx] = model_depth.depth(cls, g.T_cam_obj)
+                        row["vsd"] = bop_metrics.vsd(model_depth.depth(cls, est.T_cam_obj), gt_depth[g_idx], depth,
+                                                     sample.camera.K, diameter=cls.diameter)
             out.rows.append(row)
     for name in cfg.trackers:
 
@@ -257,11 +265,18 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
         mesh = estimators.get("mesh") or make_pose_estimators(("mesh",), catalog)["mesh"]
         tracking = {"renderer": renderer_for(split[indices[0]]), "segmenter": pipeline.segmenter,
                     "refiner": pipeline.refiner, "mesh": mesh}
+    model_depth = None
+    if cfg.pose_scored and indices:
+        from tablesim.eval.model_depth import ModelDepthRenderer
+
+        model_depth = ModelDepthRenderer(split[indices[0]].camera.intrinsics)
     try:
-        return [evaluate_image(cfg, split[k], pipeline, catalog, estimators, tracking) for k in indices]
+        return [evaluate_image(cfg, split[k], pipeline, catalog, estimators, tracking, model_depth) for k in indices]
     finally:
         if tracking is not None:
             tracking["renderer"].close()
+        if model_depth is not None:
+            model_depth.close()
 
 
 def check_data(data: str | Path, check: bool = True) -> Path:

@@ -27,7 +27,16 @@ from pathlib import Path
 
 import numpy as np
 
-from tablesim.bop_metrics import MSPD_THRESHOLDS, MSSD_THRESHOLDS, average_recall, normalize_mspd, normalize_mssd
+from tablesim.bop_metrics import (
+    MSPD_THRESHOLDS,
+    MSSD_THRESHOLDS,
+    VSD_TAUS,
+    VSD_THRESHOLDS,
+    average_recall,
+    bop19_average_recall,
+    normalize_mspd,
+    normalize_mssd,
+)
 from tablesim.catalog import load_catalog
 from tablesim.dataset.coco import coco_categories
 from tablesim.errors import ConfigError
@@ -48,21 +57,27 @@ def _scores(rows: list[dict]) -> dict:
     return out
 
 
+#: BOP 19 scores of a pose stage: AR of each error function (0..1), BOP 19's AR (``ar``, the mean of the three)
+#: and the MSSD/MSPD mean (``ar_mssd_mspd``) for runs without VSD.
+AR_KEYS = ("ar_vsd", "ar_mssd", "ar_mspd", "ar", "ar_mssd_mspd")
 #: BOP 19 targets: ground-truth instances visible at least this much (``test_targets_bop19.json``).
 BOP_VISIB_MIN = 0.1
 
 
-def _bop_ar(rows: list[dict], bop: dict) -> dict:
-    """BOP 19 AR_MSSD and AR_MSPD (0..1) of a stage's rows, and their mean ``ar_mssd_mspd`` (BOP 19's AR without
-    VSD). Targets: every ground-truth row visible at least BOP_VISIB_MIN (undetected ones count as misses, unlike
+def _bop_ar(rows: list[dict], bop: dict, scored: bool, with_vsd: bool) -> dict:
+    """BOP 19 AR_VSD, AR_MSSD and AR_MSPD (0..1) of a stage's rows, BOP 19's AR ``ar`` (their mean) and
+    ``ar_mssd_mspd`` (the mean without VSD; ``ar_vsd`` and ``ar`` are null when VSD was not computed).
+    Targets: every ground-truth row visible at least BOP_VISIB_MIN (undetected ones count as misses, unlike
     the ADD-S scores). Matching: the segmentation's one-to-one mask matching decides which estimate a target
     gets, one estimate at most; the BOP toolkit instead matches by pose error among the top-scored estimates of
     the image and class, which agrees where an image holds one instance of a class. Errors are normalized by
     the class diameter (MSSD) and by 640 / image width (MSPD) as the toolkit does. Null for stages without
-    MSSD/MSPD (position-only and tracker stages)."""
-    out = dict.fromkeys(("ar_mssd", "ar_mspd", "ar_mssd_mspd"), math.nan)
+    MSSD/MSPD (``scored`` False: position-only and tracker stages); in a scored stage, a target whose detection
+    got no pose (too few points, say) is a miss. ``with_vsd``: the stage's rows carry VSD (one error per tau
+    of ``bop_metrics.VSD_TAUS``)."""
+    out = dict.fromkeys(AR_KEYS, math.nan)
     rows = [r for r in rows if bop["visib"].get((r["image_id"], r["instance_id"]), 1.0) >= BOP_VISIB_MIN]
-    if not rows or not any("mssd_m" in r for r in rows):
+    if not rows or not scored:  # no targets, or a stage without full poses
         return out
     mssd, mspd = [], []
     for r in rows:
@@ -73,15 +88,21 @@ def _bop_ar(rows: list[dict], bop: dict) -> dict:
                     ([], np.zeros((0, 1))))
     out["ar_mssd"], out["ar_mspd"] = average_recall(mssd, MSSD_THRESHOLDS), average_recall(mspd, MSPD_THRESHOLDS)
     out["ar_mssd_mspd"] = (out["ar_mssd"] + out["ar_mspd"]) / 2.0
+    if with_vsd:
+        vsd = [([1.0], [[r["vsd"]]]) if "vsd" in r else ([], np.zeros((0, 1, len(VSD_TAUS)))) for r in rows]
+        out["ar_vsd"] = average_recall(vsd, VSD_THRESHOLDS)
+        out["ar"] = bop19_average_recall(out["ar_vsd"], out["ar_mssd"], out["ar_mspd"])
     return out
 
 
 def _pose_section(rows: list[dict], classes: list[str], bop: dict | None = None) -> dict:
+    scored, with_vsd = any("mssd_m" in r for r in rows), any("vsd" in r for r in rows)
+
     def scores(subset):
-        return {**_scores(subset), **(_bop_ar(subset, bop) if bop is not None else {})}
+        return {**_scores(subset), **(_bop_ar(subset, bop, scored, with_vsd) if bop is not None else {})}
 
     per_class = {c: scores([r for r in rows if r["label"] == c]) for c in classes}
-    keys = ("adds_auc", "lt_2cm", "t_auc", "r_auc") + (("ar_mssd", "ar_mspd", "ar_mssd_mspd") if bop else ())
+    keys = ("adds_auc", "lt_2cm", "t_auc", "r_auc") + (AR_KEYS if bop else ())
     mean = {k: _nanmean([per_class[c][k] for c in classes]) for k in keys}
     return {"mean": mean, "all": scores(rows), "per_class": per_class}
 
@@ -219,15 +240,17 @@ def markdown(report: dict, cfg) -> str:
                 lines.append("| " + " | ".join(cells) + " |")
         bop = [s for s in stages if report["pose"][s]["all"].get("ar_mssd") is not None]
         if bop:
-            lines += ["", "## Pose: BOP 19 average recall of MSSD and MSPD, % (VSD not computed)", "",
-                      "| class | " + " | ".join(f"{s} AR_MSSD | {s} AR_MSPD" for s in bop) + " |",
-                      "|---|" + "---:|" * (2 * len(bop))]
+            cols = [k for k in ("ar_vsd", "ar_mssd", "ar_mspd", "ar")
+                    if any(report["pose"][s]["all"][k] is not None for s in bop)]
+            names = {"ar_vsd": "AR_VSD", "ar_mssd": "AR_MSSD", "ar_mspd": "AR_MSPD", "ar": "AR"}
+            lines += ["", "## Pose: BOP 19 average recall (VSD, MSSD, MSPD; AR their mean), %", "",
+                      "| class | " + " | ".join(f"{s} {names[k]}" for s in bop for k in cols) + " |",
+                      "|---|" + "---:|" * (len(cols) * len(bop))]
             for c in [*classes, "mean", "all"]:
                 cells = [c]
                 for s in bop:
                     sc = report["pose"][s][c] if c in ("mean", "all") else report["pose"][s]["per_class"][c]
-                    cells += [_fmt(None if sc["ar_mssd"] is None else 100 * sc["ar_mssd"]),
-                              _fmt(None if sc["ar_mspd"] is None else 100 * sc["ar_mspd"])]
+                    cells += [_fmt(None if sc[k] is None else 100 * sc[k]) for k in cols]
                 lines.append("| " + " | ".join(cells) + " |")
             lines += ["", "Targets: ground-truth objects at least 10 % visible, undetected ones as misses; "
                       "the estimate of a target is its mask-matched detection's (report.json `ar_*`, 0..1)."]
