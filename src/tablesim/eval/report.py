@@ -8,6 +8,10 @@ Per-class scores are over the detected instances of the class; a stage's "mean" 
 values (the thesis' "mean" row); "all" pools every instance. Percentages are 0..100; a score over no instance
 is null. Position-only stages (the mask pose) have t scores only, and their "< 2 cm" is on position-only ADD-S.
 
+Full-pose stages also get the BOP 19 scores (``tablesim.bop_metrics``): ``ar_vsd``, ``ar_mssd``, ``ar_mspd``,
+``ar`` (their mean) and ``ar_mssd_mspd`` per class, mean and all, 0..1 (see :func:`_bop_ar` for the targets and
+the matching), from the rows' ``vsd``, ``mssd_m`` and ``mspd_px``.
+
 Stage names: a pose stage (``mesh_pose``) has one name in ``pose``, ``timing``, ``instances.csv`` and its
 ``poses_mesh_pose.csv``. A tracker (``particle``) is one run scored at several times: ``timing.particle`` (mean
 pipeline seconds per frame) and ``tracking.particle`` (scores over time) name the tracker; ``pose["particle@1s"]``,
