@@ -54,7 +54,10 @@ def _write_annotations(root, records, catalog, polygons=False):
     for r in records:
         scenes.setdefault((r["split"], r["scene_id"]), []).append(r)
     for (split, scene_id), recs in scenes.items():
-        bop.write_scene(bop_root, split, scene_id, recs, categories=coco.coco_categories(catalog))
+        bop.write_scene(bop_root, split, scene_id, recs, categories=coco.coco_categories(catalog),
+                        canonical=bop.canonical_obj_ids(catalog))
+    for split, recs in by_split.items():
+        bop.write_targets(bop_root, split, recs)
 
 
 @pytest.fixture(scope="module")
@@ -276,7 +279,8 @@ def test_bop_files_parse_with_the_expected_keys_and_types(dataset):
         assert np.allclose(c["cam_K"].ravel(), r["cam_K"]) and c["depth_scale"] == r["depth_scale"]
         assert len(gts[r["im_id"]]) == len(infos[r["im_id"]]) == len(r["objects"])
         for gt, o in zip(gts[r["im_id"]], r["objects"]):
-            assert set(gt) == {"obj_id", "cam_R_m2c", "cam_t_m2c"} and isinstance(gt["obj_id"], int)
+            canonical = {bop.TRUE_ROTATION_KEY} if gt["obj_id"] in bop.canonical_obj_ids(dataset["catalog"]) else set()
+            assert set(gt) == {"obj_id", "cam_R_m2c", "cam_t_m2c"} | canonical and isinstance(gt["obj_id"], int)
             assert gt["obj_id"] == o["category_id"] and gt["cam_t_m2c"].shape == (3, 1)
         for gi in infos[r["im_id"]]:
             assert set(gi) == set(bop.GT_INFO_KEYS)
@@ -298,15 +302,20 @@ def test_bop_poses_are_in_mm_and_compose_with_the_world_pose(dataset):
             T_cam_obj = np.array(o["T_cam_obj"]).reshape(4, 4)
             T_world_obj = np.array(o["T_world_obj"]).reshape(4, 4)
             assert np.allclose(gt["cam_t_m2c"].ravel(), 1000 * T_cam_obj[:3, 3], atol=1e-9)
-            assert np.allclose(gt["cam_R_m2c"], T_cam_obj[:3, :3], atol=1e-12)
+            R = gt.get(bop.TRUE_ROTATION_KEY, gt["cam_R_m2c"])  # a sphere's cam_R_m2c is the identity
+            assert np.allclose(R, T_cam_obj[:3, :3], atol=1e-12)
+            if bop.TRUE_ROTATION_KEY in gt:
+                assert np.array_equal(gt["cam_R_m2c"], np.eye(3))
             assert 300 < gt["cam_t_m2c"][2, 0] < 7000  # mm: objects are a metre or so away
-            assert np.allclose(cam["cam_R_w2c"] @ T_world_obj[:3, :3], gt["cam_R_m2c"], atol=1e-9)
+            assert np.allclose(cam["cam_R_w2c"] @ T_world_obj[:3, :3], R, atol=1e-9)
             t = cam["cam_R_w2c"] @ (T_world_obj[:3, 3:] * 1000) + cam["cam_t_w2c"]
             assert np.allclose(t, gt["cam_t_m2c"], atol=1e-6)
 
 
 def test_projected_ply_models_land_in_their_masks(dataset):
-    """PLY (mm) + cam_K + cam_R_m2c/cam_t_m2c reproduce the amodal mask (MuJoCo's pixel-centre fill rule)."""
+    """PLY (mm) + cam_K + cam_R_m2c/cam_t_m2c reproduce the amodal mask (MuJoCo's pixel-centre fill rule); for a
+    sphere the simulated rotation ``tablesim_cam_R_m2c`` (its canonical identity turns the tessellated mesh, a
+    3 % IoU change on a 30-pixel sphere)."""
     root = dataset["root"]
     ious = []
     for r in dataset["records"]:
@@ -314,7 +323,7 @@ def test_projected_ply_models_land_in_their_masks(dataset):
         K = bop.load_scene_camera(scene / "scene_camera.json")[r["im_id"]]["cam_K"]
         for gt, o in zip(bop.load_scene_gt(scene / "scene_gt.json")[r["im_id"]], r["objects"]):
             model = bop.load_ply(bop.model_path(root / BOP_DIR, gt["obj_id"]))
-            p = model["pts"] @ gt["cam_R_m2c"].T + gt["cam_t_m2c"].ravel()
+            p = model["pts"] @ gt.get(bop.TRUE_ROTATION_KEY, gt["cam_R_m2c"]).T + gt["cam_t_m2c"].ravel()
             assert (p[:, 2] > 0).mean() >= 0.95
             uv = p @ K.T
             uv = uv[:, :2] / uv[:, 2:]
@@ -457,3 +466,54 @@ def test_bop_loaders_name_the_bad_file(dataset, tmp_path):
         bop.load_ply(ply)
     with pytest.raises(DatasetError, match="none.ply"):
         bop.load_ply(tmp_path / "none.ply")
+
+
+def test_models_eval_holds_the_same_models(dataset):
+    bop_root = dataset["root"] / BOP_DIR
+    names = sorted(p.name for p in (bop_root / "models").iterdir())
+    assert names == sorted(p.name for p in (bop_root / "models_eval").iterdir())
+    assert "models_info.json" in names and len(names) == len(dataset["catalog"]) + 1
+    for name in names:
+        assert (bop_root / "models_eval" / name).read_bytes() == (bop_root / "models" / name).read_bytes()
+
+
+def test_targets_follow_enumerate_test_targets(dataset):
+    """``{split}_targets_bop19.json`` as the toolkit's enumerate_test_targets.py makes it from scene_gt and
+    scene_gt_info (visib_fract >= 0.1), and ``{split}_targets_bop24.json``: every image."""
+    bop_root = dataset["root"] / BOP_DIR
+    for split in ("train", "val"):
+        want19, want24 = [], []
+        for r in sorted(_records_of(dataset, split), key=lambda r: (r["scene_id"], r["im_id"])):
+            scene = _scene(dataset, r)
+            gts = bop.load_scene_gt(scene / "scene_gt.json")[r["im_id"]]
+            infos = bop.load_scene_gt_info(scene / "scene_gt_info.json")[r["im_id"]]
+            counts: dict = {}
+            for gt, info in zip(gts, infos):
+                if info["visib_fract"] >= 0.1:
+                    counts[gt["obj_id"]] = counts.get(gt["obj_id"], 0) + 1
+            want19 += [{"im_id": r["im_id"], "inst_count": n, "obj_id": o, "scene_id": r["scene_id"]}
+                       for o, n in sorted(counts.items())]
+            want24.append({"im_id": r["im_id"], "scene_id": r["scene_id"]})
+        got19 = bop.load_json(bop_root / f"{split}_targets_bop19.json")
+        assert got19 == want19 and len(got19) > 0
+        assert bop.load_json(bop_root / f"{split}_targets_bop24.json") == want24
+    hidden = dataset["records"][HIDDEN[0]]  # the fully occluded object is no target
+    obj = hidden["objects"][HIDDEN[1] - 1]
+    same = sum(o["category_id"] == obj["category_id"] and o["visib_fract"] >= 0.1 for o in hidden["objects"])
+    t19 = bop.load_json(bop_root / f"{hidden['split']}_targets_bop19.json")
+    mine = [t for t in t19 if (t["scene_id"], t["im_id"], t["obj_id"]) ==
+            (hidden["scene_id"], hidden["im_id"], obj["category_id"])]
+    assert [t["inst_count"] for t in mine] == ([same] if same else [])
+
+
+def test_sphere_ground_truth_is_canonical_and_the_reader_keeps_the_true_rotation(dataset):
+    (sphere_id,) = bop.canonical_obj_ids(dataset["catalog"])
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.array([0.3, -1.1, 0.7]))[0]
+    T[:3, 3] = [0.1, 0.0, 0.9]
+    record = {"index": 0, "objects": [{"T_cam_obj": T.ravel().tolist(), "category_id": sphere_id},
+                                      {"T_cam_obj": T.ravel().tolist(), "category_id": 1}]}
+    sphere, other = bop.scene_gt(record, bop.canonical_obj_ids(dataset["catalog"]))
+    assert sphere["cam_R_m2c"] == np.eye(3).ravel().tolist()
+    assert np.allclose(sphere[bop.TRUE_ROTATION_KEY], T[:3, :3].ravel()) and bop.TRUE_ROTATION_KEY not in other
+    assert np.allclose(other["cam_R_m2c"], T[:3, :3].ravel())

@@ -7,6 +7,7 @@ import pytest
 
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.eval.harness import EvalConfig, evaluate
+from tablesim.eval.report import results_filename
 
 from conftest import small_dataset
 
@@ -50,8 +51,8 @@ def test_report_files(gt_report):
     assert {r["stage"] for r in rows} == {"segmentation", "mask_pose"}
     seg_rows = [r for r in rows if r["stage"] == "segmentation"]  # the gt segmenter names every object right
     assert all(r["predicted"] == r["label"] and 0 < float(r["visib_fract"]) <= 1 for r in seg_rows)
-    poses = list(csv.DictReader(open(out / "poses_mask_pose.csv")))
-    assert len(poses) == report["segmentation"]["n_detections"]
+    poses = list(csv.DictReader(open(out / "maskpose_tablesim-val.csv")))
+    assert len(poses) == report["segmentation"]["n_detections"]  # ground-truth masks: every estimate has a pose
     assert len(poses[0]["R"].split()) == 9 and len(poses[0]["t"].split()) == 3
     assert float(poses[0]["t"].split()[2]) > 400  # mm
     stack = report["stack"]
@@ -164,7 +165,15 @@ def test_mesh_pose_stage_scores_full_poses(dataset, tmp_path):
     mesh = report["pose"]["mesh_pose"]["mean"]
     assert mesh["adds_auc"] is not None and mesh["r_auc"] is not None
     assert mesh["t_auc"] >= report["pose"]["mask_pose"]["mean"]["t_auc"] - 5
-    assert (tmp_path / "poses_mesh_pose.csv").is_file()
+    poses = list(csv.DictReader(open(tmp_path / results_filename("mesh_pose", "val"))))
+    assert poses and results_filename("mesh_pose", "val") == "meshpose_tablesim-val.csv"
+    by_image: dict = {}
+    for p in poses:  # BOP's time: the whole image's, the same on every row of the image
+        by_image.setdefault((p["scene_id"], p["im_id"]), set()).add(p["time"])
+    assert all(len(times) == 1 for times in by_image.values())
+    mean_image_s = sum(float(next(iter(t))) for t in by_image.values()) / len(by_image)
+    timing = report["timing"]  # segmentation + pose per image, not the pose stage's share per estimate
+    assert mean_image_s > 0.5 * (timing["segment"]["mean_s"] + timing["mesh_pose"]["mean_s"])
 
 
 @pytest.mark.parametrize("motion", ["static", "moving"])
@@ -189,6 +198,6 @@ def test_tracking_protocols_score_tracked_poses_over_time(dataset, tmp_path, mot
     assert (tmp_path / "tracking.png").is_file() and "Tracking over time" in (tmp_path / "report.md").read_text()
     assert {"particle", "gaussian"} <= set(report["timing"])  # the tracker's name, as in report["tracking"]
     for stage in stages:  # every scored stage writes its BOP results: one row per estimate at that time
-        poses = list(csv.DictReader(open(tmp_path / f"poses_{stage}.csv")))
+        poses = list(csv.DictReader(open(tmp_path / results_filename(stage, "val"))))
         assert len(poses) >= report["pose"][stage]["all"]["n"] > 0
         assert len(poses[0]["R"].split()) == 9 and float(poses[0]["t"].split()[2]) > 400  # mm

@@ -7,7 +7,13 @@ Written under the BOP root (``DIR/bop``, see ``tablesim.dataset.files``), in mil
   ``property float x y z nx ny nz`` and ``property list uchar int vertex_indices``, the types bop_toolkit's
   ``load_ply`` reads); ``models/models_info.json``: per ``str(obj_id)`` the diameter, ``min_x/y/z``,
   ``size_x/y/z`` (mm) and BOP symmetries (discrete: flattened 4x4 with mm translations, identity omitted;
-  continuous: ``{"axis", "offset" (mm)}``). BOP ``obj_id`` = tablesim category id.
+  continuous: ``{"axis", "offset" (mm)}``). BOP ``obj_id`` = tablesim category id. ``models_eval/``: the same
+  files again (BOP's evaluation models; ours are the models themselves, as the toolkit's ``eval_*`` scripts read
+  ``models_eval``).
+- ``{split}_targets_bop19.json`` (BOP 19 localization targets: a list of ``{"im_id", "inst_count", "obj_id",
+  "scene_id"}``, one per image and object with at least one instance of ``visib_fract >= TARGET_VISIB_MIN``, as the
+  toolkit's ``enumerate_test_targets.py`` makes them) and ``{split}_targets_bop24.json`` (BOP 24 detection
+  targets: ``{"im_id", "scene_id"}`` per image of the split), in the BOP root.
 - ``{split}/{scene_id:06d}/``, keys ``str(im_id)``:
   ``scene_camera.json`` (``cam_K`` 9, ``depth_scale``, ``cam_R_w2c`` 9, ``cam_t_w2c`` 3 mm: world-to-camera in
   the OpenCV camera frame, the inverse of ``T_world_cam``); ``scene_gt.json`` (lists over GT ids of
@@ -19,6 +25,14 @@ Written under the BOP root (``DIR/bop``, see ``tablesim.dataset.files``), in mil
 Differences from bop_toolkit's own ``calc_gt_info``: masks come from the renderer, not from a depth test, and
 ``px_count_all`` counts the amodal silhouette *inside the image* (bop_toolkit renders on a 3x larger canvas and
 counts the truncated part too), so ``visib_fract`` of an object cut by the image border is larger here.
+
+Fully symmetric objects (two continuous axes in the catalog: the sphere; :func:`canonical_obj_ids`). BOP's
+``models_info`` cannot say "every rotation about the centre": the toolkit's ``get_symmetry_transformations``
+takes the union of rotations about each listed axis, so a sphere estimate whose rotation differs from the
+ground truth about any other axis fails MSSD/MSPD. Their rotation is therefore *canonical*: ``scene_gt.json``
+stores ``cam_R_m2c`` = identity for them (the simulated rotation is kept beside it as ``tablesim_cam_R_m2c``, which
+tablesim's reader uses), and tablesim's pose results write identity too (``canonical_rotation``). Results of
+another method on a tablesim dataset must do the same for these obj_ids. The models' symmetries stay as they are.
 
 JSON files use bop_toolkit's ``save_json`` layout (one top-level entry per line, keys in numeric order, inner
 keys sorted). All writes are atomic and deterministic. Every loader raises DatasetError naming the file when
@@ -44,6 +58,8 @@ MM_PER_M = 1000.0
 INFO_TOL_MM = 1e-3  # models_info.json vs. the catalog's meshes
 IGNORE_VISIB_FRACT = 0.1  # calc_gt_coco: a GT less visible than this is flagged "ignore"
 NO_BBOX = [-1, -1, -1, -1]
+TARGET_VISIB_MIN = 0.1  # enumerate_test_targets.py's min_visib_fract: a GT at least this visible is a target
+TRUE_ROTATION_KEY = "tablesim_cam_R_m2c"  # scene_gt.json: the simulated rotation of a canonical (sphere) GT
 
 
 # ------------------------------------------------------------------------------------------------ helpers
@@ -55,6 +71,22 @@ def scene_dir(bop_root: str | Path, split: str, scene_id: int) -> Path:
 
 def model_path(bop_root: str | Path, obj_id: int) -> Path:
     return Path(bop_root) / "models" / f"obj_{int(obj_id):06d}.ply"
+
+
+def targets_path(bop_root: str | Path, split: str, version: str = "bop19") -> Path:
+    """``{split}_targets_{version}.json`` in the BOP root (``version`` "bop19" or "bop24")."""
+    return Path(bop_root) / f"{split}_targets_{version}.json"
+
+
+def canonical_obj_ids(catalog) -> frozenset[int]:
+    """obj_ids whose every rotation about the model origin is a symmetry (two or more continuous axes: the
+    sphere); their BOP rotations are canonical (identity), see the module docstring."""
+    return frozenset(int(cls.category_id) for cls in catalog if len(cls.symmetries_continuous) >= 2)
+
+
+def canonical_rotation(R: np.ndarray, obj_id: int, canonical: frozenset[int]) -> np.ndarray:
+    """``R`` as written in BOP files: the identity for an obj_id in ``canonical``, else ``R``."""
+    return np.eye(3) if int(obj_id) in canonical else np.asarray(R, dtype=np.float64)
 
 
 def bop_json_bytes(content) -> bytes:
@@ -191,16 +223,45 @@ def ply_bytes(points_mm: np.ndarray, normals: np.ndarray, faces: np.ndarray, com
     return ("\n".join(header) + "\n").encode("ascii") + vertex.tobytes() + face.tobytes()
 
 
+MODEL_FOLDERS = ("models", "models_eval")
+
+
 def write_models(bop_root: str | Path, catalog) -> list[Path]:
-    """``models/obj_{id:06d}.ply`` (mm, vertex normals) per class and ``models/models_info.json``."""
+    """``models/obj_{id:06d}.ply`` (mm, vertex normals) per class and ``models/models_info.json``, and the same
+    files in ``models_eval/`` (the folder the toolkit's evaluation reads)."""
     bop_root = Path(bop_root)
     written = []
+    info = bop_json_bytes(models_info(catalog))
     for cls in catalog:
         normals = np.asarray(cls.mesh.vertex_normals, dtype=np.float64)
         data = ply_bytes(np.asarray(cls.vertices) * MM_PER_M, normals, cls.faces, comment=f"tablesim {cls.name} mm")
-        written.append(atomic_write_bytes(model_path(bop_root, cls.category_id), data))
-    written.append(save_json(bop_root / "models" / "models_info.json", models_info(catalog)))
+        for folder in MODEL_FOLDERS:
+            written.append(atomic_write_bytes(bop_root / folder / f"obj_{int(cls.category_id):06d}.ply", data))
+    for folder in MODEL_FOLDERS:
+        written.append(atomic_write_bytes(bop_root / folder / "models_info.json", info))
     return written
+
+
+def split_targets(records: list[dict], visib_min: float = TARGET_VISIB_MIN) -> tuple[list[dict], list[dict]]:
+    """(BOP 19 targets, BOP 24 targets) of one split's records, sorted by scene_id, im_id (and obj_id)."""
+    bop19, bop24 = [], []
+    for r in sorted(records, key=lambda r: (int(r["scene_id"]), int(r["im_id"]))):
+        scene_id, im_id = int(r["scene_id"]), int(r["im_id"])
+        counts: dict[int, int] = {}
+        for o in _get(r, "objects", f"record {r.get('index')}"):
+            if float(o["visib_fract"]) >= visib_min:
+                counts[int(o["category_id"])] = counts.get(int(o["category_id"]), 0) + 1
+        bop19 += [{"im_id": im_id, "inst_count": n, "obj_id": obj_id, "scene_id": scene_id}
+                  for obj_id, n in sorted(counts.items())]
+        bop24.append({"im_id": im_id, "scene_id": scene_id})
+    return bop19, bop24
+
+
+def write_targets(bop_root: str | Path, split: str, records: list[dict]) -> list[Path]:
+    """``{split}_targets_bop19.json`` and ``{split}_targets_bop24.json`` of one split (see :func:`split_targets`)."""
+    bop19, bop24 = split_targets(records)
+    return [save_json(targets_path(bop_root, split, "bop19"), bop19),
+            save_json(targets_path(bop_root, split, "bop24"), bop24)]
 
 
 # ---------------------------------------------------------------------------------------- camera and scenes
@@ -244,12 +305,18 @@ def scene_camera(record: dict) -> dict:
     }
 
 
-def scene_gt(record: dict) -> list[dict]:
+def scene_gt(record: dict, canonical: frozenset[int] = frozenset()) -> list[dict]:
+    """``scene_gt.json`` entries of one record; an obj_id in ``canonical`` gets ``cam_R_m2c`` = identity and its
+    simulated rotation as ``tablesim_cam_R_m2c``."""
     out = []
     for o in record["objects"]:
         T = _pose(_get(o, "T_cam_obj", f"record {record.get('index')}"), f"record {record.get('index')}")
-        out.append({"cam_R_m2c": _flat(T[:3, :3]), "cam_t_m2c": _flat(T[:3, 3] * MM_PER_M),
-                    "obj_id": int(o["category_id"])})
+        obj_id = int(o["category_id"])
+        entry = {"cam_R_m2c": _flat(canonical_rotation(T[:3, :3], obj_id, canonical)),
+                 "cam_t_m2c": _flat(T[:3, 3] * MM_PER_M), "obj_id": obj_id}
+        if obj_id in canonical:
+            entry[TRUE_ROTATION_KEY] = _flat(T[:3, :3])
+        out.append(entry)
     return out
 
 
@@ -335,18 +402,19 @@ def scene_gt_coco(records: list[dict], categories: list[dict] | None = None, inf
 
 
 def write_scene(bop_root: str | Path, split: str, scene_id: int, records: list[dict],
-                categories: list[dict] | None = None) -> list[Path]:
+                categories: list[dict] | None = None, canonical: frozenset[int] = frozenset()) -> list[Path]:
     """Write the four annotation files of one BOP scene from its records (any order; sorted by im_id).
 
     The images and masks are already in place (``write_sample``). ``categories`` (e.g.
     ``coco.coco_categories(catalog)``) name the categories in ``scene_gt_coco.json``; by default each obj_id
-    present is a category named by its id, as bop_toolkit names them.
+    present is a category named by its id, as bop_toolkit names them. ``canonical``: obj_ids whose GT rotation is
+    written as the identity (:func:`canonical_obj_ids`).
     """
     records = _scene_records(records, split, scene_id)
     out = scene_dir(bop_root, split, scene_id)
     return [
         save_json(out / "scene_camera.json", {str(r["im_id"]): scene_camera(r) for r in records}),
-        save_json(out / "scene_gt.json", {str(r["im_id"]): scene_gt(r) for r in records}),
+        save_json(out / "scene_gt.json", {str(r["im_id"]): scene_gt(r, canonical) for r in records}),
         save_json(out / "scene_gt_info.json", {str(r["im_id"]): scene_gt_info(r) for r in records}),
         atomic_write_bytes(out / "scene_gt_coco.json",
                            json.dumps(scene_gt_coco(records, categories), separators=(",", ":")).encode()),
@@ -409,7 +477,8 @@ def load_scene_camera(path: str | Path) -> dict[int, dict]:
 
 
 def load_scene_gt(path: str | Path) -> dict[int, list[dict]]:
-    """``{im_id: [{"obj_id": int, "cam_R_m2c": (3, 3), "cam_t_m2c": (3, 1) mm}, ...]}`` (list index = GT id)."""
+    """``{im_id: [{"obj_id": int, "cam_R_m2c": (3, 3), "cam_t_m2c": (3, 1) mm}, ...]}`` (list index = GT id);
+    ``tablesim_cam_R_m2c`` (3, 3) too where a canonical GT has it."""
     path = Path(path)
     content = _image_dict(load_json(path, keys_to_int=True), path, "GT lists")
     for im_id, gts in content.items():
@@ -423,6 +492,8 @@ def load_scene_gt(path: str | Path) -> dict[int, list[dict]]:
                 raise DatasetError(f"{path}: expected an integer obj_id in {where}, found {gt['obj_id']!r}")
             gt["cam_R_m2c"] = _array(gt["cam_R_m2c"], (3, 3), path, f"cam_R_m2c of {where}")
             gt["cam_t_m2c"] = _array(gt["cam_t_m2c"], (3, 1), path, f"cam_t_m2c of {where}")
+            if TRUE_ROTATION_KEY in gt:
+                gt[TRUE_ROTATION_KEY] = _array(gt[TRUE_ROTATION_KEY], (3, 3), path, f"{TRUE_ROTATION_KEY} of {where}")
     return content
 
 

@@ -7,6 +7,8 @@
       bop/                             BOP root (bop_toolkit layout)
         camera.json
         models/obj_XXXXXX.ply          meshes in mm, models_info.json
+        models_eval/                   the same files (the folder BOP's evaluation reads)
+        {split}_targets_bop19.json     BOP 19 targets (visib_fract >= 0.1), {split}_targets_bop24.json (images)
         {split}/{scene:06d}/           at most IMAGES_PER_SCENE images per scene folder
           rgb/{im:06d}.png             8-bit RGB
           depth/{im:06d}.png           16-bit, depth_mm = value * DEPTH_SCALE

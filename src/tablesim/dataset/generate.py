@@ -243,7 +243,10 @@ def merge(root: Path, cfg: GenerateConfig, records: list[dict], software: dict |
         if "bop" in cfg.formats:
             for scene_id in sorted({r["scene_id"] for r in recs}):
                 scene_recs = [r for r in recs if r["scene_id"] == scene_id]
-                bop.write_scene(root / BOP_DIR, split, scene_id, scene_recs, coco.coco_categories(catalog))
+                bop.write_scene(root / BOP_DIR, split, scene_id, scene_recs, coco.coco_categories(catalog),
+                                bop.canonical_obj_ids(catalog))
+            if recs:
+                bop.write_targets(root / BOP_DIR, split, recs)
     if "bop" in cfg.formats:
         bop.write_models(root / BOP_DIR, catalog)
         bop.write_camera(root / BOP_DIR, records[0])

@@ -115,7 +115,7 @@ class SplitReader:
         stem = f"{im_id:06d}_{gt_id:06d}.png"
         return Truth(
             instance_id=gt_id + 1, label=cls.name, category_id=cls.category_id,
-            T_cam_obj=make_pose(gt["cam_R_m2c"], gt["cam_t_m2c"].ravel() * MM),
+            T_cam_obj=make_pose(gt.get(bop.TRUE_ROTATION_KEY, gt["cam_R_m2c"]), gt["cam_t_m2c"].ravel() * MM),
             visib_fract=float(info["visib_fract"]),
             mask_visib=read_mask_png(files.dir / "mask_visib" / stem),
             mask=read_mask_png(files.dir / "mask" / stem),

@@ -26,6 +26,7 @@ from tqdm import tqdm
 from tablesim import codecs, metrics
 from tablesim.augment import AUGMENT_PRESETS, augmentation
 from tablesim.catalog import load_catalog
+from tablesim.dataset.bop import canonical_obj_ids
 from tablesim.dataset.check import check_dataset
 from tablesim.dataset.coco import load_coco
 from tablesim.dataset.reader import DatasetReader, images_in, inside
@@ -196,11 +197,13 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
         out.rows.append({**ids, "instance_id": g.instance_id, "label": g.label, "stage": "segmentation",
                          "detected": d >= 0, "iou": float(gt_iou[g_idx]), "visib_fract": g.visib_fract,
                          "predicted": detections[d].label if d >= 0 else ""})
+    canonical = canonical_obj_ids(catalog)
     for stage, kind, offset in cfg.stages():
         estimates = [shifted(e, offset) for e in found.poses[kind]]
         out.seconds[stage] = found.times[kind]
         by_det = {e.detection: e for e in estimates}
-        out.poses[stage] = [bop_pose(sample, e, out.seconds[stage] / max(1, len(estimates))) for e in estimates]
+        image_s = out.seconds["segment"] + out.seconds.get("refine", 0.0) + out.seconds[stage]
+        out.poses[stage] = [bop_pose(sample, e, image_s, canonical) for e in estimates if e.status != "too_few_points"]
         for g_idx, g in enumerate(gts):
             d = int(m.gt_to_det[g_idx])
             row = {**ids, "instance_id": g.instance_id, "label": g.label, "stage": stage, "detected": d >= 0,

@@ -1,17 +1,24 @@
 """Evaluation reports: ``report.json``, ``report.md`` (tables laid out like the thesis' Tables 4.3/4.4 and the
 paper's Tables 1/2), ``curves.png`` (accuracy against threshold, thesis Fig. 4.4), ``instances.csv`` (one row
 per ground-truth object and stage; segmentation rows also give the object's visible fraction and the class its
-matched detection ``predicted``) and ``poses_STAGE.csv`` (BOP challenge results format: scene_id, im_id,
-obj_id, score, R, t in mm, time).
+matched detection ``predicted``) and ``METHOD_tablesim-SPLIT.csv`` per pose stage (BOP 19 results format:
+scene_id, im_id, obj_id, score, R, t in mm, time; named as the BOP toolkit's ``parse_result_filename`` reads it,
+see :func:`results_filename`).
+
+BOP results rows: one per estimate that has a pose (a failed estimate, status "too_few_points", is left out, as
+BOP results list only estimates made); ``time`` is the whole image's time as BOP defines it (seconds from the
+image to all its estimates of that stage: segmentation, refinement and the pose stage; for a tracker, the frame's
+pipeline time), the same on every row of the image; the rotation of a fully symmetric object (the sphere) is the
+identity, as in the dataset's ``scene_gt.json`` (``tablesim.dataset.bop.canonical_obj_ids``).
 
 Per-class scores are over the detected instances of the class; a stage's "mean" is the mean of its per-class
 values (the thesis' "mean" row); "all" pools every instance. Percentages are 0..100; a score over no instance
 is null. Position-only stages (the mask pose) have t scores only, and their "< 2 cm" is on position-only ADD-S.
 
 Stage names: a pose stage (``mesh_pose``) has one name in ``pose``, ``timing``, ``instances.csv`` and its
-``poses_mesh_pose.csv``. A tracker (``particle``) is one run scored at several times: ``timing.particle`` (mean
+``meshpose_tablesim-val.csv``. A tracker (``particle``) is one run scored at several times: ``timing.particle`` (mean
 pipeline seconds per frame) and ``tracking.particle`` (scores over time) name the tracker; ``pose["particle@1s"]``,
-the ``particle@1s`` rows of ``instances.csv`` and ``poses_particle@1s.csv`` (one row per estimate of the frame at
+the ``particle@1s`` rows of ``instances.csv`` and ``particle@1s_tablesim-val.csv`` (one row per estimate of the frame at
 1 s) name the tracker scored at 1 s. ``stack`` holds the versions that decide the numbers
 (:func:`tablesim.versions.stack`).
 """
@@ -21,6 +28,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+import re
 import sys
 import tempfile
 from pathlib import Path
@@ -28,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from tablesim.catalog import load_catalog
+from tablesim.dataset.bop import canonical_rotation
 from tablesim.dataset.coco import coco_categories
 from tablesim.errors import ConfigError
 from tablesim.io import json_ready, write_json
@@ -271,12 +280,28 @@ def plot_curves(path: Path, report: dict, results) -> Path | None:
 
 
 POSE_FIELDS = ("scene_id", "im_id", "obj_id", "score", "R", "t", "time")
+#: the DATASET part of results file names: the toolkit user's dataset folder (and dataset_params name) "tablesim"
+BOP_DATASET = "tablesim"
 
 
-def bop_pose(sample, est, seconds: float) -> dict:
+def bop_method(stage: str) -> str:
+    """A stage name as BOP's METHOD (no ``_``, which separates METHOD from DATASET, and no ``.``, which starts the
+    extension): ``mesh_pose`` -> ``meshpose``, ``mesh_pose+0.020`` -> ``meshpose+0p020``, ``particle@0.3s`` ->
+    ``particle@0p3s``."""
+    return re.sub(r"[^A-Za-z0-9@+-]", "", stage.replace(".", "p"))
+
+
+def results_filename(stage: str, split: str) -> str:
+    """``METHOD_DATASET-SPLIT.csv`` of a pose stage, e.g. ``meshpose_tablesim-test.csv`` (BOP's result name)."""
+    return f"{bop_method(stage)}_{BOP_DATASET}-{split}.csv"
+
+
+def bop_pose(sample, est, seconds: float, canonical: frozenset[int] = frozenset()) -> dict:
     """One BOP 19 results row (``POSE_FIELDS``) of estimate ``est`` (``T_cam_obj`` in m, ``category_id``,
-    ``score``) on ``sample``'s image: R row-major, t in mm, ``seconds`` its share of the stage's time."""
-    R, t = est.T_cam_obj[:3, :3], est.T_cam_obj[:3, 3] * 1000.0
+    ``score``) on ``sample``'s image: R row-major (the identity for an obj_id in ``canonical``), t in mm,
+    ``seconds`` the image's time."""
+    R = canonical_rotation(est.T_cam_obj[:3, :3], est.category_id, canonical)
+    t = est.T_cam_obj[:3, 3] * 1000.0
     return {"scene_id": sample.scene_id, "im_id": sample.im_id, "obj_id": est.category_id, "score": est.score,
             "R": " ".join(f"{x:.9g}" for x in R.ravel()), "t": " ".join(f"{x:.6f}" for x in t), "time": seconds}
 
@@ -317,7 +342,7 @@ def write_report(out: Path, cfg, report: dict, results) -> None:
         for res in results:
             w.writerows(res.rows)
     for stage in report["pose"]:
-        with open(out / f"poses_{stage}.csv", "w", newline="") as f:
+        with open(out / results_filename(stage, cfg.split), "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=POSE_FIELDS)
             w.writeheader()
             for res in results:

@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from tablesim.dataset.bop import canonical_obj_ids
 from tablesim.eval.report import bop_pose
 from tablesim.metrics import pose_errors
 from tablesim.perception.pipeline import Pipeline
@@ -96,7 +97,7 @@ def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> t
         _associate(estimates, visible, taken)
         if k in score_at:
             frame_s = float(pipe.last_info["timings"]["total"])
-            poses[stage_name(tracker, score_at[k])] = [bop_pose(sample, e, frame_s / max(1, len(estimates)))
+            poses[stage_name(tracker, score_at[k])] = [bop_pose(sample, e, frame_s, canonical_obj_ids(catalog))
                                                        for e in estimates]
         by_obj = {taken[e.track_id]: e for e in estimates if e.track_id in taken}
         errs, lost = [], []

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tablesim.codecs import decode_segmentation
+from tablesim.dataset.bop import TRUE_ROTATION_KEY
 from tablesim.dataset.check.content import check_hue
 from tablesim.dataset.check.images import ImageView, decode_once, depth_scale_ok
 from tablesim.dataset.check.report import Problems, Tally
@@ -330,6 +331,7 @@ def check_coco_pose(problems: Problems, rel: str, where: str, ann: dict, cid, po
         return
     T = T.reshape(4, 4)
     dt = float(np.abs(T[:3, 3] * 1000.0 - pose["cam_t_m2c"].ravel()).max())
-    if dt > TOL_POSE_T_MM or not np.allclose(T[:3, :3], pose["cam_R_m2c"], atol=TOL_POSE_R):
+    R = pose.get(TRUE_ROTATION_KEY, pose["cam_R_m2c"])  # a sphere's cam_R_m2c is canonical (identity)
+    if dt > TOL_POSE_T_MM or not np.allclose(T[:3, :3], R, atol=TOL_POSE_R):
         problems.add(rel, f"{where}: expected T_cam_obj to equal {scene_gt}'s pose (image {P.im_id}), found a "
                           f"different one (translation off by {dt:.3f} mm)")

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from tablesim.dataset.bop import TRUE_ROTATION_KEY
 from tablesim.dataset.check.content import Surface, check_model_depth
 from tablesim.dataset.check.report import Problems, Tally
 from tablesim.dataset.check.values import TOL_FRACTION, box, few, integer, is_rotation, mask_box, number
@@ -167,6 +168,12 @@ def check_pose(problems: Problems, tally: Tally, view: ImageView, gt: int, pose:
     if not is_rotation(R):
         problems.add(rel, f"{where}: expected cam_R_m2c to be a rotation, found {R.ravel().tolist()}")
         return
+    if TRUE_ROTATION_KEY in pose:  # a canonical (sphere) GT: cam_R_m2c is the identity, the simulated one beside it
+        if not np.allclose(R, np.eye(3)) or not is_rotation(pose[TRUE_ROTATION_KEY]):
+            problems.add(rel, f"{where}: expected cam_R_m2c = identity and {TRUE_ROTATION_KEY} a rotation, found "
+                              f"{R.ravel().tolist()} and {pose[TRUE_ROTATION_KEY].ravel().tolist()}")
+            return
+        R = pose[TRUE_ROTATION_KEY]
     model = None
     if models.info is not None:
         if obj_id not in models.info:
