@@ -3,11 +3,17 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from tablesim.catalog import load_catalog
+from tablesim.dataset.reader import DatasetReader
 from tablesim.errors import ConfigError, DatasetError
-from tablesim.eval.harness import EvalConfig, evaluate
+from tablesim.eval.harness import EvalConfig, evaluate, evaluate_image
 from tablesim.eval.report import results_filename
+from tablesim.perception import stages
+from tablesim.perception.pipeline import Pipeline
+from tablesim.perception.types import PoseEstimate
 
 from conftest import small_dataset
 
@@ -201,3 +207,23 @@ def test_tracking_protocols_score_tracked_poses_over_time(dataset, tmp_path, mot
         poses = list(csv.DictReader(open(tmp_path / results_filename(stage, "val"))))
         assert len(poses) >= report["pose"][stage]["all"]["n"] > 0
         assert len(poses[0]["R"].split()) == 9 and float(poses[0]["t"].split()[2]) > 400  # mm
+
+
+def test_bop_results_leave_out_failed_estimates_and_give_the_image_time(dataset):
+    """A failed estimate (too few depth points: identity pose, score 0) is no BOP results row; every row of the
+    image carries the image's time (segmentation + pose stage), not a share of it."""
+    def half_fail(dets, depth, camera):
+        T = np.eye(4)
+        T[2, 3] = 1.0
+        return [PoseEstimate(d.label, d.category_id, np.eye(4) if k == 0 else T, 0.0 if k == 0 else 0.9, k, False,
+                             "too_few_points" if k == 0 else "ok") for k, d in enumerate(dets)]
+
+    catalog = load_catalog()
+    cfg = EvalConfig(data=str(dataset), split="val", pose=("mask",), check=False)
+    sample = DatasetReader(dataset).split("val")[0]
+    pipeline = Pipeline(stages.build("segmenter", "gt"), "none", None, None, catalog=catalog, seed=0)
+    res = evaluate_image(cfg, sample, pipeline, catalog, {"mask": half_fail})
+    rows = res.poses["mask_pose"]
+    assert res.n_detections >= 2 and len(rows) == res.n_detections - 1
+    assert all(r["score"] == 0.9 for r in rows)
+    assert {r["time"] for r in rows} == {res.seconds["segment"] + res.seconds["mask_pose"]}
