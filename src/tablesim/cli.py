@@ -91,6 +91,7 @@ def _floats(text: str) -> tuple[float, ...]:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from tablesim.eval.harness import EvalConfig, evaluate, evaluate_results
+    from tablesim.eval.report import results_filename
 
     if args.results:
         ap = evaluate_results(args.data, args.split, args.results, args.out,
@@ -113,7 +114,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         m = sc["mean"]
         print(f"{stage}: t {m['t_auc']:.1f}" + (f", ADD-S AUC {m['adds_auc']:.1f}, <2cm {m['lt_2cm']:.1f}"
                                                   if m["adds_auc"] is not None else ""))
-    print(f"wrote {args.out}/report.md, report.json, curves.png, instances.csv")
+    bop_files = "".join(f", {results_filename(stage, args.split)}" for stage in report["pose"])
+    print(f"wrote {args.out}/report.md, report.json, curves.png, instances.csv{bop_files}")
     return 0
 
 

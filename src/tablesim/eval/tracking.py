@@ -12,8 +12,9 @@ Per image (the dataset sample's scene rebuilt exactly by :func:`tablesim.eval.re
   ``ASSOCIATE_M``); objects without one count as not detected. At every ``track_seconds`` the current
   estimate is scored against the truth of that frame (stage ``particle@1s`` etc., the same rows as the pose
   stages, so the report's per-class tables cover them, and one BOP results row per estimate of that frame in
-  ``poses_particle@1s.csv``). Every frame also adds a ``curve`` entry (ADD-S per
-  object and whether its track is lost), from which the report draws AUC and lost-track rate over time.
+  ``particle@1s_tablesim-SPLIT.csv``, with the frame's pipeline time on every row). Every frame also adds a
+  ``curve`` entry (ADD-S per object and whether its track is lost), from which the report draws AUC and lost-track
+  rate over time.
 """
 
 from __future__ import annotations
