@@ -227,3 +227,21 @@ def test_bop_results_leave_out_failed_estimates_and_give_the_image_time(dataset)
     assert res.n_detections >= 2 and len(rows) == res.n_detections - 1
     assert all(r["score"] == 0.9 for r in rows)
     assert {r["time"] for r in rows} == {res.seconds["segment"] + res.seconds["mask_pose"]}
+
+
+def _parse_result_filename(name: str):
+    """bop_toolkit's ``inout.parse_result_filename`` (its source, as the toolkit is no dependency)."""
+    parts = name.split(".")
+    result_name, ext = parts[0], ".".join(parts[1:])
+    info = result_name.split("_")
+    dataset_info = info[1].split("-")
+    split_type = str(dataset_info[2]) if len(dataset_info) > 2 else None
+    return result_name, info[0], dataset_info[0], dataset_info[1], split_type, ext
+
+
+@pytest.mark.parametrize("stage,method", [("mesh_pose", "meshpose"), ("mask_ray_pose", "maskraypose"),
+                                          ("mesh_pose+0.020", "meshpose+0p020"), ("mesh_pose-0.010", "meshpose-0p010"),
+                                          ("particle@0.3s", "particle@0p3s"), ("gaussian@1s", "gaussian@1s")])
+def test_results_filenames_parse_as_the_bop_toolkit_reads_them(stage, method):
+    name = results_filename(stage, "test")
+    assert _parse_result_filename(name) == (name[: -len(".csv")], method, "tablesim", "test", None, "csv")
