@@ -3,10 +3,17 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from tablesim.catalog import load_catalog
+from tablesim.dataset.reader import DatasetReader
 from tablesim.errors import ConfigError, DatasetError
-from tablesim.eval.harness import EvalConfig, evaluate
+from tablesim.eval.harness import EvalConfig, evaluate, evaluate_image
+from tablesim.eval.report import results_filename
+from tablesim.perception import stages
+from tablesim.perception.pipeline import Pipeline
+from tablesim.perception.types import PoseEstimate
 
 from conftest import small_dataset
 
@@ -50,8 +57,8 @@ def test_report_files(gt_report):
     assert {r["stage"] for r in rows} == {"segmentation", "mask_pose"}
     seg_rows = [r for r in rows if r["stage"] == "segmentation"]  # the gt segmenter names every object right
     assert all(r["predicted"] == r["label"] and 0 < float(r["visib_fract"]) <= 1 for r in seg_rows)
-    poses = list(csv.DictReader(open(out / "poses_mask_pose.csv")))
-    assert len(poses) == report["segmentation"]["n_detections"]
+    poses = list(csv.DictReader(open(out / "maskpose_tablesim-val.csv")))
+    assert len(poses) == report["segmentation"]["n_detections"]  # ground-truth masks: every estimate has a pose
     assert len(poses[0]["R"].split()) == 9 and len(poses[0]["t"].split()) == 3
     assert float(poses[0]["t"].split()[2]) > 400  # mm
     stack = report["stack"]
@@ -164,7 +171,6 @@ def test_mesh_pose_stage_scores_full_poses(dataset, tmp_path):
     mesh = report["pose"]["mesh_pose"]["mean"]
     assert mesh["adds_auc"] is not None and mesh["r_auc"] is not None
     assert mesh["t_auc"] >= report["pose"]["mask_pose"]["mean"]["t_auc"] - 5
-    assert (tmp_path / "poses_mesh_pose.csv").is_file()
     # BOP 19 MSSD/MSPD AR beside ADD-S: full poses only, 0..1, in report.md and instances.csv
     every = report["pose"]["mesh_pose"]["all"]
     assert 0 < every["ar_mssd"] <= 1 and 0 < every["ar_mspd"] <= 1
@@ -175,6 +181,15 @@ def test_mesh_pose_stage_scores_full_poses(dataset, tmp_path):
     assert "AR_MSSD" in (tmp_path / "report.md").read_text()
     rows = [r for r in csv.DictReader(open(tmp_path / "instances.csv")) if r["stage"] == "mesh_pose"]
     assert any(r["mssd_m"] for r in rows) and all(float(r["mssd_m"]) >= 0 for r in rows if r["mssd_m"])
+    poses = list(csv.DictReader(open(tmp_path / results_filename("mesh_pose", "val"))))
+    assert poses and results_filename("mesh_pose", "val") == "meshpose_tablesim-val.csv"
+    by_image: dict = {}
+    for p in poses:  # BOP's time: the whole image's, the same on every row of the image
+        by_image.setdefault((p["scene_id"], p["im_id"]), set()).add(p["time"])
+    assert all(len(times) == 1 for times in by_image.values())
+    mean_image_s = sum(float(next(iter(t))) for t in by_image.values()) / len(by_image)
+    timing = report["timing"]  # segmentation + pose per image, not the pose stage's share per estimate
+    assert mean_image_s > 0.5 * (timing["segment"]["mean_s"] + timing["mesh_pose"]["mean_s"])
 
 
 @pytest.mark.parametrize("motion", ["static", "moving"])
@@ -199,6 +214,44 @@ def test_tracking_protocols_score_tracked_poses_over_time(dataset, tmp_path, mot
     assert (tmp_path / "tracking.png").is_file() and "Tracking over time" in (tmp_path / "report.md").read_text()
     assert {"particle", "gaussian"} <= set(report["timing"])  # the tracker's name, as in report["tracking"]
     for stage in stages:  # every scored stage writes its BOP results: one row per estimate at that time
-        poses = list(csv.DictReader(open(tmp_path / f"poses_{stage}.csv")))
+        poses = list(csv.DictReader(open(tmp_path / results_filename(stage, "val"))))
         assert len(poses) >= report["pose"][stage]["all"]["n"] > 0
         assert len(poses[0]["R"].split()) == 9 and float(poses[0]["t"].split()[2]) > 400  # mm
+
+
+def test_bop_results_leave_out_failed_estimates_and_give_the_image_time(dataset):
+    """A failed estimate (too few depth points: identity pose, score 0) is no BOP results row; every row of the
+    image carries the image's time (segmentation + pose stage), not a share of it."""
+    def half_fail(dets, depth, camera):
+        T = np.eye(4)
+        T[2, 3] = 1.0
+        return [PoseEstimate(d.label, d.category_id, np.eye(4) if k == 0 else T, 0.0 if k == 0 else 0.9, k, False,
+                             "too_few_points" if k == 0 else "ok") for k, d in enumerate(dets)]
+
+    catalog = load_catalog()
+    cfg = EvalConfig(data=str(dataset), split="val", pose=("mask",), check=False)
+    sample = DatasetReader(dataset).split("val")[0]
+    pipeline = Pipeline(stages.build("segmenter", "gt"), "none", None, None, catalog=catalog, seed=0)
+    res = evaluate_image(cfg, sample, pipeline, catalog, {"mask": half_fail})
+    rows = res.poses["mask_pose"]
+    assert res.n_detections >= 2 and len(rows) == res.n_detections - 1
+    assert all(r["score"] == 0.9 for r in rows)
+    assert {r["time"] for r in rows} == {res.seconds["segment"] + res.seconds["mask_pose"]}
+
+
+def _parse_result_filename(name: str):
+    """bop_toolkit's ``inout.parse_result_filename`` (its source, as the toolkit is no dependency)."""
+    parts = name.split(".")
+    result_name, ext = parts[0], ".".join(parts[1:])
+    info = result_name.split("_")
+    dataset_info = info[1].split("-")
+    split_type = str(dataset_info[2]) if len(dataset_info) > 2 else None
+    return result_name, info[0], dataset_info[0], dataset_info[1], split_type, ext
+
+
+@pytest.mark.parametrize("stage,method", [("mesh_pose", "meshpose"), ("mask_ray_pose", "maskraypose"),
+                                          ("mesh_pose+0.020", "meshpose+0p020"), ("mesh_pose-0.010", "meshpose-0p010"),
+                                          ("particle@0.3s", "particle@0p3s"), ("gaussian@1s", "gaussian@1s")])
+def test_results_filenames_parse_as_the_bop_toolkit_reads_them(stage, method):
+    name = results_filename(stage, "test")
+    assert _parse_result_filename(name) == (name[: -len(".csv")], method, "tablesim", "test", None, "csv")

@@ -26,6 +26,7 @@ from tqdm import tqdm
 from tablesim import bop_metrics, codecs, metrics
 from tablesim.augment import AUGMENT_PRESETS, augmentation
 from tablesim.catalog import load_catalog
+from tablesim.dataset.bop import canonical_obj_ids
 from tablesim.dataset.check import check_dataset
 from tablesim.dataset.coco import load_coco
 from tablesim.dataset.reader import DatasetReader, images_in, inside
@@ -199,11 +200,13 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
                          "predicted": detections[d].label if d >= 0 else ""})
     syms: dict = {}  # class name -> its BOP symmetry transformations, built on first use
     gt_depth: dict = {}  # ground-truth index -> the model's depth at the truth, rendered on first use
+    canonical = canonical_obj_ids(catalog)
     for stage, kind, offset in cfg.stages():
         estimates = [shifted(e, offset) for e in found.poses[kind]]
         out.seconds[stage] = found.times[kind]
         by_det = {e.detection: e for e in estimates}
-        out.poses[stage] = [bop_pose(sample, e, out.seconds[stage] / max(1, len(estimates))) for e in estimates]
+        image_s = out.seconds["segment"] + out.seconds.get("refine", 0.0) + out.seconds[stage]
+        out.poses[stage] = [bop_pose(sample, e, image_s, canonical) for e in estimates if e.status != "too_few_points"]
         for g_idx, g in enumerate(gts):
             d = int(m.gt_to_det[g_idx])
             row = {**ids, "instance_id": g.instance_id, "label": g.label, "stage": stage, "detected": d >= 0,

@@ -12,8 +12,9 @@ Per image (the dataset sample's scene rebuilt exactly by :func:`tablesim.eval.re
   ``ASSOCIATE_M``); objects without one count as not detected. At every ``track_seconds`` the current
   estimate is scored against the truth of that frame (stage ``particle@1s`` etc., the same rows as the pose
   stages, so the report's per-class tables cover them, and one BOP results row per estimate of that frame in
-  ``poses_particle@1s.csv``). Every frame also adds a ``curve`` entry (ADD-S per
-  object and whether its track is lost), from which the report draws AUC and lost-track rate over time.
+  ``particle@1s_tablesim-SPLIT.csv``, with the frame's pipeline time on every row). Every frame also adds a
+  ``curve`` entry (ADD-S per object and whether its track is lost), from which the report draws AUC and lost-track
+  rate over time.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import time
 
 import numpy as np
 
+from tablesim.dataset.bop import canonical_obj_ids
 from tablesim.eval.report import bop_pose
 from tablesim.metrics import pose_errors
 from tablesim.perception.pipeline import Pipeline
@@ -96,7 +98,7 @@ def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> t
         _associate(estimates, visible, taken)
         if k in score_at:
             frame_s = float(pipe.last_info["timings"]["total"])
-            poses[stage_name(tracker, score_at[k])] = [bop_pose(sample, e, frame_s / max(1, len(estimates)))
+            poses[stage_name(tracker, score_at[k])] = [bop_pose(sample, e, frame_s, canonical_obj_ids(catalog))
                                                        for e in estimates]
         by_obj = {taken[e.track_id]: e for e in estimates if e.track_id in taken}
         errs, lost = [], []
