@@ -33,6 +33,7 @@ from collections.abc import Iterable, Mapping, Sequence
 import numpy as np
 
 from tablesim.errors import ConfigError
+from tablesim.metrics import float_array
 
 __all__ = [
     "MAX_SYM_DISC_STEP",
@@ -73,16 +74,8 @@ VSD_DELTA = 0.015
 # input checks
 
 
-def _array(value, what: str) -> np.ndarray:
-    try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"expected {what} as numbers, found {type(value).__name__} ({exc})") from None
-    return a
-
-
 def _finite(value, what: str, shapes: Sequence[tuple]) -> np.ndarray:
-    a = _array(value, what)
+    a = float_array(value, what)
     if shapes and a.shape not in shapes:
         raise ConfigError(f"expected {what} of shape {' or '.join(map(str, shapes))}, found shape {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -97,7 +90,7 @@ def _pose(R, t, what: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _points(pts) -> np.ndarray:
-    p = _array(pts, "pts")
+    p = float_array(pts, "pts")
     if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] == 0:
         raise ConfigError(f"expected pts as (N, 3) model points with N >= 1, found shape {p.shape}")
     return _finite(p, "pts", [])
@@ -158,7 +151,7 @@ def symmetry_transformations(
     Translations come back in the unit of the input (tablesim: metres).
     """
     step = _positive(max_sym_disc_step, "max_sym_disc_step")
-    disc = _array(symmetries_discrete if symmetries_discrete is not None else [], "symmetries_discrete")
+    disc = float_array(symmetries_discrete if symmetries_discrete is not None else [], "symmetries_discrete")
     if disc.size == 0:
         disc = np.zeros((0, 4, 4))
     elif disc.shape[-2:] == (4, 4) and disc.ndim in (2, 3):
@@ -193,13 +186,13 @@ def _syms(syms) -> tuple[np.ndarray, np.ndarray]:
     if syms is None:
         return np.eye(3)[None], np.zeros((1, 3))
     if isinstance(syms, tuple) and len(syms) == 2 and not isinstance(syms[0], Mapping):
-        R, t = _array(syms[0], "syms R"), _array(syms[1], "syms t")
+        R, t = float_array(syms[0], "syms R"), float_array(syms[1], "syms t")
     else:
         syms = list(syms)
         if not all(isinstance(s, Mapping) and "R" in s and "t" in s for s in syms):
             raise ConfigError("expected syms as (R, t) from symmetry_transformations or a list of {'R', 't'} dicts")
-        R = _array([s["R"] for s in syms], "syms R")
-        t = _array([np.reshape(s["t"], 3) for s in syms], "syms t")
+        R = float_array([s["R"] for s in syms], "syms R")
+        t = float_array([np.reshape(s["t"], 3) for s in syms], "syms t")
     if R.ndim != 3 or R.shape[1:] != (3, 3) or t.shape != (R.shape[0], 3) or R.shape[0] == 0:
         raise ConfigError(f"expected syms as R (S, 3, 3) and t (S, 3) with S >= 1, found {R.shape} and {t.shape}")
     return _finite(R, "syms R", []), _finite(t, "syms t", [])
@@ -285,7 +278,7 @@ def normalize_mspd(error, image_width) -> np.ndarray | float:
 
 
 def _depth(value, what: str) -> np.ndarray:
-    d = _array(value, what)
+    d = float_array(value, what)
     if d.ndim != 2 or d.size == 0:
         raise ConfigError(f"expected {what} as an (H, W) depth image, found shape {d.shape}")
     if not np.all(np.isfinite(d)) or np.any(d < 0):
@@ -369,8 +362,8 @@ def vsd(
 
 
 def _group(scores, errors) -> tuple[np.ndarray, np.ndarray]:
-    s = _array(scores, "scores").reshape(-1)
-    e = _array(errors, "errors")
+    s = float_array(scores, "scores").reshape(-1)
+    e = float_array(errors, "errors")
     if e.ndim == 1 and e.size == s.size == 0:
         e = e.reshape(0, 0)
     if e.ndim < 2 or e.shape[0] != s.size:

@@ -87,7 +87,8 @@ _CHUNK_POINTS = 2_000_000
 # input checks
 
 
-def _float_array(value, what: str) -> np.ndarray:
+def float_array(value, what: str) -> np.ndarray:
+    """``value`` as a float64 array, or ConfigError naming ``what`` and what was found."""
     try:
         a = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -119,7 +120,7 @@ def _check_rotations(R: np.ndarray, what: str) -> None:
 
 
 def _rotation(R, what: str) -> np.ndarray:
-    a = _float_array(R, what)
+    a = float_array(R, what)
     if a.shape != (3, 3):
         raise ConfigError(f"expected {what} as a 3x3 rotation matrix, found {describe(a)}")
     _check_rotations(a, what)
@@ -127,7 +128,7 @@ def _rotation(R, what: str) -> np.ndarray:
 
 
 def _translation(t, what: str) -> np.ndarray:
-    a = _float_array(t, what)
+    a = float_array(t, what)
     if a.shape not in ((3,), (3, 1), (1, 3)):
         raise ConfigError(f"expected {what} as a translation of shape (3,) or (3, 1), found {describe(a)}")
     _check_finite(a, what)
@@ -135,7 +136,7 @@ def _translation(t, what: str) -> np.ndarray:
 
 
 def _points(pts) -> np.ndarray:
-    a = _float_array(pts, "pts")
+    a = float_array(pts, "pts")
     if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] == 0:
         raise ConfigError(f"expected pts as (N, 3) model points in metres with N >= 1, found {describe(a)}")
     _check_finite(a, "pts")
@@ -143,7 +144,7 @@ def _points(pts) -> np.ndarray:
 
 
 def _rotations(R, what: str) -> np.ndarray:
-    a = _float_array(R, what)
+    a = float_array(R, what)
     if a.shape == (3, 3):
         a = a[None]
     if a.ndim != 3 or a.shape[1:] != (3, 3):
@@ -153,7 +154,7 @@ def _rotations(R, what: str) -> np.ndarray:
 
 
 def _translations(t, what: str) -> np.ndarray:
-    a = _float_array(t, what)
+    a = float_array(t, what)
     if a.shape in ((3,), (3, 1)):
         a = a.reshape(1, 3)
     if a.ndim == 3 and a.shape[1:] == (3, 1):
@@ -176,7 +177,7 @@ def _broadcast(arrays: dict[str, np.ndarray]) -> tuple[int, list[np.ndarray]]:
 
 
 def _errors(errors, what: str = "errors") -> np.ndarray:
-    a = _float_array(errors, what)
+    a = float_array(errors, what)
     if a.ndim == 0:
         a = a.reshape(1)
     if a.ndim != 1:
@@ -591,7 +592,7 @@ def match_detections(gt_masks, gt_labels, det_masks, det_labels, det_scores, iou
             f"expected gt_masks and det_masks of one (H, W) shape, found {gt.shape[1:]} and {det.shape[1:]}"
         )
     gt_labels, det_labels = tuple(gt_labels), tuple(det_labels)
-    scores = _float_array(det_scores, "det_scores").reshape(-1)
+    scores = float_array(det_scores, "det_scores").reshape(-1)
     if len(gt_labels) != gt.shape[0]:
         raise ConfigError(f"expected one gt label per gt mask ({gt.shape[0]}), found {len(gt_labels)} labels")
     if len(det_labels) != det.shape[0] or scores.size != det.shape[0]:
@@ -685,7 +686,7 @@ def coco_results(detections) -> list[dict]:
         image_id = _int_id(image_id, "image_id", 0)
         for k, det in enumerate(dets):
             where = f"detection {k} of image {image_id}"
-            score = _float_array(_get(det, "score", where), f"the score of {where}")
+            score = float_array(_get(det, "score", where), f"the score of {where}")
             if score.ndim != 0 or not np.isfinite(score):
                 raise ConfigError(f"expected the score of {where} as one finite number, found {score!r}")
             out.append(
