@@ -102,16 +102,19 @@ def _floats(text: str) -> tuple[float, ...]:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from tablesim.eval.harness import EvalConfig, evaluate, evaluate_results
-    from tablesim.eval.report import results_filename
+    from tablesim.eval.report import bop_dataset_name, results_filename
 
     if args.results:
+        if args.bop:
+            raise TablesimError("--results (COCO results) is scored against a tablesim dataset (--data) only")
         ap = evaluate_results(args.data, args.split, args.results, args.out,
                               check=not args.skip_check)["segmentation"]["mask_ap"]
         print(f"mask mAP {ap['mAP']:.3f}, AP50 {ap['AP50']:.3f}, AP75 {ap['AP75']:.3f}; wrote {args.out}/report.json")
         return 0
 
     cfg = EvalConfig(
-        data=args.data, split=args.split, segmenter=args.segmenter, checkpoint=args.checkpoint, refine=args.refine,
+        data=args.data, bop=args.bop, split=args.split, segmenter=args.segmenter, checkpoint=args.checkpoint,
+        refine=args.refine,
         pose=tuple(p.strip() for p in args.pose.split(",") if p.strip()), tracker=args.tracker,
         track_seconds=_floats(args.track_seconds), motion=args.motion, reinit=not args.no_reinit,
         noise=args.noise, augment=args.augment,
@@ -125,7 +128,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         m = sc["mean"]
         print(f"{stage}: t {m['t_auc']:.1f}" + (f", ADD-S AUC {m['adds_auc']:.1f}, <2cm {m['lt_2cm']:.1f}"
                                                   if m["adds_auc"] is not None else ""))
-    bop_files = "".join(f", {results_filename(stage, args.split)}" for stage in report["pose"])
+    bop_files = "".join(f", {results_filename(stage, args.split, bop_dataset_name(cfg))}" for stage in report["pose"])
     print(f"wrote {args.out}/report.md, report.json, curves.png, instances.csv{bop_files}")
     return 0
 
@@ -204,7 +207,10 @@ def build_parser() -> argparse.ArgumentParser:
     gen.set_defaults(func=_cmd_generate)
 
     ev = sub.add_parser("evaluate", help="run perception stages on a dataset split and score them")
-    ev.add_argument("--data", required=True, help="a dataset written by tablesim generate")
+    where = ev.add_mutually_exclusive_group(required=True)
+    where.add_argument("--data", help="a dataset written by tablesim generate")
+    where.add_argument("--bop", help="a standard BOP dataset ROOT/NAME (BOP 19 layout, targets file, mm models): "
+                       "scored with the gt or degraded segmenter and the pose stages; no tracking")
     ev.add_argument("--split", default="val")
     ev.add_argument("--segmenter", default="gt", choices=stages.names("segmenter"))
     ev.add_argument("--checkpoint", default=None,

@@ -25,8 +25,8 @@ from tqdm import tqdm
 
 from tablesim import bop_metrics, codecs, metrics
 from tablesim.augment import AUGMENT_PRESETS, augmentation
-from tablesim.catalog import load_catalog
 from tablesim.dataset.bop import canonical_obj_ids
+from tablesim.dataset.bop_input import BopDatasetReader, eval_catalog
 from tablesim.dataset.check import check_dataset
 from tablesim.dataset.coco import load_coco
 from tablesim.dataset.reader import DatasetReader, images_in, inside
@@ -43,6 +43,15 @@ from tablesim.seeding import stream
 from tablesim.sensors import DEPTH_NOISE_MODELS, DepthSensor
 from tablesim.versions import stack
 from tablesim.workers import exit_with_parent
+
+BOP_REFUSED_SEGMENTERS = ("learned", "color")  # trained on / tuned to tablesim's classes
+
+
+def open_split(cfg: EvalConfig):
+    """The split ``cfg`` evaluates: of the BOP dataset (``cfg.bop``) or of the tablesim dataset (``cfg.data``)."""
+    if cfg.bop is not None:
+        return BopDatasetReader(cfg.bop).split(cfg.split)
+    return DatasetReader(cfg.data).split(cfg.split)
 
 
 def make_pose_estimators(kinds, catalog) -> dict:
@@ -65,7 +74,7 @@ def shifted(est, offset: float):
 class EvalConfig:
     """What to run and on which data; ``offsets`` (m) sweep the mask pose's bias offset (thesis Table 4.4)."""
 
-    data: str
+    data: str | None = None  # a tablesim dataset, or
     split: str = "val"
     segmenter: str = "gt"
     checkpoint: str | None = None  # the learned segmenter's weights (default: the shipped checkpoint)
@@ -82,8 +91,19 @@ class EvalConfig:
     seed: int = 0
     limit: int | None = None
     check: bool = True
+    bop: str | None = None  # a standard BOP dataset ROOT/NAME instead of ``data`` (tablesim.dataset.bop_input)
 
     def __post_init__(self):
+        if (self.data is None) == (self.bop is None):
+            raise ConfigError(f"expected exactly one of --data (a tablesim dataset) and --bop (a BOP dataset), found "
+                              f"data={self.data!r}, bop={self.bop!r}")
+        if self.bop is not None:
+            if self.trackers:
+                raise ConfigError(f"tracking replays the MuJoCo scene of a tablesim dataset; a BOP dataset "
+                                  f"({self.bop}) has none: use --tracker none with --bop")
+            if self.segmenter in BOP_REFUSED_SEGMENTERS:
+                raise ConfigError(f"the {self.segmenter} segmenter only knows tablesim's object classes, not those of "
+                                  f"the BOP dataset {self.bop}: use --segmenter gt or degraded with --bop")
 
         stages.validate("segmenter", self.segmenter, self.checkpoint)
         stages.validate("refiner", self.refine)
@@ -257,8 +277,8 @@ def _bop_errors(est, gt, cls, K, syms: dict) -> dict:
 
 def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
 
-    split = DatasetReader(cfg.data).split(cfg.split)
-    catalog = load_catalog()
+    split = open_split(cfg)
+    catalog = eval_catalog(cfg.bop)
     segmenter = stages.build("segmenter", cfg.segmenter, checkpoint=cfg.checkpoint)
     pipeline = Pipeline(segmenter, cfg.refine, None, None, catalog=catalog, seed=cfg.seed)
     estimators = make_pose_estimators(cfg.pose, catalog) if cfg.pose_scored else {}
@@ -268,18 +288,36 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
         mesh = estimators.get("mesh") or make_pose_estimators(("mesh",), catalog)["mesh"]
         tracking = {"renderer": renderer_for(split[indices[0]]), "segmenter": pipeline.segmenter,
                     "refiner": pipeline.refiner, "mesh": mesh}
-    model_depth = None
-    if cfg.pose_scored and indices:
-        from tablesim.eval.model_depth import ModelDepthRenderer
-
-        model_depth = ModelDepthRenderer(split[indices[0]].camera.intrinsics)
+    model_depths: dict = {}  # camera intrinsics -> its model depth renderer (a BOP dataset's K varies per image)
     try:
-        return [evaluate_image(cfg, split[k], pipeline, catalog, estimators, tracking, model_depth) for k in indices]
+        out = []
+        for k in indices:
+            sample = split[k]
+            model_depth = None
+            if cfg.pose_scored:
+                intr = sample.camera.intrinsics
+                if intr not in model_depths:
+                    model_depths[intr] = _model_depth(intr)
+                model_depth = model_depths[intr]
+            out.append(evaluate_image(cfg, sample, pipeline, catalog, estimators, tracking, model_depth))
+        return out
     finally:
         if tracking is not None:
             tracking["renderer"].close()
-        if model_depth is not None:
-            model_depth.close()
+        for model_depth in model_depths.values():
+            if model_depth is not None:
+                model_depth.close()
+
+
+def _model_depth(intrinsics):
+    """The VSD model depth renderer for a camera; None (VSD left out) where MuJoCo cannot render it (pixels far
+    from square)."""
+    from tablesim.eval.model_depth import CanvasModelDepth
+
+    try:
+        return CanvasModelDepth(intrinsics)
+    except ConfigError:
+        return None
 
 
 def check_data(data: str | Path, check: bool = True) -> Path:
@@ -298,7 +336,9 @@ def check_data(data: str | Path, check: bool = True) -> Path:
 
 def validate(cfg: EvalConfig):
     """Fail before any long work: the dataset must load, have the split (with images), and pass ``tablesim
-    check`` (unless ``cfg.check`` is off)."""
+    check`` (unless ``cfg.check`` is off; a BOP dataset is not checked, only read)."""
+    if cfg.bop is not None:
+        return open_split(cfg)
     return DatasetReader(check_data(cfg.data, cfg.check)).split(cfg.split)
 
 

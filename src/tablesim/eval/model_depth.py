@@ -75,3 +75,38 @@ class ModelDepthRenderer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+#: Relative fx/fy difference below which a camera is rendered with square pixels (fy), e.g. YCB-V's 0.07 %.
+SQUARE_PIXEL_TOL = 0.01
+
+
+def _pads(c: float, size: int) -> tuple[int, int]:
+    """(before, after) pixels that put principal point ``c`` of an image ``size`` wide at the canvas centre
+    (within a quarter pixel)."""
+    diff = int(round(2 * c - (size - 1)))  # after - before
+    return (max(0, -diff), max(0, diff))
+
+
+class CanvasModelDepth:
+    """:class:`ModelDepthRenderer` for any pinhole camera with (nearly) square pixels: renders on a canvas padded
+    so that the principal point is its centre, then crops the image back out (a tablesim camera: no padding, the
+    same numbers). A ConfigError when fx and fy differ by more than ``SQUARE_PIXEL_TOL``."""
+
+    def __init__(self, intrinsics: CameraIntrinsics):
+        intr = intrinsics
+        if abs(intr.fx - intr.fy) > SQUARE_PIXEL_TOL * intr.fy:
+            raise ConfigError(f"expected a camera with (nearly) square pixels for MuJoCo rendering, found "
+                              f"fx={intr.fx}, fy={intr.fy}")
+        (left, right), (top, bottom) = _pads(intr.cx, intr.width), _pads(intr.cy, intr.height)
+        W, H = intr.width + left + right, intr.height + top + bottom
+        self.intrinsics = intr
+        self._crop = (slice(top, top + intr.height), slice(left, left + intr.width))
+        self._inner = ModelDepthRenderer(CameraIntrinsics.centred(W, H, intr.fy))
+
+    def depth(self, cls, T_cam_obj) -> np.ndarray:
+        """Planar depth (m) of the model at ``T_cam_obj`` in this camera's image, 0 where it is not."""
+        return self._inner.depth(cls, T_cam_obj)[self._crop]
+
+    def close(self) -> None:
+        self._inner.close()

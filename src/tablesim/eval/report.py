@@ -49,8 +49,8 @@ from tablesim.bop_metrics import (
     normalize_mspd,
     normalize_mssd,
 )
-from tablesim.catalog import load_catalog
 from tablesim.dataset.bop import canonical_rotation
+from tablesim.dataset.bop_input import eval_catalog
 from tablesim.dataset.coco import coco_categories
 from tablesim.errors import ConfigError
 from tablesim.io import json_ready, write_json
@@ -126,7 +126,7 @@ def _nanmean(values) -> float:
 
 
 def build_report(cfg, results, seconds: float) -> dict:
-    catalog = load_catalog()
+    catalog = eval_catalog(getattr(cfg, "bop", None))
     rows = [r for res in results for r in res.rows]
     seg_rows = [r for r in rows if r["stage"] == "segmentation"]
     classes = [c.name for c in catalog if any(r["label"] == c.name for r in seg_rows)]
@@ -203,7 +203,7 @@ def _fmt(x, digits: int = 1) -> str:
 def markdown(report: dict, cfg) -> str:
     seg, classes = report["segmentation"], report["classes"]
     lines = [
-        f"# Evaluation: `{cfg.data}` split `{cfg.split}`",
+        f"# Evaluation: `{cfg.data or cfg.bop}`{' (BOP)' if cfg.data is None else ''} split `{cfg.split}`",
         "",
         f"{report['images']} images; segmenter `{cfg.segmenter}`"
         f"{f' (checkpoint `{cfg.checkpoint}`)' if cfg.checkpoint else ''}, refine `{cfg.refine}`, "
@@ -367,9 +367,10 @@ def bop_method(stage: str) -> str:
     return re.sub(r"[^A-Za-z0-9@+-]", "", stage.replace(".", "p"))
 
 
-def results_filename(stage: str, split: str) -> str:
-    """``METHOD_DATASET-SPLIT.csv`` of a pose stage, e.g. ``meshpose_tablesim-test.csv`` (BOP's result name)."""
-    return f"{bop_method(stage)}_{BOP_DATASET}-{split}.csv"
+def results_filename(stage: str, split: str, dataset: str = BOP_DATASET) -> str:
+    """``METHOD_DATASET-SPLIT.csv`` of a pose stage, e.g. ``meshpose_tablesim-test.csv`` (BOP's result name);
+    ``dataset`` the BOP dataset's name (``tablesim`` for ours)."""
+    return f"{bop_method(stage)}_{dataset}-{split}.csv"
 
 
 def bop_pose(sample, est, seconds: float, canonical: frozenset[int] = frozenset()) -> dict:
@@ -406,6 +407,11 @@ def prepare_out(out: str | Path) -> Path:
     return out
 
 
+def bop_dataset_name(cfg) -> str:
+    bop = getattr(cfg, "bop", None)
+    return BOP_DATASET if bop is None else Path(bop).resolve().name.replace("_", "-")
+
+
 def write_report(out: Path, cfg, report: dict, results) -> None:
     out = prepare_out(out)
     write_json(out / "report.json", report, indent=2)
@@ -419,7 +425,7 @@ def write_report(out: Path, cfg, report: dict, results) -> None:
         for res in results:
             w.writerows(res.rows)
     for stage in report["pose"]:
-        with open(out / results_filename(stage, cfg.split), "w", newline="") as f:
+        with open(out / results_filename(stage, cfg.split, bop_dataset_name(cfg)), "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=POSE_FIELDS)
             w.writeheader()
             for res in results:

@@ -1,0 +1,231 @@
+"""Read a standard BOP dataset (not made by tablesim) as tablesim ``Sample`` objects and a ``Catalog``.
+
+Layout (BOP 19): ``ROOT/NAME/{models_eval|models}/obj_{id:06d}.ply`` (mm) with ``models_info.json`` (diameter,
+symmetries), ``NAME/{split}_targets_bop19.json`` (or ``test_targets_bop19.json``), and
+``NAME/{split}/{scene:06d}/`` with ``scene_camera.json`` (per-image ``cam_K``, ``depth_scale``, optional
+``cam_R_w2c``/``cam_t_w2c``), ``scene_gt.json``, optional ``scene_gt_info.json``, and per image
+``rgb/{im:06d}.png|.jpg`` (or ``gray/``), ``depth/{im:06d}.png`` and ``mask_visib/{im:06d}_{gt:06d}.png``
+(``mask/`` optional). Image ids may skip; only the images and objects of the targets file are read.
+
+Units are converted to tablesim's: metres, 4x4 ``T_cam_obj`` in the model's own frame (its origin need not be the
+bounding-box centre). Catalog classes are named ``obj_{id:06d}`` with ``category_id = obj_id``; their model
+points are sampled from the PLY mesh, the diameter and symmetries come from ``models_info.json``; there are no
+stable poses (the identity stands in, with weight 1), so the mesh pose starts from its generic rotations.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from tablesim.catalog import MODEL_POINT_SEED, MODEL_POINTS, Catalog, ObjectClass, sample_model_points
+from tablesim.codecs import read_depth_png, read_mask_png
+from tablesim.dataset import bop
+from tablesim.dataset.reader import Sample
+from tablesim.errors import DatasetError
+from tablesim.frame import Truth
+from tablesim.geometry import Camera, CameraIntrinsics, invert, make_pose
+from tablesim.io import read_json, read_png
+
+MM = 1e-3
+NEAR, FAR = 0.01, 100.0  # m: BOP datasets state no sensor range
+TARGETS = "{split}_targets_bop19.json"
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+def models_dir(root: Path) -> Path:
+    """``models_eval/`` if the dataset has it, else ``models/``; a DatasetError when neither has models_info."""
+    for name in ("models_eval", "models"):
+        if (root / name / "models_info.json").is_file():
+            return root / name
+    raise DatasetError(f"{root}: expected a BOP models folder (models_eval/ or models/) with models_info.json, "
+                       "found none")
+
+
+def bop_catalog(root: str | Path) -> Catalog:
+    """The catalog of a BOP dataset's models (cached per folder); see the module docstring."""
+    return _catalog_cached(Path(root).resolve())
+
+
+@functools.lru_cache(maxsize=4)
+def _catalog_cached(root: Path) -> Catalog:
+    folder = models_dir(root)
+    info_path = folder / "models_info.json"
+    info = read_json(info_path)
+    if not isinstance(info, dict) or not info:
+        raise DatasetError(f"{info_path}: expected an object keyed by obj_id, found {type(info).__name__}")
+    classes = []
+    for key in sorted(info, key=lambda k: int(k) if str(k).isdigit() else -1):
+        if not str(key).isdigit():
+            raise DatasetError(f"{info_path}: expected integer obj_id keys, found {key!r}")
+        classes.append(_bop_class(folder, int(key), info[key], info_path))
+    return Catalog(classes, folder)
+
+
+def _bop_class(folder: Path, obj_id: int, record, info_path: Path) -> ObjectClass:
+    name = f"obj_{obj_id:06d}"
+    if not isinstance(record, dict) or "diameter" not in record:
+        raise DatasetError(f"{info_path}: expected a 'diameter' (mm) for obj_id {obj_id}, found {record!r}")
+    ply_path = folder / f"{name}.ply"
+    model = bop.load_ply(ply_path)
+    if "faces" not in model or len(model["faces"]) == 0:
+        raise DatasetError(f"{ply_path}: expected a triangle mesh with faces, found none")
+    vertices = np.asarray(model["pts"], dtype=np.float64) * MM
+    faces = np.asarray(model["faces"], dtype=np.int64)
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    points, normals = sample_model_points(mesh, MODEL_POINTS, MODEL_POINT_SEED + obj_id)
+    discrete = np.asarray(record.get("symmetries_discrete", []), dtype=np.float64).reshape(-1, 4, 4).copy()
+    discrete[:, :3, 3] *= MM
+    continuous = []
+    for sym in record.get("symmetries_continuous", []):
+        axis = np.asarray(sym["axis"], dtype=np.float64)
+        continuous.append((_frozen(axis / np.linalg.norm(axis)), _frozen(np.asarray(sym["offset"]) * MM)))
+    return ObjectClass(
+        name=name, category_id=obj_id, mesh_path=ply_path, vertices=_frozen(vertices),
+        faces=np.asarray(faces), diameter=float(record["diameter"]) * MM,
+        extents=_frozen(vertices.max(0) - vertices.min(0)),
+        symmetries_discrete=_frozen(np.concatenate([np.eye(4)[None], discrete])),
+        symmetries_continuous=tuple(continuous), model_points=_frozen(points), model_normals=_frozen(normals),
+        stable_poses=_frozen(np.eye(4)[None]), stable_probs=_frozen([1.0]), sets=("bop",),
+    )
+
+
+class BopDatasetReader:
+    """A BOP dataset at ``root`` (``ROOT/NAME``): ``reader.catalog``, ``reader.split(name)`` of its targets."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise DatasetError(f"expected a BOP dataset folder at {self.root}, found none")
+        self.bop_root = self.root
+        models_dir(self.root)
+
+    @functools.cached_property
+    def catalog(self) -> Catalog:
+        return bop_catalog(self.root)
+
+    def split(self, name: str) -> BopSplitReader:
+        return BopSplitReader(self, name)
+
+
+class BopSplitReader:
+    """The targeted images of one split, in (scene_id, im_id) order; ``image_id`` = position + 1."""
+
+    def __init__(self, reader: BopDatasetReader, split: str):
+        self.reader, self.split = reader, split
+        split_dir = reader.root / split
+        if not split_dir.is_dir():
+            have = sorted(p.name for p in reader.root.iterdir() if p.is_dir() and not p.name.startswith("models"))
+            raise DatasetError(f"{reader.root}: expected a split folder {split!r}, found {have}")
+        targets_path = reader.root / TARGETS.format(split=split)
+        targets = read_json(targets_path)
+        if not isinstance(targets, list) or not targets:
+            raise DatasetError(f"{targets_path}: expected a non-empty list of targets, found {targets!r}")
+        self._targets: dict[tuple[int, int], set[int]] = {}
+        for t in targets:
+            try:
+                key = (int(t["scene_id"]), int(t["im_id"]))
+                self._targets.setdefault(key, set()).add(int(t["obj_id"]))
+            except (KeyError, TypeError, ValueError) as exc:
+                raise DatasetError(f"{targets_path}: expected scene_id, im_id and obj_id in each target, found "
+                                   f"{t!r}") from exc
+        self._scenes: dict[int, _Scene] = {}
+        for scene_id, im_id in sorted(self._targets):
+            if scene_id not in self._scenes:
+                scene = bop.scene_dir(reader.root, split, scene_id)
+                if not scene.is_dir():
+                    raise DatasetError(f"{targets_path}: a target names scene {scene_id}, but {scene} is missing")
+                self._scenes[scene_id] = _Scene(scene)
+            files = self._scenes[scene_id]
+            if im_id not in files.camera or im_id not in files.gt:
+                raise DatasetError(f"{targets_path}: a target names image {im_id} of scene {scene_id}, which "
+                                   f"{files.dir} does not have (scene_camera.json/scene_gt.json)")
+        self.keys = sorted(self._targets)
+        for obj_ids in self._targets.values():
+            for obj_id in obj_ids:
+                reader.catalog.by_id(obj_id)
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def __iter__(self) -> Iterator[Sample]:
+        for k in range(len(self)):
+            yield self[k]
+
+    def __getitem__(self, k: int) -> Sample:
+        scene_id, im_id = self.keys[k]
+        files = self._scenes[scene_id]
+        cam = files.camera[im_id]
+        K = cam["cam_K"]
+        rgb = _read_rgb(files.dir, im_id)
+        depth = read_depth_png(files.dir / "depth" / f"{im_id:06d}.png", cam.get("depth_scale", 1.0))
+        H, W = depth.shape
+        if rgb.shape[:2] != (H, W):
+            raise DatasetError(f"{files.dir}: image {im_id}: rgb {rgb.shape[:2]} and depth {(H, W)} differ in size")
+        intr = CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+        T_cam_world = np.eye(4)
+        if "cam_R_w2c" in cam and "cam_t_w2c" in cam:
+            T_cam_world = make_pose(cam["cam_R_w2c"], cam["cam_t_w2c"].ravel() * MM)
+        camera = Camera(intr, invert(T_cam_world), NEAR, FAR)
+        wanted = self._targets[(scene_id, im_id)]
+        gts = tuple(self._gt(files, im_id, g, gt) for g, gt in enumerate(files.gt[im_id])
+                    if int(gt["obj_id"]) in wanted)
+        return Sample(self.split, scene_id, im_id, k + 1, rgb, depth.astype(np.float32), camera, gts)
+
+    def _gt(self, files, im_id: int, gt_id: int, gt: dict) -> Truth:
+        cls = self.reader.catalog.by_id(int(gt["obj_id"]))
+        stem = f"{im_id:06d}_{gt_id:06d}.png"
+        mask_visib = read_mask_png(files.dir / "mask_visib" / stem)
+        amodal = files.dir / "mask" / stem
+        mask = read_mask_png(amodal) if amodal.is_file() else None
+        infos = files.gt_info.get(im_id) if files.gt_info is not None else None
+        if infos is not None and gt_id < len(infos):
+            visib = float(infos[gt_id]["visib_fract"])
+        elif mask is not None and mask.any():
+            visib = float(mask_visib.sum() / mask.sum())
+        else:
+            visib = 1.0 if mask_visib.any() else 0.0
+        R = gt.get(bop.TRUE_ROTATION_KEY, gt["cam_R_m2c"])
+        return Truth(instance_id=gt_id + 1, label=cls.name, category_id=cls.category_id,
+                     T_cam_obj=make_pose(R, gt["cam_t_m2c"].ravel() * MM), visib_fract=visib,
+                     mask_visib=mask_visib, mask=mask, hue=None)
+
+
+def _read_rgb(scene: Path, im_id: int) -> np.ndarray:
+    for folder, ext in (("rgb", "png"), ("rgb", "jpg"), ("gray", "png"), ("gray", "jpg"), ("gray", "tif")):
+        path = scene / folder / f"{im_id:06d}.{ext}"
+        if path.is_file():
+            image = read_png(path)
+            if image.ndim == 2:
+                image = np.repeat(image[..., None], 3, axis=2)
+            if image.dtype != np.uint8:
+                image = (image / max(1, int(image.max())) * 255).astype(np.uint8)
+            return np.ascontiguousarray(image[..., :3])
+    raise DatasetError(f"{scene}: expected rgb/{im_id:06d}.png or .jpg (or gray/), found none")
+
+
+class _Scene:
+    def __init__(self, scene: Path):
+        self.dir = scene
+        self.camera = bop.load_scene_camera(scene / "scene_camera.json")
+        self.gt = bop.load_scene_gt(scene / "scene_gt.json")
+        info = scene / "scene_gt_info.json"
+        self.gt_info = bop.load_scene_gt_info(info) if info.is_file() else None
+
+
+def eval_catalog(bop_root: str | Path | None) -> Catalog:
+    """The catalog an evaluation scores with: the BOP dataset's models for ``bop_root``, else tablesim's."""
+    if bop_root is None:
+        from tablesim.catalog import load_catalog
+
+        return load_catalog()
+    return bop_catalog(bop_root)
