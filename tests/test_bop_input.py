@@ -149,9 +149,12 @@ def test_evaluate_bop_scores_as_the_original(datasets, tmp_path):
     assert sb["mask_ap"]["mAP"] == pytest.approx(sa["mask_ap"]["mAP"], abs=1e-6)
     for stage in ("mask_pose", "mesh_pose"):
         ma, mb = a["pose"][stage]["mean"], b["pose"][stage]["mean"]
-        assert mb["t_auc"] == pytest.approx(ma["t_auc"], abs=8.0), stage
+        assert mb["t_auc"] == pytest.approx(ma["t_auc"], abs=2.0), stage
     ma, mb = a["pose"]["mesh_pose"]["mean"], b["pose"]["mesh_pose"]["mean"]
-    assert mb["adds_auc"] == pytest.approx(ma["adds_auc"], abs=10.0)
+    assert mb["adds_auc"] == pytest.approx(ma["adds_auc"], abs=2.0)
+    assert mb["ar_vsd"] == pytest.approx(ma["ar_vsd"], abs=0.1)
+    # no stable poses for BOP models: the mesh pose starts from generic rotations (bop_input's docstring)
+    assert mb["ar"] == pytest.approx(ma["ar"], abs=0.2)
     assert (tmp_path / "b" / "report.md").read_text().startswith(f"# Evaluation: `{root}` (BOP)")
     assert (tmp_path / "b" / "meshpose_mybop-test.csv").is_file()
 

@@ -10,7 +10,11 @@ symmetries), ``NAME/{split}_targets_bop19.json`` (or ``test_targets_bop19.json``
 Units are converted to tablesim's: metres, 4x4 ``T_cam_obj`` in the model's own frame (its origin need not be the
 bounding-box centre). Catalog classes are named ``obj_{id:06d}`` with ``category_id = obj_id``; their model
 points are sampled from the PLY mesh, the diameter and symmetries come from ``models_info.json``; there are no
-stable poses (the identity stands in, with weight 1), so the mesh pose starts from its generic rotations.
+stable poses (the identity stands in, with weight 1): a BOP camera's world frame (``cam_R_w2c``, often absent) says
+nothing about a table, so the mesh pose starts from its generic rotations (the 24 cube rotations, and 6 yaws of
+the identity). Tried and dropped: resting poses from the model's convex hull (trimesh) scored worse (AR MSSD
+0.63 vs 0.79 with the identity, vs 0.87 with tablesim's own stable poses, on the test dataset of
+tests/test_bop_input.py).
 """
 
 from __future__ import annotations
@@ -22,7 +26,14 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from tablesim.catalog import MODEL_POINT_SEED, MODEL_POINTS, Catalog, ObjectClass, sample_model_points
+from tablesim.catalog import (
+    MODEL_POINT_SEED,
+    MODEL_POINTS,
+    Catalog,
+    ObjectClass,
+    load_catalog,
+    sample_model_points,
+)
 from tablesim.codecs import read_depth_png, read_mask_png
 from tablesim.dataset import bop
 from tablesim.dataset.reader import Sample
@@ -225,7 +236,5 @@ class _Scene:
 def eval_catalog(bop_root: str | Path | None) -> Catalog:
     """The catalog an evaluation scores with: the BOP dataset's models for ``bop_root``, else tablesim's."""
     if bop_root is None:
-        from tablesim.catalog import load_catalog
-
         return load_catalog()
     return bop_catalog(bop_root)
