@@ -163,8 +163,9 @@ def test_bad_bop_input_is_refused(datasets, tmp_path):
     _, root = datasets
     with pytest.raises(ConfigError, match="tracking"):
         EvalConfig(bop=str(root), split="test", tracker="particle")
-    with pytest.raises(ConfigError, match="tablesim's object classes"):
-        EvalConfig(bop=str(root), split="test", segmenter="color")
+    for segmenter in ("color", "learned"):
+        with pytest.raises(ConfigError, match="tablesim's object classes"):
+            EvalConfig(bop=str(root), split="test", segmenter=segmenter)
     with pytest.raises(ConfigError, match="exactly one"):
         EvalConfig(data=str(root), bop=str(root))
     broken = tmp_path / "nomodels"
@@ -179,3 +180,16 @@ def test_bad_bop_input_is_refused(datasets, tmp_path):
     (missing / "test_targets_bop19.json").write_text(json.dumps(targets))
     with pytest.raises(DatasetError, match="image 999"):
         evaluate(EvalConfig(bop=str(missing), split="test"), tmp_path / "o2", show_progress=False)
+
+
+def test_cli_evaluate_bop(datasets, tmp_path, capsys):
+    from tablesim.cli import main
+
+    _, root = datasets
+    assert main(["evaluate", "--bop", str(root), "--split", "test", "--pose", "mask", "--quiet",
+                 "--out", str(tmp_path)]) == 0
+    assert "maskpose_mybop-test.csv" in capsys.readouterr().out
+    assert json.loads((tmp_path / "report.json").read_text())["config"]["bop"] == str(root)
+    assert main(["evaluate", "--bop", str(root), "--split", "test", "--tracker", "particle",
+                 "--out", str(tmp_path)]) == 2
+    assert "tracking replays" in capsys.readouterr().err

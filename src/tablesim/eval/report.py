@@ -158,7 +158,8 @@ def build_report(cfg, results, seconds: float) -> dict:
         n_obj = sum(r.n_detections for r in results)
         timing[stage] = {"mean_s": float(np.mean(secs)) if secs else math.nan,
                          "per_object_s": float(np.sum(secs)) / n_obj if n_obj else math.nan}
-    config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()}
+    config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()
+              if not (k == "bop" and v is None)}  # "bop" only for a BOP dataset: tablesim reports stay as they were
     report = {"config": config, "images": len(results), "seconds": seconds, "classes": classes,
               "segmentation": segmentation, "pose": pose, "timing": timing, "stack": report_stack(cfg)}
     if cfg.trackers:
