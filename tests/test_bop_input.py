@@ -193,3 +193,14 @@ def test_cli_evaluate_bop(datasets, tmp_path, capsys):
     assert main(["evaluate", "--bop", str(root), "--split", "test", "--tracker", "particle",
                  "--out", str(tmp_path)]) == 2
     assert "tracking replays" in capsys.readouterr().err
+
+
+def test_split_type_folder_reads_the_test_targets(datasets, tmp_path):
+    _, root = datasets
+    typed = tmp_path / "tless"
+    shutil.copytree(root, typed)
+    (typed / "test").rename(typed / "test_primesense")
+    split = BopDatasetReader(typed).split("test_primesense")
+    assert len(split) == 2 and split[1].im_id == _im_id(1)
+    with pytest.raises(DatasetError, match="split folder 'val'"):
+        BopDatasetReader(typed).split("val")

@@ -110,6 +110,14 @@ def _bop_class(folder: Path, obj_id: int, record, info_path: Path) -> ObjectClas
     )
 
 
+def targets_file(root: Path, split: str) -> Path:
+    """``{split}_targets_bop19.json``; for a split type such as T-LESS' ``test_primesense`` (``test_*``) without
+    its own, ``test_targets_bop19.json`` (the name BOP gives it)."""
+    path = root / TARGETS.format(split=split)
+    fallback = root / TARGETS.format(split=split.split("_")[0])
+    return fallback if not path.is_file() and fallback.is_file() else path
+
+
 class BopDatasetReader:
     """A BOP dataset at ``root`` (``ROOT/NAME``): ``reader.catalog``, ``reader.split(name)`` of its targets."""
 
@@ -137,7 +145,7 @@ class BopSplitReader:
         if not split_dir.is_dir():
             have = sorted(p.name for p in reader.root.iterdir() if p.is_dir() and not p.name.startswith("models"))
             raise DatasetError(f"{reader.root}: expected a split folder {split!r}, found {have}")
-        targets_path = reader.root / TARGETS.format(split=split)
+        targets_path = targets_file(reader.root, split)
         targets = read_json(targets_path)
         if not isinstance(targets, list) or not targets:
             raise DatasetError(f"{targets_path}: expected a non-empty list of targets, found {targets!r}")
