@@ -180,6 +180,10 @@ def test_bad_bop_input_is_refused(datasets, tmp_path):
     (missing / "test_targets_bop19.json").write_text(json.dumps(targets))
     with pytest.raises(DatasetError, match="image 999"):
         evaluate(EvalConfig(bop=str(missing), split="test"), tmp_path / "o2", show_progress=False)
+    targets[-1] = {**targets[0], "obj_id": 99}
+    (missing / "test_targets_bop19.json").write_text(json.dumps(targets))
+    with pytest.raises(DatasetError, match=r"obj_ids \[99\]"):
+        evaluate(EvalConfig(bop=str(missing), split="test"), tmp_path / "o3", show_progress=False)
 
 
 def test_cli_evaluate_bop(datasets, tmp_path, capsys):
@@ -204,3 +208,5 @@ def test_split_type_folder_reads_the_test_targets(datasets, tmp_path):
     assert len(split) == 2 and split[1].im_id == _im_id(1)
     with pytest.raises(DatasetError, match="split folder 'val'"):
         BopDatasetReader(typed).split("val")
+    (typed / "models_eval").rename(typed / "models")  # no models_eval: models/ is read
+    assert BopDatasetReader(typed).catalog.names[0] == "obj_000001"

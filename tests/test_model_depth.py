@@ -8,7 +8,7 @@ import pytest
 from tablesim import bop_metrics as B
 from tablesim.catalog import load_catalog
 from tablesim.errors import ConfigError
-from tablesim.eval.model_depth import ModelDepthRenderer
+from tablesim.eval.model_depth import CanvasModelDepth, ModelDepthRenderer
 from tablesim.geometry import CameraIntrinsics
 
 INTR = CameraIntrinsics.centred(160, 120, 107.4)
@@ -50,3 +50,17 @@ def test_vsd_on_rendered_depth(cube_depths):
 def test_an_off_centre_camera_is_refused():
     with pytest.raises(ConfigError):
         ModelDepthRenderer(CameraIntrinsics(160, 120, 100.0, 100.0, 70.0, 59.5))
+
+
+def test_an_off_centre_camera_renders_as_a_crop_of_a_centred_one(cube_depths):
+    cube, d = cube_depths
+    x0, y0, x1, y1 = 6, 3, 2, 5  # cut off left, top, right, bottom: the principal point moves off the centre
+    K = INTR
+    crop = CameraIntrinsics(K.width - x0 - x1, K.height - y0 - y1, K.fx, K.fy, K.cx - x0, K.cy - y0)
+    r = CanvasModelDepth(crop)
+    try:
+        np.testing.assert_array_equal(r.depth(cube, at()), d["gt"][y0:K.height - y1, x0:K.width - x1])
+    finally:
+        r.close()
+    with pytest.raises(ConfigError, match="square pixels"):
+        CanvasModelDepth(CameraIntrinsics(160, 120, 120.0, 107.4, 79.5, 59.5))

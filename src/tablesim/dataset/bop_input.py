@@ -169,9 +169,10 @@ class BopSplitReader:
                 raise DatasetError(f"{targets_path}: a target names image {im_id} of scene {scene_id}, which "
                                    f"{files.dir} does not have (scene_camera.json/scene_gt.json)")
         self.keys = sorted(self._targets)
-        for obj_ids in self._targets.values():
-            for obj_id in obj_ids:
-                reader.catalog.by_id(obj_id)
+        unknown = sorted({o for obj_ids in self._targets.values() for o in obj_ids} - set(reader.catalog.category_ids))
+        if unknown:
+            raise DatasetError(f"{targets_path}: targets name obj_ids {unknown} that the models "
+                               f"({reader.catalog.root}) do not have; models: {list(reader.catalog.category_ids)}")
 
     def __len__(self) -> int:
         return len(self.keys)
