@@ -9,6 +9,10 @@ objects; the detection rate says how many those are.
 With ``tracker`` set, every image's scene is replayed and tracked (``tablesim.eval.tracking``: the static or
 moving protocol). Under a geometric test-time augmentation the image no longer matches the ground-truth poses,
 so only segmentation is scored then.
+
+With ``bop`` set instead of ``data``, the images, truth and object models come from a standard BOP dataset
+(:mod:`tablesim.dataset.bop_input`: its targets only, no ``tablesim check``, no tracking, no learned or colour
+segmenter); the stages and the report are the same.
 """
 
 from __future__ import annotations
