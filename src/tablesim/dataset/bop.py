@@ -51,7 +51,7 @@ import numpy as np
 from tablesim.catalog import MODELS_INFO_FILE
 from tablesim.codecs import png_to_depth_mm
 from tablesim.errors import AssetError, DatasetError
-from tablesim.geometry import invert
+from tablesim.geometry import Camera, CameraIntrinsics, invert, make_pose
 from tablesim.io import atomic_write_bytes, read_json, read_png
 
 MM_PER_M = 1000.0
@@ -626,3 +626,31 @@ def _ascii_table(lines: list[list[str]], props) -> dict:
                 out[pname].append(float(words[k]))
                 k += 1
     return {p: np.asarray(v) for p, v in out.items()}
+
+
+class SceneFiles:
+    """One BOP scene folder's JSON files, loaded once: ``camera`` and ``gt`` by im_id, and ``gt_info`` by im_id
+    (None when ``scene_gt_info.json`` is absent and not ``need_info``)."""
+
+    def __init__(self, scene: Path, need_info: bool = True):
+        self.dir = scene
+        self.camera = load_scene_camera(scene / "scene_camera.json")
+        self.gt = load_scene_gt(scene / "scene_gt.json")
+        info = scene / "scene_gt_info.json"
+        self.gt_info = load_scene_gt_info(info) if need_info or info.is_file() else None
+
+
+def gt_pose(gt: dict) -> np.ndarray:
+    """``T_cam_obj`` (4, 4, metres) of one ``scene_gt.json`` entry; the simulated rotation where a canonical one
+    is stored (``TRUE_ROTATION_KEY``, the sphere)."""
+    return make_pose(gt.get(TRUE_ROTATION_KEY, gt["cam_R_m2c"]), gt["cam_t_m2c"].ravel() * (1.0 / MM_PER_M))
+
+
+def image_camera(cam: dict, shape: tuple[int, int], near: float, far: float) -> Camera:
+    """The posed camera of one ``scene_camera.json`` entry for an image of ``shape`` (H, W); the world frame is
+    the camera's own when the entry has no ``cam_R_w2c`` / ``cam_t_w2c``."""
+    K, (H, W) = cam["cam_K"], shape
+    T_cam_world = np.eye(4)
+    if "cam_R_w2c" in cam and "cam_t_w2c" in cam:
+        T_cam_world = make_pose(cam["cam_R_w2c"], cam["cam_t_w2c"].ravel() * (1.0 / MM_PER_M))
+    return Camera(CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2]), invert(T_cam_world), near, far)

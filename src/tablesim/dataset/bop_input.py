@@ -39,7 +39,6 @@ from tablesim.dataset import bop
 from tablesim.dataset.reader import Sample
 from tablesim.errors import DatasetError
 from tablesim.frame import Truth
-from tablesim.geometry import Camera, CameraIntrinsics, invert, make_pose
 from tablesim.io import read_json, read_png
 
 MM = 1e-3
@@ -157,13 +156,13 @@ class BopSplitReader:
             except (KeyError, TypeError, ValueError) as exc:
                 raise DatasetError(f"{targets_path}: expected scene_id, im_id and obj_id in each target, found "
                                    f"{t!r}") from exc
-        self._scenes: dict[int, _Scene] = {}
+        self._scenes: dict[int, bop.SceneFiles] = {}
         for scene_id, im_id in sorted(self._targets):
             if scene_id not in self._scenes:
                 scene = bop.scene_dir(reader.root, split, scene_id)
                 if not scene.is_dir():
                     raise DatasetError(f"{targets_path}: a target names scene {scene_id}, but {scene} is missing")
-                self._scenes[scene_id] = _Scene(scene)
+                self._scenes[scene_id] = bop.SceneFiles(scene, need_info=False)
             files = self._scenes[scene_id]
             if im_id not in files.camera or im_id not in files.gt:
                 raise DatasetError(f"{targets_path}: a target names image {im_id} of scene {scene_id}, which "
@@ -185,17 +184,12 @@ class BopSplitReader:
         scene_id, im_id = self.keys[k]
         files = self._scenes[scene_id]
         cam = files.camera[im_id]
-        K = cam["cam_K"]
         rgb = _read_rgb(files.dir, im_id)
         depth = read_depth_png(files.dir / "depth" / f"{im_id:06d}.png", cam.get("depth_scale", 1.0))
-        H, W = depth.shape
-        if rgb.shape[:2] != (H, W):
-            raise DatasetError(f"{files.dir}: image {im_id}: rgb {rgb.shape[:2]} and depth {(H, W)} differ in size")
-        intr = CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
-        T_cam_world = np.eye(4)
-        if "cam_R_w2c" in cam and "cam_t_w2c" in cam:
-            T_cam_world = make_pose(cam["cam_R_w2c"], cam["cam_t_w2c"].ravel() * MM)
-        camera = Camera(intr, invert(T_cam_world), NEAR, FAR)
+        if rgb.shape[:2] != depth.shape:
+            raise DatasetError(f"{files.dir}: image {im_id}: expected rgb and depth of one size, found rgb "
+                               f"{rgb.shape[:2]} and depth {depth.shape}")
+        camera = bop.image_camera(cam, depth.shape, NEAR, FAR)
         wanted = self._targets[(scene_id, im_id)]
         gts = tuple(self._gt(files, im_id, g, gt) for g, gt in enumerate(files.gt[im_id])
                     if int(gt["obj_id"]) in wanted)
@@ -214,9 +208,8 @@ class BopSplitReader:
             visib = float(mask_visib.sum() / mask.sum())
         else:
             visib = 1.0 if mask_visib.any() else 0.0
-        R = gt.get(bop.TRUE_ROTATION_KEY, gt["cam_R_m2c"])
         return Truth(instance_id=gt_id + 1, label=cls.name, category_id=cls.category_id,
-                     T_cam_obj=make_pose(R, gt["cam_t_m2c"].ravel() * MM), visib_fract=visib,
+                     T_cam_obj=bop.gt_pose(gt), visib_fract=visib,
                      mask_visib=mask_visib, mask=mask, hue=None)
 
 
@@ -231,15 +224,6 @@ def _read_rgb(scene: Path, im_id: int) -> np.ndarray:
                 image = (image / max(1, int(image.max())) * 255).astype(np.uint8)
             return np.ascontiguousarray(image[..., :3])
     raise DatasetError(f"{scene}: expected rgb/{im_id:06d}.png or .jpg (or gray/), found none")
-
-
-class _Scene:
-    def __init__(self, scene: Path):
-        self.dir = scene
-        self.camera = bop.load_scene_camera(scene / "scene_camera.json")
-        self.gt = bop.load_scene_gt(scene / "scene_gt.json")
-        info = scene / "scene_gt_info.json"
-        self.gt_info = bop.load_scene_gt_info(info) if info.is_file() else None
 
 
 def eval_catalog(bop_root: str | Path | None) -> Catalog:

@@ -22,10 +22,8 @@ from tablesim.dataset.files import BOP_DIR, parse_split, split_ranges
 from tablesim.dataset.generate import MANIFEST
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.frame import Truth
-from tablesim.geometry import Camera, CameraIntrinsics, invert, make_pose
+from tablesim.geometry import Camera
 from tablesim.io import read_json, read_png
-
-MM = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,7 +77,7 @@ class SplitReader:
         self.reader, self.split = reader, split
         split_dir = reader.bop_root / split
         self.scene_ids = sorted(int(p.name) for p in split_dir.iterdir() if p.is_dir() and p.name.isdigit())
-        self._scenes = {s: _SceneFiles(bop.scene_dir(reader.bop_root, split, s)) for s in self.scene_ids}
+        self._scenes = {s: bop.SceneFiles(bop.scene_dir(reader.bop_root, split, s)) for s in self.scene_ids}
         self.keys = [(s, i) for s in self.scene_ids for i in sorted(self._scenes[s].camera)]
         start = _split_ranges(reader.manifest)[split].start
         self._image_ids = {k: start + n + 1 for n, k in enumerate(self.keys)}
@@ -96,14 +94,10 @@ class SplitReader:
         scene_id, im_id = self.keys[k]
         files = self._scenes[scene_id]
         cam = files.camera[im_id]
-        K = cam["cam_K"]
         rgb = read_png(files.dir / "rgb" / f"{im_id:06d}.png", "rgb")
         depth = read_depth_png(files.dir / "depth" / f"{im_id:06d}.png", cam["depth_scale"])
-        H, W = depth.shape
-        intr = CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
-        T_cam_world = make_pose(cam["cam_R_w2c"], cam["cam_t_w2c"].ravel() * MM)
         near, far = self.reader.manifest["sensor_range"]
-        camera = Camera(intr, invert(T_cam_world), near, far)
+        camera = bop.image_camera(cam, depth.shape, near, far)
         image_id = self._image_ids[(scene_id, im_id)]
         hues = self._hues
         gts = tuple(self._gt(files, im_id, g, gt, hues.get((image_id, g))) for g, gt in enumerate(files.gt[im_id]))
@@ -115,20 +109,12 @@ class SplitReader:
         stem = f"{im_id:06d}_{gt_id:06d}.png"
         return Truth(
             instance_id=gt_id + 1, label=cls.name, category_id=cls.category_id,
-            T_cam_obj=make_pose(gt.get(bop.TRUE_ROTATION_KEY, gt["cam_R_m2c"]), gt["cam_t_m2c"].ravel() * MM),
+            T_cam_obj=bop.gt_pose(gt),
             visib_fract=float(info["visib_fract"]),
             mask_visib=read_mask_png(files.dir / "mask_visib" / stem),
             mask=read_mask_png(files.dir / "mask" / stem),
             hue=hue,
         )
-
-
-class _SceneFiles:
-    def __init__(self, scene: Path):
-        self.dir = scene
-        self.camera = bop.load_scene_camera(scene / "scene_camera.json")
-        self.gt = bop.load_scene_gt(scene / "scene_gt.json")
-        self.gt_info = bop.load_scene_gt_info(scene / "scene_gt_info.json")
 
 
 def _coco_hues(root: Path, coco_path: str | None, split: str) -> dict[tuple[int, int], float]:
