@@ -53,7 +53,7 @@ def wait_for(predicate, timeout_s: float, step_s: float = 0.2):
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to find the workers")
 def test_killing_the_parent_ends_its_workers(tmp_path):
     env = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    cmd = [sys.executable, "-m", "tablesim.cli", "generate", "--out", str(tmp_path / "ds"), "--num", "40",
+    cmd = [sys.executable, "-m", "tablesim.cli", "generate", "--out", str(tmp_path / "ds"), "--num", "400",
            "--workers", "2", "--width", "160", "--height", "120"]
     parent = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
@@ -63,6 +63,7 @@ def test_killing_the_parent_ends_its_workers(tmp_path):
         assert len(workers) >= 2, f"expected 2 worker processes of the generate run, found {workers}"
         time.sleep(1.0)  # let them import and start working
         workers = children(parent.pid)
+        assert len([p for p in workers if alive(p)]) >= 2, "the workers must still be running when the parent dies"
         parent.send_signal(signal.SIGKILL)
         parent.wait(10)
         left = wait_for(lambda: not any(alive(p) for p in workers), 10.0)
