@@ -72,6 +72,19 @@ def read_coco(problems: Problems, tally: Tally, catalog, split: str, rel: str) -
     return out
 
 
+def new_id(problems: Problems, rel: str, noun: str, k: int, value, seen: set) -> bool:
+    """Whether ``value``, the id of the ``k``-th ``noun`` (image / annotation), is an integer >= 1 not seen before
+    (then it is added to ``seen``); else the problem is added."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        problems.add(rel, f"expected {noun}s[{k}] to have an integer id >= 1, found {value!r}")
+        return False
+    if value in seen:
+        problems.add(rel, f"expected unique {noun} ids, found id {value!r} twice")
+        return False
+    seen.add(value)
+    return True
+
+
 def index_images(problems: Problems, out: Coco, split: str, images: list) -> set:
     """Index the well-formed ``images`` of ``out`` by (scene_id, im_id); the ids seen."""
     rel = out.rel
@@ -81,13 +94,8 @@ def index_images(problems: Problems, out: Coco, split: str, images: list) -> set
             found = sorted(img) if isinstance(img, dict) else type(img).__name__
             problems.add(rel, f"expected images[{k}] to have keys {list(COCO_IMAGE_KEYS)}, found {found}")
             continue
-        if isinstance(img["id"], bool) or not isinstance(img["id"], int) or img["id"] < 1:
-            problems.add(rel, f"expected images[{k}] to have an integer id >= 1, found {img['id']!r}")
+        if not new_id(problems, rel, "image", k, img["id"], seen_img):
             continue
-        if img["id"] in seen_img:
-            problems.add(rel, f"expected unique image ids, found id {img['id']!r} twice")
-            continue
-        seen_img.add(img["id"])
         out.n_images += 1
         if img["split"] != split:
             problems.add(rel, f"image {img['id']}: expected split {split!r}, found {img['split']!r}")
@@ -112,13 +120,8 @@ def index_annotations(problems: Problems, out: Coco, seen_img: set, annotations:
         if not isinstance(ann, dict) or "id" not in ann or "image_id" not in ann:
             problems.add(rel, f"expected annotations[{k}] to have an id and an image_id, found {ann!r:.200}")
             continue
-        if isinstance(ann["id"], bool) or not isinstance(ann["id"], int) or ann["id"] < 1:
-            problems.add(rel, f"expected annotations[{k}] to have an integer id >= 1, found {ann['id']!r}")
+        if not new_id(problems, rel, "annotation", k, ann["id"], seen_ann):
             continue
-        if ann["id"] in seen_ann:
-            problems.add(rel, f"expected unique annotation ids, found id {ann['id']!r} twice")
-            continue
-        seen_ann.add(ann["id"])
         if ann["image_id"] not in seen_img:
             problems.add(rel, f"annotation {ann['id']}: expected an image_id of a listed image, found "
                               f"{ann['image_id']!r}")
