@@ -17,9 +17,9 @@ import json
 import math
 import sys
 import tempfile
-from importlib import metadata
 from pathlib import Path
 
+from tablesim import versions
 from tablesim.camera import DEFAULT_CAMERA
 
 GOLDEN_FILE = Path(__file__).parent / "golden" / "golden.json"
@@ -41,30 +41,10 @@ EVALUATIONS = {
     "tracking": ("thesis_kinect", dict(split="val", pose=("mesh",), tracker="particle,gaussian",
                                        track_seconds=(0.3,), motion="moving", limit=1)),
 }
-#: distributions whose versions decide the bytes
-DECIDING = ("mujoco", "numpy", "opencv-python-headless", "trimesh", "scipy", "albumentations", "torch",
-            "pycocotools", "pillow", "matplotlib")
-
-
 def stack() -> dict:
-    """The library versions and the GL renderer that decide the bytes."""
-    versions = {}
-    for dist in DECIDING:
-        try:
-            versions[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            versions[dist] = None
-    return {"versions": versions, "gl_renderer": gl_renderer()}
-
-
-def gl_renderer() -> str:
-    import tablesim  # noqa: F401  (selects the GL backend)
-    from tablesim.render import Renderer
-
-    with Renderer(8, 8):
-        from OpenGL import GL
-
-        return GL.glGetString(GL.GL_RENDERER).decode()
+    """The library versions and the GL backend/renderer that decide the bytes (tablesim's own record of them,
+    with torch and matplotlib, which decide the learned stage's numbers and the PNG plots)."""
+    return versions.stack(extra=("torch", "matplotlib"))
 
 
 def file_digests(root: Path) -> dict[str, str]:
