@@ -237,7 +237,8 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
                    "iou": float(gt_iou[g_idx])}
             est = by_det.get(d)
             if est is not None and est.status != "too_few_points":  # "did_not_converge" still has a pose
-                row.update(_pose_errors(est, g, catalog.get(g.label).model_points))
+                row.update(metrics.pose_errors(est.T_cam_obj, g.T_cam_obj, catalog.get(g.label).model_points,
+                                               est.has_rotation))
                 if est.has_rotation:
                     row.update(_bop_errors(est, g, catalog.get(g.label), sample.camera.K, syms))
                     if model_depth is not None:
@@ -260,11 +261,6 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
 def _bbox(mask: np.ndarray) -> list[int]:
 
     return list(mask_bbox(mask))
-
-
-def _pose_errors(est, gt, pts) -> dict:
-
-    return metrics.pose_errors(est.T_cam_obj, gt.T_cam_obj, pts, est.has_rotation)
 
 
 def _bop_errors(est, gt, cls, K, syms: dict) -> dict:
