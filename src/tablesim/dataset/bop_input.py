@@ -20,7 +20,6 @@ tests/test_bop_input.py).
 from __future__ import annotations
 
 import functools
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +35,7 @@ from tablesim.catalog import (
 )
 from tablesim.codecs import read_depth_png, read_mask_png
 from tablesim.dataset import bop
-from tablesim.dataset.reader import Sample
+from tablesim.dataset.reader import Sample, SampleSequence
 from tablesim.errors import DatasetError
 from tablesim.frame import Truth
 from tablesim.io import read_json, read_png
@@ -135,7 +134,7 @@ class BopDatasetReader:
         return BopSplitReader(self, name)
 
 
-class BopSplitReader:
+class BopSplitReader(SampleSequence):
     """The targeted images of one split, in (scene_id, im_id) order; ``image_id`` = position + 1."""
 
     def __init__(self, reader: BopDatasetReader, split: str):
@@ -172,13 +171,6 @@ class BopSplitReader:
         if unknown:
             raise DatasetError(f"{targets_path}: targets name obj_ids {unknown} that the models "
                                f"({reader.catalog.root}) do not have; models: {list(reader.catalog.category_ids)}")
-
-    def __len__(self) -> int:
-        return len(self.keys)
-
-    def __iter__(self) -> Iterator[Sample]:
-        for k in range(len(self)):
-            yield self[k]
 
     def __getitem__(self, k: int) -> Sample:
         scene_id, im_id = self.keys[k]

@@ -70,7 +70,20 @@ class DatasetReader:
         return SplitReader(self, name)
 
 
-class SplitReader:
+class SampleSequence:
+    """A split's samples in order: ``keys`` lists (scene_id, im_id); subclasses give ``__getitem__``."""
+
+    keys: list[tuple[int, int]]
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def __iter__(self) -> Iterator[Sample]:
+        for k in range(len(self)):
+            yield self[k]
+
+
+class SplitReader(SampleSequence):
     """The images of one split in (scene_id, im_id) order."""
 
     def __init__(self, reader: DatasetReader, split: str):
@@ -82,13 +95,6 @@ class SplitReader:
         start = _split_ranges(reader.manifest)[split].start
         self._image_ids = {k: start + n + 1 for n, k in enumerate(self.keys)}
         self._hues = _coco_hues(reader.root, reader.manifest["files"].get("coco", {}).get(split), split)
-
-    def __len__(self) -> int:
-        return len(self.keys)
-
-    def __iter__(self) -> Iterator[Sample]:
-        for k in range(len(self)):
-            yield self[k]
 
     def __getitem__(self, k: int) -> Sample:
         scene_id, im_id = self.keys[k]
