@@ -104,6 +104,17 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from tablesim.eval.harness import EvalConfig, evaluate, evaluate_results
     from tablesim.eval.report import bop_dataset_name, results_filename
 
+    if args.poses:
+        from tablesim.eval.bop_results import evaluate_poses
+
+        sc = evaluate_poses(args.poses, args.out, data=args.data, bop=args.bop, split=args.split,
+                            with_vsd=not args.no_vsd, check=not args.skip_check,
+                            show_progress=not args.quiet)["bop_results"]
+        vsd = "-" if sc["ar_vsd"] is None else f"{sc['ar_vsd']:.3f}"
+        print(f"AR {sc['ar']:.3f} (VSD {vsd}, MSSD {sc['ar_mssd']:.3f}, MSPD {sc['ar_mspd']:.3f}) over "
+              f"{sc['targets']} targets; wrote {args.out}/report.md, report.json")
+        return 0
+    args.split = args.split or "val"
     if args.results:
         if args.bop:
             raise TablesimError("--results (COCO results) is scored against a tablesim dataset (--data) only")
@@ -211,7 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--data", help="a dataset written by tablesim generate")
     where.add_argument("--bop", help="a standard BOP dataset ROOT/NAME (BOP 19 layout, targets file, mm models): "
                        "scored with the gt or degraded segmenter and the pose stages; no tracking")
-    ev.add_argument("--split", default="val")
+    ev.add_argument("--split", default=None, help="the split to score (default: val; with --poses, the results "
+                    "file's)")
     ev.add_argument("--segmenter", default="gt", choices=stages.names("segmenter"))
     ev.add_argument("--checkpoint", default=None,
                     help="weights of the learned segmenter (a tablesim train checkpoint; default: the shipped one)")
@@ -233,6 +245,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--skip-check", action="store_true", help="do not run tablesim check on the dataset first")
     ev.add_argument("--quiet", action="store_true")
     ev.add_argument("--results", default=None, help="score this COCO results file instead of running stages")
+    ev.add_argument("--poses", default=None, help="score this BOP 19 pose results file (METHOD_DATASET-SPLIT.csv, "
+                    "any method's) with VSD, MSSD, MSPD and AR as the BOP toolkit does, instead of running stages")
+    ev.add_argument("--no-vsd", action="store_true", help="with --poses: leave VSD out (no model rendering)")
     ev.add_argument("--out", required=True, help="report folder")
     ev.set_defaults(func=_cmd_evaluate)
 

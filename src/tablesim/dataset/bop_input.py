@@ -1,7 +1,7 @@
 """Read a standard BOP dataset (not made by tablesim) as tablesim ``Sample`` objects and a ``Catalog``.
 
 Layout (BOP 19): ``ROOT/NAME/{models_eval|models}/obj_{id:06d}.ply`` (mm) with ``models_info.json`` (diameter,
-symmetries), ``NAME/{split}_targets_bop19.json`` (or ``test_targets_bop19.json``), and
+symmetries), ``NAME/{split}_targets_bop19.json`` (or ``_bop24``, image targets; or ``test_targets_*.json``), and
 ``NAME/{split}/{scene:06d}/`` with ``scene_camera.json`` (per-image ``cam_K``, ``depth_scale``, optional
 ``cam_R_w2c``/``cam_t_w2c``), ``scene_gt.json``, optional ``scene_gt_info.json``, and per image
 ``rgb/{im:06d}.png|.jpg`` (or ``gray/``), ``depth/{im:06d}.png`` and ``mask_visib/{im:06d}_{gt:06d}.png``
@@ -42,7 +42,10 @@ from tablesim.io import read_json, read_png
 
 MM = 1e-3
 NEAR, FAR = 0.01, 100.0  # m: BOP datasets state no sensor range
-TARGETS = "{split}_targets_bop19.json"
+TARGETS = "{split}_targets_{version}.json"
+#: BOP 24 image targets: the objects with an instance at least this visible are the image's targets
+#: (``enumerate_test_targets.py``'s ``visib_gt_min``).
+TARGET_VISIB_MIN = 0.1
 
 
 def _frozen(a) -> np.ndarray:
@@ -109,11 +112,12 @@ def _bop_class(folder: Path, obj_id: int, record, info_path: Path) -> ObjectClas
 
 
 def targets_file(root: Path, split: str) -> Path:
-    """``{split}_targets_bop19.json``; for a split type such as T-LESS' ``test_primesense`` (``test_*``) without
-    its own, ``test_targets_bop19.json`` (the name BOP gives it)."""
-    path = root / TARGETS.format(split=split)
-    fallback = root / TARGETS.format(split=split.split("_")[0])
-    return fallback if not path.is_file() and fallback.is_file() else path
+    """The split's targets file: ``{split}_targets_bop19.json``, else ``{split}_targets_bop24.json`` (BOP 24 image
+    targets); for a split type such as T-LESS' ``test_primesense`` (``test_*``) without its own, the ones of
+    ``test`` (the names BOP gives them). The BOP 19 name when none exists (the error names it)."""
+    names = [TARGETS.format(split=s, version=v) for s in dict.fromkeys((split, split.split("_")[0]))
+             for v in ("bop19", "bop24")]
+    return next((root / n for n in names if (root / n).is_file()), root / names[0])
 
 
 class BopDatasetReader:
@@ -147,14 +151,16 @@ class BopSplitReader(SampleSequence):
         targets = read_json(targets_path)
         if not isinstance(targets, list) or not targets:
             raise DatasetError(f"{targets_path}: expected a non-empty list of targets, found {targets!r}")
-        self._targets: dict[tuple[int, int], set[int]] = {}
+        self._targets: dict[tuple[int, int], dict[int, int | None]] = {}
         for t in targets:
             try:
                 key = (int(t["scene_id"]), int(t["im_id"]))
-                self._targets.setdefault(key, set()).add(int(t["obj_id"]))
+                objects = self._targets.setdefault(key, {})
+                if "obj_id" in t:
+                    objects[int(t["obj_id"])] = int(t["inst_count"]) if "inst_count" in t else None
             except (KeyError, TypeError, ValueError) as exc:
-                raise DatasetError(f"{targets_path}: expected scene_id, im_id and obj_id in each target, found "
-                                   f"{t!r}") from exc
+                raise DatasetError(f"{targets_path}: expected scene_id and im_id (and obj_id, inst_count for BOP "
+                                   f"19) in each target, found {t!r}") from exc
         self._scenes: dict[int, bop.SceneFiles] = {}
         for scene_id, im_id in sorted(self._targets):
             if scene_id not in self._scenes:
@@ -166,6 +172,7 @@ class BopSplitReader(SampleSequence):
             if im_id not in files.camera or im_id not in files.gt:
                 raise DatasetError(f"{targets_path}: a target names image {im_id} of scene {scene_id}, which "
                                    f"{files.dir} does not have (scene_camera.json/scene_gt.json)")
+            self._fill_counts(files, im_id, self._targets[(scene_id, im_id)])
         self.keys = sorted(self._targets)
         unknown = sorted({o for obj_ids in self._targets.values() for o in obj_ids} - set(reader.catalog.category_ids))
         if unknown:
@@ -186,6 +193,27 @@ class BopSplitReader(SampleSequence):
         gts = tuple(self._gt(files, im_id, g, gt) for g, gt in enumerate(files.gt[im_id])
                     if int(gt["obj_id"]) in wanted)
         return Sample(self.split, scene_id, im_id, k + 1, rgb, depth.astype(np.float32), camera, gts)
+
+    def inst_counts(self, k: int) -> dict[int, int]:
+        """The targets of image ``k``: obj_id -> how many of its instances are targets (BOP 19 ``inst_count``)."""
+        return dict(self._targets[self.keys[k]])
+
+    @staticmethod
+    def _fill_counts(files, im_id: int, objects: dict[int, int | None]) -> None:
+        """Complete one image's targets in place: for image targets (BOP 24: no objects named), every object
+        with an instance of ``visib_fract >= TARGET_VISIB_MIN`` (every instance's object without
+        ``scene_gt_info.json``); an ``inst_count`` not given: the object's instance count in the image."""
+        gts = files.gt[im_id]
+        infos = files.gt_info.get(im_id) if files.gt_info is not None else None
+        if not objects:
+            for g, gt in enumerate(gts):
+                if infos is None or g >= len(infos) or float(infos[g]["visib_fract"]) >= TARGET_VISIB_MIN:
+                    objects.setdefault(int(gt["obj_id"]), None)
+        for obj_id, count in objects.items():
+            if count is None:
+                seen = [g for g, gt in enumerate(gts) if int(gt["obj_id"]) == obj_id]
+                objects[obj_id] = sum(1 for g in seen if infos is None or g >= len(infos)
+                                      or float(infos[g]["visib_fract"]) >= TARGET_VISIB_MIN)
 
     def _gt(self, files, im_id: int, gt_id: int, gt: dict) -> Truth:
         cls = self.reader.catalog.by_id(int(gt["obj_id"]))

@@ -297,7 +297,9 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
             if cfg.pose_scored:
                 intr = sample.camera.intrinsics
                 if intr not in model_depths:
-                    model_depths[intr] = _model_depth(intr)
+                    from tablesim.eval.model_depth import vsd_renderer
+
+                    model_depths[intr] = vsd_renderer(intr)
                 model_depth = model_depths[intr]
             out.append(evaluate_image(cfg, sample, pipeline, catalog, estimators, tracking, model_depth))
         return out
@@ -307,17 +309,6 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
         for model_depth in model_depths.values():
             if model_depth is not None:
                 model_depth.close()
-
-
-def _model_depth(intrinsics):
-    """The VSD model depth renderer for a camera; None (VSD left out) where MuJoCo cannot render it (pixels far
-    from square)."""
-    from tablesim.eval.model_depth import CanvasModelDepth
-
-    try:
-        return CanvasModelDepth(intrinsics)
-    except ConfigError:
-        return None
 
 
 def check_data(data: str | Path, check: bool = True) -> Path:

@@ -110,3 +110,12 @@ class CanvasModelDepth:
 
     def close(self) -> None:
         self._inner.close()
+
+
+def vsd_renderer(intrinsics: CameraIntrinsics) -> CanvasModelDepth | None:
+    """The VSD model depth renderer for a camera; None (VSD left out) where MuJoCo cannot render it (pixels far
+    from square)."""
+    try:
+        return CanvasModelDepth(intrinsics)
+    except ConfigError:
+        return None
