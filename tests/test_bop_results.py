@@ -192,3 +192,17 @@ def test_cli_evaluate_poses(datasets, tmp_path, capsys):
     bad.write_text(csv.read_text())
     assert main(["evaluate", "--bop", str(root), "--poses", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "METHOD_DATASET-SPLIT" in capsys.readouterr().err
+
+
+def test_own_results_file_scores_as_the_report(datasets, tmp_path):
+    """``evaluate``'s BOP scores (each target scored with its mask-matched estimate, sampled model points) and
+    ``--poses`` on the results file it wrote (the toolkit's matching, mesh vertices) agree."""
+    from tablesim.eval.harness import EvalConfig, evaluate
+
+    ds, _ = datasets
+    report = evaluate(EvalConfig(data=str(ds), split="val", pose=("mesh",)), tmp_path / "r", show_progress=False)
+    own = report["pose"]["mesh_pose"]["all"]
+    sc = evaluate_poses(tmp_path / "r" / "meshpose_tablesim-val.csv", tmp_path / "p", data=ds)["bop_results"]
+    assert sc["targets"] == own["n"]
+    for key in ("ar_vsd", "ar_mssd", "ar_mspd", "ar"):
+        assert sc[key] == pytest.approx(own[key], abs=0.03), key

@@ -112,7 +112,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                             show_progress=not args.quiet)["bop_results"]
         vsd = "-" if sc["ar_vsd"] is None else f"{sc['ar_vsd']:.3f}"
         print(f"AR {sc['ar']:.3f} (VSD {vsd}, MSSD {sc['ar_mssd']:.3f}, MSPD {sc['ar_mspd']:.3f}) over "
-              f"{sc['targets']} targets; wrote {args.out}/report.md, report.json")
+              f"{sc['targets']} targets, {sc['average_time_per_image']:.3f} s per image; wrote {args.out}/report.md, "
+              "report.json")
         return 0
     args.split = args.split or "val"
     if args.results:

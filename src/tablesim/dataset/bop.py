@@ -89,6 +89,13 @@ def canonical_rotation(R: np.ndarray, obj_id: int, canonical: frozenset[int]) ->
     return np.eye(3) if int(obj_id) in canonical else np.asarray(R, dtype=np.float64)
 
 
+def canonical_pose(T: np.ndarray, obj_id: int, canonical: frozenset[int]) -> np.ndarray:
+    """The 4x4 pose ``T`` with its rotation made canonical (:func:`canonical_rotation`): what BOP errors of a
+    fully symmetric object compare (its centre only)."""
+    T = np.asarray(T, dtype=np.float64)
+    return make_pose(canonical_rotation(T[:3, :3], obj_id, canonical), T[:3, 3]) if int(obj_id) in canonical else T
+
+
 def bop_json_bytes(content) -> bytes:
     """bop_toolkit's ``save_json`` layout: one top-level entry per line, int keys in numeric order."""
     if isinstance(content, dict):

@@ -35,7 +35,7 @@ from tqdm import tqdm
 
 from tablesim import bop_metrics
 from tablesim.catalog import load_catalog
-from tablesim.dataset.bop import canonical_obj_ids
+from tablesim.dataset.bop import canonical_obj_ids, canonical_pose
 from tablesim.dataset.bop_input import BopDatasetReader
 from tablesim.dataset.files import BOP_DIR
 from tablesim.errors import ConfigError, DatasetError
@@ -174,10 +174,10 @@ def score_image(sample, estimates: list[PoseEstimate], inst_counts: dict[int, in
         E, G = len(kept), len(gts)
         mssd, mspd = np.zeros((E, G)), np.zeros((E, G))
         vsd = None if model_depth is None else np.zeros((E, G, len(bop_metrics.VSD_TAUS)))
-        gt_poses = [_pose(g.T_cam_obj, obj_id in canonical) for g in gts]
+        gt_poses = [canonical_pose(g.T_cam_obj, obj_id, canonical) for g in gts]
         gt_depths = [] if model_depth is None else [model_depth.depth(cls, T) for T in gt_poses]
         for i, est in enumerate(kept):
-            T_e = _pose(est.T_cam_obj, obj_id in canonical)
+            T_e = canonical_pose(est.T_cam_obj, obj_id, canonical)
             depth_e = None if model_depth is None else model_depth.depth(cls, T_e)
             for j, T_g in enumerate(gt_poses):
                 args = (T_e[:3, :3], T_e[:3, 3], T_g[:3, :3], T_g[:3, 3])
@@ -188,14 +188,6 @@ def score_image(sample, estimates: list[PoseEstimate], inst_counts: dict[int, in
                     vsd[i, j] = bop_metrics.vsd(depth_e, gt_depths[j], sample.depth, K, diameter=cls.diameter)
         groups.append(Group(obj_id, np.array([e.score for e in kept]), mssd, mspd, vsd))
     return groups
-
-
-def _pose(T: np.ndarray, rotation_free: bool) -> np.ndarray:
-    if not rotation_free:
-        return T
-    out = np.eye(4)
-    out[:3, 3] = T[:3, 3]
-    return out
 
 
 def _ar(groups: list[Group]) -> dict:

@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from tablesim import bop_metrics, codecs, metrics
 from tablesim.augment import AUGMENT_PRESETS, augmentation
-from tablesim.dataset.bop import canonical_obj_ids
+from tablesim.dataset.bop import canonical_obj_ids, canonical_pose
 from tablesim.dataset.bop_input import BopDatasetReader, eval_catalog
 from tablesim.dataset.check import check_dataset
 from tablesim.dataset.coco import load_coco
@@ -240,7 +240,7 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
                 row.update(metrics.pose_errors(est.T_cam_obj, g.T_cam_obj, catalog.get(g.label).model_points,
                                                est.has_rotation))
                 if est.has_rotation:
-                    row.update(_bop_errors(est, g, catalog.get(g.label), sample.camera.K, syms))
+                    row.update(_bop_errors(est, g, catalog.get(g.label), sample.camera.K, syms, canonical))
                     if model_depth is not None:
                         cls = catalog.get(g.label)
                         if g_idx not in gt_depth:
@@ -263,12 +263,14 @@ def _bbox(mask: np.ndarray) -> list[int]:
     return list(mask_bbox(mask))
 
 
-def _bop_errors(est, gt, cls, K, syms: dict) -> dict:
+def _bop_errors(est, gt, cls, K, syms: dict, canonical: frozenset[int]) -> dict:
     """BOP 19 MSSD (m) and MSPD (px) of one estimate, with the class' model points and catalog symmetries
-    sampled as the BOP toolkit does (``bop_metrics.symmetry_transformations``, ``max_sym_disc_step`` 0.01)."""
+    sampled as the BOP toolkit does (``bop_metrics.symmetry_transformations``, ``max_sym_disc_step`` 0.01); a
+    fully symmetric class (``canonical``: the sphere) compares centres only, as its BOP files state it."""
     if cls.name not in syms:
         syms[cls.name] = bop_metrics.symmetry_transformations(cls.symmetries_discrete, cls.symmetries_continuous)
-    T_e, T_g = est.T_cam_obj, gt.T_cam_obj
+    T_e = canonical_pose(est.T_cam_obj, cls.category_id, canonical)
+    T_g = canonical_pose(gt.T_cam_obj, cls.category_id, canonical)
     args = (T_e[:3, :3], T_e[:3, 3], T_g[:3, :3], T_g[:3, 3])
     mspd = bop_metrics.mspd(*args, K, cls.model_points, syms[cls.name])
     return {"mssd_m": bop_metrics.mssd(*args, cls.model_points, syms[cls.name]),
