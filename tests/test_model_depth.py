@@ -7,8 +7,7 @@ import pytest
 
 from tablesim import bop_metrics as B
 from tablesim.catalog import load_catalog
-from tablesim.errors import ConfigError
-from tablesim.eval.model_depth import CanvasModelDepth, ModelDepthRenderer
+from tablesim.eval.model_depth import ModelDepthRenderer
 from tablesim.geometry import CameraIntrinsics
 
 INTR = CameraIntrinsics.centred(160, 120, 107.4)
@@ -47,20 +46,28 @@ def test_vsd_on_rendered_depth(cube_depths):
     assert 0 < expected < 1
 
 
-def test_an_off_centre_camera_is_refused():
-    with pytest.raises(ConfigError):
-        ModelDepthRenderer(CameraIntrinsics(160, 120, 100.0, 100.0, 70.0, 59.5))
-
-
 def test_an_off_centre_camera_renders_as_a_crop_of_a_centred_one(cube_depths):
     cube, d = cube_depths
     x0, y0, x1, y1 = 6, 3, 2, 5  # cut off left, top, right, bottom: the principal point moves off the centre
     K = INTR
     crop = CameraIntrinsics(K.width - x0 - x1, K.height - y0 - y1, K.fx, K.fy, K.cx - x0, K.cy - y0)
-    r = CanvasModelDepth(crop)
-    try:
-        np.testing.assert_array_equal(r.depth(cube, at()), d["gt"][y0:K.height - y1, x0:K.width - x1])
-    finally:
-        r.close()
-    with pytest.raises(ConfigError, match="square pixels"):
-        CanvasModelDepth(CameraIntrinsics(160, 120, 120.0, 107.4, 79.5, 59.5))
+    with ModelDepthRenderer(crop) as r:
+        got = r.depth(cube, at(x=0.02, y=-0.01))
+    with ModelDepthRenderer(INTR) as r:
+        want = r.depth(cube, at(x=0.02, y=-0.01))[y0:K.height - y1, x0:K.width - x1]
+    both = (got > 0) & (want > 0)
+    assert both.sum() >= 0.99 * max((got > 0).sum(), (want > 0).sum())  # at most an edge pixel's rounding apart
+    np.testing.assert_allclose(got[both], want[both], atol=1e-5)
+
+
+def test_unequal_focal_lengths_stretch_the_image(cube_depths):
+    cube, d = cube_depths
+    wide = CameraIntrinsics(160, 120, 2 * INTR.fy, INTR.fy, INTR.cx, INTR.cy)
+    with ModelDepthRenderer(wide) as r:
+        face = r.depth(cube, at()) > 0
+    ys, xs = np.nonzero(face)
+    ys0, xs0 = np.nonzero(d["gt"] > 0)
+    width = 0.05 * INTR.fy / 0.575  # px: the 5 cm face at 0.575 m
+    assert np.ptp(xs0) + 1 == pytest.approx(width, abs=1.0)
+    assert np.ptp(xs) + 1 == pytest.approx(2 * width, abs=1.0)  # fx = 2 fy: twice as wide, as tall
+    assert np.ptp(ys) == np.ptp(ys0)

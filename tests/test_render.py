@@ -37,9 +37,8 @@ def test_frame_types_and_conventions(thesis_frame):
     assert np.allclose(f.camera.K, [[107.4, 0, 79.5], [0, 107.4, 59.5], [0, 0, 1]])
 
 
-def test_depth_of_the_table_plane_equals_the_known_distance(renderer, thesis_scene, thesis_frame):
-    """Each table-top pixel's depth equals the planar distance of its ray's hit on the plane z = top."""
-    scene, f = thesis_scene, thesis_frame
+def _table_depth_error(renderer, scene, f) -> float:
+    """Max |depth - ray/table-plane planar distance| (m) over the table-top pixels (> 500 of them)."""
     surface = scene.surfaces[0]
     g2i = np.zeros(scene.model.ngeom, np.int32)
     for g in range(scene.model.ngeom):
@@ -56,8 +55,31 @@ def test_depth_of_the_table_plane_equals_the_known_distance(renderer, thesis_sce
     local = (hit[:, :2] - surface.centre[:2]) @ surface.axes
     on_top = np.all(np.abs(local) < surface.half - 0.01, axis=1).reshape(H, W) & table
     assert on_top.sum() > 500
-    err = np.abs(f.depth[on_top] - s.reshape(H, W)[on_top])
-    assert err.max() < 1e-3, f"max depth error {err.max() * 1000:.2f} mm"
+    return float(np.abs(f.depth[on_top] - s.reshape(H, W)[on_top]).max())
+
+
+def test_depth_of_the_table_plane_equals_the_known_distance(renderer, thesis_scene, thesis_frame):
+    """Each table-top pixel's depth equals the planar distance of its ray's hit on the plane z = top."""
+    err = _table_depth_error(renderer, thesis_scene, thesis_frame)
+    assert err < 1e-3, f"max depth error {err * 1000:.2f} mm"
+
+
+#: A camera MuJoCo's field of view cannot say: fx != fy and the principal point well off the image centre.
+ODD_CAMERA = {"width": 160, "height": 120, "fx": 125.0, "fy": 100.0, "cx": 70.3, "cy": 66.8}
+
+
+def test_any_pinhole_k_renders_exactly():
+    """An fx != fy, off-centre K: table depth equals its rays' planar distance and amodal masks equal the
+    model's projection through that K (``render.set_camera``)."""
+    from tablesim.presets import load_preset
+
+    scene = sample_scene(load_preset("thesis", camera=ODD_CAMERA, num_objects=7, exact=True), sample_rng(1, 0))
+    with Renderer(160, 120) as r:
+        f = r.render(scene)
+        assert np.allclose(f.camera.K, [[125.0, 0, 70.3], [0, 100.0, 66.8], [0, 0, 1]])
+        err = _table_depth_error(r, scene, f)
+    assert err < 1e-3, f"max depth error {err * 1000:.2f} mm"
+    _check_amodal_is_projection(f)
 
 
 def test_depth_and_ids_match_mujocos_own_renderer(thesis_scene, thesis_frame):
@@ -94,21 +116,25 @@ def test_visible_depth_lies_on_the_model_surface(thesis_frame, clutter_frame, th
             assert dist.mean() < 2e-3, f"{o.label}: mean distance {dist.mean() * 1000:.2f} mm"
 
 
-def test_amodal_mask_is_the_projection_of_the_model(thesis_frame, clutter_frame):
+def _check_amodal_is_projection(f) -> None:
     from tablesim.catalog import load_catalog
 
     cat = load_catalog()
+    for o in f.objects:
+        cls = cat.get(o.label)
+        amodal = f.amodal_mask(o.instance_id)
+        uv = project(f.camera.K, transform(o.T_cam_obj, cls.vertices))
+        raster = rasterize(uv, cls.faces, f.shape)
+        if raster.sum() < 20:
+            continue
+        iou = (raster & amodal).sum() / (raster | amodal).sum()
+        assert iou >= 0.95, f"{o.label}: IoU {iou:.3f}"
+        assert not (f.visible_mask(o.instance_id) & ~amodal).any(), "visible must be a subset of amodal"
+
+
+def test_amodal_mask_is_the_projection_of_the_model(thesis_frame, clutter_frame):
     for f in (thesis_frame, clutter_frame):
-        for o in f.objects:
-            cls = cat.get(o.label)
-            amodal = f.amodal_mask(o.instance_id)
-            uv = project(f.camera.K, transform(o.T_cam_obj, cls.vertices))
-            raster = rasterize(uv, cls.faces, f.shape)
-            if raster.sum() < 20:
-                continue
-            iou = (raster & amodal).sum() / (raster | amodal).sum()
-            assert iou >= 0.95, f"{o.label}: IoU {iou:.3f}"
-            assert not (f.visible_mask(o.instance_id) & ~amodal).any(), "visible must be a subset of amodal"
+        _check_amodal_is_projection(f)
 
 
 def test_object_states_are_consistent(thesis_frame, clutter_frame):

@@ -136,8 +136,9 @@ def test_too_many_objects_for_the_table():
 
 
 def test_bad_camera_is_rejected():
-    with pytest.raises(ConfigError, match="fx == fy"):
-        load_preset("thesis", camera={"fx": 400.0, "fy": 429.6}).intrinsics()
+    with pytest.raises(ConfigError, match="positive focal lengths"):
+        load_preset("thesis", camera={"fx": -400.0, "fy": 429.6})
+    assert load_preset("thesis", camera={"fx": 400.0, "fy": 429.6}).intrinsics().fx == 400.0  # any K renders
 
 
 def test_upright_objects_stand_upright_after_settling():

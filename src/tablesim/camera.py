@@ -22,7 +22,6 @@ from tablesim.geometry import CameraIntrinsics
 #: camera given without ``fy`` has this field of view at its own height.
 DEFAULT_WIDTH, DEFAULT_HEIGHT, DEFAULT_FY = 640, 480, 429.6
 HEAD_MOUNT = "head_camera"  # the camera's name in the robot's MJCF
-CENTRE_TOL = 1e-9  # px: a principal point this close to the image centre counts as centred
 
 _REAL = ("fx", "fy", "cx", "cy", "near", "far")
 
@@ -97,11 +96,7 @@ class CameraConfig:
     @property
     def is_centred(self) -> bool:
         """True for square pixels (fx == fy) with the principal point at the image centre (within 1e-9 px)."""
-        return (
-            abs(self.fx - self.fy) <= CENTRE_TOL
-            and abs(self.cx - (self.width - 1) / 2) <= CENTRE_TOL
-            and abs(self.cy - (self.height - 1) / 2) <= CENTRE_TOL
-        )
+        return self.intrinsics().is_centred
 
     def intrinsics(self) -> CameraIntrinsics:
         """The pinhole model (size and full K) of this camera."""

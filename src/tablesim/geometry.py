@@ -88,6 +88,10 @@ def rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
     return float(math.acos(min(1.0, max(-1.0, c))))
 
 
+#: px: a principal point this close to the image centre (and fx this close to fy) counts as centred.
+CENTRE_TOL = 1e-9
+
+
 @dataclass(frozen=True)
 class CameraIntrinsics:
     """A pinhole camera: image size in pixels, focal lengths and principal point in pixels."""
@@ -114,6 +118,13 @@ class CameraIntrinsics:
     def K(self) -> np.ndarray:
         """3x3 camera matrix."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def is_centred(self) -> bool:
+        """True for square pixels (fx == fy) with the principal point at the image centre ``((W-1)/2, (H-1)/2)``,
+        within ``CENTRE_TOL`` px."""
+        return (abs(self.fx - self.fy) <= CENTRE_TOL and abs(self.cx - (self.width - 1) / 2) <= CENTRE_TOL
+                and abs(self.cy - (self.height - 1) / 2) <= CENTRE_TOL)
 
     @property
     def fovy(self) -> float:

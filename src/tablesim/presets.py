@@ -66,16 +66,9 @@ class Preset:
             raise ConfigError(f"preset {self.name!r}: expected camera to be a CameraConfig, found {self.camera!r}")
 
     def intrinsics(self) -> CameraIntrinsics:
-        """The head camera as the renderer draws it. MuJoCo's camera has one field of view and an image-centred
-        principal point, so a camera with fx != fy or an off-centre principal point is refused."""
-        c = self.camera
-        if not c.is_centred:
-            raise ConfigError(
-                "expected a camera with fx == fy and the principal point at the image centre "
-                f"((W-1)/2, (H-1)/2) = ({(c.width - 1) / 2}, {(c.height - 1) / 2}); "
-                f"found fx={c.fx}, fy={c.fy}, cx={c.cx}, cy={c.cy}"
-            )
-        return CameraIntrinsics.centred(c.width, c.height, c.fy)
+        """The head camera as the renderer draws it: size and full K (any fx, fy and principal point;
+        ``tablesim.render.set_camera``)."""
+        return self.camera.intrinsics()
 
     def shadow_size(self) -> int:
         """Shadow-map side in texels: ``camera.shadow_size`` if given, else 4096 at 640 px image width scaled

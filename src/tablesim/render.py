@@ -26,8 +26,28 @@ import numpy as np
 from tablesim._gl import GL_HELP, select_backend
 from tablesim.errors import RenderError
 from tablesim.frame import Frame, ObjectState
-from tablesim.geometry import mask_bbox, project, transform
+from tablesim.geometry import CameraIntrinsics, mask_bbox, project, transform
 from tablesim.sensors import cut_to_range
+
+
+def set_camera(cam, intr: CameraIntrinsics) -> None:
+    """Make the MjSpec camera ``cam`` render the pinhole ``intr`` exactly (OpenCV convention: pixel centres at
+    integers, the top-left pixel's centre at (0, 0)).
+
+    A centred camera with square pixels gets its vertical field of view (``fovy``). Any other K uses MuJoCo's
+    intrinsic camera: ``resolution`` (W, H), ``sensor_size`` (W, H) so that one length unit is one pixel,
+    ``focal_pixel`` (fx, fy) and ``principal_pixel``, MuJoCo's offset of the principal point from the image
+    centre, which counts from the centre towards the left and the top: ``((W-1)/2 - cx, (H-1)/2 - cy)``
+    (measured: tests/test_render.py projects points through both and compares with ``geometry.project``).
+    """
+    if intr.is_centred:
+        cam.fovy = float(np.degrees(intr.fovy))
+        return
+    W, H = intr.width, intr.height
+    cam.resolution = [W, H]
+    cam.sensor_size = [float(W), float(H)]
+    cam.focal_pixel = [float(intr.fx), float(intr.fy)]
+    cam.principal_pixel = [(W - 1) / 2 - float(intr.cx), (H - 1) / 2 - float(intr.cy)]
 
 
 def _gl_context(width: int, height: int):

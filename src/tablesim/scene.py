@@ -35,6 +35,7 @@ from tablesim.geometry import R_GL_CV, Camera, make_pose, mat_to_quat, project, 
 from tablesim.kinematics import ARM_JOINTS
 from tablesim.placement import Surface, layout_clutter, layout_spread, sample_colours, sample_hues
 from tablesim.presets import SURFACE_SITES, Preset, load_preset
+from tablesim.render import set_camera
 
 ROBOT_ROOT = "robot"
 GRIPPERS = ("left_gripper", "right_gripper")
@@ -221,7 +222,7 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
     cam = spec.camera(preset.camera.mount)
     if cam is None:
         raise AssetError(f"scene {preset.scene!r}: expected a camera named {preset.camera.mount!r}, found none")
-    cam.fovy = math.degrees(intr.fovy)
+    set_camera(cam, intr)
     spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, intr.width)
     spec.visual.global_.offheight = max(spec.visual.global_.offheight, intr.height)
     spec.visual.quality.shadowsize = preset.shadow_size()

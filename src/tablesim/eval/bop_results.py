@@ -158,7 +158,7 @@ class Group:
 def score_image(sample, estimates: list[PoseEstimate], inst_counts: dict[int, int], catalog, model_depth=None,
                 cache: dict | None = None) -> list[Group]:
     """The groups of one target image (``sample`` as ``BopSplitReader`` gives it); ``model_depth`` a
-    ``CanvasModelDepth`` for the image's camera, or None to leave VSD out."""
+    ``ModelDepthRenderer`` for the image's camera, or None to leave VSD out."""
     cache = {} if cache is None else cache
     canonical = canonical_obj_ids(catalog)
     K, width = sample.camera.K, sample.camera.intrinsics.width
