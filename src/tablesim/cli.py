@@ -19,6 +19,47 @@ def _camera_overrides(args: argparse.Namespace) -> dict:
     return {k: v for k, v in (("width", args.width), ("height", args.height), ("fy", args.fy)) if v is not None}
 
 
+def _rerun_log(args: argparse.Namespace, application: str, catalog=None):
+    """A ``tablesim.rerun_log.RerunLog`` when ``--rerun`` (spawn a viewer) or ``--rrd FILE`` (write, headless)
+    is given, else None; opened before any long work, so a missing rerun SDK or an unwritable file fails first."""
+    if not (args.rerun or args.rrd):
+        return None
+    from tablesim.catalog import load_catalog
+    from tablesim.rerun_log import RerunLog, open_stream
+
+    return RerunLog(open_stream(application, args.rrd, spawn=args.rerun), catalog or load_catalog(),
+                    compress=args.compress)
+
+
+def _add_rerun_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--rerun", action="store_true", help="log to a rerun viewer it spawns (pip install "
+                        "'tablesim[viewer]')")
+    parser.add_argument("--rrd", default=None, help="log to this rerun recording file (.rrd; headless)")
+    parser.add_argument("--compress", action="store_true", help="rerun images as PNG (depth to 1 mm): smaller "
+                        "files, slower logging")
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from tablesim.dataset.reader import DatasetReader
+    from tablesim.io import read_json
+    from tablesim.rerun_log import log_dataset
+
+    reader = DatasetReader(args.dir)
+    splits = [s.strip() for s in args.split.split(",") if s.strip()] if args.split else None
+    limit = args.limit
+    if args.report:
+        config = read_json(f"{args.report}/report.json").get("config", {})
+        splits = splits or [config.get("split", "val")]
+        limit = limit if limit is not None else config.get("limit")
+    args.rerun = args.rerun or not args.rrd  # no file: show it in a viewer
+    log = _rerun_log(args, "tablesim view", reader.catalog)
+    counts = log_dataset(log, reader, splits, limit, args.report)
+    log.close()
+    where = args.rrd if args.rrd else "the viewer"
+    print(f"logged {', '.join(f'{n} {s} images' for s, n in counts.items())} to {where}")
+    return 0
+
+
 def _cmd_show(args: argparse.Namespace) -> int:
     from tablesim.io import write_png
     from tablesim.presets import load_preset
@@ -120,6 +161,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         noise=args.noise, augment=args.augment,
         offsets=_floats(args.offset), seed=args.seed, limit=args.limit, check=not args.skip_check,
     )
+    log = _rerun_log(args, "tablesim evaluate")
     report = evaluate(cfg, args.out, workers=args.workers, show_progress=not args.quiet)
     seg = report["segmentation"]
     print(f"detection rate {seg['detection_rate']:.2f} %, error rate {seg['error_rate']:.2f} %, "
@@ -130,14 +172,39 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                                                   if m["adds_auc"] is not None else ""))
     bop_files = "".join(f", {results_filename(stage, args.split, bop_dataset_name(cfg))}" for stage in report["pose"])
     print(f"wrote {args.out}/report.md, report.json, curves.png, instances.csv{bop_files}")
+    if log is not None:
+        _log_evaluation(log, cfg, args)
     return 0
+
+
+def _log_evaluation(log, cfg, args: argparse.Namespace) -> None:
+    """Replay the evaluated images with the report's estimates and per-object errors into ``log``."""
+    from tablesim.dataset.bop_input import eval_catalog
+    from tablesim.eval.harness import open_split
+    from tablesim.eval.report import bop_dataset_name
+    from tablesim.rerun_log import RerunLog, log_split, report_stages
+
+    log = RerunLog(log.stream, eval_catalog(cfg.bop), log.compress) if cfg.bop else log
+    n = log_split(log, open_split(cfg), cfg.limit, args.out, report_stages(args.out, cfg.split, bop_dataset_name(cfg)))
+    log.close()
+    print(f"logged {n} images to {args.rrd or 'the viewer'}")
 
 
 def _cmd_env_demo(args: argparse.Namespace) -> int:
     from tablesim.envs.demo import run_env_demo
 
+    log = _rerun_log(args, "tablesim env-demo")
+    on_step = None
+    if log is not None:
+        from tablesim.rerun_log import log_env_step
+
+        def on_step(step, env, info, reward):
+            log_env_step(log, step, env.frame, info, reward)
+
     result = run_env_demo(args.policy, episodes=args.episodes, out=args.out, seed=args.seed,
-                          width=args.width, height=args.height, max_steps=args.max_steps)
+                          width=args.width, height=args.height, max_steps=args.max_steps, on_step=on_step)
+    if log is not None:
+        log.close()
     print(f"wrote {result['path']} ({result['frames']} frames; successes: {result['successes']})")
     return 0
 
@@ -151,8 +218,18 @@ def _cmd_track_demo(args: argparse.Namespace) -> int:
                           f"{args.tracker!r}")
     for t in trackers:
         stages.validate("tracker", t)
+    log = _rerun_log(args, "tablesim track-demo")
+    on_frame = None
+    if log is not None:
+        from tablesim.rerun_log import log_track_step
+
+        def on_frame(t, frame, estimates):
+            log_track_step(log, t, frame, estimates)
+
     result = run_track_demo(args.out, trackers, args.preset, args.seed, args.motion, args.seconds, args.hz,
-                            args.segmenter, args.width, args.height)
+                            args.segmenter, args.width, args.height, on_frame=on_frame)
+    if log is not None:
+        log.close()
     again = ", ".join(f"{k} {v}" for k, v in result["reinitialized"].items())
     print(f"wrote {result['path']} ({result['frames']} frames; re-initialisations: {again})")
     return 0
@@ -234,6 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--quiet", action="store_true")
     ev.add_argument("--results", default=None, help="score this COCO results file instead of running stages")
     ev.add_argument("--out", required=True, help="report folder")
+    _add_rerun_arguments(ev)
     ev.set_defaults(func=_cmd_evaluate)
 
     demo = sub.add_parser("env-demo", help="run a policy in tablesim/TableTop-v0 and write a GIF (head | overview)")
@@ -244,6 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--width", type=int, default=320)
     demo.add_argument("--height", type=int, default=240)
     demo.add_argument("--max-steps", type=int, default=100)
+    _add_rerun_arguments(demo)
     demo.set_defaults(func=_cmd_env_demo)
 
     td = sub.add_parser("track-demo", help="track a scene's objects and draw the tracked model outlines (GIF)")
@@ -258,6 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     td.add_argument("--segmenter", default="gt", choices=stages.names("segmenter"), help="initial detections")
     td.add_argument("--width", type=int, default=640)
     td.add_argument("--height", type=int, default=480)
+    _add_rerun_arguments(td)
     td.set_defaults(func=_cmd_track_demo)
 
     from tablesim.learn.cli import add_train_arguments
@@ -277,6 +357,15 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--out", required=True, help="output folder (new or empty)")
     ex.add_argument("--split", default=None, help="comma-separated splits (default: all)")
     ex.set_defaults(func=_cmd_export)
+
+    view = sub.add_parser("view", help="log a dataset (and an evaluation's estimates) to rerun: a viewer or an .rrd")
+    view.add_argument("dir", help="a dataset written by tablesim generate")
+    view.add_argument("--split", default=None, help="comma-separated splits (default: all, or the --report's)")
+    view.add_argument("--limit", type=int, default=None, help="only the first N images of each split")
+    view.add_argument("--report", default=None, help="a tablesim evaluate --out folder of this dataset: its "
+                      "estimates and per-object errors too")
+    _add_rerun_arguments(view)
+    view.set_defaults(func=_cmd_view)
     return parser
 
 

@@ -39,8 +39,11 @@ def _make_policy(policy: str, env, seed: int):
     return RandomPolicy(env.action_space, seed)
 
 
-def record_episode(env, policy, seed: int, max_steps: int) -> tuple[list[np.ndarray], dict]:
-    """Frames (H, 2W, 3) uint8 (head camera | overview) of one episode and its last info."""
+def record_episode(env, policy, seed: int, max_steps: int, on_step=None, first_step: int = 0
+                   ) -> tuple[list[np.ndarray], dict]:
+    """Frames (H, 2W, 3) uint8 (head camera | overview) of one episode and its last info. ``on_step(step, env,
+    info, reward)``, when given, sees every observation (the reset one with reward 0), ``step`` counted from
+    ``first_step``; ``env.frame`` is the head camera's rendered :class:`~tablesim.frame.Frame`."""
     import mujoco
 
     obs, info = env.reset(seed=seed)
@@ -48,17 +51,21 @@ def record_episode(env, policy, seed: int, max_steps: int) -> tuple[list[np.ndar
     H, W = obs["rgb"].shape[:2]
     overview = mujoco.Renderer(env.scene.model, H, W)
     cam = _overview_camera()
-    frames = []
+    frames, reward = [], 0.0
     try:
         for step in range(max_steps + 1):
             overview.update_scene(env.scene.data, camera=cam)
             frames.append(np.concatenate([obs["rgb"], overview.render()], axis=1))
+            if on_step is not None:
+                on_step(first_step + step, env, info, reward)
             if step == max_steps:
                 break
-            obs, _, terminated, truncated, info = env.step(policy(obs, info))
+            obs, reward, terminated, truncated, info = env.step(policy(obs, info))
             if terminated or truncated:
                 overview.update_scene(env.scene.data, camera=cam)
                 frames.append(np.concatenate([obs["rgb"], overview.render()], axis=1))
+                if on_step is not None:
+                    on_step(first_step + step + 1, env, info, reward)
                 break
     finally:
         overview.close()
@@ -74,9 +81,11 @@ def run_env_demo(
     height: int = 240,
     max_steps: int = 100,
     preset: str = "thesis",
+    on_step=None,
 ) -> dict:
     """Run ``episodes`` of ``policy`` (``random`` | ``scripted``) in a ``pick`` env with ``ee_delta`` control
-    from seeds ``seed, seed + 1, ...`` and write them, one after the other, to the GIF ``out``.
+    from seeds ``seed, seed + 1, ...`` and write them, one after the other, to the GIF ``out``; ``on_step`` as
+    in :func:`record_episode` (steps counted on across episodes, one per GIF frame).
 
     Returns ``{"path": Path, "frames": int, "successes": [bool, ...]}``."""
     if policy not in POLICIES:
@@ -97,7 +106,7 @@ def run_env_demo(
     try:
         pol = _make_policy(policy, env, seed)
         for k in range(episodes):
-            ep, info = record_episode(env, pol, seed + k, max_steps)
+            ep, info = record_episode(env, pol, seed + k, max_steps, on_step, len(frames))
             frames += ep
             successes.append(bool(info.get("success", False)))
     finally:

@@ -24,8 +24,10 @@ from tablesim.viz import draw_outlines, model_silhouette, palette, tile, write_g
 
 def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussian"), preset: str = "thesis",
                    seed: int = 0, motion: str = "moving", seconds: float = 3.0, hz: float = 10.0,
-                   segmenter: str = "gt", width: int = 640, height: int = 480) -> dict:
-    """Write the GIF; returns {"path", "frames", "reinitialized": {tracker: count}}."""
+                   segmenter: str = "gt", width: int = 640, height: int = 480, on_frame=None) -> dict:
+    """Write the GIF; returns {"path", "frames", "reinitialized": {tracker: count}}. ``on_frame(t, frame,
+    estimates)``, when given, sees every frame (seconds, the rendered :class:`~tablesim.frame.Frame`, tracker ->
+    its :class:`~tablesim.perception.types.Estimate` list)."""
     from tablesim.eval.replay import moving_frames, static_frames
     from tablesim.render import Renderer
     from tablesim.scene import sample_scene
@@ -49,9 +51,9 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
     images, reinit = [], dict.fromkeys(trackers, 0)
     try:
         for k, (t, frame) in enumerate(frames_iter):
-            panels = []
+            panels, estimates = [], {}
             for name, pipe in pipes.items():
-                est = pipe.initialize(frame) if k == 0 else pipe.update(frame, 1.0 / hz)
+                est = estimates[name] = pipe.initialize(frame) if k == 0 else pipe.update(frame, 1.0 / hz)
                 reinit[name] += int(pipe.last_info.get("reinitialized", 0)) if k else 0
                 sil = [model_silhouette(catalog.get(e.label).model_points, e.T_cam_obj, frame.camera.K, frame.shape)
                        for e in est]
@@ -59,6 +61,8 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
                                             [colours[e.track_id % len(colours)] for e in est],
                                             [e.status == "lost" for e in est], f"{name}  t = {t:.1f} s"))
             images.append(tile(panels, len(panels)))
+            if on_frame is not None:
+                on_frame(t, frame, estimates)
     finally:
         renderer.close()
     write_gif(out, images, hz)
