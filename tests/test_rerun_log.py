@@ -15,7 +15,7 @@ from tablesim.dataset.reader import DatasetReader, Sample
 from tablesim.errors import ConfigError
 from tablesim.frame import Truth
 from tablesim.geometry import Camera, CameraIntrinsics, make_pose, rot_z
-from tablesim.perception.types import Estimate
+from tablesim.perception.types import Estimate, PoseEstimate
 from tablesim.rerun_log import (
     CAMERA,
     ERRORS,
@@ -25,6 +25,8 @@ from tablesim.rerun_log import (
     TRUTH,
     RerunLog,
     class_image,
+    log_estimates,
+    log_sample,
     log_track_step,
     open_stream,
 )
@@ -242,3 +244,37 @@ def test_bad_rrd_paths_and_a_missing_sdk_say_what_to_do(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "rerun", None)
     with pytest.raises(ConfigError, match=r"pip install 'tablesim\[viewer\]'"):
         open_stream("test", tmp_path / "y.rrd")
+
+
+def test_log_estimates_pairs_each_truth_with_the_nearest_estimate_of_its_class(tmp_path):
+    rrd = tmp_path / "est.rrd"
+    sample = _sample(1, ["cup", "cup", "bowl"])
+    log = log_sample(open_stream("test", rrd), sample, load_catalog())
+    cup1, cup2, _ = sample.gts
+    far, near = cup2.T_cam_obj.copy(), cup1.T_cam_obj.copy()
+    far[2, 3] += 0.03
+    near[2, 3] += 0.01
+    estimates = [PoseEstimate("cup", cup1.category_id, far, 0.8, 0, has_rotation=False),
+                 PoseEstimate("cup", cup1.category_id, near, 0.9, 1, has_rotation=False)]
+    errors = log_estimates(log, "mask_pose", estimates, sample.gts)
+    log.close()
+    assert errors[(1, "cup")] == pytest.approx(0.01) and errors[(2, "cup")] == pytest.approx(
+        np.linalg.norm(far[:3, 3] - cup2.T_cam_obj[:3, 3]))
+    assert np.isnan(errors[(3, "bowl")])  # no bowl estimate
+    rec = read_rrd(rrd)
+    assert component(rec[f"{ERRORS}/mask_pose/1_cup"], "Scalars:scalars") == [[pytest.approx(0.01)]]
+    assert f"{ERRORS}/mask_pose/3_bowl" not in rec
+    assert sorted(p for p in rec if p.startswith("world/camera/estimates/")) == [
+        "world/camera/estimates/mask_pose/0_cup", "world/camera/estimates/mask_pose/1_cup"]
+
+
+def test_track_demo_logs_one_frame_per_gif_frame(tmp_path, capsys):
+    rrd = tmp_path / "track.rrd"
+    assert main(["track-demo", "--out", str(tmp_path / "t.gif"), "--tracker", "particle", "--seconds", "0.2",
+                 "--width", "160", "--height", "120", "--rrd", str(rrd)]) == 0
+    frames = int(capsys.readouterr().out.split("(")[1].split()[0])
+    rec = read_rrd(rrd)
+    times = sorted(r["time"].total_seconds() for r in rec[f"{IMAGE}/rgb"])
+    assert len(times) == frames == 3 and times == pytest.approx([0.0, 0.1, 0.2])
+    tracks = [p for p in rec if p.startswith(f"{TRACKS}/particle/")]
+    assert tracks and all(p.replace(TRACKS, TRAILS) in rec for p in tracks)
