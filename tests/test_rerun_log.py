@@ -241,6 +241,11 @@ def test_bad_rrd_paths_and_a_missing_sdk_say_what_to_do(tmp_path, monkeypatch):
     (tmp_path / "file").write_text("")
     with pytest.raises(ConfigError, match="to be a file tablesim can write"):
         open_stream("test", tmp_path / "file" / "x.rrd")
+    for var in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(var, raising=False)
+    if sys.platform.startswith("linux"):
+        with pytest.raises(ConfigError, match="expected a display .* --rrd FILE.rrd"):
+            open_stream("test", spawn=True)
     monkeypatch.setitem(sys.modules, "rerun", None)
     with pytest.raises(ConfigError, match=r"pip install 'tablesim\[viewer\]'"):
         open_stream("test", tmp_path / "y.rrd")

@@ -5,7 +5,7 @@ Optional: ``pip install 'tablesim[viewer]'`` (the ``rerun-sdk`` package). Functi
 stream from :func:`open_stream`, which writes an ``.rrd`` file (headless: no viewer, no display) or spawns the
 viewer. Nothing here draws or renders: the viewer does.
 
-Entity paths (``ENTITIES``; one recording holds every image or frame, on a timeline)::
+Entity paths (one recording holds every image or frame, on a timeline)::
 
     world                                     ViewCoordinates RIGHT_HAND_Z_UP (MuJoCo's world: z up), static
     world/camera                              Transform3D T_world_cam
@@ -36,6 +36,8 @@ runs, ``step`` (sequence) for environment episodes. An entity an image or frame 
 from __future__ import annotations
 
 import csv
+import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -60,8 +62,6 @@ TRAILS = "world/camera/trails"
 ERRORS = "errors"
 GRIPS = "world/grips"
 REWARD = "reward"
-ENTITIES = (WORLD, CAMERA, IMAGE, f"{IMAGE}/rgb", f"{IMAGE}/depth", f"{IMAGE}/segmentation", TRUTH, ESTIMATES,
-            TRACKS, TRAILS, ERRORS)
 IMAGE_PLANE_M = 0.15  # how far in front of the camera the viewer draws the image plane
 TRUTH_ALPHA = 180  # opacity (0..255) of the ground-truth meshes, so the estimate boxes show through
 LOST_COLOUR = (150, 150, 150)
@@ -78,27 +78,46 @@ def rerun():
 
 
 def open_stream(application: str, rrd: str | Path | None = None, spawn: bool = False):
-    """A ``rerun.RecordingStream`` named ``application`` writing to the file ``rrd`` (headless), or sending to a
-    viewer it spawns (``spawn``, needs a display); both when both are given. A ConfigError when neither is, when
-    ``rrd`` does not end in ``.rrd`` or its folder cannot be written."""
+    """A ``rerun.RecordingStream`` named ``application`` writing to the file ``rrd`` (headless), sending to a
+    viewer it spawns (``spawn``: needs a display), or both. A ConfigError when neither is asked for, when ``rrd``
+    does not end in ``.rrd`` or cannot be written, or when no viewer can start."""
     if rrd is None and not spawn:
         raise ConfigError("expected an .rrd file to write or spawn=True (a viewer), found neither")
     rr = rerun()
     stream = rr.RecordingStream(application)
+    sinks = []
     if rrd is not None:
-        rrd = Path(rrd)
-        if rrd.suffix != ".rrd":
-            raise ConfigError(f"expected a rerun recording path ending in .rrd, found {rrd.name!r}")
-        try:
-            rrd.parent.mkdir(parents=True, exist_ok=True)
-            rrd.touch()
-        except OSError as exc:
-            raise ConfigError(f"expected --rrd {rrd} to be a file tablesim can write, found "
-                              f"{exc.strerror or type(exc).__name__}") from exc
-        stream.save(rrd, default_blueprint=blueprint())
+        sinks.append(rr.FileSink(_writable(Path(rrd))))
     if spawn:
-        stream.spawn(default_blueprint=blueprint())
+        _spawn(rr, stream)
+        sinks.append(rr.GrpcSink())  # the spawned viewer's default address
+    stream.set_sinks(*sinks, default_blueprint=blueprint())
     return stream
+
+
+def _writable(rrd: Path) -> str:
+    if rrd.suffix != ".rrd":
+        raise ConfigError(f"expected a rerun recording path ending in .rrd, found {rrd.name!r}")
+    try:
+        rrd.parent.mkdir(parents=True, exist_ok=True)
+        rrd.touch()
+    except OSError as exc:
+        raise ConfigError(f"expected --rrd {rrd} to be a file tablesim can write, found "
+                          f"{exc.strerror or type(exc).__name__}") from exc
+    return str(rrd)
+
+
+def _spawn(rr, stream) -> None:
+    """Start the rerun viewer (not yet connected); a ConfigError saying to write a file instead when there is no
+    display or no viewer executable."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise ConfigError("expected a display (DISPLAY or WAYLAND_DISPLAY) for the rerun viewer, found none: write "
+                          "a recording with --rrd FILE.rrd and open it with `rerun FILE.rrd` where there is one")
+    try:
+        rr.spawn(connect=False, recording=stream)
+    except RuntimeError as exc:
+        raise ConfigError(f"expected the rerun viewer executable `rerun` on PATH (it comes with {INSTALL}), "
+                          f"found: {str(exc).splitlines()[0]}; or write a recording with --rrd FILE.rrd") from exc
 
 
 def blueprint():
@@ -163,9 +182,15 @@ class RerunLog:
                for c in catalog]), static=True)
 
     def close(self) -> None:
-        """Send everything logged and close the file (writing its footer) or the viewer connection."""
-        self.stream.flush()
-        self.stream.disconnect()
+        """Send everything logged and close the file (writing its footer) and the viewer connection; a ConfigError
+        when the spawned viewer did not take the data (it could not open a window, say)."""
+        try:
+            self.stream.flush()
+        except RuntimeError as exc:
+            raise ConfigError(f"expected the rerun viewer to receive the recording, found: "
+                              f"{str(exc).splitlines()[0]}") from exc
+        finally:
+            self.stream.disconnect()
 
     def colour(self, category_id: int) -> tuple[int, int, int]:
         return tuple(int(x) for x in self.colours[category_id])
