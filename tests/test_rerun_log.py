@@ -25,6 +25,7 @@ from tablesim.rerun_log import (
     TRUTH,
     RerunLog,
     class_image,
+    entity_part,
     log_estimates,
     log_sample,
     log_track_step,
@@ -92,7 +93,8 @@ def test_view_writes_every_sample_with_its_camera_images_and_objects(dataset, vi
         classes = image_array(seg, seg_fmt, np.uint8)
         assert np.array_equal(classes, class_image(s.depth.shape, s.gts)) and classes.max() > 0
         (K,) = component(viewed[IMAGE], "Pinhole:image_from_camera", image=s.image_id)
-        assert np.allclose(np.array(K[0]).reshape(3, 3).T, s.camera.K)  # rerun stores it column-major
+        K = np.array(K[0]).reshape(3, 3).T  # rerun stores it column-major
+        assert np.allclose(K[:, :2], s.camera.K[:, :2]) and np.allclose(K[:2, 2], s.camera.K[:2, 2] + 0.5)
         intr = s.camera.intrinsics
         assert component(viewed[IMAGE], "Pinhole:resolution", image=s.image_id) == [[[intr.width, intr.height]]]
         (t_cam,) = component(viewed[CAMERA], "Transform3D:translation", image=s.image_id)
@@ -283,3 +285,10 @@ def test_track_demo_logs_one_frame_per_gif_frame(tmp_path, capsys):
     assert len(times) == frames == 3 and times == pytest.approx([0.0, 0.1, 0.2])
     tracks = [p for p in rec if p.startswith(f"{TRACKS}/particle/")]
     assert tracks and all(p.replace(TRACKS, TRAILS) in rec for p in tracks)
+
+
+def test_stage_names_become_plain_entity_path_parts():
+    rr = pytest.importorskip("rerun")
+    for stage, part in (("particle@1s", "particle_at_1s"), ("mesh_pose+0.020", "mesh_pose_plus0.020"),
+                        ("mesh_pose-0.010", "mesh_pose-0.010"), ("mask_pose", "mask_pose")):
+        assert entity_part(stage) == part and rr.escape_entity_path_part(part) == part  # nothing left to escape

@@ -24,19 +24,24 @@ Entity paths (one recording holds every image or frame, on a timeline)::
 
 Frames. tablesim's camera frame is OpenCV's: x right, y down, z forward; rerun calls that ``RDF``
 (``rr.ViewCoordinates.RDF``, its default for a Pinhole), and every ``T_cam_obj`` is logged as it is under
-``world/camera``. ``world`` is MuJoCo's world frame (x forward from the robot, z up: ``RIGHT_HAND_Z_UP``) and
+``world/camera``. ``world`` is MuJoCo's world frame (right-handed, z up: ``RIGHT_HAND_Z_UP``) and
 ``world/camera`` carries ``T_world_cam`` (the parent-from-child transform rerun expects), so the camera stands
-where the robot's head camera is. Pixels: rerun's pixel (0, 0) is the top-left *corner*, tablesim's (0, 0) the
-centre of the top-left pixel; the K logged is tablesim's as it is (the half-pixel offset is not shifted).
+where the robot's head camera is. Pixels: rerun's image coordinates put (0, 0) at the top-left *corner* of the
+image (its default principal point is (W/2, H/2)), tablesim's at the *centre* of the top-left pixel
+(``cx = (W-1)/2`` for a centred camera), so the pinhole gets :func:`rerun_K`: tablesim's K with the principal
+point moved by (+0.5, +0.5) px, and a 3D point lands in the viewer on the pixel tablesim projects it to.
 
-Timelines: ``image`` (sequence: the COCO image id) for datasets and evaluations, ``time`` (seconds) for tracking
-runs, ``step`` (sequence) for environment episodes. An entity an image or frame no longer has is cleared on it.
+``<stage>`` is the report's stage name as one path part (:func:`entity_part`: ``particle@1s`` ->
+``particle_at_1s``). Timelines: ``image`` (sequence: the COCO image id) for datasets and evaluations, ``time``
+(seconds) for tracking runs, ``step`` (sequence) for environment episodes. An entity an image or frame no longer
+has is cleared on it.
 """
 
 from __future__ import annotations
 
 import csv
 import os
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -154,12 +159,26 @@ def _png(image: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
+def rerun_K(K: np.ndarray) -> np.ndarray:
+    """(3, 3) tablesim's camera matrix in rerun's pixel coordinates: the principal point + (0.5, 0.5) px."""
+    out = np.array(K, dtype=np.float64)
+    out[:2, 2] += 0.5
+    return out
+
+
 def _pose(rr, T: np.ndarray):
     return rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3])
 
 
+def entity_part(name: str) -> str:
+    """``name`` (a stage, tracker or class) as one entity path part: ``particle@1s`` -> ``particle_at_1s``,
+    ``mesh_pose+0.020`` -> ``mesh_pose_plus0.020``; any other character but letters, digits, ``_``, ``-`` and
+    ``.`` becomes ``_`` (rerun would escape it)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name.replace("@", "_at_").replace("+", "_plus"))
+
+
 def _name(number: int, label: str) -> str:
-    return f"{number}_{label}"
+    return entity_part(f"{number}_{label}")
 
 
 class RerunLog:
@@ -212,10 +231,10 @@ class RerunLog:
         self._live[group] = paths
 
     def camera(self, camera) -> None:
-        """The camera: ``T_world_cam`` (4, 4, OpenCV frame) and its pinhole (K, W x H)."""
+        """The camera: ``T_world_cam`` (4, 4, OpenCV frame) and its pinhole (:func:`rerun_K`, W x H)."""
         rr, intr = self.rr, camera.intrinsics
         self.stream.log(CAMERA, _pose(rr, camera.T_world_cam))
-        self.stream.log(IMAGE, rr.Pinhole(image_from_camera=camera.K, resolution=[intr.width, intr.height],
+        self.stream.log(IMAGE, rr.Pinhole(image_from_camera=rerun_K(camera.K), resolution=[intr.width, intr.height],
                                           camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=IMAGE_PLANE_M))
 
     def rgbd(self, rgb: np.ndarray, depth: np.ndarray, camera, truths: Sequence) -> None:
@@ -274,7 +293,7 @@ class RerunLog:
         """One stage's pose estimates on the current image: each has ``label``, ``category_id``, ``T_cam_obj``
         (4, 4, m, camera frame), ``score`` and ``has_rotation`` (a ``PoseEstimate``, an ``Estimate``); a box of
         the class' size at the pose (a point for a position-only estimate), labelled with class and score."""
-        group, paths = f"{ESTIMATES}/{stage}", set()
+        group, paths = f"{ESTIMATES}/{entity_part(stage)}", set()
         for k, e in enumerate(estimates):
             path = f"{group}/{_name(k, e.label)}"
             paths.add(path)
@@ -284,7 +303,7 @@ class RerunLog:
 
     def errors(self, stage: str, errors: dict) -> None:
         """Per-object errors (``(instance_id, label) -> metres``, NaN or None = no estimate) of one stage."""
-        group, paths = f"{ERRORS}/{stage}", set()
+        group, paths = f"{ERRORS}/{entity_part(stage)}", set()
         for (instance_id, label), err in errors.items():
             path = f"{group}/{_name(instance_id, label)}"
             paths.add(path)
@@ -295,7 +314,8 @@ class RerunLog:
     def tracks(self, tracker: str, estimates: Sequence) -> None:
         """One tracker's estimates (:class:`~tablesim.perception.types.Estimate`: ``track_id``, ``status``) on
         the current frame: a box per track in its track colour (grey while lost) and its trail so far."""
-        group, trails, paths = f"{TRACKS}/{tracker}", f"{TRAILS}/{tracker}", set()
+        part = entity_part(tracker)
+        group, trails, paths = f"{TRACKS}/{part}", f"{TRAILS}/{part}", set()
         colours = palette(16)[1:]
         for e in estimates:
             name = _name(e.track_id, e.label)
