@@ -109,7 +109,9 @@ def main(argv=None) -> int:
         f"\n\n{text}\n\nEach time runs until the data is in the file (the closing flush included). A sample's "
         f"images are {raw:.0f} KB as arrays (rgb, float32 depth, uint8 class image); rerun's file encoding "
         f"compresses them (LZ4). An empty recording (view coordinates, class annotations, the default layout) is "
-        f"{empty / 1024:.1f} KB. On the timeline, an object's mesh is sent only when its entity first appears.\n"
+        f"{empty / 1024:.1f} KB. On the timeline every frame is a new scene, as in `tablesim view`, so most objects' "
+        f"meshes are sent again (an entity's mesh is sent when it first appears; a tracking run sends each once). "
+        f"On a machine shared with other work, as this one was, the times vary by up to 2x from run to run.\n"
     )
     return publish(text, not args.no_write)
 
