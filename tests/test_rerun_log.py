@@ -169,15 +169,17 @@ def _sample(image_id: int, labels: list[str]) -> Sample:
 def test_an_object_a_later_image_lacks_is_cleared_there(tmp_path):
     rrd = tmp_path / "clear.rrd"
     log = RerunLog(open_stream("test", rrd), load_catalog())
-    for image_id, labels in ((1, ["cup", "bowl"]), (2, ["cup"]), (3, ["cup", "bowl"])):
+    for image_id, labels in ((1, ["cup", "bowl"]), (2, ["cup"]), (3, ["cup", "bowl"]), (4, [])):
         log.set_time("image", image_id)
         log.sample(_sample(image_id, labels))
     log.close()
     rec = read_rrd(rrd)
     bowl = rec[f"{TRUTH}/2_bowl"]
-    assert [r["image"] for r in bowl if r.get("Clear:is_recursive")] == [2]
+    assert [r["image"] for r in bowl if "Clear:is_recursive" in r] == [2, 4]
     assert [r["image"] for r in bowl if r.get("Mesh3D:vertex_positions")] == [1, 3]  # sent again after the clear
     assert [r["image"] for r in rec[f"{TRUTH}/1_cup"] if r.get("Mesh3D:vertex_positions")] == [1]  # once
+    (seg,) = component(rec[f"{IMAGE}/segmentation"], "SegmentationImage:buffer", image=4)
+    assert not any(bytes(seg[0]))  # an image without objects: all background, not the last image's classes
 
 
 def test_compressed_depth_is_16_bit_millimetres(tmp_path):

@@ -248,9 +248,8 @@ class RerunLog:
                             if self.compress else rr.Image(rgb))
         if depth is not None:
             self.stream.log(f"{IMAGE}/depth", self._depth(np.asarray(depth, np.float32)))
-        if truths and truths[0].mask_visib is not None:
-            self.stream.log(f"{IMAGE}/segmentation", rr.SegmentationImage(class_image(truths[0].mask_visib.shape,
-                                                                                      truths)))
+        shape = (depth if depth is not None else rgb).shape[:2]
+        self.stream.log(f"{IMAGE}/segmentation", rr.SegmentationImage(class_image(shape, truths)))
         paths = set()
         for g in truths:
             path = f"{TRUTH}/{_name(g.instance_id, g.label)}"
