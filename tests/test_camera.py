@@ -1,3 +1,4 @@
+import json
 import math
 import subprocess
 import sys
@@ -112,3 +113,72 @@ def test_a_new_image_size_alone_keeps_the_field_of_view():
         assert (cam.cx, cam.cy) == ((w - 1) / 2, (h - 1) / 2)
     given = load_preset("thesis", camera={"width": 160, "height": 120, "fy": 300.0}).intrinsics()
     assert given.fy == 300.0  # a focal length that is given is kept
+
+
+# ---------------------------------------------------------------------------------------------- named cameras
+
+
+def test_named_cameras_have_their_stated_k():
+    from tablesim.camera import CAMERA_MODELS, camera_fields
+
+    fr1 = CameraConfig.from_dict({"model": "kinect_v1_tum_fr1"})
+    assert (fr1.fx, fr1.fy, fr1.cx, fr1.cy, fr1.near, fr1.far) == (517.3, 516.5, 318.6, 255.3, 0.8, 4.0)
+    assert not fr1.is_centred
+    d435 = CameraConfig.from_dict({"model": "realsense_d435_1280", "far": 2.0})  # keys beside model replace its
+    assert d435.far == 2.0 and d435.size == (1280, 720)
+    assert math.degrees(2 * math.atan(640 / d435.fx)) == pytest.approx(69.4, abs=0.05)  # the datasheet's FOV
+    small = CameraConfig.from_dict({"model": "realsense_d435_640"})
+    assert small.fy == pytest.approx(d435.fy * 480 / 720, abs=0.1)
+    for name, model in CAMERA_MODELS.items():
+        assert camera_fields(name) == model.fields and model.source and model.noise == "kinect"
+    with pytest.raises(ConfigError, match="camera model 'kinect_v3'.*kinect_v1"):
+        CameraConfig.from_dict({"model": "kinect_v3"})
+
+
+def test_camera_files_bop_json_and_yaml(tmp_path):
+    from tablesim.camera import camera_fields
+
+    bop = tmp_path / "camera.json"
+    bop.write_text(json.dumps({"cx": 325.26, "cy": 242.05, "depth_scale": 0.1, "fx": 572.41, "fy": 573.57,
+                               "height": 480, "width": 640}))  # LM-O's camera.json
+    f = camera_fields(bop)
+    assert (f["width"], f["height"], f["fx"], f["fy"], f["cx"], f["cy"]) == (640, 480, 572.41, 573.57, 325.26, 242.05)
+    block = tmp_path / "cam.yaml"
+    block.write_text("model: kinect_v1\nwidth: 320\nheight: 240\nfx: 262.5\nfy: 262.5\ncx: 159.5\ncy: 119.5\n")
+    assert camera_fields(block)["fx"] == 262.5 and camera_fields(block)["far"] == 4.0
+    for bad, message in ((tmp_path / "none.json", "found none"), ("kinect", "named camera")):
+        with pytest.raises(ConfigError, match=message):
+            camera_fields(bad)
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"width": 640, "height": 480, "fx": -1}')
+    with pytest.raises(ConfigError, match="positive focal"):
+        camera_fields(broken)
+    broken.write_text("[1, 2]")
+    with pytest.raises(ConfigError, match="mapping of camera fields"):
+        camera_fields(broken)
+
+
+def test_cli_camera_with_a_new_size_keeps_its_field_of_view():
+    import argparse
+
+    from tablesim.cli import _camera_overrides
+
+    args = argparse.Namespace(camera="kinect_v1_tum_fr1", width=160, height=120, fy=None)
+    c = CameraConfig.from_dict(_camera_overrides(args))
+    assert (c.width, c.height) == (160, 120)
+    assert c.fx == pytest.approx(517.3 / 4) and c.fy == pytest.approx(516.5 / 4)
+    assert c.cx == pytest.approx((318.6 + 0.5) / 4 - 0.5)  # the pixel-centre convention of CameraConfig.scaled
+
+
+def test_a_dataset_with_an_off_centre_camera_passes_the_checker(tmp_path_factory):
+    """Rendered with fx != fy and an off-centre principal point: the checker's depth-vs-posed-model and
+    mask-vs-projection tests pass, and the BOP files carry that K."""
+    from tablesim.dataset.check import check_dataset
+
+    from conftest import small_dataset
+
+    camera = {"width": 160, "height": 120, "fx": 131.0, "fy": 118.0, "cx": 74.2, "cy": 63.9}
+    ds = small_dataset(tmp_path_factory, "oddcam", num=4, split="train=0.5,val=0.5", camera=camera)
+    assert check_dataset(ds) == []
+    written = json.loads((ds / "bop" / "camera.json").read_text())
+    assert {k: written[k] for k in ("fx", "fy", "cx", "cy")} == {k: camera[k] for k in ("fx", "fy", "cx", "cy")}

@@ -14,8 +14,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
+from pathlib import Path
 
-from tablesim.errors import ConfigError
+import yaml
+
+from tablesim.errors import ConfigError, unknown
 from tablesim.geometry import CameraIntrinsics
 
 #: The thesis' head camera: 640x480 px with fy = 429.6 px = 0.895 H (a 58.4 deg vertical field of view). A
@@ -83,9 +86,12 @@ class CameraConfig:
         if not isinstance(d, Mapping):
             raise ConfigError(f"{where}: expected a mapping of camera fields, found {d!r}")
         known = [f.name for f in fields(cls)]
-        bad = sorted(map(str, set(d) - set(known)))
+        bad = sorted(map(str, set(d) - set(known) - {"model"}))
         if bad:
-            raise ConfigError(f"{where}: unknown keys {bad}; expected some of {known}")
+            raise ConfigError(f"{where}: unknown keys {bad}; expected some of {known} or 'model' (a named camera: "
+                              f"{', '.join(CAMERA_MODELS)})")
+        if "model" in d:
+            d = {**camera_model(d["model"]).fields, **{k: v for k, v in d.items() if k != "model"}}
         return cls(**{k: _parse(where, k, v) for k, v in d.items()})
 
     @property
@@ -136,3 +142,82 @@ def _parse(where: str, key: str, value):
 
 #: The thesis' head camera at 640x480.
 DEFAULT_CAMERA = CameraConfig()
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# named cameras
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """A named sensor: its camera fields (size, K in px, range in m), the tablesim depth noise model closest to
+    it (``tablesim.sensors``; applied only when asked, ``--noise``) and where each value comes from."""
+
+    name: str
+    fields: dict
+    noise: str
+    source: str
+
+
+def _d435(width: int, height: int) -> dict:
+    """D435 colour camera: the datasheet's 69.4 x 42.5 deg field of view over its 16:9 sensor, at 1280x720;
+    640x480 is that image scaled by 2/3 and cropped to 4:3 (fx = fy, so only the width is cut)."""
+    fx = 640.0 / math.tan(math.radians(69.4 / 2))
+    fy = 360.0 / math.tan(math.radians(42.5 / 2))
+    s = height / 720.0
+    return {"width": width, "height": height, "fx": round(fx * s, 1), "fy": round(fy * s, 1),
+            "cx": (width - 1) / 2, "cy": (height - 1) / 2, "near": 0.3, "far": 3.0}
+
+
+#: Named cameras for ``camera: {model: NAME}`` in a preset and ``--camera NAME``. Azure Kinect is not here: its
+#: hardware specification gives the NFOV depth field of view (75 x 65 deg) of a hexagonal region, which no
+#: pinhole K over 640x576 matches, and no calibrated K is on record here.
+CAMERA_MODELS = {m.name: m for m in (
+    CameraModel("kinect_v1", {"width": 640, "height": 480, "fx": 525.0, "fy": 525.0, "cx": 319.5, "cy": 239.5,
+                              "near": 0.8, "far": 4.0}, "kinect",
+                "K: the ROS openni driver's default Kinect calibration (the 'ROS default' of the TUM RGB-D "
+                "benchmark's camera page); range: Kinect for Windows' default range 0.8-4 m"),
+    CameraModel("kinect_v1_tum_fr1", {"width": 640, "height": 480, "fx": 517.3, "fy": 516.5, "cx": 318.6,
+                                      "cy": 255.3, "near": 0.8, "far": 4.0}, "kinect",
+                "K: the TUM RGB-D benchmark's calibration of its Freiburg 1 Kinect (RGB), fx != fy and an "
+                "off-centre principal point as a real sensor has; range as kinect_v1"),
+    CameraModel("realsense_d435_1280", _d435(1280, 720), "kinect",
+                "K: Intel RealSense D435 colour sensor field of view 69.4 x 42.5 deg (D400 datasheet) over "
+                "1280x720, centred; range: the datasheet's ideal range 0.3-3 m; noise: stereo depth error grows "
+                "with z^2 like the Kinect model's"),
+    CameraModel("realsense_d435_640", _d435(640, 480), "kinect",
+                "K: realsense_d435_1280 scaled by 2/3 and cropped to 640x480 (the SDK's 4:3 colour mode); "
+                "range and noise as realsense_d435_1280"),
+)}
+
+
+def camera_model(name) -> CameraModel:
+    """The named camera ``name``; a ConfigError listing the names when there is none."""
+    if name not in CAMERA_MODELS:
+        raise unknown("camera model", name, CAMERA_MODELS)
+    return CAMERA_MODELS[name]
+
+
+def camera_fields(spec: str | Path) -> dict:
+    """The camera fields (``CameraConfig`` keys) of ``spec``: a named camera (:data:`CAMERA_MODELS`), a BOP
+    ``camera.json`` (``width, height, fx, fy, cx, cy``; ``depth_scale`` is the dataset's, not the camera's) or a
+    YAML/JSON camera block (``CameraConfig`` fields, optionally ``model``). Checked: a ConfigError names the file
+    and what is wrong."""
+    if str(spec) in CAMERA_MODELS:
+        return dict(CAMERA_MODELS[str(spec)].fields)
+    path = Path(spec)
+    if path.suffix not in (".json", ".yaml", ".yml"):
+        raise ConfigError(f"expected --camera to be a named camera ({', '.join(CAMERA_MODELS)}), a BOP camera.json "
+                          f"or a YAML camera block, found {str(spec)!r}")
+    if not path.is_file():
+        raise ConfigError(f"expected a camera file at {path}, found none")
+    try:
+        block = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: expected a camera as JSON or YAML, found a parse error: {exc}") from exc
+    if not isinstance(block, Mapping):
+        raise ConfigError(f"{path}: expected a mapping of camera fields, found {block!r}")
+    block = {k: v for k, v in block.items() if k != "depth_scale"}  # a BOP camera.json's dataset depth unit
+    config = CameraConfig.from_dict(block, where=str(path))
+    return {f.name: getattr(config, f.name) for f in fields(CameraConfig)
+            if f.name in ("width", "height", "fx", "fy", "cx", "cy", "near", "far") or f.name in block}

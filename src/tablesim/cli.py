@@ -9,14 +9,27 @@ import argparse
 import sys
 import time
 
+from tablesim.camera import CAMERA_MODELS
 from tablesim.errors import ConfigError, TablesimError
 from tablesim.perception import stages
 
 
 def _camera_overrides(args: argparse.Namespace) -> dict:
-    """The ``--width/--height/--fy`` given, as keys replacing the preset's camera block (``CameraConfig`` fields);
-    a value given as 0 or below is kept, so the camera refuses it (it is not taken for "not given")."""
-    return {k: v for k, v in (("width", args.width), ("height", args.height), ("fy", args.fy)) if v is not None}
+    """``--camera`` (a named camera, a BOP camera.json or a YAML camera block: ``camera.camera_fields``) and the
+    ``--width/--height/--fy`` given, as keys replacing the preset's camera block (``CameraConfig`` fields). With
+    ``--camera``, a new ``--width/--height`` without ``--fy`` scales that camera (the same field of view). A value
+    given as 0 or below is kept, so the camera refuses it (it is not taken for "not given")."""
+    size = {k: v for k, v in (("width", args.width), ("height", args.height), ("fy", args.fy)) if v is not None}
+    if getattr(args, "camera", None) is None:
+        return size
+    from tablesim.camera import CameraConfig, camera_fields
+
+    fields = camera_fields(args.camera)
+    if {"width", "height"} & set(size) and "fy" not in size:
+        c = CameraConfig(**fields)
+        s = c.scaled(size.get("width", c.width), size.get("height", c.height))
+        return {**fields, **{k: getattr(s, k) for k in ("width", "height", "fx", "fy", "cx", "cy")}}
+    return {**fields, **size}
 
 
 def _rerun_log(args: argparse.Namespace, application: str, catalog=None):
@@ -29,6 +42,10 @@ def _rerun_log(args: argparse.Namespace, application: str, catalog=None):
 
     return RerunLog(open_stream(application, args.rrd, spawn=args.rerun), catalog or load_catalog(),
                     compress=args.compress)
+
+
+_CAMERA_HELP = (f"the camera: a named one ({', '.join(CAMERA_MODELS)}), a BOP camera.json or a YAML camera block; any "
+                "K (fx != fy, off-centre principal point) renders exactly")
 
 
 def _add_rerun_arguments(parser: argparse.ArgumentParser) -> None:
@@ -269,6 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--width", type=int, default=None)
     show.add_argument("--height", type=int, default=None)
     show.add_argument("--fy", type=float, default=None, help="focal length in pixels (fx = fy)")
+    show.add_argument("--camera", default=None, help=_CAMERA_HELP)
     show.add_argument("--out", default="preview.png")
     show.set_defaults(func=_cmd_show)
 
@@ -292,6 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--width", type=int, default=None)
     gen.add_argument("--height", type=int, default=None)
     gen.add_argument("--fy", type=float, default=None)
+    gen.add_argument("--camera", default=None, help=_CAMERA_HELP)
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
     gen.set_defaults(func=_cmd_generate)
 
