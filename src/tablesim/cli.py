@@ -83,9 +83,16 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    splits = [s.strip() for s in args.split.split(",") if s.strip()] if args.split else None
+    if args.format == "mcap":
+        from tablesim.ros.mcap import export_mcap
+
+        result = export_mcap(args.dir, args.out, splits, hz=args.hz, points=args.points)
+        counts = ", ".join(f"{split} {n}" for split, n in result["splits"].items())
+        print(f"wrote {result['path']} ({result['frames']} frames: {counts})")
+        return 0
     from tablesim.dataset.yolo import export_yolo
 
-    splits = [s.strip() for s in args.split.split(",") if s.strip()] if args.split else None
     result = export_yolo(args.dir, args.out, splits)
     for split, n in result["splits"].items():
         print(f"{split}: {n['images']} images, {n['instances']} instances")
@@ -137,8 +144,11 @@ def _cmd_env_demo(args: argparse.Namespace) -> int:
     from tablesim.envs.demo import run_env_demo
 
     result = run_env_demo(args.policy, episodes=args.episodes, out=args.out, seed=args.seed,
-                          width=args.width, height=args.height, max_steps=args.max_steps)
+                          width=args.width, height=args.height, max_steps=args.max_steps, record=args.record,
+                          record_points=args.points)
     print(f"wrote {result['path']} ({result['frames']} frames; successes: {result['successes']})")
+    if result["record"] is not None:
+        print(f"wrote {result['record']} (ROS 2 messages, MCAP)")
     return 0
 
 
@@ -152,9 +162,24 @@ def _cmd_track_demo(args: argparse.Namespace) -> int:
     for t in trackers:
         stages.validate("tracker", t)
     result = run_track_demo(args.out, trackers, args.preset, args.seed, args.motion, args.seconds, args.hz,
-                            args.segmenter, args.width, args.height)
+                            args.segmenter, args.width, args.height, record=args.record, record_points=args.points)
     again = ", ".join(f"{k} {v}" for k, v in result["reinitialized"].items())
     print(f"wrote {result['path']} ({result['frames']} frames; re-initialisations: {again})")
+    if result["record"] is not None:
+        print(f"wrote {result['record']} (ROS 2 messages, MCAP)")
+    return 0
+
+
+def _cmd_ros2(args: argparse.Namespace) -> int:
+    from tablesim.ros import node
+
+    if args.publish:
+        steps = node.run_publish(args.policy, episodes=args.episodes, seed=args.seed, width=args.width,
+                                 height=args.height, max_steps=args.max_steps, realtime=not args.fast,
+                                 points=args.points)
+        print(f"published {steps} steps")
+        return 0
+    node.run_subscribe(args.segmenter, None if args.tracker == "none" else args.tracker, seed=args.seed)
     return 0
 
 
@@ -162,6 +187,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from tablesim.learn.cli import main_train
 
     return main_train(args)
+
+
+def _record_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--record", default=None, metavar="RUN.mcap",
+                        help="also record every frame as ROS 2 messages to this MCAP file (needs tablesim[ros])")
+    parser.add_argument("--points", action="store_true", help="with --record: also a PointCloud2 per frame")
 
 
 def _listed(kind: str) -> str:
@@ -244,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--width", type=int, default=320)
     demo.add_argument("--height", type=int, default=240)
     demo.add_argument("--max-steps", type=int, default=100)
+    _record_arguments(demo)
     demo.set_defaults(func=_cmd_env_demo)
 
     td = sub.add_parser("track-demo", help="track a scene's objects and draw the tracked model outlines (GIF)")
@@ -258,7 +290,27 @@ def build_parser() -> argparse.ArgumentParser:
     td.add_argument("--segmenter", default="gt", choices=stages.names("segmenter"), help="initial detections")
     td.add_argument("--width", type=int, default=640)
     td.add_argument("--height", type=int, default=480)
+    _record_arguments(td)
     td.set_defaults(func=_cmd_track_demo)
+
+    ros = sub.add_parser("ros2", help="a ROS 2 node (needs rclpy): publish an env live, or run perception on "
+                         "subscribed rgb/depth/camera_info and publish the estimated poses")
+    mode = ros.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--publish", action="store_true", help="run a policy in the env and publish every step")
+    mode.add_argument("--subscribe", action="store_true", help="run the pipeline on incoming image triples")
+    ros.add_argument("--policy", choices=["random", "scripted"], default="scripted")
+    ros.add_argument("--episodes", type=int, default=1)
+    ros.add_argument("--seed", type=int, default=0)
+    ros.add_argument("--width", type=int, default=320)
+    ros.add_argument("--height", type=int, default=240)
+    ros.add_argument("--max-steps", type=int, default=100)
+    ros.add_argument("--fast", action="store_true", help="publish as fast as the env steps (not in real time)")
+    ros.add_argument("--points", action="store_true", help="also publish PointCloud2")
+    ros.add_argument("--segmenter", default="learned", choices=[n for n in stages.names("segmenter")
+                                                                if n in ("color", "learned")],
+                     help="segmenter of --subscribe (one that needs no ground truth)")
+    ros.add_argument("--tracker", default="particle", choices=["none", *stages.names("tracker")])
+    ros.set_defaults(func=_cmd_ros2)
 
     from tablesim.learn.cli import add_train_arguments
 
@@ -271,11 +323,15 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--max-problems", type=int, default=None, help="stop after this many problems")
     check.set_defaults(func=_cmd_check)
 
-    ex = sub.add_parser("export", help="write a dataset in another tool's layout (yolo: Ultralytics segmentation)")
-    ex.add_argument("format", choices=["yolo"], help="yolo: images/, labels/ (polygons) and data.yaml")
-    ex.add_argument("dir", help="a dataset written by tablesim generate (with its COCO files)")
-    ex.add_argument("--out", required=True, help="output folder (new or empty)")
+    ex = sub.add_parser("export", help="write a dataset in another tool's layout (yolo: Ultralytics segmentation; "
+                        "mcap: ROS 2 messages)")
+    ex.add_argument("format", choices=["yolo", "mcap"], help="yolo: images/, labels/ (polygons) and data.yaml; "
+                    "mcap: one .mcap file of ROS 2 messages (images, camera info, tf, markers), needs tablesim[ros]")
+    ex.add_argument("dir", help="a dataset written by tablesim generate (yolo: with its COCO files; mcap: BOP)")
+    ex.add_argument("--out", required=True, help="yolo: output folder (new or empty); mcap: the .mcap file")
     ex.add_argument("--split", default=None, help="comma-separated splits (default: all)")
+    ex.add_argument("--hz", type=float, default=1.0, help="mcap: images per second of stamp time (image k at k/hz)")
+    ex.add_argument("--points", action="store_true", help="mcap: also a PointCloud2 per image")
     ex.set_defaults(func=_cmd_export)
     return parser
 

@@ -31,8 +31,20 @@ def _overview_camera():
     return cam
 
 
-def _make_policy(policy: str, env, seed: int):
+def make_demo_env(width: int = 320, height: int = 240, max_steps: int = 100, preset: str = "thesis"):
+    """The demo's env: a ``pick`` task with ``ee_delta`` control, rgbd observations, no visibility passes."""
+    from tablesim.envs.tabletop import TableTopEnv
+
+    return TableTopEnv(preset=preset, obs_mode="rgbd", control_mode="ee_delta", task="pick", width=width,
+                       height=height, max_episode_steps=max_steps, visibility=False)
+
+
+def make_policy(policy: str, env, seed: int):
+    """``scripted`` (``ScriptedGraspPolicy`` on the env's catalog) or ``random`` (seeded) for a demo env."""
     from tablesim.envs.policies import RandomPolicy, ScriptedGraspPolicy
+
+    if policy not in POLICIES:
+        raise unknown("policy", policy, POLICIES)
 
     if policy == "scripted":
         return ScriptedGraspPolicy(env.catalog)
@@ -40,24 +52,26 @@ def _make_policy(policy: str, env, seed: int):
 
 
 def record_episode(env, policy, seed: int, max_steps: int) -> tuple[list[np.ndarray], dict]:
-    """Frames (H, 2W, 3) uint8 (head camera | overview) of one episode and its last info."""
+    """Frames (H, 2W, 3) uint8 (head camera | overview) of one episode and its last info (``env`` may be a
+    wrapper, e.g. ``McapRecordWrapper``)."""
     import mujoco
 
     obs, info = env.reset(seed=seed)
     policy.reset()
+    scene = env.unwrapped.scene
     H, W = obs["rgb"].shape[:2]
-    overview = mujoco.Renderer(env.scene.model, H, W)
+    overview = mujoco.Renderer(scene.model, H, W)
     cam = _overview_camera()
     frames = []
     try:
         for step in range(max_steps + 1):
-            overview.update_scene(env.scene.data, camera=cam)
+            overview.update_scene(scene.data, camera=cam)
             frames.append(np.concatenate([obs["rgb"], overview.render()], axis=1))
             if step == max_steps:
                 break
             obs, _, terminated, truncated, info = env.step(policy(obs, info))
             if terminated or truncated:
-                overview.update_scene(env.scene.data, camera=cam)
+                overview.update_scene(scene.data, camera=cam)
                 frames.append(np.concatenate([obs["rgb"], overview.render()], axis=1))
                 break
     finally:
@@ -74,11 +88,15 @@ def run_env_demo(
     height: int = 240,
     max_steps: int = 100,
     preset: str = "thesis",
+    record: str | Path | None = None,
+    record_points: bool = False,
 ) -> dict:
     """Run ``episodes`` of ``policy`` (``random`` | ``scripted``) in a ``pick`` env with ``ee_delta`` control
-    from seeds ``seed, seed + 1, ...`` and write them, one after the other, to the GIF ``out``.
+    from seeds ``seed, seed + 1, ...`` and write them, one after the other, to the GIF ``out``; with ``record``
+    also every step to that MCAP file (ROS 2 messages, :mod:`tablesim.ros.mcap`; ``record_points``: with
+    point clouds).
 
-    Returns ``{"path": Path, "frames": int, "successes": [bool, ...]}``."""
+    Returns ``{"path": Path, "frames": int, "successes": [bool, ...], "record": path or None}``."""
     if policy not in POLICIES:
         raise unknown("policy", policy, POLICIES)
     out = Path(out)
@@ -89,19 +107,22 @@ def run_env_demo(
         )
     if episodes < 1:
         raise ConfigError(f"expected episodes >= 1, found {episodes}")
-    from tablesim.envs.tabletop import TableTopEnv
-
-    env = TableTopEnv(preset=preset, obs_mode="rgbd", control_mode="ee_delta", task="pick", width=width,
-                      height=height, max_episode_steps=max_steps, visibility=False)
+    env = make_demo_env(width, height, max_steps, preset)
+    run = env
     frames, successes = [], []
     try:
-        pol = _make_policy(policy, env, seed)
+        if record is not None:
+            from tablesim.ros.mcap import McapRecordWrapper
+
+            run = McapRecordWrapper(env, record, points=record_points)
+        pol = make_policy(policy, env, seed)
         for k in range(episodes):
-            ep, info = record_episode(env, pol, seed + k, max_steps)
+            ep, info = record_episode(run, pol, seed + k, max_steps)
             frames += ep
             successes.append(bool(info.get("success", False)))
     finally:
-        env.close()
+        run.close()
     out.parent.mkdir(parents=True, exist_ok=True)
     write_gif(out, frames, env.metadata["render_fps"])
-    return {"path": out, "frames": len(frames), "successes": successes}
+    return {"path": out, "frames": len(frames), "successes": successes,
+            "record": None if record is None else Path(record)}

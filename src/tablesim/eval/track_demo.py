@@ -18,14 +18,19 @@ from tablesim.errors import ConfigError
 from tablesim.perception import stages
 from tablesim.perception.pipeline import Pipeline
 from tablesim.presets import load_preset
+from tablesim.ros.sources import frame_of_render
 from tablesim.seeding import sample_rng
 from tablesim.viz import draw_outlines, model_silhouette, palette, tile, write_gif
 
 
 def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussian"), preset: str = "thesis",
                    seed: int = 0, motion: str = "moving", seconds: float = 3.0, hz: float = 10.0,
-                   segmenter: str = "gt", width: int = 640, height: int = 480) -> dict:
-    """Write the GIF; returns {"path", "frames", "reinitialized": {tracker: count}}."""
+                   segmenter: str = "gt", width: int = 640, height: int = 480, record: str | Path | None = None,
+                   record_points: bool = False) -> dict:
+    """Write the GIF; with ``record`` also an MCAP file of ROS 2 messages (:mod:`tablesim.ros.mcap`: images,
+    camera info, joints, tf of the true poses and of each tracker's estimates as ``estimate/<tracker>/...``,
+    markers; ``record_points``: with point clouds), stamped with the replay time.
+    Returns {"path", "frames", "reinitialized": {tracker: count}, "record": path or None}."""
     from tablesim.eval.replay import moving_frames, static_frames
     from tablesim.render import Renderer
     from tablesim.scene import sample_scene
@@ -41,6 +46,11 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
                          sample_rng(seed, 0))
     mesh = stages.build("pose", "mesh", catalog=catalog)
     pipes = {t: Pipeline(segmenter, None, mesh, t, catalog=catalog, seed=seed) for t in trackers}
+    recorder = None
+    if record is not None:
+        from tablesim.ros.mcap import McapRecorder
+
+        recorder = McapRecorder(record, points=record_points, catalog=catalog)
     renderer = Renderer(width, height)
     rng = np.random.default_rng(seed)
     frames_iter = (static_frames(scene, renderer, hz, seconds) if motion == "static"
@@ -49,9 +59,9 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
     images, reinit = [], dict.fromkeys(trackers, 0)
     try:
         for k, (t, frame) in enumerate(frames_iter):
-            panels = []
+            panels, estimates = [], {}
             for name, pipe in pipes.items():
-                est = pipe.initialize(frame) if k == 0 else pipe.update(frame, 1.0 / hz)
+                est = estimates[name] = pipe.initialize(frame) if k == 0 else pipe.update(frame, 1.0 / hz)
                 reinit[name] += int(pipe.last_info.get("reinitialized", 0)) if k else 0
                 sil = [model_silhouette(catalog.get(e.label).model_points, e.T_cam_obj, frame.camera.K, frame.shape)
                        for e in est]
@@ -59,7 +69,16 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
                                             [colours[e.track_id % len(colours)] for e in est],
                                             [e.status == "lost" for e in est], f"{name}  t = {t:.1f} s"))
             images.append(tile(panels, len(panels)))
+            if recorder is not None:
+                recorder.write(frame_of_render(t, frame, scene, estimates))
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
     finally:
         renderer.close()
     write_gif(out, images, hz)
-    return {"path": str(out), "frames": len(images), "reinitialized": reinit}
+    if recorder is not None:
+        recorder.close()
+    return {"path": str(out), "frames": len(images), "reinitialized": reinit,
+            "record": None if record is None else str(record)}

@@ -3,8 +3,8 @@ schema text that MCAP files carry: the type's own definition followed by each de
 line of 80 ``=`` and ``MSG: pkg/Name`` (the layout ``rosbag2`` and ``mcap_ros2`` use).
 
 These are the public interface definitions of ``std_msgs``, ``builtin_interfaces``, ``geometry_msgs``,
-``sensor_msgs``, ``tf2_msgs`` and ``visualization_msgs``, comments and default values left out; the tests compare
-them field by field with an independent type store (rosbags' ``ROS2_HUMBLE``).
+``sensor_msgs``, ``tf2_msgs``, ``visualization_msgs`` and ``rosgraph_msgs``, comments and default values left
+out; the tests compare them field by field with an independent type store (rosbags' ``ROS2_HUMBLE``).
 """
 
 from __future__ import annotations
@@ -58,6 +58,7 @@ MSG = {
                                  "string mesh_resource\nvisualization_msgs/MeshFile mesh_file\n"
                                  "bool mesh_use_embedded_materials",
     "visualization_msgs/MarkerArray": "visualization_msgs/Marker[] markers",
+    "rosgraph_msgs/Clock": "builtin_interfaces/Time clock",
 }
 
 

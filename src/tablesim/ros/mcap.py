@@ -24,7 +24,7 @@ from tablesim.dataset.reader import DatasetReader, images_in
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.io import current_umask
 from tablesim.ros.definitions import schema_text
-from tablesim.ros.messages import NSEC, MessageStream, RosFrame, Topics
+from tablesim.ros.messages import DEFAULT_TOPICS, NSEC, MessageStream, RosFrame, Topics
 from tablesim.ros.sources import frame_of_env, frame_of_sample
 from tablesim.version import __version__
 
@@ -53,7 +53,7 @@ class McapRecorder:
     ``str -> str`` pairs of the file's ``tablesim`` metadata record. ``frames`` and ``messages`` count what
     was written."""
 
-    def __init__(self, path: str | Path, topics: Topics = Topics(), points: bool = False, nan_depth: bool = False,
+    def __init__(self, path: str | Path, topics: Topics = DEFAULT_TOPICS, points: bool = False, nan_depth: bool = False,
                  catalog=None, metadata: dict | None = None):
         self.path = Path(path)
         if self.path.suffix.lower() != ".mcap":
@@ -117,7 +117,8 @@ class McapRecorder:
 
 class McapRecordWrapper(gym.Wrapper):
     """Records every ``reset`` and ``step`` of a ``TableTopEnv`` (or a wrapper of one, e.g. a
-    ``PerceptionWrapper``, whose estimates are recorded too) to ``recording``: a path or an ``McapRecorder``.
+    ``PerceptionWrapper``, whose estimates are recorded too) to ``recording``: a path, an ``McapRecorder`` or any
+    sink with the recorder's ``write(RosFrame)``, ``last_stamp`` and ``close()`` (the ROS 2 node's publisher).
 
     Stamps are the scene's simulation time; a reset that would go back in time (a new episode) is shifted to
     start one ``control_dt`` after the last recorded frame, so the file's times only grow. ``close()`` finishes the
@@ -125,8 +126,8 @@ class McapRecordWrapper(gym.Wrapper):
 
     def __init__(self, env: gym.Env, recording, **recorder_kwargs):
         super().__init__(env)
-        self.recorder = recording if isinstance(recording, McapRecorder) else McapRecorder(recording,
-                                                                                           **recorder_kwargs)
+        is_path = isinstance(recording, str | os.PathLike)
+        self.recorder = McapRecorder(recording, **recorder_kwargs) if is_path else recording
         self.dt = float(getattr(env.unwrapped, "control_dt", 0.1))
         self._offset = 0.0
 

@@ -64,6 +64,7 @@ TYPES = {
     "tf": "tf2_msgs/msg/TFMessage",
     "markers": "visualization_msgs/msg/MarkerArray",
     "joints": "sensor_msgs/msg/JointState",
+    "clock": "rosgraph_msgs/msg/Clock",
 }
 
 
@@ -81,6 +82,10 @@ class Topics:
     markers: str = "/tablesim/object_markers"
     joints: str = "/joint_states"
     estimates: str = "/tablesim/estimates"  # the live node's estimated poses (TFMessage, camera frame -> estimate)
+    clock: str = "/clock"  # the live node's simulation time (rosgraph_msgs/Clock), for use_sim_time
+
+
+DEFAULT_TOPICS = Topics()
 
 
 @dataclass(frozen=True, eq=False)
@@ -274,6 +279,11 @@ def mesh_marker(obj: PosedObject, points: list[dict], ns: int) -> dict:
             "text": obj.label, "mesh_resource": "", "mesh_use_embedded_materials": False}
 
 
+def clock(ns: int) -> dict:
+    """``rosgraph_msgs/Clock`` of a stamp in ns."""
+    return {"clock": time_msg(ns)}
+
+
 def delete_all_marker(ns: int) -> dict:
     return {"header": header(ns, WORLD), "ns": "", "id": 0, "type": 0, "action": MARKER_DELETEALL}
 
@@ -318,7 +328,7 @@ class MessageStream:
     ``points``: also a ``PointCloud2``; ``nan_depth``: NaN instead of 0 where depth has no measurement.
     Stamps must not go back in time (a ConfigError)."""
 
-    def __init__(self, meshes: Callable[[str], tuple[np.ndarray, np.ndarray]], topics: Topics = Topics(),
+    def __init__(self, meshes: Callable[[str], tuple[np.ndarray, np.ndarray]], topics: Topics = DEFAULT_TOPICS,
                  points: bool = False, nan_depth: bool = False):
         self.meshes, self.topics, self.points, self.nan_depth = meshes, topics, bool(points), bool(nan_depth)
         self._static_sent = False
@@ -336,7 +346,7 @@ class MessageStream:
         out.append(self._tf(frame, ns))
         if frame.joints is not None:
             out.append(Out(self.topics.joints, TYPES["joints"], joint_state(frame.joints, ns), ns))
-        out += self._markers(frame, ns)
+        out += self.markers(frame.objects, ns)
         return out
 
     def _camera(self, frame: RosFrame, ns: int) -> list[Out]:
@@ -364,12 +374,14 @@ class MessageStream:
         tfs += [transform(o.T_world_obj, ns, WORLD, o.frame_id) for o in frame.objects]
         return Out(self.topics.tf, TYPES["tf"], tf_message(tfs), ns)
 
-    def _markers(self, frame: RosFrame, ns: int) -> list[Out]:
-        key = tuple((o.ns, o.id, o.label, o.rgba) for o in frame.objects)
+    def markers(self, objects: Sequence[PosedObject], ns: int) -> list[Out]:
+        """The ``MarkerArray`` of ``objects`` (``DELETEALL`` first) when they differ from the last sent (ids,
+        labels, colours), else nothing: markers follow their tf frames by themselves."""
+        key = tuple((o.ns, o.id, o.label, o.rgba) for o in objects)
         if key == self._marker_key:
             return []
         self._marker_key = key
-        markers = [delete_all_marker(ns)] + [mesh_marker(o, self._points_of(o.label), ns) for o in frame.objects]
+        markers = [delete_all_marker(ns)] + [mesh_marker(o, self._points_of(o.label), ns) for o in objects]
         return [Out(self.topics.markers, TYPES["markers"], {"markers": markers}, ns)]
 
     def _points_of(self, label: str) -> list[dict]:
