@@ -152,7 +152,7 @@ def test_images_equal_the_observations_and_depth_is_in_metres(env_run):
 
 
 def test_camera_info_carries_the_cameras_K_and_size(env_run):
-    for obs, info, topics in _frames(env_run):
+    for _, info, topics in _frames(env_run):
         for msg in topics["/head_camera/color/camera_info"] + topics["/head_camera/depth/camera_info"]:
             assert (msg.width, msg.height) == (SMALL_CAMERA["width"], SMALL_CAMERA["height"])
             assert np.array_equal(np.asarray(msg.k).reshape(3, 3), info["camera_K"])

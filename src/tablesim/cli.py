@@ -306,9 +306,8 @@ def build_parser() -> argparse.ArgumentParser:
     ros.add_argument("--max-steps", type=int, default=100)
     ros.add_argument("--fast", action="store_true", help="publish as fast as the env steps (not in real time)")
     ros.add_argument("--points", action="store_true", help="also publish PointCloud2")
-    ros.add_argument("--segmenter", default="learned", choices=[n for n in stages.names("segmenter")
-                                                                if n in ("color", "learned")],
-                     help="segmenter of --subscribe (one that needs no ground truth)")
+    ros.add_argument("--segmenter", default="learned", choices=["learned"],
+                     help="segmenter of --subscribe (the others read the ground truth, which a topic does not carry)")
     ros.add_argument("--tracker", default="particle", choices=["none", *stages.names("tracker")])
     ros.set_defaults(func=_cmd_ros2)
 
