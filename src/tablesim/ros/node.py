@@ -19,7 +19,9 @@ import array
 import re
 import time
 
+from tablesim.envs.demo import make_demo_env, make_policy
 from tablesim.errors import ConfigError
+from tablesim.perception.pipeline import Pipeline
 from tablesim.perception.types import Observation
 from tablesim.ros.messages import (
     DEFAULT_TOPICS,
@@ -173,7 +175,6 @@ def run_publish(policy: str = "scripted", episodes: int = 1, seed: int = 0, widt
                 max_steps: int = 100, realtime: bool = True, points: bool = False) -> int:
     """Publish ``episodes`` of ``policy`` in a ``pick`` env (as ``env-demo`` runs it); returns the steps."""
     rclpy = require_rclpy()
-    from tablesim.envs.demo import make_demo_env, make_policy
     from tablesim.ros.mcap import McapRecordWrapper, catalog_meshes
 
     rclpy.init()
@@ -207,7 +208,6 @@ def run_subscribe(segmenter: str = "learned", tracker: str = "particle", topics:
     import message_filters
     from rclpy.qos import QoSProfile
 
-    from tablesim.perception.pipeline import Pipeline
     from tablesim.ros.mcap import catalog_meshes
 
     pipeline = Pipeline(segmenter, None, "mesh", tracker, seed=seed)
