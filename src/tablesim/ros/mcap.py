@@ -31,12 +31,20 @@ from tablesim.version import __version__
 INSTALL = "pip install 'tablesim[ros]' (the mcap and mcap-ros2-support packages)"
 
 
-def _ros2_writer():
+COMPRESSIONS = ("zstd", "lz4", "none")
+
+
+def _ros2_writer(path: Path, compression: str):
+    """An ``mcap_ros2`` writer on a new file at ``path``, chunks compressed with ``compression``."""
+    if compression not in COMPRESSIONS:
+        raise ConfigError(f"expected a compression among {', '.join(COMPRESSIONS)}, found {compression!r}")
     try:
+        from mcap.writer import CompressionType
         from mcap_ros2.writer import Writer
     except ImportError as exc:
         raise ConfigError(f"MCAP recording needs mcap-ros2-support, found it missing ({exc}); {INSTALL}") from exc
-    return Writer
+    file = open(path, "wb")  # noqa: SIM115 (the recorder closes it)
+    return file, Writer(file, compression=CompressionType[compression.upper()])
 
 
 def catalog_meshes(catalog=None):
@@ -50,20 +58,19 @@ class McapRecorder:
 
     ``topics``: topic names; ``points``: also write a ``PointCloud2`` per frame; ``nan_depth``: NaN where depth
     has no measurement (default 0, as tablesim); ``catalog``: meshes of the object markers; ``metadata``: extra
-    ``str -> str`` pairs of the file's ``tablesim`` metadata record. ``frames`` and ``messages`` count what
+    ``str -> str`` pairs of the file's ``tablesim`` metadata record; ``compression``: of the MCAP chunks,
+    ``zstd`` (default), ``lz4`` or ``none``. ``frames`` and ``messages`` count what
     was written."""
 
     def __init__(self, path: str | Path, topics: Topics = DEFAULT_TOPICS, points: bool = False, nan_depth: bool = False,
-                 catalog=None, metadata: dict | None = None):
+                 catalog=None, metadata: dict | None = None, compression: str = "zstd"):
         self.path = Path(path)
         if self.path.suffix.lower() != ".mcap":
             raise ConfigError(f"expected a recording path ending in .mcap, found {self.path.name!r}")
-        writer_cls = _ros2_writer()
         self.stream = MessageStream(catalog_meshes(catalog), topics, points, nan_depth)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        self._file = open(self._tmp, "wb")  # noqa: SIM115 (closed in close/abort)
-        self._writer = writer_cls(self._file)
+        self._file, self._writer = _ros2_writer(self._tmp, compression)
         self._schemas: dict = {}
         self.frames = self.messages = 0
         self._writer.add_metadata("tablesim", {"version": __version__, **{str(k): str(v) for k, v in
