@@ -16,7 +16,8 @@ Frames (REP 103 / REP 105 names):
   ``world``; ``estimate/<source>/<track id>_<label>``: each estimated pose (``source`` names the pipeline,
   e.g. the tracker), child of ``world`` in recordings, of the image's frame in the live node.
 
-Stamps are simulation time: ``stamp`` seconds -> ``{"sec", "nanosec"}`` (nanoseconds rounded).
+Stamps are simulation time: ``stamp`` seconds -> ``t_ns`` integer nanoseconds (rounded; every builder takes it)
+-> ``{"sec", "nanosec"}``.
 
 Topics (``Topics``): rgb ``Image`` (``rgb8``) and depth ``Image`` (``32FC1``, metres, 0 = no measurement as in
 tablesim: depth values equal the frame's; ``nan_depth=True`` writes NaN there instead, REP 118's "invalid"),
@@ -152,12 +153,12 @@ def stamp_ns(t: float) -> int:
     return int(round(float(t) * NSEC))
 
 
-def time_msg(ns: int) -> dict:
-    return {"sec": int(ns // NSEC), "nanosec": int(ns % NSEC)}
+def time_msg(t_ns: int) -> dict:
+    return {"sec": int(t_ns // NSEC), "nanosec": int(t_ns % NSEC)}
 
 
-def header(ns: int, frame_id: str) -> dict:
-    return {"stamp": time_msg(ns), "frame_id": frame_id}
+def header(t_ns: int, frame_id: str) -> dict:
+    return {"stamp": time_msg(t_ns), "frame_id": frame_id}
 
 
 def stamp_seconds(hdr) -> float:
@@ -173,17 +174,17 @@ def _get(msg, name: str):
 # ------------------------------------------------------------------------------------------------ builders
 
 
-def rgb_image(rgb: np.ndarray, ns: int, frame_id: str = OPTICAL_FRAME) -> dict:
+def rgb_image(rgb: np.ndarray, t_ns: int, frame_id: str = OPTICAL_FRAME) -> dict:
     """``sensor_msgs/Image`` ``rgb8`` of an (H, W, 3) uint8 image (row 0 at the top)."""
     rgb = np.asarray(rgb)
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise ConfigError(f"expected an rgb image (H, W, 3) uint8, found {rgb.shape} {rgb.dtype}")
     H, W = rgb.shape[:2]
-    return {"header": header(ns, frame_id), "height": H, "width": W, "encoding": "rgb8", "is_bigendian": 0,
+    return {"header": header(t_ns, frame_id), "height": H, "width": W, "encoding": "rgb8", "is_bigendian": 0,
             "step": 3 * W, "data": np.ascontiguousarray(rgb).tobytes()}
 
 
-def depth_image(depth: np.ndarray, ns: int, frame_id: str = OPTICAL_FRAME, nan_depth: bool = False) -> dict:
+def depth_image(depth: np.ndarray, t_ns: int, frame_id: str = OPTICAL_FRAME, nan_depth: bool = False) -> dict:
     """``sensor_msgs/Image`` ``32FC1`` (little-endian float32 m) of an (H, W) depth; 0 stays 0 (no measurement)
     unless ``nan_depth``, which writes NaN there."""
     depth = np.asarray(depth)
@@ -193,21 +194,21 @@ def depth_image(depth: np.ndarray, ns: int, frame_id: str = OPTICAL_FRAME, nan_d
     if nan_depth:
         d = np.where(d > 0, d, np.float32(np.nan)).astype("<f4")
     H, W = d.shape
-    return {"header": header(ns, frame_id), "height": H, "width": W, "encoding": "32FC1", "is_bigendian": 0,
+    return {"header": header(t_ns, frame_id), "height": H, "width": W, "encoding": "32FC1", "is_bigendian": 0,
             "step": 4 * W, "data": np.ascontiguousarray(d).tobytes()}
 
 
-def camera_info(intrinsics: CameraIntrinsics, ns: int, frame_id: str = OPTICAL_FRAME) -> dict:
+def camera_info(intrinsics: CameraIntrinsics, t_ns: int, frame_id: str = OPTICAL_FRAME) -> dict:
     """``sensor_msgs/CameraInfo`` of a pinhole camera without distortion: K, R = I, P = [K | 0], the size."""
     K = intrinsics.K
     P = np.hstack([K, np.zeros((3, 1))])
-    return {"header": header(ns, frame_id), "height": int(intrinsics.height), "width": int(intrinsics.width),
+    return {"header": header(t_ns, frame_id), "height": int(intrinsics.height), "width": int(intrinsics.width),
             "distortion_model": "plumb_bob", "d": [0.0] * 5, "k": K.ravel().tolist(),
             "r": np.eye(3).ravel().tolist(), "p": P.ravel().tolist(), "binning_x": 0, "binning_y": 0,
             "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False}}
 
 
-def point_cloud(depth: np.ndarray, K: np.ndarray, ns: int, rgb: np.ndarray | None = None,
+def point_cloud(depth: np.ndarray, K: np.ndarray, t_ns: int, rgb: np.ndarray | None = None,
                 frame_id: str = OPTICAL_FRAME) -> dict:
     """``sensor_msgs/PointCloud2`` of the pixels with depth > 0: x, y, z float32 m (camera frame), plus ``rgb``
     (PCL's packing: 0x00RRGGBB read as float32) when ``rgb`` is given; unorganised (height 1), row-major."""
@@ -225,17 +226,17 @@ def point_cloud(depth: np.ndarray, K: np.ndarray, ns: int, rgb: np.ndarray | Non
     data = np.ascontiguousarray(np.hstack(columns), dtype="<f4")
     step = 4 * len(names)
     fields = [{"name": n, "offset": 4 * i, "datatype": POINT_FLOAT32, "count": 1} for i, n in enumerate(names)]
-    return {"header": header(ns, frame_id), "height": 1, "width": len(data), "fields": fields,
+    return {"header": header(t_ns, frame_id), "height": 1, "width": len(data), "fields": fields,
             "is_bigendian": False, "point_step": step, "row_step": step * len(data), "data": data.tobytes(),
             "is_dense": True}
 
 
-def transform(T_parent_child: np.ndarray, ns: int, parent: str, child: str) -> dict:
+def transform(T_parent_child: np.ndarray, t_ns: int, parent: str, child: str) -> dict:
     """``geometry_msgs/TransformStamped``: the pose of ``child`` in ``parent`` (4x4, m); quaternion (x, y, z, w)."""
     T = np.asarray(T_parent_child, dtype=np.float64)
     w, x, y, z = mat_to_quat(T[:3, :3])
     t = T[:3, 3]
-    return {"header": header(ns, parent), "child_frame_id": child,
+    return {"header": header(t_ns, parent), "child_frame_id": child,
             "transform": {"translation": {"x": float(t[0]), "y": float(t[1]), "z": float(t[2])},
                           "rotation": {"x": float(x), "y": float(y), "z": float(z), "w": float(w)}}}
 
@@ -251,14 +252,14 @@ def tf_message(transforms: Sequence[dict]) -> dict:
     return {"transforms": list(transforms)}
 
 
-def joint_state(joints: JointSample, ns: int) -> dict:
+def joint_state(joints: JointSample, t_ns: int) -> dict:
     """``sensor_msgs/JointState`` (no effort)."""
     n = len(joints.names)
     pos = np.asarray(joints.position, dtype=np.float64)
     vel = np.zeros(0) if joints.velocity is None else np.asarray(joints.velocity, dtype=np.float64)
     if pos.shape != (n,) or vel.shape not in ((0,), (n,)):
         raise ConfigError(f"expected {n} joint positions (and velocities), found {pos.shape} and {vel.shape}")
-    return {"header": header(ns, ""), "name": list(joints.names), "position": pos.tolist(),
+    return {"header": header(t_ns, ""), "name": list(joints.names), "position": pos.tolist(),
             "velocity": vel.tolist(), "effort": []}
 
 
@@ -268,10 +269,10 @@ def triangle_points(vertices: np.ndarray, faces: np.ndarray) -> list[dict]:
             .tolist()]
 
 
-def mesh_marker(obj: PosedObject, points: list[dict], ns: int) -> dict:
+def mesh_marker(obj: PosedObject, points: list[dict], t_ns: int) -> dict:
     """``visualization_msgs/Marker``: a ``TRIANGLE_LIST`` of ``points`` locked to the object's tf frame."""
     r, g, b, a = (float(c) for c in obj.rgba)
-    return {"header": header(ns, obj.frame_id), "ns": obj.ns, "id": int(obj.id), "type": MARKER_TRIANGLE_LIST,
+    return {"header": header(t_ns, obj.frame_id), "ns": obj.ns, "id": int(obj.id), "type": MARKER_TRIANGLE_LIST,
             "action": MARKER_ADD, "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
                                            "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
             "scale": {"x": 1.0, "y": 1.0, "z": 1.0}, "color": {"r": r, "g": g, "b": b, "a": a},
@@ -279,18 +280,18 @@ def mesh_marker(obj: PosedObject, points: list[dict], ns: int) -> dict:
             "text": obj.label, "mesh_resource": "", "mesh_use_embedded_materials": False}
 
 
-def clock(ns: int) -> dict:
+def clock(t_ns: int) -> dict:
     """``rosgraph_msgs/Clock`` of a stamp in ns."""
-    return {"clock": time_msg(ns)}
+    return {"clock": time_msg(t_ns)}
 
 
-def delete_all_marker(ns: int) -> dict:
-    return {"header": header(ns, WORLD), "ns": "", "id": 0, "type": 0, "action": MARKER_DELETEALL}
+def delete_all_marker(t_ns: int) -> dict:
+    return {"header": header(t_ns, WORLD), "ns": "", "id": 0, "type": 0, "action": MARKER_DELETEALL}
 
 
-def camera_transforms(T_world_cam: np.ndarray, ns: int) -> dict:
+def camera_transforms(T_world_cam: np.ndarray, t_ns: int) -> dict:
     """world -> head_camera (the camera body, ROS axes) of an OpenCV-frame ``T_world_cam``."""
-    return transform(np.asarray(T_world_cam, float) @ invert(T_LINK_OPTICAL), ns, WORLD, CAMERA_LINK)
+    return transform(np.asarray(T_world_cam, float) @ invert(T_LINK_OPTICAL), t_ns, WORLD, CAMERA_LINK)
 
 
 # ------------------------------------------------------------------------------------------------ objects
@@ -337,52 +338,52 @@ class MessageStream:
         self.last_ns: int | None = None
 
     def messages(self, frame: RosFrame) -> list[Out]:
-        ns = stamp_ns(frame.stamp)
-        if self.last_ns is not None and ns < self.last_ns:
+        t_ns = stamp_ns(frame.stamp)
+        if self.last_ns is not None and t_ns < self.last_ns:
             raise ConfigError(f"expected stamps that do not go back in time, found {frame.stamp} s after "
                               f"{self.last_ns / NSEC} s")
-        self.last_ns = ns
-        out = self._camera(frame, ns)
-        out.append(self._tf(frame, ns))
+        self.last_ns = t_ns
+        out = self._camera(frame, t_ns)
+        out.append(self._tf(frame, t_ns))
         if frame.joints is not None:
-            out.append(Out(self.topics.joints, TYPES["joints"], joint_state(frame.joints, ns), ns))
-        out += self.markers(frame.objects, ns)
+            out.append(Out(self.topics.joints, TYPES["joints"], joint_state(frame.joints, t_ns), t_ns))
+        out += self.markers(frame.objects, t_ns)
         return out
 
-    def _camera(self, frame: RosFrame, ns: int) -> list[Out]:
+    def _camera(self, frame: RosFrame, t_ns: int) -> list[Out]:
         t, intr = self.topics, frame.camera.intrinsics
         out = []
         if not self._static_sent:
-            static = transform(T_LINK_OPTICAL, ns, CAMERA_LINK, OPTICAL_FRAME)
-            out.append(Out(t.tf_static, TYPES["tf"], tf_message([static]), ns))
+            static = transform(T_LINK_OPTICAL, t_ns, CAMERA_LINK, OPTICAL_FRAME)
+            out.append(Out(t.tf_static, TYPES["tf"], tf_message([static]), t_ns))
             self._static_sent = True
         if frame.rgb is not None:
-            out.append(Out(t.rgb, TYPES["image"], rgb_image(frame.rgb, ns), ns))
-            out.append(Out(t.rgb_info, TYPES["camera_info"], camera_info(intr, ns), ns))
+            out.append(Out(t.rgb, TYPES["image"], rgb_image(frame.rgb, t_ns), t_ns))
+            out.append(Out(t.rgb_info, TYPES["camera_info"], camera_info(intr, t_ns), t_ns))
         if frame.depth is not None:
             if frame.depth.shape != intr.shape:
                 raise ConfigError(f"expected a depth image of the camera's size {intr.shape}, found "
                                   f"{frame.depth.shape}")
-            out.append(Out(t.depth, TYPES["image"], depth_image(frame.depth, ns, nan_depth=self.nan_depth), ns))
-            out.append(Out(t.depth_info, TYPES["camera_info"], camera_info(intr, ns), ns))
+            out.append(Out(t.depth, TYPES["image"], depth_image(frame.depth, t_ns, nan_depth=self.nan_depth), t_ns))
+            out.append(Out(t.depth_info, TYPES["camera_info"], camera_info(intr, t_ns), t_ns))
             if self.points:
-                out.append(Out(t.points, TYPES["points"], point_cloud(frame.depth, intr.K, ns, frame.rgb), ns))
+                out.append(Out(t.points, TYPES["points"], point_cloud(frame.depth, intr.K, t_ns, frame.rgb), t_ns))
         return out
 
-    def _tf(self, frame: RosFrame, ns: int) -> Out:
-        tfs = [camera_transforms(frame.camera.T_world_cam, ns)]
-        tfs += [transform(o.T_world_obj, ns, WORLD, o.frame_id) for o in frame.objects]
-        return Out(self.topics.tf, TYPES["tf"], tf_message(tfs), ns)
+    def _tf(self, frame: RosFrame, t_ns: int) -> Out:
+        tfs = [camera_transforms(frame.camera.T_world_cam, t_ns)]
+        tfs += [transform(o.T_world_obj, t_ns, WORLD, o.frame_id) for o in frame.objects]
+        return Out(self.topics.tf, TYPES["tf"], tf_message(tfs), t_ns)
 
-    def markers(self, objects: Sequence[PosedObject], ns: int) -> list[Out]:
+    def markers(self, objects: Sequence[PosedObject], t_ns: int) -> list[Out]:
         """The ``MarkerArray`` of ``objects`` (``DELETEALL`` first) when they differ from the last sent (ids,
         labels, colours), else nothing: markers follow their tf frames by themselves."""
         key = tuple((o.ns, o.id, o.label, o.rgba) for o in objects)
         if key == self._marker_key:
             return []
         self._marker_key = key
-        markers = [delete_all_marker(ns)] + [mesh_marker(o, self._points_of(o.label), ns) for o in objects]
-        return [Out(self.topics.markers, TYPES["markers"], {"markers": markers}, ns)]
+        markers = [delete_all_marker(t_ns)] + [mesh_marker(o, self._points_of(o.label), t_ns) for o in objects]
+        return [Out(self.topics.markers, TYPES["markers"], {"markers": markers}, t_ns)]
 
     def _points_of(self, label: str) -> list[dict]:
         if label not in self._mesh_points:
@@ -450,9 +451,9 @@ def camera_of_info(msg, near: float = 0.4, far: float = 7.0, T_world_cam: np.nda
     return Camera(intr, np.eye(4) if T_world_cam is None else np.asarray(T_world_cam, float), near, far)
 
 
-def estimate_transforms(estimates, ns: int, parent: str, source: str = "pipeline") -> dict:
+def estimate_transforms(estimates, t_ns: int, parent: str, source: str = "pipeline") -> dict:
     """``TFMessage`` of estimated poses in the image's frame: ``parent`` -> ``estimate/<source>/<id>_<label>``
     with ``T_cam_obj`` (lost tracks left out)."""
     ns_est = f"{NS_ESTIMATE}/{source}"
-    return tf_message([transform(e.T_cam_obj, ns, parent, object_frame(ns_est, e.track_id, e.label))
+    return tf_message([transform(e.T_cam_obj, t_ns, parent, object_frame(ns_est, e.track_id, e.label))
                        for e in estimates if e.status != "lost"])

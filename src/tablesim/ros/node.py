@@ -124,10 +124,10 @@ class PerceptionBridge:
             dt = t - self._last
             self.estimates = self.pipeline.update(obs, dt if dt > 0 else DEFAULT_DT)
         self._last = t
-        ns = stamp_ns(t)
-        tfs = estimate_transforms(self.estimates, ns, frame_id, self.source)
-        out = [Out(self.topics.estimates, TYPES["tf"], tfs, ns), Out(self.topics.tf, TYPES["tf"], tfs, ns)]
-        return out + self.stream.markers(estimate_objects(self.estimates, self.source), ns)
+        t_ns = stamp_ns(t)
+        tfs = estimate_transforms(self.estimates, t_ns, frame_id, self.source)
+        out = [Out(self.topics.estimates, TYPES["tf"], tfs, t_ns), Out(self.topics.tf, TYPES["tf"], tfs, t_ns)]
+        return out + self.stream.markers(estimate_objects(self.estimates, self.source), t_ns)
 
 
 # ------------------------------------------------------------------------------------------------ rclpy glue
@@ -148,8 +148,8 @@ class RclpySink:
 
     def write(self, frame) -> None:
         outs = self.stream.messages(frame)
-        ns = self.stream.last_ns
-        for out in [Out(self.topics.clock, TYPES["clock"], clock(ns), ns), *outs]:
+        t_ns = self.stream.last_ns
+        for out in [Out(self.topics.clock, TYPES["clock"], clock(t_ns), t_ns), *outs]:
             self.publish(out)
 
     def publish(self, out: Out) -> None:
