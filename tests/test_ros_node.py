@@ -12,6 +12,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from tablesim.catalog import load_catalog
+from tablesim.cli import main
 from tablesim.errors import ConfigError
 from tablesim.geometry import CameraIntrinsics
 from tablesim.perception.pipeline import Pipeline
@@ -81,12 +82,13 @@ def test_to_ros_fills_nested_messages_lists_of_messages_and_byte_arrays():
         to_ros(rm.TYPES["image"], {"colour": 1}, get)
 
 
-def test_without_rclpy_the_node_names_what_to_install(monkeypatch):
+def test_without_rclpy_the_node_names_what_to_install(monkeypatch, capsys):
     import sys
 
     monkeypatch.setitem(sys.modules, "rclpy", None)
     with pytest.raises(ConfigError, match=r"source /opt/ros/<distro>/setup.bash"):
         require_rclpy()
+    assert main(["ros2", "--publish"]) == 2 and "needs ROS 2's Python client rclpy" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")
