@@ -99,7 +99,9 @@ def main(argv=None) -> int:
         "every object's true pose), `JointState` (every hinge and slide joint of the robot), and with `point "
         "cloud` a `PointCloud2` (x, y, z, rgb of every valid pixel). The static transform and the mesh markers "
         "(`TRIANGLE_LIST`, locked to the object frames) are written with the first frame only (again when the "
-        "objects change, e.g. a new episode): kB / frame counts the frames after it. Recording = "
+        "objects change, e.g. a new episode): kB / frame counts the frames after it. The writer compresses "
+        "chunks of 1 MiB, each holding several frames at the small sizes, so zstd and lz4 also find what "
+        "consecutive frames share (here a static scene with moving arms). Recording = "
         "`frame_of_env` + `McapRecorder.write` (message dicts, `mcap_ros2`'s CDR encoding, chunk compression, "
         "writes) and the final `close`.\n",
     ])

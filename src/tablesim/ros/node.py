@@ -20,7 +20,7 @@ import re
 import time
 
 from tablesim.envs.demo import make_demo_env, make_policy
-from tablesim.errors import ConfigError
+from tablesim.errors import ConfigError, TablesimError
 from tablesim.perception.pipeline import Pipeline
 from tablesim.perception.types import Observation
 from tablesim.ros.messages import (
@@ -42,7 +42,6 @@ from tablesim.ros.messages import (
 
 ROS_INSTALL = ("needs ROS 2's Python client rclpy (not on PyPI): install ROS 2 (Humble or later) and run "
                "`source /opt/ros/<distro>/setup.bash` before tablesim")
-LATCHED = ("/tf_static", "/tablesim/object_markers")  # published transient-local: late subscribers get them
 SYNC_SLOP = 0.05  # s: rgb, depth and camera info stamps this close form one triple
 DEFAULT_DT = 0.1  # s between frames when the stamps do not tell (first frame, equal stamps)
 
@@ -155,18 +154,19 @@ class RclpySink:
     def publish(self, out: Out) -> None:
         pub = self._pubs.get(out.topic)
         if pub is None:
+            latched = out.topic in (self.topics.tf_static, self.topics.markers)  # late subscribers get them
             pub = self._pubs[out.topic] = self.node.create_publisher(_ros_message_type(out.msgtype), out.topic,
-                                                                     _qos(out.topic))
+                                                                     _qos(latched))
         pub.publish(to_ros(out.msgtype, out.message))
 
     def close(self) -> None:
         self._pubs.clear()
 
 
-def _qos(topic: str):
+def _qos(latched: bool):
     from rclpy.qos import DurabilityPolicy, QoSProfile
 
-    if topic in LATCHED:
+    if latched:
         return QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     return QoSProfile(depth=10)
 
@@ -222,7 +222,12 @@ def run_subscribe(segmenter: str = "learned", tracker: str = "particle", topics:
     sync = message_filters.ApproximateTimeSynchronizer(subs, queue_size=10, slop=SYNC_SLOP)
 
     def on_triple(rgb, depth, info):
-        for out in bridge.on_images(rgb, depth, info):
+        try:
+            outs = bridge.on_images(rgb, depth, info)
+        except TablesimError as exc:  # a bad message is reported and skipped; the node goes on
+            node.get_logger().error(f"tablesim: {exc}")
+            return
+        for out in outs:
             sink.publish(out)
 
     sync.registerCallback(on_triple)
