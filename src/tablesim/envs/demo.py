@@ -31,8 +31,20 @@ def _overview_camera():
     return cam
 
 
-def _make_policy(policy: str, env, seed: int):
+def make_demo_env(width: int = 320, height: int = 240, max_steps: int = 100, preset: str = "thesis"):
+    """The demo's env: a ``pick`` task with ``ee_delta`` control, rgbd observations, no visibility passes."""
+    from tablesim.envs.tabletop import TableTopEnv
+
+    return TableTopEnv(preset=preset, obs_mode="rgbd", control_mode="ee_delta", task="pick", width=width,
+                       height=height, max_episode_steps=max_steps, visibility=False)
+
+
+def make_policy(policy: str, env, seed: int):
+    """``scripted`` (``ScriptedGraspPolicy`` on the env's catalog) or ``random`` (seeded) for a demo env."""
     from tablesim.envs.policies import RandomPolicy, ScriptedGraspPolicy
+
+    if policy not in POLICIES:
+        raise unknown("policy", policy, POLICIES)
 
     if policy == "scripted":
         return ScriptedGraspPolicy(env.catalog)
@@ -41,31 +53,33 @@ def _make_policy(policy: str, env, seed: int):
 
 def record_episode(env, policy, seed: int, max_steps: int, on_step=None, first_step: int = 0
                    ) -> tuple[list[np.ndarray], dict]:
-    """Frames (H, 2W, 3) uint8 (head camera | overview) of one episode and its last info. ``on_step(step, env,
-    info, reward)``, when given, sees every observation (the reset one with reward 0), ``step`` counted from
-    ``first_step``; ``env.frame`` is the head camera's rendered :class:`~tablesim.frame.Frame`."""
+    """Frames (H, 2W, 3) uint8 (head camera | overview) of one episode and its last info (``env`` may be a
+    wrapper, e.g. ``McapRecordWrapper``). ``on_step(step, env, info, reward)``, when given, sees every
+    observation (the reset one with reward 0), ``step`` counted from ``first_step``, ``env`` unwrapped:
+    ``env.frame`` is the head camera's rendered :class:`~tablesim.frame.Frame`."""
     import mujoco
 
     obs, info = env.reset(seed=seed)
     policy.reset()
+    scene = env.unwrapped.scene
     H, W = obs["rgb"].shape[:2]
-    overview = mujoco.Renderer(env.scene.model, H, W)
+    overview = mujoco.Renderer(scene.model, H, W)
     cam = _overview_camera()
     frames, reward = [], 0.0
     try:
         for step in range(max_steps + 1):
-            overview.update_scene(env.scene.data, camera=cam)
+            overview.update_scene(scene.data, camera=cam)
             frames.append(np.concatenate([obs["rgb"], overview.render()], axis=1))
             if on_step is not None:
-                on_step(first_step + step, env, info, reward)
+                on_step(first_step + step, env.unwrapped, info, reward)
             if step == max_steps:
                 break
             obs, reward, terminated, truncated, info = env.step(policy(obs, info))
             if terminated or truncated:
-                overview.update_scene(env.scene.data, camera=cam)
+                overview.update_scene(scene.data, camera=cam)
                 frames.append(np.concatenate([obs["rgb"], overview.render()], axis=1))
                 if on_step is not None:
-                    on_step(first_step + step + 1, env, info, reward)
+                    on_step(first_step + step + 1, env.unwrapped, info, reward)
                 break
     finally:
         overview.close()
@@ -82,12 +96,15 @@ def run_env_demo(
     max_steps: int = 100,
     preset: str = "thesis",
     on_step=None,
+    record: str | Path | None = None,
+    record_points: bool = False,
 ) -> dict:
     """Run ``episodes`` of ``policy`` (``random`` | ``scripted``) in a ``pick`` env with ``ee_delta`` control
     from seeds ``seed, seed + 1, ...`` and write them, one after the other, to the GIF ``out``; ``on_step`` as
-    in :func:`record_episode` (steps counted on across episodes, one per GIF frame).
+    in :func:`record_episode` (steps counted on across episodes, one per GIF frame); with ``record`` also every
+    step to that MCAP file (ROS 2 messages, :mod:`tablesim.ros.mcap`; ``record_points``: with point clouds).
 
-    Returns ``{"path": Path, "frames": int, "successes": [bool, ...]}``."""
+    Returns ``{"path": Path, "frames": int, "successes": [bool, ...], "record": path or None}``."""
     if policy not in POLICIES:
         raise unknown("policy", policy, POLICIES)
     out = Path(out)
@@ -98,19 +115,22 @@ def run_env_demo(
         )
     if episodes < 1:
         raise ConfigError(f"expected episodes >= 1, found {episodes}")
-    from tablesim.envs.tabletop import TableTopEnv
-
-    env = TableTopEnv(preset=preset, obs_mode="rgbd", control_mode="ee_delta", task="pick", width=width,
-                      height=height, max_episode_steps=max_steps, visibility=False)
+    env = make_demo_env(width, height, max_steps, preset)
+    run = env
     frames, successes = [], []
     try:
-        pol = _make_policy(policy, env, seed)
+        if record is not None:
+            from tablesim.ros.mcap import McapRecordWrapper
+
+            run = McapRecordWrapper(env, record, points=record_points)
+        pol = make_policy(policy, env, seed)
         for k in range(episodes):
-            ep, info = record_episode(env, pol, seed + k, max_steps, on_step, len(frames))
+            ep, info = record_episode(run, pol, seed + k, max_steps, on_step, len(frames))
             frames += ep
             successes.append(bool(info.get("success", False)))
     finally:
-        env.close()
+        run.close()
     out.parent.mkdir(parents=True, exist_ok=True)
     write_gif(out, frames, env.metadata["render_fps"])
-    return {"path": out, "frames": len(frames), "successes": successes}
+    return {"path": out, "frames": len(frames), "successes": successes,
+            "record": None if record is None else Path(record)}
