@@ -10,13 +10,13 @@ import pytest
 from tablesim.errors import AssetError, ConfigError
 from tablesim.perception import stages
 from tablesim.perception.pose import MaskPose
-from tablesim.perception.refine import DonRefiner
+from tablesim.perception.refine import DonRefiner, GrabCutRefiner
 from tablesim.perception.segment import DegradedSegmenter
 
 
 def test_every_kind_lists_its_names():
     assert stages.names("segmenter") == ("gt", "degraded", "color", "learned")
-    assert stages.names("refiner") == ("none", "don")
+    assert stages.names("refiner") == ("none", "don", "grabcut")
     assert stages.names("pose") == ("mask", "mask_ray", "mesh")
     assert stages.names("tracker") == ("particle", "gaussian")
     assert [stages.report_name("pose", k) for k in stages.names("pose")] == ["mask_pose", "mask_pose_ray",
@@ -25,7 +25,7 @@ def test_every_kind_lists_its_names():
 
 @pytest.mark.parametrize("kind, name, match", [
     ("segmenter", "nope", "unknown segmenter 'nope'; expected one of: gt, degraded, color, learned"),
-    ("refiner", "canny", "unknown refiner 'canny'; expected one of: none, don"),
+    ("refiner", "canny", "unknown refiner 'canny'; expected one of: none, don, grabcut"),
     ("pose", "pnp", "unknown pose estimator 'pnp'; expected one of: mask, mask_ray, mesh"),
     ("tracker", "kalman", "unknown tracker 'kalman'; expected one of: particle, gaussian"),
     ("detector", "x", "unknown stage kind 'detector'"),
@@ -57,6 +57,7 @@ def test_validating_the_learned_segmenter_imports_no_torch():
 def test_build_by_name_or_object():
     assert isinstance(stages.build("segmenter", "degraded"), DegradedSegmenter)
     assert isinstance(stages.build("refiner", "don"), DonRefiner)
+    assert isinstance(stages.build("refiner", "grabcut"), GrabCutRefiner)
     assert stages.build("refiner", None) is None and stages.build("tracker", "none") is None
     ray = stages.build("pose", "mask_ray")
     assert isinstance(ray, MaskPose) and ray.bias == "ray_class"

@@ -107,6 +107,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.results:
         if args.bop:
             raise TablesimError("--results (COCO results) is scored against a tablesim dataset (--data) only")
+        if args.overlays:
+            raise TablesimError("--overlays draws the stages' detections and poses; --results runs no stage")
         ap = evaluate_results(args.data, args.split, args.results, args.out,
                               check=not args.skip_check)["segmentation"]["mask_ap"]
         print(f"mask mAP {ap['mAP']:.3f}, AP50 {ap['AP50']:.3f}, AP75 {ap['AP75']:.3f}; wrote {args.out}/report.json")
@@ -120,7 +122,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         noise=args.noise, augment=args.augment,
         offsets=_floats(args.offset), seed=args.seed, limit=args.limit, check=not args.skip_check,
     )
-    report = evaluate(cfg, args.out, workers=args.workers, show_progress=not args.quiet)
+    report = evaluate(cfg, args.out, workers=args.workers, show_progress=not args.quiet, overlays=args.overlays)
     seg = report["segmentation"]
     print(f"detection rate {seg['detection_rate']:.2f} %, error rate {seg['error_rate']:.2f} %, "
           f"mask mAP {seg['mask_ap']['mAP']:.3f}, mean IoU {seg['iou']['mean']:.3f}")
@@ -129,7 +131,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"{stage}: t {m['t_auc']:.1f}" + (f", ADD-S AUC {m['adds_auc']:.1f}, <2cm {m['lt_2cm']:.1f}"
                                                   if m["adds_auc"] is not None else ""))
     bop_files = "".join(f", {results_filename(stage, args.split, bop_dataset_name(cfg))}" for stage in report["pose"])
-    print(f"wrote {args.out}/report.md, report.json, curves.png, instances.csv{bop_files}")
+    drawn = f", overlays/ ({min(args.overlays, report['images'])} images)" if args.overlays else ""
+    print(f"wrote {args.out}/report.md, report.json, curves.png, instances.csv{bop_files}{drawn}")
     return 0
 
 
@@ -216,7 +219,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--checkpoint", default=None,
                     help="weights of the learned segmenter (a tablesim train checkpoint; default: the shipped one)")
     ev.add_argument("--refine", default="none", choices=stages.names("refiner"),
-                    help="don: Difference-of-Normals edge refinement")
+                    help="don: Difference-of-Normals edge refinement; grabcut: colour GrabCut from each mask's "
+                    "bands (the paper's Fig. 3 baseline)")
     ev.add_argument("--pose", default="mask", help=f"comma-separated pose stages: {_listed('pose')}")
     ev.add_argument("--tracker", default="none", help=f"none or comma-separated trackers ({_listed('tracker')}): "
                     "replay each image's scene and track its objects (initialised by segmenter + refine + mesh pose)")
@@ -233,6 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--skip-check", action="store_true", help="do not run tablesim check on the dataset first")
     ev.add_argument("--quiet", action="store_true")
     ev.add_argument("--results", default=None, help="score this COCO results file instead of running stages")
+    ev.add_argument("--overlays", type=int, default=0, help="draw the first N images (predicted masks, boxes, "
+                    "classes, posed model outlines: truth green, estimate magenta) into OUT/overlays/ (0: none)")
     ev.add_argument("--out", required=True, help="report folder")
     ev.set_defaults(func=_cmd_evaluate)
 

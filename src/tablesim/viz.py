@@ -154,3 +154,24 @@ def draw_outlines(rgb: np.ndarray, silhouettes, labels, colours=None, dashed=Non
     if title:
         _text(img, title, (6, 16), 0.45)
     return img
+
+
+def mesh_silhouette(vertices: np.ndarray, faces: np.ndarray, T_cam_obj: np.ndarray, K: np.ndarray,
+                    shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool silhouette of a triangle mesh (``vertices`` (n, 3) m in the model frame, ``faces`` (m, 3)
+    int) at ``T_cam_obj`` (4x4, OpenCV camera frame) seen by ``K``: every face in front of the camera filled
+    (1/16 px sub-pixel vertices, pixel centres at integers), so the union is the projected outline exactly."""
+    P = transform(np.asarray(T_cam_obj, np.float64), np.asarray(vertices, np.float64))
+    mask = np.zeros(shape, np.uint8)
+    tri = np.asarray(faces)[(P[np.asarray(faces)][:, :, 2] > 1e-3).all(axis=1)]
+    if len(tri) == 0:
+        return mask.astype(bool)
+    uv = project(np.asarray(K, np.float64), np.where(P[:, 2:3] > 1e-3, P, 1.0))
+    pts = np.rint(uv[tri] * 16).astype(np.int64)
+    H, W = shape
+    lo, hi = pts.min(axis=1), pts.max(axis=1)
+    visible = (hi[:, 0] >= 0) & (hi[:, 1] >= 0) & (lo[:, 0] < 16 * W) & (lo[:, 1] < 16 * H)
+    limit = 16 * 4 * max(H, W)  # far outside the image: clipped (OpenCV's fill needs int32 coordinates)
+    for t in np.clip(pts[visible], -limit, limit).astype(np.int32):
+        cv2.fillConvexPoly(mask, t, 1, cv2.LINE_8, 4)
+    return mask.astype(bool)

@@ -13,6 +13,9 @@ so only segmentation is scored then.
 With ``bop`` set instead of ``data``, the images, truth and object models come from a standard BOP dataset
 (:mod:`tablesim.dataset.bop_input`: its targets only, no ``tablesim check``, no tracking, no learned or colour
 segmenter); the stages and the report are the same.
+
+``evaluate(..., overlays=N)`` also draws the first N images' detections and poses over their rgb
+(``OUT/overlays/{image_id:06d}.png``, :mod:`tablesim.eval.overlays`).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from tablesim.dataset.check import check_dataset
 from tablesim.dataset.coco import load_coco
 from tablesim.dataset.reader import DatasetReader, images_in, inside
 from tablesim.errors import ConfigError, DatasetError
+from tablesim.eval.overlays import overlay_path, write_overlay
 from tablesim.eval.report import bop_pose, build_report, prepare_out, write_report
 from tablesim.eval.tracking import renderer_for, stage_name, track_image
 from tablesim.geometry import mask_bbox
@@ -187,11 +191,13 @@ def prepare_inputs(cfg: EvalConfig, sample):
 
 
 def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimators=None,
-                   tracking: dict | None = None, model_depth=None) -> ImageResult:
+                   tracking: dict | None = None, model_depth=None, overlay: Path | None = None) -> ImageResult:
     """Score one image: ``pipeline`` (segmenter and refiner, no tracker) detects, ``estimators`` (pose kind ->
     estimator; default: built from ``cfg.pose``) pose; ``tracking`` (the chunk's renderer and stage objects) when
     trackers are configured; ``model_depth`` (an ``eval.model_depth.ModelDepthRenderer``) for VSD, which is left
-    out without it. VSD's test depth is the depth the pipeline saw (test-time noise included)."""
+    out without it. VSD's test depth is the depth the pipeline saw (test-time noise included). With ``overlay``
+    (a PNG path) the image's detections and poses are drawn there (:mod:`tablesim.eval.overlays`; truth
+    outlines only where poses are scored)."""
 
     out = ImageResult()
     rgb, depth, gts, rng = prepare_inputs(cfg, sample)
@@ -200,6 +206,9 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
     found = pipeline.run_stages(Observation(rgb, depth, sample.camera, tuple(gts)), rng=rng,
                                 poses={k: estimators[k] for k in kinds})
     detections = found.detections
+    if overlay is not None:
+        write_overlay(overlay, rgb, detections, found.poses, kinds, gts if cfg.pose_scored else [], sample.camera.K,
+                      catalog)
     out.seconds["segment"] = found.times["segment"]
     if pipeline.refiner is not None:
         out.seconds["refine"] = found.times["refine"]
@@ -275,7 +284,8 @@ def _bop_errors(est, gt, cls, K, syms: dict) -> dict:
             "mspd_px": mspd if np.isfinite(mspd) else float("inf")}  # a point on the camera plane: failed
 
 
-def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
+def _evaluate_chunk(cfg: EvalConfig, indices: list[int], overlay_out: Path | None = None,
+                    overlays: int = 0) -> list[ImageResult]:
 
     split = open_split(cfg)
     catalog = eval_catalog(cfg.bop)
@@ -299,7 +309,8 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int]) -> list[ImageResult]:
                 if intr not in model_depths:
                     model_depths[intr] = _model_depth(intr)
                 model_depth = model_depths[intr]
-            out.append(evaluate_image(cfg, sample, pipeline, catalog, estimators, tracking, model_depth))
+            overlay = overlay_path(overlay_out, sample.image_id) if overlay_out is not None and k < overlays else None
+            out.append(evaluate_image(cfg, sample, pipeline, catalog, estimators, tracking, model_depth, overlay))
         return out
     finally:
         if tracking is not None:
@@ -349,11 +360,21 @@ def check_workers(workers) -> int:
     return workers
 
 
-def evaluate(cfg: EvalConfig, out: str | Path, workers: int = 1, show_progress: bool = True) -> dict:
+def check_overlays(overlays) -> int:
+    """``overlays`` (images to draw) as an int >= 0, else a ConfigError."""
+    if isinstance(overlays, bool) or not isinstance(overlays, int) or overlays < 0:
+        raise ConfigError(f"expected --overlays >= 0 (images to draw; 0 = none), found {overlays!r}")
+    return overlays
+
+
+def evaluate(cfg: EvalConfig, out: str | Path, workers: int = 1, show_progress: bool = True,
+             overlays: int = 0) -> dict:
     """Run and score ``cfg``; write the report files into ``out`` (created, and checked writable, before any
-    work); return the report dict."""
+    work); return the report dict. ``overlays``: draw the first that many images into ``out/overlays/``
+    (:mod:`tablesim.eval.overlays`)."""
 
     check_workers(workers)
+    check_overlays(overlays)
     out = prepare_out(out)
     split = validate(cfg)
     n = len(split) if cfg.limit is None else min(cfg.limit, len(split))
@@ -361,14 +382,16 @@ def evaluate(cfg: EvalConfig, out: str | Path, workers: int = 1, show_progress: 
     results: list[ImageResult] = []
     t0 = time.perf_counter()
     bar = _bar(n, show_progress)
+    draw = (out, overlays) if overlays else (None, 0)
     if workers == 1:
         for c in chunks:
-            results.extend(_evaluate_chunk(cfg, c))
+            results.extend(_evaluate_chunk(cfg, c, *draw))
             bar.update(len(c))
     else:
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=exit_with_parent,
                                  initargs=(os.getpid(),)) as pool:
-            for c, res in zip(chunks, pool.map(_evaluate_chunk, [cfg] * len(chunks), chunks)):
+            for c, res in zip(chunks, pool.map(_evaluate_chunk, [cfg] * len(chunks), chunks,
+                                               [draw[0]] * len(chunks), [draw[1]] * len(chunks))):
                 results.extend(res)
                 bar.update(len(c))
     bar.close()

@@ -5,8 +5,9 @@ or an object (built or checked by :func:`tablesim.perception.stages.build`):
 
 - ``segmenter``: ``gt``, ``degraded``, ``color``, ``learned`` or a callable
   ``seg(rgb, depth, camera, truth=None, rng=None) -> list[Detection]``;
-- ``refiner``: None / ``"none"``, ``"don"`` (:class:`~tablesim.perception.refine.DonRefiner`) or a callable
-  ``(detections, depth, camera) -> detections``;
+- ``refiner``: None / ``"none"``, ``"don"`` (:class:`~tablesim.perception.refine.DonRefiner`), ``"grabcut"``
+  (:class:`~tablesim.perception.refine.GrabCutRefiner`) or a callable ``(detections, depth, camera) ->
+  detections``; a refiner with ``needs_rgb`` is also given ``rgb=frame.rgb`` (None when the frame has none);
 - ``pose``: ``"mesh"`` (:class:`~tablesim.perception.pose.MeshPose`), ``"mask"`` / ``"mask_ray"`` (position
   only, so only without a tracker), a callable ``(detections, depth, camera) -> list[PoseEstimate]``, or None
   (no pose stage: detections only, no estimates; only without a tracker);
@@ -205,7 +206,10 @@ class Pipeline:
         times["segment"] = time.perf_counter() - t
         t = time.perf_counter()
         if self.refiner is not None and dets:
-            dets = self.refiner(dets, depth, frame.camera)
+            if getattr(self.refiner, "needs_rgb", False):  # a colour refiner (GrabCut) also gets the image
+                dets = self.refiner(dets, depth, frame.camera, rgb=getattr(frame, "rgb", None))
+            else:
+                dets = self.refiner(dets, depth, frame.camera)
         times["refine"] = time.perf_counter() - t
         out = {}
         for name, estimator in poses.items():

@@ -35,6 +35,8 @@ detections, no valid depth or no plane give the input back unchanged, with ``Ref
 
 Baselines of the paper's Table 1 (unlabelled instance segmenters, same plane removal and workspace):
 :func:`don_segmentation` (DoN alone, clustered) and :func:`euclidean_segmentation` (Euclidean clusters alone).
+The paper's Fig. 3 colour baseline: :class:`GrabCutRefiner` (each mask re-cut by ``cv2.grabCut`` from its
+eroded / dilated bands; a refiner that takes the rgb image, ``needs_rgb``).
 """
 
 from __future__ import annotations
@@ -60,8 +62,8 @@ from tablesim.perception.cloud_ops import (
 )
 from tablesim.perception.types import Detection
 
-__all__ = ["DonRefiner", "RefineConfig", "RefineResult", "don_segmentation", "euclidean_segmentation",
-           "fit_support_plane"]
+__all__ = ["DonRefiner", "GrabCutConfig", "GrabCutRefiner", "RefineConfig", "RefineResult", "don_segmentation",
+           "euclidean_segmentation", "fit_support_plane"]
 
 REFERENCE_WIDTH = 640  # pixel parameters are given at this image width and scale with it
 REFERENCE_AREA = 640 * 480
@@ -536,3 +538,167 @@ class DonRefiner:
             out[k] = add if out[k] is None else (out[k] | add)
             taken |= add
         return out
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# GrabCut baseline (the paper's Fig. 3c: Mask R-CNN masks refined by colour GrabCut, after Xin Wu)
+
+#: px at 640 px width: pixels of a mask farther than this inside its border are sure foreground. The degraded
+#: segmenter's masks lie 1-5 px inside the truth and a learned mask's border is off by a few px either way, so
+#: the pixels 4 px in are object pixels; nearer the border the label is left to GrabCut (probable foreground).
+GRABCUT_INNER_PX = 4.0
+#: px at 640 px width: the band this wide outside a mask is probable background, where GrabCut may grow the
+#: mask; the pixels beyond it (a ring as wide again, inside the crop) and every other mask are sure background.
+#: Twice the degraded masks' largest shortfall (5 px): wide enough for the missing ring, narrow enough that the
+#: background colour model stays the object's own surroundings (0.005 mean IoU better than 6 or 16 px on the
+#: tuning images, docs/benchmarks.md).
+GRABCUT_OUTER_PX = 10.0
+#: GrabCut rounds (GMM refit + graph cut). OpenCV's example and the GrabCut paper use about 5; on the tuning
+#: images 3 and 8 rounds changed the mean IoU by under 0.002.
+GRABCUT_ITERATIONS = 5
+#: seed of OpenCV's RNG (the k-means that initialises the colour GMMs), set before every object: the output is
+#: the same whatever ran before.
+GRABCUT_SEED = 0
+#: fewest pixels of each of foreground and background a crop needs (GrabCut fits 5-component colour GMMs).
+GRABCUT_MIN_PIXELS = 20
+
+
+@dataclass(frozen=True)
+class GrabCutConfig:
+    """Parameters of :class:`GrabCutRefiner` (pixel widths at 640 px image width, scaled with the image); the
+    defaults are the ``GRABCUT_*`` constants (see there for why)."""
+
+    inner_px: float = GRABCUT_INNER_PX  #: sure foreground = mask pixels farther than this inside its border
+    outer_px: float = GRABCUT_OUTER_PX  #: probable background = the band this wide outside the mask
+    iterations: int = GRABCUT_ITERATIONS  #: GrabCut rounds
+    seed: int = GRABCUT_SEED  #: OpenCV RNG seed, set before each object
+    keep_connected: bool = True  #: keep only the foreground parts that touch the input mask
+
+    def __post_init__(self):
+        for name in ("inner_px", "outer_px"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"expected GrabCutConfig.{name} a finite number of pixels, found {value!r}")
+        if self.inner_px < 0:
+            raise ConfigError(f"expected GrabCutConfig.inner_px >= 0, found {self.inner_px}")
+        if self.outer_px <= 0:
+            raise ConfigError(f"expected GrabCutConfig.outer_px > 0, found {self.outer_px}")
+        for name, lo in (("iterations", 1), ("seed", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
+                raise ConfigError(f"expected GrabCutConfig.{name} an integer >= {lo}, found {value!r}")
+
+
+class GrabCutRefiner:
+    """``refiner(detections, depth, camera, rgb=rgb) -> detections``: each mask re-cut by OpenCV's GrabCut on the
+    colour image, initialised from the mask's bands (the paper's Fig. 3c baseline; colour only, depth unused).
+
+    Per detection, on a crop around it: sure foreground = the mask eroded by ``inner_px``; probable foreground =
+    the rest of the mask; probable background = the band ``outer_px`` wide outside it; sure background = the crop
+    beyond the band and every other detection's mask. ``cv2.grabCut`` (``GC_INIT_WITH_MASK``, ``iterations``
+    rounds, OpenCV's RNG seeded with ``seed`` first) labels the crop; the new mask is its (probable) foreground,
+    only the parts touching the input mask (``keep_connected``). Unlike the DoN refiner the result may lose
+    pixels of the input mask (GrabCut "denies the regions near the border", the paper's words). A pixel two
+    detections both take goes to the one whose input mask is nearer (ties: the earlier), so the outputs are
+    disjoint. ``needs_rgb``: the pipeline passes the frame's ``rgb`` (H, W, 3) uint8.
+
+    No detections give status "no_detections", no rgb "no_rgb" (detections unchanged); a detection with too few
+    pixels of foreground or background for the colour models (``GRABCUT_MIN_PIXELS``) is kept as it is (note
+    "too_small"). Bad input (an rgb or masks not of the depth image's shape, a broken camera) is a ConfigError.
+    """
+
+    needs_rgb = True
+
+    def __init__(self, config: GrabCutConfig | None = None):
+        self.config = config or GrabCutConfig()
+
+    def __call__(self, detections, depth, camera, rgb=None) -> list[Detection]:
+        return self.refine(detections, depth, camera, rgb).detections
+
+    def refine(self, detections, depth, camera, rgb=None) -> RefineResult:
+        t0 = time.perf_counter()
+        detections = list(detections)
+        d = _check_inputs(depth, camera)
+        masks = _check_masks(detections, d.shape)
+        n = len(detections)
+        if n == 0 or rgb is None:
+            status = "no_detections" if n == 0 else "no_rgb"
+            return RefineResult(detections, status, (0,) * n, (status,) * n, None, time.perf_counter() - t0)
+        img = _check_rgb(rgb, d.shape)
+        cuts, notes = [], []
+        for k, m in enumerate(masks):
+            others = np.logical_or.reduce([o for j, o in enumerate(masks) if j != k]) if n > 1 else None
+            cut = self._cut(img, m, others)
+            cuts.append(cut)
+            notes.append("ok" if cut is not None else "too_small")
+        owned = _nearest_owner(masks, cuts)
+        out, added = [], []
+        for k, det in enumerate(detections):
+            if cuts[k] is None:
+                out.append(det)
+                added.append(0)
+                continue
+            new = owned == k
+            out.append(replace(det, mask=new))
+            added.append(int((new & ~masks[k]).sum()))
+        return RefineResult(out, "ok", tuple(added), tuple(notes), None, time.perf_counter() - t0)
+
+    def _cut(self, img: np.ndarray, mask: np.ndarray, others: np.ndarray | None):
+        """(roi, (h, w) bool foreground of the crop) of one mask, or None when it is too small to model."""
+        cfg = self.config
+        H, W = mask.shape
+        sw = W / REFERENCE_WIDTH
+        r_out = max(1.0, cfg.outer_px * sw)
+        roi = _roi_of(mask, int(math.ceil(2 * r_out)) + 1)
+        if roi is None:
+            return None
+        v0, v1, u0, u1 = roi
+        m = mask[v0:v1, u0:u1].astype(np.uint8)
+        inside = cv2.distanceTransform(np.pad(m, 1), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+        outside = cv2.distanceTransform(1 - m, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        labels = np.full(m.shape, cv2.GC_BGD, np.uint8)
+        labels[(outside > 0) & (outside <= r_out)] = cv2.GC_PR_BGD
+        labels[m > 0] = cv2.GC_PR_FGD
+        labels[inside > cfg.inner_px * sw] = cv2.GC_FGD
+        if others is not None:
+            labels[others[v0:v1, u0:u1] & (m == 0)] = cv2.GC_BGD
+        fg = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+        if fg.sum() < GRABCUT_MIN_PIXELS or (~fg).sum() < GRABCUT_MIN_PIXELS:
+            return None
+        bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+        cv2.setRNGSeed(int(cfg.seed))
+        cv2.grabCut(np.ascontiguousarray(img[v0:v1, u0:u1]), labels, None, bgd, fgd, int(cfg.iterations),
+                    cv2.GC_INIT_WITH_MASK)
+        cut = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+        if cfg.keep_connected:
+            _, comp = cv2.connectedComponents(cut.astype(np.uint8), connectivity=8)
+            touching = np.unique(comp[cut & (m > 0)])
+            cut = np.isin(comp, touching[touching > 0])
+        return roi, cut
+
+
+def _check_rgb(rgb, shape: tuple[int, int]) -> np.ndarray:
+    """``rgb`` as a (H, W, 3) uint8 array of the depth image's shape (BGR or RGB: GrabCut does not care)."""
+    img = np.asarray(rgb)
+    if img.dtype != np.uint8 or img.shape != (*shape, 3):
+        raise ConfigError(f"expected an rgb image (H, W, 3) uint8 of the depth image's shape {shape}, found "
+                          f"{img.dtype} {img.shape}")
+    return img
+
+
+def _nearest_owner(masks: list[np.ndarray], cuts: list) -> np.ndarray:
+    """(H, W) int32: per pixel the detection whose cut takes it, -1 for none; a pixel taken by several goes to the
+    one whose input mask is nearest (distance transform), ties to the earlier detection."""
+    H, W = masks[0].shape
+    owner = np.full((H, W), -1, np.int32)
+    best = np.full((H, W), np.inf, np.float32)
+    for k, cut in enumerate(cuts):
+        if cut is None:
+            continue
+        (v0, v1, u0, u1), c = cut
+        dist = cv2.distanceTransform(1 - masks[k][v0:v1, u0:u1].astype(np.uint8), cv2.DIST_L2,
+                                     cv2.DIST_MASK_PRECISE)
+        b, o = best[v0:v1, u0:u1], owner[v0:v1, u0:u1]
+        win = c & (dist < b)
+        b[win], o[win] = dist[win], k
+    return owner

@@ -2,7 +2,8 @@
 
 - ``segmenter``: ``gt``, ``degraded``, ``color``, ``learned`` (context: ``checkpoint``, a path, learned only);
   a segmenter is ``seg(rgb, depth, camera, truth=None, rng=None) -> list[Detection]``;
-- ``refiner``: ``none`` (built as None), ``don``; a refiner is ``(detections, depth, camera) -> detections``;
+- ``refiner``: ``none`` (built as None), ``don``, ``grabcut``; a refiner is ``(detections, depth, camera) ->
+  detections`` (one with ``needs_rgb``, GrabCut, also takes ``rgb=``);
 - ``pose``: ``mask``, ``mask_ray``, ``mesh`` (context: ``catalog``); an estimator is
   ``(detections, depth, camera) -> list[PoseEstimate]``;
 - ``tracker``: ``particle``, ``gaussian`` (context: ``catalog``, ``seed``); None and ``"none"`` build None; a tracker
@@ -23,7 +24,7 @@ from pathlib import Path
 from tablesim.errors import AssetError, ConfigError, unknown
 from tablesim.perception import learned
 from tablesim.perception.pose import MaskPose, MeshPose
-from tablesim.perception.refine import DonRefiner
+from tablesim.perception.refine import DonRefiner, GrabCutRefiner
 from tablesim.perception.segment import ColorSegmenter, DegradedSegmenter, GroundTruthSegmenter
 from tablesim.perception.track import GaussianTracker, ParticleTracker
 
@@ -63,6 +64,7 @@ REGISTRY: dict[str, dict[str, StageKind]] = {
     "refiner": _entries({
         "none": (lambda **_: None, None),
         "don": (lambda **_: DonRefiner(), None),
+        "grabcut": (lambda **_: GrabCutRefiner(), None),
     }),
     "pose": _entries({
         "mask": (lambda catalog=None, **_: MaskPose(catalog=catalog), "mask_pose"),
