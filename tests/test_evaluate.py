@@ -163,6 +163,12 @@ def test_edge_refinement_recovers_degraded_boundaries(dataset, tmp_path):
                        tmp_path / "b", show_progress=False)
     assert refined["segmentation"]["iou"]["mean"] > base["segmentation"]["iou"]["mean"]
     assert "refine" in refined["timing"]
+    # GrabCut gets the rgb through the harness (without it the masks would come back unchanged); at 160x120 its
+    # 2.5 px bands lose more border than they find, so only "changed" is asserted here (gains: test_refine.py)
+    cut = evaluate(EvalConfig(data=str(dataset), segmenter="degraded", refine="grabcut", check=False),
+                   tmp_path / "c", show_progress=False)
+    assert cut["segmentation"]["iou"]["mean"] != base["segmentation"]["iou"]["mean"]
+    assert cut["config"]["refine"] == "grabcut" and "refine" in cut["timing"]
 
 
 def test_mesh_pose_stage_scores_full_poses(dataset, tmp_path):
@@ -255,3 +261,36 @@ def _parse_result_filename(name: str):
 def test_results_filenames_parse_as_the_bop_toolkit_reads_them(stage, method):
     name = results_filename(stage, "test")
     assert _parse_result_filename(name) == (name[: -len(".csv")], method, "tablesim", "test", None, "csv")
+
+
+def test_overlays_draw_the_first_images_with_truth_outlines_in_the_truth_colour(dataset, tmp_path):
+    from PIL import Image
+
+    from tablesim.eval.overlays import TRUTH_COLOUR
+
+    evaluate(EvalConfig(data=str(dataset), split="val", pose=("mask", "mesh"), check=False), tmp_path / "none",
+             show_progress=False)
+    assert not (tmp_path / "none" / "overlays").exists()  # default: none drawn
+    evaluate(EvalConfig(data=str(dataset), split="val", pose=("mask", "mesh"), check=False), tmp_path / "two",
+             show_progress=False, overlays=2)
+    split = DatasetReader(dataset).split("val")
+    files = sorted((tmp_path / "two" / "overlays").iterdir())
+    assert [f.name for f in files] == [f"{split[k].image_id:06d}.png" for k in range(2)]
+    for k, f in enumerate(files):
+        sample = split[k]
+        img = np.asarray(Image.open(f).convert("RGB"))  # read back by PIL, not by tablesim
+        assert img.shape == sample.rgb.shape
+        green = np.all(img == TRUTH_COLOUR, axis=-1)
+        assert green.sum() > 20
+        # green lies on the rendered full silhouettes' borders (within 2 px), nowhere else
+        import cv2
+
+        edges = np.zeros(green.shape, np.uint8)
+        for g in sample.gts:
+            m = g.mask.astype(np.uint8)
+            edges |= m & ~cv2.erode(m, np.ones((3, 3), np.uint8))
+        edges = cv2.dilate(edges, np.ones((5, 5), np.uint8)).astype(bool)
+        assert edges[green].mean() > 0.95
+    with pytest.raises(ConfigError, match="overlays >= 0"):
+        evaluate(EvalConfig(data=str(dataset), split="val", check=False), tmp_path / "bad", show_progress=False,
+                 overlays=-1)

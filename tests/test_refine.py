@@ -1,5 +1,6 @@
 """Edge refinement (DoN + Euclidean clusters): synthetic ray-cast scenes with known geometry, then rendered
-clutter and spread frames with the degraded and the ground-truth segmenter."""
+clutter and spread frames with the degraded and the ground-truth segmenter; the GrabCut baseline on rendered
+frames."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ from tablesim.metrics import iou
 from tablesim.perception.cloud_ops import organised_cloud, smallest_eigenvectors
 from tablesim.perception.refine import (
     DonRefiner,
+    GrabCutConfig,
+    GrabCutRefiner,
     RefineConfig,
     don_segmentation,
     euclidean_segmentation,
@@ -298,3 +301,75 @@ def test_config_is_frozen():
     with pytest.raises(FrozenInstanceError):
         cfg.don_threshold = 0.5  # type: ignore[misc]
     assert replace(cfg, don_threshold=0.1).don_threshold == 0.1
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# GrabCut baseline (colour): degraded masks of rendered objects, determinism, bad parameters
+
+
+def _grabcut_ious(frames, refiner):
+    before, after = [], []
+    for i, (f, truth) in enumerate(frames):
+        dets = DegradedSegmenter()(f.rgb, f.depth, f.camera, truth=truth, rng=np.random.default_rng(i))
+        out = refiner(dets, f.depth, f.camera, rgb=f.rgb)
+        assert [(d.label, d.score) for d in out] == [(d.label, d.score) for d in dets]
+        for k, d in enumerate(out):
+            assert d.mask.dtype == bool and d.mask.shape == f.depth.shape
+            assert not any((d.mask & o.mask).any() for j, o in enumerate(out) if j != k), "outputs stay disjoint"
+            assert not any((d.mask & o.mask).any() for j, o in enumerate(dets) if j != k), "no other input's pixels"
+        for t in truth:
+            before.append(max([iou(d.mask, t.mask_visib) for d in dets] or [0.0]))
+            after.append(max([iou(d.mask, t.mask_visib) for d in out] or [0.0]))
+    return np.array(before), np.array(after)
+
+
+def test_grabcut_raises_the_iou_of_degraded_masks_of_rendered_objects(clutter_frames):
+    before, after = _grabcut_ious(clutter_frames, GrabCutRefiner())
+    assert after.mean() >= before.mean() + 0.05, (before.mean(), after.mean())
+    assert (after > before).mean() >= 0.75, (before, after)  # most objects gain, not a few by a lot
+
+
+def test_grabcut_is_deterministic_whatever_opencv_drew_before(clutter_frames):
+    import cv2
+
+    f, truth = clutter_frames[1]
+    dets = DegradedSegmenter()(f.rgb, f.depth, f.camera, truth=truth, rng=np.random.default_rng(1))
+    runs = []
+    for seed in (5, 12345):  # other users of OpenCV's RNG in between: its state differs on each run
+        cv2.setRNGSeed(seed)
+        cv2.randu(np.zeros((100, 3)), 0, 1)
+        runs.append(GrabCutRefiner().refine(dets, f.depth, f.camera, rgb=f.rgb))
+    a, b = runs
+    assert a.status == b.status == "ok" and a.notes == b.notes
+    assert all(np.array_equal(x.mask, y.mask) for x, y in zip(a.detections, b.detections))
+    assert any(not np.array_equal(x.mask, d.mask) for x, d in zip(a.detections, dets)), "GrabCut changed masks"
+
+
+def test_grabcut_needs_the_rgb_and_refuses_bad_parameters(synthetic):
+    depth, cam, _, dets = synthetic
+    res = GrabCutRefiner().refine(dets, depth, cam)
+    assert res.status == "no_rgb" and all(a is b for a, b in zip(res.detections, dets))
+    assert GrabCutRefiner().refine([], depth, cam, rgb=None).status == "no_detections"
+    rgb = np.zeros((*depth.shape, 3), np.uint8)
+    with pytest.raises(ConfigError, match=r"rgb image \(H, W, 3\) uint8"):
+        GrabCutRefiner()(dets, depth, cam, rgb=rgb[:-1])
+    with pytest.raises(ConfigError, match="rgb image"):
+        GrabCutRefiner()(dets, depth, cam, rgb=rgb.astype(np.float32))
+    for kwargs, match in [({"outer_px": 0}, "outer_px > 0"), ({"inner_px": -1.0}, "inner_px >= 0"),
+                          ({"outer_px": float("nan")}, "finite"), ({"iterations": 0}, "iterations an integer >= 1"),
+                          ({"iterations": 2.5}, "iterations an integer"), ({"seed": -1}, "seed an integer >= 0"),
+                          ({"inner_px": True}, "inner_px a finite number")]:
+        with pytest.raises(ConfigError, match=match):
+            GrabCutConfig(**kwargs)
+
+
+def test_grabcut_keeps_a_mask_too_small_to_model(synthetic):
+    depth, cam, gts, _ = synthetic
+    tiny = np.zeros_like(gts[0])
+    v, u = np.argwhere(gts[0])[len(np.argwhere(gts[0])) // 2]
+    tiny[v:v + 3, u:u + 3] = True
+    det = Detection("box", 1, 1.0, tiny)
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (*depth.shape, 3)).astype(np.uint8)
+    res = GrabCutRefiner().refine([det], depth, cam, rgb=rgb)
+    assert res.notes == ("too_small",) and res.detections[0] is det

@@ -1,4 +1,5 @@
-"""Edge refinement (DoN + Euclidean clusters) before/after, in the layout of the paper's Tables 1 and 2.
+"""Edge refinement (DoN + Euclidean clusters) before/after, with the GrabCut baseline, in the layout of the paper's
+Tables 1 and 2.
 
     python tools/bench_refine.py [--clutter data/refine_clutter] [--thesis data/refine_thesis] [--tuned 30]
                                  [--limit N] [--no-write]
@@ -7,7 +8,8 @@ Generates the two datasets if they are missing (``tablesim generate --out data/r
 --num 60 --workers 2 --seed 21``). Scores the images not used for tuning the defaults (the first ``--tuned``
 train images are skipped): per-class mask IoU (each visible ground-truth object against its one-to-one matched
 detection, IoU >= 0.5, 0 when missed; the harness' rule) and COCO mask mAP (pycocotools) for the degraded
-segmenter and the ground-truth segmenter, each before and after refinement; the DoN-only and Euclidean-only
+segmenter and the ground-truth segmenter, each before and after refinement (DoN refiner, and the GrabCut baseline
+``GrabCutRefiner`` on the rgb); the DoN-only and Euclidean-only
 baselines (unlabelled masks, matched to the ground truth one to one by IoU, Hungarian) for the IoU table;
 time per image. Writes docs/benchmarks.md section "Edge refinement".
 """
@@ -32,7 +34,13 @@ from scipy.optimize import linear_sum_assignment  # noqa: E402
 from tablesim import metrics  # noqa: E402
 from tablesim.codecs import encode_mask  # noqa: E402
 from tablesim.dataset.reader import DatasetReader  # noqa: E402
-from tablesim.perception.refine import DonRefiner, RefineConfig, don_segmentation, euclidean_segmentation  # noqa: E402
+from tablesim.perception.refine import (  # noqa: E402
+    DonRefiner,
+    GrabCutRefiner,
+    RefineConfig,
+    don_segmentation,
+    euclidean_segmentation,
+)
 from tablesim.perception.segment import DegradedSegmenter, GroundTruthSegmenter  # noqa: E402
 from tablesim.seeding import stream  # noqa: E402
 
@@ -40,7 +48,9 @@ from bench_render import machine, write_section  # noqa: E402
 
 SECTION = "## Edge refinement"
 ROOT = Path(__file__).resolve().parent.parent
-ROWS = ["degraded", "degraded + refine", "gt", "gt + refine", "DoN", "Euclidean Cluster Extraction"]
+ROWS = ["degraded", "degraded + refine", "degraded + grabcut", "gt", "gt + refine", "gt + grabcut", "DoN",
+        "Euclidean Cluster Extraction"]
+LABELLED = ROWS[:6]  # rows with classes and scores: COCO mAP
 
 
 def ensure_dataset(path: Path, preset: str) -> str:
@@ -77,10 +87,10 @@ def hungarian_ious(gt_masks: list[np.ndarray], masks: list[np.ndarray]) -> np.nd
 
 
 def evaluate(root: Path, tuned: int, limit: int | None, cfg: RefineConfig) -> dict:
-    refiner = DonRefiner(cfg)
+    refiner, grabcut = DonRefiner(cfg), GrabCutRefiner()
     segs = {"degraded": DegradedSegmenter(), "gt": GroundTruthSegmenter()}
     ious: dict[str, dict[str, list[float]]] = {r: defaultdict(list) for r in ROWS}
-    results: dict[str, list] = {r: [] for r in ROWS[:4]}
+    results: dict[str, list] = {r: [] for r in LABELLED}
     times: dict[str, list[float]] = defaultdict(list)
     images, annotations, labels = [], [], {}
     shape = None
@@ -100,7 +110,10 @@ def evaluate(root: Path, tuned: int, limit: int | None, cfg: RefineConfig) -> di
             t0 = time.perf_counter()
             refined = refiner(dets, s.depth, s.camera)
             times[f"refine ({name} masks)"].append(time.perf_counter() - t0)
-            for row, ds in ((name, dets), (f"{name} + refine", refined)):
+            t0 = time.perf_counter()
+            cut = grabcut(dets, s.depth, s.camera, rgb=s.rgb)
+            times[f"grabcut ({name} masks)"].append(time.perf_counter() - t0)
+            for row, ds in ((name, dets), (f"{name} + refine", refined), (f"{name} + grabcut", cut)):
                 m = metrics.match_detections(gm, gl, [d.mask for d in ds], [d.label for d in ds],
                                              [d.score for d in ds])
                 for g, v in zip(gts, m.gt_iou):
@@ -183,7 +196,9 @@ def main(argv=None) -> int:
             f"Table 1 layout: per-class mask IoU\n\n{table1(r)}\n\n"
             f"Table 2 layout: COCO mask mAP@[.50:.95]\n\n{table2(r)}\n\n"
             f"IoU gain: degraded {gain(r, 'degraded', 'degraded + refine'):+.1f} points, "
-            f"ground truth {gain(r, 'gt', 'gt + refine'):+.2f} points.\n\n"
+            f"ground truth {gain(r, 'gt', 'gt + refine'):+.2f} points; GrabCut: degraded "
+            f"{gain(r, 'degraded', 'degraded + grabcut'):+.1f} points, ground truth "
+            f"{gain(r, 'gt', 'gt + grabcut'):+.2f} points.\n\n"
             f"Time per image (one process):\n\n{timing(r)}\n\n"
             f"(whole evaluation {time.perf_counter() - t0:.0f} s)\n")
         print(parts[-1], flush=True)
@@ -196,8 +211,10 @@ def main(argv=None) -> int:
         f"{args.tuned} train images of each were used to tune the `RefineConfig` defaults and are not scored "
         f"here.\n\n"
         f"Segmenters: `degraded` = ground truth eroded by 3 px with a +-2 px wandering boundary (at 640 px, "
-        f"`DegradedSegmenter()` seeded as the harness does); `gt` = exact visible masks. DoN and Euclidean rows "
-        f"are the paper's Table 1 baselines (unlabelled, Hungarian-matched by IoU, so no mAP).\n\n"
+        f"`DegradedSegmenter()` seeded as the harness does); `gt` = exact visible masks. `+ refine` = the DoN "
+        f"edge refinement (`--refine don`); `+ grabcut` = the paper's Fig. 3 colour baseline, `cv2.grabCut` from "
+        f"each mask's bands (`--refine grabcut`, `GrabCutRefiner()` defaults). DoN and Euclidean rows are the "
+        f"paper's Table 1 baselines (unlabelled, Hungarian-matched by IoU, so no mAP).\n\n"
         f"Targets: clutter IoU gain with degraded masks {gain(c, 'degraded', 'degraded + refine'):+.1f} points "
         f"(target >= +5); spread scenes: degraded {gain(t, 'degraded', 'degraded + refine'):+.1f}, ground truth "
         f"{gain(t, 'gt', 'gt + refine'):+.2f} (target: no loss); time per 640x480 image "

@@ -156,22 +156,34 @@ def draw_outlines(rgb: np.ndarray, silhouettes, labels, colours=None, dashed=Non
     return img
 
 
+SILHOUETTE_SUPERSAMPLE = 4  # mesh silhouettes are filled at this many samples per pixel and side
+
+
 def mesh_silhouette(vertices: np.ndarray, faces: np.ndarray, T_cam_obj: np.ndarray, K: np.ndarray,
                     shape: tuple[int, int]) -> np.ndarray:
     """(H, W) bool silhouette of a triangle mesh (``vertices`` (n, 3) m in the model frame, ``faces`` (m, 3)
-    int) at ``T_cam_obj`` (4x4, OpenCV camera frame) seen by ``K``: every face in front of the camera filled
-    (1/16 px sub-pixel vertices, pixel centres at integers), so the union is the projected outline exactly."""
+    int) at ``T_cam_obj`` (4x4, OpenCV camera frame) seen by ``K`` (pixel centres at integers): every face in
+    front of the camera filled on a ``SILHOUETTE_SUPERSAMPLE``-times finer grid over the model's box, and a pixel
+    in the silhouette when at least half of it is covered (OpenCV's polygon fill alone takes every pixel an edge
+    touches, half a pixel too wide all round)."""
     P = transform(np.asarray(T_cam_obj, np.float64), np.asarray(vertices, np.float64))
-    mask = np.zeros(shape, np.uint8)
-    tri = np.asarray(faces)[(P[np.asarray(faces)][:, :, 2] > 1e-3).all(axis=1)]
-    if len(tri) == 0:
-        return mask.astype(bool)
-    uv = project(np.asarray(K, np.float64), np.where(P[:, 2:3] > 1e-3, P, 1.0))
-    pts = np.rint(uv[tri] * 16).astype(np.int64)
+    faces = np.asarray(faces)
     H, W = shape
-    lo, hi = pts.min(axis=1), pts.max(axis=1)
-    visible = (hi[:, 0] >= 0) & (hi[:, 1] >= 0) & (lo[:, 0] < 16 * W) & (lo[:, 1] < 16 * H)
-    limit = 16 * 4 * max(H, W)  # far outside the image: clipped (OpenCV's fill needs int32 coordinates)
-    for t in np.clip(pts[visible], -limit, limit).astype(np.int32):
-        cv2.fillConvexPoly(mask, t, 1, cv2.LINE_8, 4)
-    return mask.astype(bool)
+    out = np.zeros((H, W), bool)
+    tri = faces[(P[faces][:, :, 2] > 1e-3).all(axis=1)]
+    if len(tri) == 0:
+        return out
+    uv = project(np.asarray(K, np.float64), np.where(P[:, 2:3] > 1e-3, P, 1.0))[tri]  # (m, 3, 2)
+    lo = np.maximum(np.floor(uv.reshape(-1, 2).min(axis=0)).astype(int) - 1, 0)
+    hi = np.minimum(np.ceil(uv.reshape(-1, 2).max(axis=0)).astype(int) + 2, (W, H))
+    if np.any(hi <= lo):
+        return out
+    s = SILHOUETTE_SUPERSAMPLE
+    canvas = np.zeros(((hi[1] - lo[1]) * s, (hi[0] - lo[0]) * s), np.uint8)
+    fine = ((uv - lo + 0.5) * s - 0.5) * 16  # canvas pixel units (centres at integers), 4 fractional bits
+    limit = 16 * 4 * canvas.shape[1] + 16 * 4 * canvas.shape[0]  # far outside: clipped (OpenCV needs int32)
+    for t in np.clip(np.rint(fine), -limit, limit).astype(np.int32):
+        cv2.fillConvexPoly(canvas, t, 1, cv2.LINE_8, 4)
+    cover = cv2.resize(canvas.astype(np.float32), (hi[0] - lo[0], hi[1] - lo[1]), interpolation=cv2.INTER_AREA)
+    out[lo[1]:hi[1], lo[0]:hi[0]] = cover >= 0.5
+    return out
