@@ -543,21 +543,23 @@ class DonRefiner:
 # ----------------------------------------------------------------------------------------------------------------
 # GrabCut baseline (the paper's Fig. 3c: Mask R-CNN masks refined by colour GrabCut, after Xin Wu)
 
-#: px at 640 px width: pixels of a mask farther than this inside its border are sure foreground. The degraded
-#: segmenter's masks lie 1-5 px inside the truth and a learned mask's border is off by a few px either way, so
-#: the pixels 4 px in are object pixels; nearer the border the label is left to GrabCut (probable foreground).
-GRABCUT_INNER_PX = 4.0
+# Chosen on the 60 tuning images of the edge refinement (the first 30 train images of tools/bench_refine.py's
+# clutter and thesis sets, degraded masks; `python tools/tune_grabcut.py`, table in docs/benchmarks.md).
+#: px at 640 px width: pixels of a mask farther than this inside its border are sure foreground; the rest of the
+#: mask is probable foreground, which GrabCut may give up. A learned mask's border is off by a px or two either
+#: way, so the core 2 px in is object; 0 (the whole mask sure) scored best on the degraded masks, which lie
+#: inside the truth by construction, but could never take back a mask that overshoots.
+GRABCUT_INNER_PX = 2.0
 #: px at 640 px width: the band this wide outside a mask is probable background, where GrabCut may grow the
-#: mask; the pixels beyond it (a ring as wide again, inside the crop) and every other mask are sure background.
-#: Twice the degraded masks' largest shortfall (5 px): wide enough for the missing ring, narrow enough that the
-#: background colour model stays the object's own surroundings (0.005 mean IoU better than 6 or 16 px on the
-#: tuning images, docs/benchmarks.md).
-GRABCUT_OUTER_PX = 10.0
-#: GrabCut rounds (GMM refit + graph cut). OpenCV's example and the GrabCut paper use about 5; on the tuning
-#: images 3 and 8 rounds changed the mean IoU by under 0.002.
+#: mask; the crop beyond it (a ring as wide again) and every other mask are sure background. About 3x the
+#: degraded masks' largest shortfall (5 px): narrower bands find less of the missing ring (6 and 12 px scored
+#: lower), wider ones little more for more time (the crop's area).
+GRABCUT_OUTER_PX = 16.0
+#: GrabCut rounds (colour GMM refit + graph cut). OpenCV's example and the GrabCut paper use about 5; 3 and 8
+#: rounds scored within 0.002 mean IoU of 5.
 GRABCUT_ITERATIONS = 5
-#: seed of OpenCV's RNG (the k-means that initialises the colour GMMs), set before every object: the output is
-#: the same whatever ran before.
+#: seed of OpenCV's RNG (the k-means that initialises the colour GMMs), set before every object, so the output is
+#: the same whatever drew from that RNG before (cv2.setRNGSeed: it is OpenCV's per-thread global).
 GRABCUT_SEED = 0
 #: fewest pixels of each of foreground and background a crop needs (GrabCut fits 5-component colour GMMs).
 GRABCUT_MIN_PIXELS = 20
