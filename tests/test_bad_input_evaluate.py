@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from tablesim.cli import build_parser
-from tablesim.errors import AssetError, ConfigError, DatasetError, DepthUnitsError
+from tablesim.errors import AssetError, ConfigError, DatasetError, DepthUnitsError, TablesimError
 from tablesim.io import read_json, write_json
 from tablesim.perception.pipeline import Pipeline
 from tablesim.perception.types import Observation
@@ -123,6 +123,10 @@ CASES = {
                   "expected --limit >= 1"),
     "--limit -1": (cli(*EVAL, "{d}/ds", "--split", "train", "--limit", "-1", "--out", "{d}/r"), ConfigError,
                    "found -1"),
+    "--overlays -1": (cli(*EVAL, "{d}/ds", "--split", "train", "--overlays", "-1", "--out", "{d}/r"), ConfigError,
+                      "expected --overlays >= 0"),
+    "--results with --overlays": (cli(*EVAL, "{d}/ds", "--split", "train", "--results", "{d}/results.json",
+                                      "--overlays", "2", "--out", "{d}/r"), TablesimError, "--results runs no stage"),
     "check --max-problems 0": (cli("check", "{d}/truncated", "--max-problems", "0"), ConfigError,
                                "expected --max-problems >= 1"),
     "a checkpoint that needs pickled objects": (pickled_checkpoint, AssetError, "not plain data"),

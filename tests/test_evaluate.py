@@ -164,7 +164,7 @@ def test_edge_refinement_recovers_degraded_boundaries(dataset, tmp_path):
     assert refined["segmentation"]["iou"]["mean"] > base["segmentation"]["iou"]["mean"]
     assert "refine" in refined["timing"]
     # GrabCut gets the rgb through the harness (without it the masks would come back unchanged); at 160x120 its
-    # 2.5 px bands lose more border than they find, so only "changed" is asserted here (gains: test_refine.py)
+    # 4 px bands lose more border than they find (0.928 -> 0.911), so only "changed" is asserted (gains: test_refine)
     cut = evaluate(EvalConfig(data=str(dataset), segmenter="degraded", refine="grabcut", check=False),
                    tmp_path / "c", show_progress=False)
     assert cut["segmentation"]["iou"]["mean"] != base["segmentation"]["iou"]["mean"]

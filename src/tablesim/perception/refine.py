@@ -552,7 +552,7 @@ class DonRefiner:
 GRABCUT_INNER_PX = 2.0
 #: px at 640 px width: the band this wide outside a mask is probable background, where GrabCut may grow the
 #: mask; the crop beyond it (a ring as wide again) and every other mask are sure background. About 3x the
-#: degraded masks' largest shortfall (5 px): narrower bands find less of the missing ring (6 and 12 px scored
+#: degraded masks' largest shortfall (5 px): narrower bands find less of the missing ring (6 and 10 px scored
 #: lower), wider ones little more for more time (the crop's area).
 GRABCUT_OUTER_PX = 16.0
 #: GrabCut rounds (colour GMM refit + graph cut). OpenCV's example and the GrabCut paper use about 5; 3 and 8
