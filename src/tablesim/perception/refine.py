@@ -151,8 +151,9 @@ class Plane:
 @dataclass(frozen=True, eq=False)
 class RefineResult:
     """What the refiner did: the detections (refined, or the input unchanged), a ``status`` ("ok",
-    "no_detections", "no_depth", "no_plane"), per detection the pixels added and a note ("ok",
-    "no_valid_depth"), the support plane, and the wall time in seconds."""
+    "no_detections", "no_depth", "no_plane"; GrabCut: "no_rgb"), per detection the pixels added and a note ("ok",
+    "no_valid_depth"; GrabCut: "too_small", "lost": the input kept), the support plane (None for GrabCut), and the
+    wall time in seconds."""
 
     detections: list[Detection]
     status: str
@@ -606,7 +607,8 @@ class GrabCutRefiner:
 
     No detections give status "no_detections", no rgb "no_rgb" (detections unchanged); a detection with too few
     pixels of foreground or background for the colour models (``GRABCUT_MIN_PIXELS``) is kept as it is (note
-    "too_small"). Bad input (an rgb or masks not of the depth image's shape, a broken camera) is a ConfigError.
+    "too_small"), and so is one GrabCut would leave empty (note "lost"). Bad input (an rgb or masks not of the
+    depth image's shape, a broken camera) is a ConfigError.
     """
 
     needs_rgb = True
@@ -636,11 +638,12 @@ class GrabCutRefiner:
         owned = _nearest_owner(masks, cuts)
         out, added = [], []
         for k, det in enumerate(detections):
-            if cuts[k] is None:
+            new = owned == k if cuts[k] is not None else None
+            if new is None or not new.any():  # too small to model, or every pixel went to the background
+                notes[k] = notes[k] if new is None else "lost"
                 out.append(det)
                 added.append(0)
                 continue
-            new = owned == k
             out.append(replace(det, mask=new))
             added.append(int((new & ~masks[k]).sum()))
         return RefineResult(out, "ok", tuple(added), tuple(notes), None, time.perf_counter() - t0)
