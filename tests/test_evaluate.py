@@ -268,8 +268,7 @@ def test_overlays_draw_the_first_images_with_truth_outlines_in_the_truth_colour(
 
     from tablesim.eval.overlays import TRUTH_COLOUR
 
-    evaluate(EvalConfig(data=str(dataset), split="val", pose=("mask", "mesh"), check=False), tmp_path / "none",
-             show_progress=False)
+    evaluate(EvalConfig(data=str(dataset), split="val", limit=1, check=False), tmp_path / "none", show_progress=False)
     assert not (tmp_path / "none" / "overlays").exists()  # default: none drawn
     evaluate(EvalConfig(data=str(dataset), split="val", pose=("mask", "mesh"), check=False), tmp_path / "two",
              show_progress=False, overlays=2)
