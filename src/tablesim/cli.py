@@ -89,6 +89,8 @@ def _cmd_show(args: argparse.Namespace) -> int:
     if args.num is not None:
         overrides.update(num_objects=args.num, exact=True)
     preset = load_preset(args.preset, camera=_camera_overrides(args), **overrides)
+    if args.samples != 1:
+        return _show_samples(preset, args)
     t0 = time.perf_counter()
     scene = sample_scene(preset, sample_rng(args.seed, args.index))
     intr = scene.intrinsics
@@ -106,6 +108,28 @@ def _cmd_show(args: argparse.Namespace) -> int:
             f"  {o.instance_id:2d} {o.label:10s} hue {o.hue:5.1f}  visib {o.visib_fract:.2f}  "
             f"t_cam = ({t[0]:+.3f}, {t[1]:+.3f}, {t[2]:.3f}) m"
         )
+    return 0
+
+
+def _show_samples(preset, args: argparse.Namespace) -> int:
+    """``show --samples N``: the rgb of samples ``index .. index + N - 1`` in a grid of 4 columns."""
+    from tablesim.io import write_png
+    from tablesim.render import Renderer
+    from tablesim.scene import sample_scene
+    from tablesim.seeding import sample_rng
+    from tablesim.viz import tile
+
+    if args.samples < 1:
+        raise ConfigError(f"expected --samples >= 1, found {args.samples}")
+    t0 = time.perf_counter()
+    intr = preset.intrinsics()
+    images = []
+    with Renderer(intr.width, intr.height) as renderer:
+        for i in range(args.index, args.index + args.samples):
+            images.append(renderer.render(sample_scene(preset, sample_rng(args.seed, i))).rgb)
+    path = write_png(args.out, tile(images, min(4, len(images))))
+    print(f"wrote {path} ({preset.name}, seed {args.seed}, samples {args.index}..{args.index + args.samples - 1}, "
+          f"{time.perf_counter() - t0:.2f} s)")
     return 0
 
 
@@ -320,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--seed", type=int, default=0)
     show.add_argument("--index", type=int, default=0, help="sample index within the seed")
     show.add_argument("--num", type=int, default=None, help="exactly this many objects")
+    show.add_argument("--samples", type=int, default=1, help="N > 1: the rgb of N samples (from --index) in a grid")
     show.add_argument("--width", type=int, default=None)
     show.add_argument("--height", type=int, default=None)
     show.add_argument("--fy", type=float, default=None, help="focal length in pixels (fx = fy)")

@@ -18,6 +18,7 @@ from tablesim import paths
 from tablesim.camera import DEFAULT_CAMERA, CameraConfig
 from tablesim.errors import ConfigError, unknown
 from tablesim.geometry import CameraIntrinsics
+from tablesim.randomize import Randomization
 
 #: Base scenes (``scenes/<name>.xml``) and the names of their board sites objects are placed on.
 SURFACE_SITES = {"table": ("workspace",), "shelf": ("workspace_0", "workspace_1")}
@@ -47,6 +48,7 @@ class Preset:
     camera: CameraConfig = field(default_factory=CameraConfig)
     settle_time: float = 3.0
     max_redraws: int = 25
+    randomize: Randomization | None = None  # domain randomization (tablesim.randomize); None: nothing drawn
 
     def __post_init__(self):
         if self.scene not in SURFACE_SITES:
@@ -101,6 +103,8 @@ def load_preset(name_or_path: str | Path, **overrides) -> Preset:
     raw["classes"] = tuple(raw.get("classes", ()))
     block = raw.get("camera")
     raw["camera"] = _camera(path.stem, DEFAULT_CAMERA_BLOCK if block is None else block, overrides.pop("camera", {}))
+    if raw.get("randomize") is not None:
+        raw["randomize"] = Randomization.from_dict(raw["randomize"], f"preset {path.stem!r} randomize", path.parent)
     return replace(Preset(name=path.stem, **raw), **overrides)
 
 

@@ -28,7 +28,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from tablesim import paths
+from tablesim import paths, randomize
 from tablesim.catalog import Catalog, ObjectClass, load_catalog
 from tablesim.errors import AssetError, LayoutError
 from tablesim.geometry import R_GL_CV, Camera, make_pose, mat_to_quat, project, rgb_to_hsv255, rot_z, transform
@@ -50,6 +50,7 @@ REST_LIN_VEL = 0.005  # m/s: an object slower than this (and REST_ANG_VEL) is at
 REST_ANG_VEL = 0.05  # rad/s
 SHADOW_CLIP = 3.0  # x extent: the key light's shadow map covers the floor in view too (no acne there)
 ARM_CAMERA_CLEARANCE = 0.6  # m: no arm part in the camera's view closer than this
+HEAD_PAN = "head_pan"  # the robot's head joint and its position actuator
 
 
 def scene_path(scene: str) -> Path:
@@ -138,6 +139,7 @@ class Scene:
         ]
         self.arm_geoms = self.robot_geoms[[n.startswith(("left_", "right_")) for n in names]]
         self.timings: dict[str, float] = {}
+        self.randomized: randomize.Randomized | None = None  # what the preset's randomize block drew
 
     def camera(self) -> Camera:
         """The head camera at the current state: intrinsics, ``T_world_cam`` (OpenCV frame), sensor range."""
@@ -212,7 +214,8 @@ def _light_params(rng: np.random.Generator) -> dict:
     return {"dir": direction, "key": rng.uniform(0.45, 0.85), "fill": rng.uniform(0.1, 0.35)}
 
 
-def compose(preset: Preset, placements, colours, lights: dict | None, catalog: Catalog) -> mujoco.MjModel:
+def compose(preset: Preset, placements, colours, lights: dict | None, catalog: Catalog,
+            randomized: randomize.Randomized | None = None) -> mujoco.MjModel:
     """Compile the base scene plus one free body and mesh geom per placement (named ``obj_01`` ...).
 
     The meshes of all the preset's classes are added (sorted by name), used or not, so every model of a
@@ -228,6 +231,8 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
     spec.visual.quality.shadowsize = preset.shadow_size()
     if lights is not None:
         _apply_lights(spec, lights)
+    if randomized is not None:
+        randomize.apply(spec, randomized, preset.camera.mount)
     for cls in (catalog.get(name) for name in sorted(set(preset.classes))):
         spec.add_mesh(
             name=f"mesh_{cls.name}",
@@ -296,6 +301,7 @@ def pose_arms(scene: Scene, rng: np.random.Generator | None, tries: int = 200) -
         mujoco.mj_resetDataKeyframe(m, d, key)
     base_qpos = d.qpos.copy()
     _place_objects_qpos(scene, base_qpos)
+    _pan_head(scene, base_qpos)
     ranges = arm_ranges(m)
     everything = np.arange(m.ngeom)  # arms must not touch furniture, objects, the torso or each other
     for attempt in range(tries if rng is not None else 1):
@@ -312,6 +318,19 @@ def pose_arms(scene: Scene, rng: np.random.Generator | None, tries: int = 200) -
         if scene.robot_contacts(everything) == 0 and not arms_block_camera(scene):
             return
     raise LayoutError(f"could not find arm poses clear of the scene in {tries} tries")
+
+
+def _pan_head(scene: Scene, qpos: np.ndarray) -> None:
+    """Turn the head to the drawn pan (``scene.randomized.pan``, rad) in ``qpos`` and hold it there."""
+    pan = scene.randomized.pan if scene.randomized is not None else 0.0
+    if pan == 0.0:
+        return
+    j = mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_JOINT, HEAD_PAN)
+    a = mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_ACTUATOR, HEAD_PAN)
+    if j < 0 or a < 0:
+        raise AssetError(f"a camera pan needs the robot's {HEAD_PAN!r} joint and actuator, found none")
+    qpos[scene.model.jnt_qposadr[j]] = pan
+    scene.data.ctrl[a] = pan
 
 
 def reach_over_board(scene: Scene, rng: np.random.Generator, scratch, tolerance: float = 0.02) -> bool:
@@ -394,11 +413,16 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
         )
     lights = _light_params(rng) if preset.random_lights else None
     bg = _background_hues_of(preset.scene)
+    randomized = None
+    if preset.randomize is not None:  # drawn only when asked: presets without it keep their streams and bytes
+        randomized = randomize.draw(preset.randomize, rng, np.mean([s.centre for s in surfaces], axis=0))
+        bg = np.concatenate([bg, randomized.hues(BACKGROUND_MIN_SATURATION)])
     hues = sample_hues(len(placements), bg, rng)
     colours = sample_colours(hues, rng)
-    model = compose(preset, placements, colours, lights, catalog)
+    model = compose(preset, placements, colours, lights, catalog, randomized)
     data = mujoco.MjData(model)
     scene = Scene(model, data, _scene_objects(model, placements, colours, hues), preset, surfaces)
+    scene.randomized = randomized
     pose_arms(scene, rng if preset.random_arms else None)
     return scene
 

@@ -1,0 +1,330 @@
+"""Domain randomization of a scene: a preset's ``randomize:`` block, drawn per sample, applied to the MjSpec.
+
+    randomize:
+      camera:    {pan: [-0.15, 0.15], tilt: [-0.06, 0.06], roll: [-0.03, 0.03], shift: 0.03}
+      lights:    {count: [1, 4], intensity: [0.3, 0.9], temperature: [2700, 7500], ambient: [0.05, 0.35],
+                  shadows: 0.7}
+      materials: {table: [checker, gradient, noise, flat], floor: [checker, noise, flat], textures: DIR,
+                  image_share: 0.3}
+
+Every sub-block and key is optional; a preset without ``randomize:`` draws nothing, so its samples keep their
+bytes. Draws come from the sample's scene generator, in a fixed order (camera, lights, materials), right after
+the thesis' key/fill light draw; :func:`draw` returns plain data (``Randomized``) that :func:`apply` writes into
+the spec and ``tablesim.scene`` records beside the sample.
+
+- **camera** (radians, metres): ``pan`` turns the head (the robot's ``head_pan`` joint, so the camera moves as
+  Baxter's does); ``tilt`` and ``roll`` turn the camera about its own x (down is positive) and z axes on its
+  mount; ``shift`` moves it up to that far along each axis of its mount frame (uniform). The K stays the
+  preset's (a camera of another K is a preset's ``camera:`` block).
+- **lights**: ``count`` lights (an int range), the first directional (casting a shadow with probability
+  ``shadows``), the others point lights without shadows, each from a random direction 35-85 deg above the
+  horizon (any azimuth), aimed at the scene centre, of diffuse ``intensity`` and a black-body colour of
+  ``temperature`` (K, :func:`blackbody_rgb`); the head light's ambient level is ``ambient``. The base scene's
+  key and fill lights become the first two (the fill one off when ``count`` is 1).
+- **materials**: the table (or shelf boards) and floor get a MuJoCo procedural texture of a kind from their list
+  (``checker``, ``gradient``, ``noise``: flat with random speckles, ``flat``: one colour) in two random colours,
+  or, with probability ``image_share``, an image from ``textures`` (PNG files, sorted by name; relative to the
+  preset file). Their hues join the background's, so object hues stay clear of them (the thesis' rule).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tablesim.errors import ConfigError
+from tablesim.geometry import hsv255_to_rgb, rgb_to_hsv255
+
+TEXTURE_KINDS = ("checker", "gradient", "noise", "flat")
+#: The base scenes' materials that ``materials`` re-textures, per role.
+MATERIALS = {"table": ("scene_table", "scene_shelf"), "floor": ("scene_floor",)}
+LIGHT_ELEVATION_DEG = (35.0, 85.0)
+LIGHT_DISTANCE_M = (1.5, 3.0)
+TEXTURE_PX = 256  # side of a procedural texture image
+#: Black-body colours are sampled at these wavelengths (nm) for red, green and blue.
+RGB_WAVELENGTHS_NM = (610.0, 550.0, 465.0)
+
+
+def _range(d: Mapping, key: str, where: str, default, lo=-math.inf, hi=math.inf, whole=False):
+    v = d.get(key, default)
+    if v is None:
+        return None
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        v = [v, v]
+    ok = (isinstance(v, (list, tuple)) and len(v) == 2
+          and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v))
+    if not ok or not (lo <= v[0] <= v[1] <= hi) or (whole and any(int(x) != x for x in v)):
+        kind = "whole numbers" if whole else "numbers"
+        raise ConfigError(f"{where}.{key}: expected [low, high] {kind} with {lo} <= low <= high <= {hi}, found {v!r}")
+    return (int(v[0]), int(v[1])) if whole else (float(v[0]), float(v[1]))
+
+
+def _keys(d, allowed, where: str) -> Mapping:
+    if d is None:
+        return {}
+    if not isinstance(d, Mapping):
+        raise ConfigError(f"{where}: expected a mapping, found {d!r}")
+    bad = sorted(map(str, set(d) - set(allowed)))
+    if bad:
+        raise ConfigError(f"{where}: unknown keys {bad}; expected some of {sorted(allowed)}")
+    return d
+
+
+@dataclass(frozen=True)
+class CameraJitter:
+    pan: tuple[float, float] = (0.0, 0.0)
+    tilt: tuple[float, float] = (0.0, 0.0)
+    roll: tuple[float, float] = (0.0, 0.0)
+    shift: float = 0.0
+
+
+@dataclass(frozen=True)
+class LightRandomization:
+    count: tuple[int, int] = (1, 4)
+    intensity: tuple[float, float] = (0.3, 0.9)
+    temperature: tuple[float, float] = (2700.0, 7500.0)
+    ambient: tuple[float, float] = (0.05, 0.35)
+    shadows: float = 0.7
+
+
+@dataclass(frozen=True)
+class MaterialRandomization:
+    table: tuple[str, ...] = TEXTURE_KINDS
+    floor: tuple[str, ...] = TEXTURE_KINDS
+    textures: tuple[Path, ...] = ()
+    image_share: float = 0.0
+
+
+@dataclass(frozen=True)
+class Randomization:
+    """A preset's ``randomize:`` block, parsed; a part left out is None (nothing drawn for it)."""
+
+    camera: CameraJitter | None = None
+    lights: LightRandomization | None = None
+    materials: MaterialRandomization | None = None
+
+    @classmethod
+    def from_dict(cls, d, where: str = "randomize", base: Path | None = None) -> Randomization:
+        """Parse the block; ``base`` the folder a relative ``textures`` folder is taken from."""
+        d = _keys(d, ("camera", "lights", "materials"), where)
+        return cls(camera=_camera(d["camera"], f"{where}.camera") if "camera" in d else None,
+                   lights=_lights(d["lights"], f"{where}.lights") if "lights" in d else None,
+                   materials=_materials(d["materials"], f"{where}.materials", base) if "materials" in d else None)
+
+
+def _camera(d, where: str) -> CameraJitter:
+    d = _keys(d, ("pan", "tilt", "roll", "shift"), where)
+    shift = _range(d, "shift", where, 0.0, 0.0, 0.2)
+    return CameraJitter(_range(d, "pan", where, 0.0, -1.39, 1.39), _range(d, "tilt", where, 0.0, -0.5, 0.5),
+                        _range(d, "roll", where, 0.0, -0.5, 0.5), shift[1])
+
+
+def _lights(d, where: str) -> LightRandomization:
+    d = _keys(d, ("count", "intensity", "temperature", "ambient", "shadows"), where)
+    shadows = _range(d, "shadows", where, 0.7, 0.0, 1.0)
+    return LightRandomization(_range(d, "count", where, [1, 4], 1, 4, whole=True),
+                              _range(d, "intensity", where, [0.3, 0.9], 0.0, 2.0),
+                              _range(d, "temperature", where, [2700, 7500], 1000.0, 20000.0),
+                              _range(d, "ambient", where, [0.05, 0.35], 0.0, 1.0), shadows[1])
+
+
+def _materials(d, where: str, base: Path | None) -> MaterialRandomization:
+    d = _keys(d, ("table", "floor", "textures", "image_share"), where)
+    kinds = {}
+    for role in ("table", "floor"):
+        v = d.get(role, list(TEXTURE_KINDS))
+        if isinstance(v, str):
+            v = [v]
+        if not isinstance(v, (list, tuple)) or not v or any(k not in TEXTURE_KINDS for k in v):
+            raise ConfigError(f"{where}.{role}: expected a list of texture kinds from {list(TEXTURE_KINDS)}, "
+                              f"found {v!r}")
+        kinds[role] = tuple(v)
+    files: tuple[Path, ...] = ()
+    if d.get("textures") is not None:
+        folder = Path(d["textures"])
+        folder = folder if folder.is_absolute() or base is None else base / folder
+        files = tuple(sorted(folder.glob("*.png"))) if folder.is_dir() else ()
+        if not files:
+            raise ConfigError(f"{where}.textures: expected a folder with PNG images, found none at {folder}")
+    share = _range(d, "image_share", where, 0.3 if files else 0.0, 0.0, 1.0)[1]
+    if share > 0 and not files:
+        raise ConfigError(f"{where}.image_share: {share} of the materials should be images, but no textures "
+                          "folder is given")
+    return MaterialRandomization(kinds["table"], kinds["floor"], files, share)
+
+
+# --------------------------------------------------------------------------------------------------- drawing
+
+
+@dataclass(frozen=True)
+class Light:
+    """One light: ``dir`` (3,) unit, world; ``pos`` (3,) m; ``rgb`` (3,) diffuse; ``directional``, ``shadow``."""
+
+    pos: tuple[float, float, float]
+    dir: tuple[float, float, float]
+    rgb: tuple[float, float, float]
+    directional: bool
+    shadow: bool
+
+
+@dataclass(frozen=True)
+class Texture:
+    """One material's look: ``kind`` (a :data:`TEXTURE_KINDS` entry or ``image``), two colours (rgb in [0, 1]),
+    ``repeat`` (texture repeats per metre), ``file`` for an image."""
+
+    kind: str
+    rgb1: tuple[float, float, float]
+    rgb2: tuple[float, float, float]
+    repeat: float
+    file: str | None = None
+
+
+@dataclass(frozen=True)
+class Randomized:
+    """What one sample drew (plain data; JSON-ready with ``dataclasses.asdict``)."""
+
+    pan: float = 0.0
+    tilt: float = 0.0
+    roll: float = 0.0
+    shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    lights: tuple[Light, ...] = ()
+    ambient: float | None = None
+    textures: dict = field(default_factory=dict)  # role -> Texture
+
+    def hues(self, min_saturation: float) -> np.ndarray:
+        """Hues (degrees) of the drawn material colours with a saturation (of 255) of at least
+        ``min_saturation``: the ones that count as background colours."""
+        rgb = [c for t in self.textures.values() for c in (t.rgb1, t.rgb2) if t.kind != "image"]
+        if not rgb:
+            return np.zeros(0)
+        hsv = rgb_to_hsv255(np.asarray(rgb))
+        return hsv[hsv[:, 1] >= min_saturation, 0]
+
+
+def blackbody_rgb(kelvin: float) -> np.ndarray:
+    """The colour (3,) of a black body at ``kelvin``, Planck's law at :data:`RGB_WAVELENGTHS_NM`, scaled so the
+    largest channel is 1 (a 6500 K light is nearly white, 2700 K orange)."""
+    h, c, k = 6.62607015e-34, 2.99792458e8, 1.380649e-23
+    lam = np.asarray(RGB_WAVELENGTHS_NM) * 1e-9
+    radiance = 1.0 / (lam**5 * np.expm1(h * c / (lam * k * float(kelvin))))
+    return radiance / radiance.max()
+
+
+def draw(rand: Randomization, rng: np.random.Generator, centre) -> Randomized:
+    """One sample's draw of ``rand`` (camera, then lights, then materials) around the scene ``centre`` (3,)."""
+    out: dict = {}
+    if rand.camera is not None:
+        c = rand.camera
+        out.update(pan=float(rng.uniform(*c.pan)), tilt=float(rng.uniform(*c.tilt)),
+                   roll=float(rng.uniform(*c.roll)),
+                   shift=tuple(float(x) for x in rng.uniform(-c.shift, c.shift, size=3)))
+    if rand.lights is not None:
+        out.update(_draw_lights(rand.lights, rng, np.asarray(centre, dtype=float)))
+    if rand.materials is not None:
+        out["textures"] = {role: _draw_texture(rand.materials, getattr(rand.materials, role), rng)
+                           for role in ("table", "floor")}
+    return Randomized(**out)
+
+
+def _draw_lights(r: LightRandomization, rng: np.random.Generator, centre: np.ndarray) -> dict:
+    lights = []
+    for i in range(int(rng.integers(r.count[0], r.count[1] + 1))):
+        az = rng.uniform(-math.pi, math.pi)
+        el = math.radians(rng.uniform(*LIGHT_ELEVATION_DEG))
+        up = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+        pos = centre + rng.uniform(*LIGHT_DISTANCE_M) * up
+        rgb = rng.uniform(*r.intensity) * blackbody_rgb(rng.uniform(*r.temperature))
+        shadow = bool(i == 0 and rng.uniform() < r.shadows)
+        lights.append(Light(tuple(pos), tuple(-up), tuple(float(x) for x in rgb), i == 0, shadow))
+    return {"lights": tuple(lights), "ambient": float(rng.uniform(*r.ambient))}
+
+
+def _draw_texture(m: MaterialRandomization, kinds: tuple[str, ...], rng: np.random.Generator) -> Texture:
+    image = bool(m.textures) and rng.uniform() < m.image_share
+    kind = "image" if image else kinds[int(rng.integers(len(kinds)))]
+    hsv = np.column_stack([rng.uniform(0, 360, 2), rng.uniform(0, 160, 2), rng.uniform(60, 230, 2)])
+    rgb1, rgb2 = (tuple(float(x) for x in c) for c in hsv255_to_rgb(hsv))
+    repeat = float(rng.uniform(2.0, 12.0))
+    file = str(m.textures[int(rng.integers(len(m.textures)))]) if image else None
+    return Texture(kind, rgb1, rgb2, repeat, file)
+
+
+# -------------------------------------------------------------------------------------------------- applying
+
+
+def apply(spec, drawn: Randomized, camera_name: str) -> None:
+    """Write ``drawn`` into the MjSpec ``spec`` (before compiling): camera mount, lights, materials. The pan is
+    not here: it is a joint position (``tablesim.scene.pose_arms`` sets it)."""
+    import mujoco
+
+    cam = spec.camera(camera_name)
+    if cam is not None and (drawn.tilt or drawn.roll or any(drawn.shift)):
+        _turn_camera(cam, drawn)
+    if drawn.lights:
+        _set_lights(spec, drawn)
+    for role, tex in drawn.textures.items():
+        for name in MATERIALS[role]:
+            mat = spec.material(name)
+            if mat is not None:
+                _texture(spec, mujoco, mat, tex, f"randomized_{name}")
+
+
+def _turn_camera(cam, drawn: Randomized) -> None:
+    """Tilt (about the camera's x; positive looks down) and roll (about its viewing axis) on the mount, then
+    shift. MuJoCo's camera frame: x right, y up, looking along -z."""
+    import mujoco
+
+    if cam.alt.type == mujoco.mjtOrientation.mjORIENTATION_XYAXES:
+        x, y = np.asarray(cam.alt.xyaxes[:3], float), np.asarray(cam.alt.xyaxes[3:], float)
+        x /= np.linalg.norm(x)
+        y -= x * (x @ y)
+        y /= np.linalg.norm(y)
+        R = np.column_stack([x, y, np.cross(x, y)])
+    else:
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, np.asarray(cam.quat, float))
+        R = R.reshape(3, 3)
+    t, r = drawn.tilt, drawn.roll
+    tilt = np.array([[1, 0, 0], [0, math.cos(t), math.sin(t)], [0, -math.sin(t), math.cos(t)]])  # looks down
+    roll = np.array([[math.cos(r), -math.sin(r), 0], [math.sin(r), math.cos(r), 0], [0, 0, 1]])
+    R = R @ tilt @ roll
+    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    cam.alt.xyaxes = [*R[:, 0], *R[:, 1]]
+    cam.pos = np.asarray(cam.pos, float) + np.asarray(drawn.shift)
+
+
+def _set_lights(spec, drawn: Randomized) -> None:
+    import mujoco
+
+    base = [spec.light("key_light"), spec.light("fill_light")]
+    for i, light in enumerate(drawn.lights):
+        el = base[i] if i < len(base) and base[i] is not None else spec.worldbody.add_light(name=f"random_light_{i}")
+        el.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL if light.directional else mujoco.mjtLightType.mjLIGHT_POINT
+        el.pos, el.dir = list(light.pos), list(light.dir)
+        el.diffuse, el.specular = list(light.rgb), [0.1 * x for x in light.rgb]
+        el.castshadow = light.shadow
+    for el in base[len(drawn.lights):]:
+        if el is not None:
+            el.diffuse, el.specular, el.castshadow = [0.0] * 3, [0.0] * 3, False
+    spec.visual.headlight.ambient = [drawn.ambient] * 3
+
+
+def _texture(spec, mujoco, mat, tex: Texture, name: str) -> None:
+    kw = {"name": name, "type": mujoco.mjtTexture.mjTEXTURE_2D}
+    if tex.kind == "image":
+        kw["file"] = tex.file
+    else:
+        builtin = {"checker": mujoco.mjtBuiltin.mjBUILTIN_CHECKER, "gradient": mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                   "noise": mujoco.mjtBuiltin.mjBUILTIN_FLAT, "flat": mujoco.mjtBuiltin.mjBUILTIN_FLAT}[tex.kind]
+        kw.update(builtin=builtin, width=TEXTURE_PX, height=TEXTURE_PX, rgb1=list(tex.rgb1), rgb2=list(tex.rgb2))
+        if tex.kind == "noise":
+            kw.update(random=0.05, markrgb=list(tex.rgb2))
+    spec.add_texture(**kw)
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = name
+    mat.texrepeat = [tex.repeat, tex.repeat]
+    mat.texuniform = True
+    mat.rgba = [1.0, 1.0, 1.0, 1.0]

@@ -1,0 +1,115 @@
+"""Domain randomization (``randomize:`` in a preset): what each part draws reaches the compiled scene, the
+rendered ground truth stays exact, the draws are seeded, and presets without the block draw nothing."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from tablesim.errors import ConfigError
+from tablesim.geometry import hue_distance, rgb_to_hsv255
+from tablesim.presets import load_preset
+from tablesim.randomize import Randomization, blackbody_rgb
+from tablesim.render import Renderer
+from tablesim.scene import sample_scene
+from tablesim.seeding import sample_rng
+from test_render import _check_amodal_is_projection, _table_depth_error
+
+from conftest import SMALL_CAMERA
+
+
+def _preset(**randomize):
+    from dataclasses import replace
+
+    return replace(load_preset("thesis", camera=dict(SMALL_CAMERA), num_objects=4, exact=True),
+                   randomize=Randomization.from_dict(randomize))
+
+
+def _yaw_pitch(T_world_cam):
+    z = T_world_cam[:3, 2]  # the optical axis (OpenCV z) in the world
+    return math.atan2(z[1], z[0]), math.asin(-z[2])
+
+
+def test_camera_pan_and_tilt_turn_the_view_by_the_drawn_angles():
+    base = sample_scene(_preset(camera={}), sample_rng(5, 0))
+    turned = sample_scene(_preset(camera={"pan": 0.1, "tilt": 0.05}), sample_rng(5, 0))
+    assert turned.randomized.pan == 0.1 and turned.randomized.tilt == 0.05
+    (y0, p0), (y1, p1) = _yaw_pitch(base.camera().T_world_cam), _yaw_pitch(turned.camera().T_world_cam)
+    assert y1 - y0 == pytest.approx(0.1, abs=2e-3)  # the head turns about the vertical
+    assert p1 - p0 == pytest.approx(0.05, abs=2e-3)  # the camera looks further down
+    shifted = sample_scene(_preset(camera={"shift": 0.03}), sample_rng(5, 0))
+    assert 0 < np.abs(shifted.randomized.shift).max() <= 0.03
+
+
+def test_a_randomized_scene_renders_exact_ground_truth():
+    p = _preset(camera={"pan": [-0.1, 0.1], "tilt": [-0.05, 0.05], "roll": [-0.03, 0.03], "shift": 0.03},
+                lights={}, materials={})
+    scene = sample_scene(p, sample_rng(2, 0))
+    with Renderer(160, 120) as r:
+        f = r.render(scene)
+        assert _table_depth_error(r, scene, f) < 1e-3
+    _check_amodal_is_projection(f)
+
+
+def test_lights_and_materials_reach_the_model():
+    p = _preset(lights={"count": [3, 3], "temperature": [2700, 2700], "shadows": 1.0}, materials={"table": "checker"})
+    scene = sample_scene(p, sample_rng(1, 0))
+    m, drawn = scene.model, scene.randomized
+    assert len(drawn.lights) == 3 and m.nlight >= 3
+    on = np.flatnonzero(m.light_diffuse.max(1) > 0)
+    assert len(on) == 3 and m.light_castshadow[on].sum() == 1
+    warm = m.light_diffuse[on[0]]
+    assert warm[0] > warm[1] > warm[2]  # 2700 K: orange
+    table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MATERIAL, "scene_table")
+    tex = m.mat_texid[table, mujoco.mjtTextureRole.mjTEXROLE_RGB]
+    assert tex >= 0 and m.tex_width[tex] == 256 and drawn.textures["table"].kind == "checker"
+    # the object hues keep the thesis margin from the table's saturated colours
+    table_hues = drawn.hues(40.0)
+    if table_hues.size:
+        hues = np.array([o.hue for o in scene.objects])
+        assert hue_distance(hues[:, None], table_hues[None, :]).min() >= 15.0 - 1e-9
+
+
+def test_blackbody_colours():
+    white, warm, cold = blackbody_rgb(6500), blackbody_rgb(2700), blackbody_rgb(12000)
+    assert white.min() > 0.8 and warm[0] == 1.0 and warm[2] < 0.5 and cold[2] == 1.0 and cold[0] < 0.95
+    hsv = rgb_to_hsv255(np.stack([warm, cold]))
+    assert hsv[0, 0] < 60 and 180 < hsv[1, 0] < 260  # orange vs blue
+
+
+def test_bad_blocks_are_refused(tmp_path):
+    for block, message in (({"camera": {"pan": [0.2, -0.2]}}, "low <= high"),
+                           ({"camera": {"zoom": 1}}, "unknown keys"),
+                           ({"lights": {"count": [0, 9]}}, "lights.count"),
+                           ({"materials": {"table": ["marble"]}}, "texture kinds"),
+                           ({"materials": {"textures": str(tmp_path)}}, "PNG images"),
+                           ({"materials": {"image_share": 0.5}}, "no textures folder"),
+                           ({"wind": {}}, "unknown keys")):
+        with pytest.raises(ConfigError, match=message):
+            Randomization.from_dict(block)
+
+
+def test_the_randomized_preset_gives_the_same_bytes_with_1_and_2_workers(tmp_path_factory):
+    from tablesim.dataset.generate import GenerateConfig, generate
+
+    digests = []
+    for workers in (1, 2):
+        ds = tmp_path_factory.mktemp(f"rand{workers}") / "ds"
+        generate(ds, GenerateConfig(camera=dict(SMALL_CAMERA), num=4, preset="randomized", seed=3,
+                                    split="train=0.5,val=0.5"), workers=workers, show_progress=False)
+        h = hashlib.sha256()
+        for f in sorted(p for p in ds.rglob("*") if p.is_file() and p.suffix == ".png"):
+            h.update(f.relative_to(ds).as_posix().encode() + f.read_bytes())
+        digests.append(h.hexdigest())
+    assert digests[0] == digests[1]
+
+
+def test_presets_without_the_block_draw_nothing():
+    for name in ("thesis", "clutter", "grasp4", "shelf"):
+        assert load_preset(name).randomize is None
+    scene = sample_scene(load_preset("thesis", camera=dict(SMALL_CAMERA)), sample_rng(0, 0))
+    assert scene.randomized is None
