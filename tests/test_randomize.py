@@ -4,12 +4,15 @@ rendered ground truth stays exact, the draws are seeded, and presets without the
 from __future__ import annotations
 
 import hashlib
+import json
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
+from tablesim import paths
 from tablesim.errors import ConfigError
 from tablesim.geometry import hue_distance, rgb_to_hsv255
 from tablesim.presets import load_preset
@@ -37,12 +40,12 @@ def _yaw_pitch(T_world_cam):
 def test_camera_pan_and_tilt_turn_the_view_by_the_drawn_angles():
     base = sample_scene(_preset(camera={}), sample_rng(5, 0))
     turned = sample_scene(_preset(camera={"pan": 0.1, "tilt": 0.05}), sample_rng(5, 0))
-    assert turned.randomized.pan == 0.1 and turned.randomized.tilt == 0.05
+    assert turned.randomized.view.pan == 0.1 and turned.view.tilt == 0.05
     (y0, p0), (y1, p1) = _yaw_pitch(base.camera().T_world_cam), _yaw_pitch(turned.camera().T_world_cam)
     assert y1 - y0 == pytest.approx(0.1, abs=2e-3)  # the head turns about the vertical
     assert p1 - p0 == pytest.approx(0.05, abs=2e-3)  # the camera looks further down
     shifted = sample_scene(_preset(camera={"shift": 0.03}), sample_rng(5, 0))
-    assert 0 < np.abs(shifted.randomized.shift).max() <= 0.03
+    assert 0 < np.abs(shifted.view.shift).max() <= 0.03
 
 
 def test_a_randomized_scene_renders_exact_ground_truth():
@@ -100,7 +103,7 @@ def test_the_randomized_preset_gives_the_same_bytes_with_1_and_2_workers(tmp_pat
     for workers in (1, 2):
         ds = tmp_path_factory.mktemp(f"rand{workers}") / "ds"
         generate(ds, GenerateConfig(camera=dict(SMALL_CAMERA), num=4, preset="randomized", seed=3,
-                                    split="train=0.5,val=0.5"), workers=workers, show_progress=False)
+                                    split="train=0.5,val=0.5", shard_size=1), workers=workers, show_progress=False)
         h = hashlib.sha256()
         for f in sorted(p for p in ds.rglob("*") if p.is_file() and p.suffix == ".png"):
             h.update(f.relative_to(ds).as_posix().encode() + f.read_bytes())
@@ -113,3 +116,49 @@ def test_presets_without_the_block_draw_nothing():
         assert load_preset(name).randomize is None
     scene = sample_scene(load_preset("thesis", camera=dict(SMALL_CAMERA)), sample_rng(0, 0))
     assert scene.randomized is None
+
+
+def _views_preset(tmp_path, views: int = 3):
+    text = (Path(paths.scenes_dir()) / "presets" / "randomized.yaml").read_text()
+    path = tmp_path / "views.yaml"
+    path.write_text(text + f"views: {views}\n")
+    return path
+
+
+def test_views_of_one_layout_share_the_world_and_differ_in_camera(tmp_path_factory):
+    from tablesim.dataset.generate import GenerateConfig, generate
+    from tablesim.dataset.reader import DatasetReader
+
+    preset = _views_preset(tmp_path_factory.mktemp("viewspreset"))
+    digests, records = [], None
+    for workers in (1, 2):
+        ds = tmp_path_factory.mktemp(f"views{workers}") / "ds"
+        generate(ds, GenerateConfig(camera=dict(SMALL_CAMERA), num=6, preset=str(preset), seed=4,
+                                    split="train=0.5,val=0.5", shard_size=2), workers=workers, show_progress=False)
+        h = hashlib.sha256()
+        for f in sorted(p for p in ds.rglob("*") if p.is_file() and p.suffix in (".png", ".json")
+                        and p.name != "dataset.json"):
+            h.update(f.relative_to(ds).as_posix().encode() + f.read_bytes())
+        digests.append(h.hexdigest())
+        records = records or [json.loads(p.read_text()) for p in sorted((ds / "records").glob("*.json"))]
+    assert digests[0] == digests[1]  # shards of 2 split a layout's 3 views across workers: same bytes
+    for group in (records[0:3], records[3:6]):
+        worlds = [{o["instance_id"]: o["T_world_obj"] for o in r["objects"]} for r in group]
+        assert worlds[0] == worlds[1] == worlds[2]  # one settled layout
+        cams = [np.asarray(r["T_world_cam"]) for r in group]
+        assert not np.allclose(cams[0], cams[1]) and not np.allclose(cams[1], cams[2])
+    assert records[0]["objects"] != records[3]["objects"]
+    split = DatasetReader(ds).split("train")
+    assert len(split) == 3
+
+
+def test_views_need_aligned_splits_and_a_camera_block(tmp_path):
+    from dataclasses import replace
+
+    from tablesim.dataset.generate import GenerateConfig, generate
+
+    with pytest.raises(ConfigError, match="randomize.camera"):
+        replace(load_preset("thesis"), views=2)
+    with pytest.raises(ConfigError, match="multiple of 3"):
+        generate(tmp_path / "ds", GenerateConfig(num=4, preset=str(_views_preset(tmp_path)),
+                                                 split="train=0.5,val=0.5"), show_progress=False)

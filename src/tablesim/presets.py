@@ -49,6 +49,7 @@ class Preset:
     settle_time: float = 3.0
     max_redraws: int = 25
     randomize: Randomization | None = None  # domain randomization (tablesim.randomize); None: nothing drawn
+    views: int = 1  # images per settled layout, each from its own camera view (needs randomize.camera)
 
     def __post_init__(self):
         if self.scene not in SURFACE_SITES:
@@ -64,6 +65,11 @@ class Preset:
                 f"preset {self.name!r}: {self.num_objects} objects without repeats need as many classes, "
                 f"found {len(self.classes)}: {', '.join(self.classes)}"
             )
+        if not isinstance(self.views, int) or isinstance(self.views, bool) or self.views < 1:
+            raise ConfigError(f"preset {self.name!r}: expected views >= 1 (images per layout), found {self.views!r}")
+        if self.views > 1 and (self.randomize is None or self.randomize.camera is None):
+            raise ConfigError(f"preset {self.name!r}: views: {self.views} needs a randomize.camera block (each view "
+                              "draws its camera from its ranges), found none")
         if not isinstance(self.camera, CameraConfig):
             raise ConfigError(f"preset {self.name!r}: expected camera to be a CameraConfig, found {self.camera!r}")
 

@@ -184,13 +184,21 @@ class Texture:
 
 
 @dataclass(frozen=True)
-class Randomized:
-    """What one sample drew (plain data; JSON-ready with ``dataclasses.asdict``)."""
+class CameraView:
+    """Where the camera looks in one image: head ``pan`` (rad, the ``head_pan`` joint), ``tilt`` and ``roll``
+    (rad, about the camera's own x and viewing axes on its mount) and ``shift`` (3,) m in the mount frame."""
 
     pan: float = 0.0
     tilt: float = 0.0
     roll: float = 0.0
     shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Randomized:
+    """What one sample drew (plain data; JSON-ready with ``dataclasses.asdict``)."""
+
+    view: CameraView = CameraView()
     lights: tuple[Light, ...] = ()
     ambient: float | None = None
     textures: dict = field(default_factory=dict)  # role -> Texture
@@ -218,16 +226,20 @@ def draw(rand: Randomization, rng: np.random.Generator, centre) -> Randomized:
     """One sample's draw of ``rand`` (camera, then lights, then materials) around the scene ``centre`` (3,)."""
     out: dict = {}
     if rand.camera is not None:
-        c = rand.camera
-        out.update(pan=float(rng.uniform(*c.pan)), tilt=float(rng.uniform(*c.tilt)),
-                   roll=float(rng.uniform(*c.roll)),
-                   shift=tuple(float(x) for x in rng.uniform(-c.shift, c.shift, size=3)))
+        out["view"] = draw_view(rand.camera, rng)
     if rand.lights is not None:
         out.update(_draw_lights(rand.lights, rng, np.asarray(centre, dtype=float)))
     if rand.materials is not None:
         out["textures"] = {role: _draw_texture(rand.materials, getattr(rand.materials, role), rng)
                            for role in ("table", "floor")}
     return Randomized(**out)
+
+
+def draw_view(c: CameraJitter, rng: np.random.Generator) -> CameraView:
+    """One camera view within the jitter ranges ``c``."""
+    return CameraView(pan=float(rng.uniform(*c.pan)), tilt=float(rng.uniform(*c.tilt)),
+                      roll=float(rng.uniform(*c.roll)),
+                      shift=tuple(float(x) for x in rng.uniform(-c.shift, c.shift, size=3)))
 
 
 def _draw_lights(r: LightRandomization, rng: np.random.Generator, centre: np.ndarray) -> dict:
@@ -256,14 +268,11 @@ def _draw_texture(m: MaterialRandomization, kinds: tuple[str, ...], rng: np.rand
 # -------------------------------------------------------------------------------------------------- applying
 
 
-def apply(spec, drawn: Randomized, camera_name: str) -> None:
-    """Write ``drawn`` into the MjSpec ``spec`` (before compiling): camera mount, lights, materials. The pan is
-    not here: it is a joint position (``tablesim.scene.pose_arms`` sets it)."""
+def apply(spec, drawn: Randomized) -> None:
+    """Write ``drawn``'s lights and materials into the MjSpec ``spec`` (before compiling). The camera view is
+    set on the compiled model (:func:`view_pose`, ``tablesim.scene``), so several views share one model."""
     import mujoco
 
-    cam = spec.camera(camera_name)
-    if cam is not None and (drawn.tilt or drawn.roll or any(drawn.shift)):
-        _turn_camera(cam, drawn)
     if drawn.lights:
         _set_lights(spec, drawn)
     for role, tex in drawn.textures.items():
@@ -273,28 +282,14 @@ def apply(spec, drawn: Randomized, camera_name: str) -> None:
                 _texture(spec, mujoco, mat, tex, f"randomized_{name}")
 
 
-def _turn_camera(cam, drawn: Randomized) -> None:
-    """Tilt (about the camera's x; positive looks down) and roll (about its viewing axis) on the mount, then
-    shift. MuJoCo's camera frame: x right, y up, looking along -z."""
-    import mujoco
-
-    if cam.alt.type == mujoco.mjtOrientation.mjORIENTATION_XYAXES:
-        x, y = np.asarray(cam.alt.xyaxes[:3], float), np.asarray(cam.alt.xyaxes[3:], float)
-        x /= np.linalg.norm(x)
-        y -= x * (x @ y)
-        y /= np.linalg.norm(y)
-        R = np.column_stack([x, y, np.cross(x, y)])
-    else:
-        R = np.zeros(9)
-        mujoco.mju_quat2Mat(R, np.asarray(cam.quat, float))
-        R = R.reshape(3, 3)
-    t, r = drawn.tilt, drawn.roll
-    tilt = np.array([[1, 0, 0], [0, math.cos(t), math.sin(t)], [0, -math.sin(t), math.cos(t)]])  # looks down
+def view_pose(R_mount: np.ndarray, pos_mount: np.ndarray, view: CameraView) -> tuple[np.ndarray, np.ndarray]:
+    """The camera's (R (3, 3), pos (3,)) in its parent body after ``view``'s tilt, roll and shift of the mount
+    ``R_mount``, ``pos_mount`` (MuJoCo's camera frame: x right, y up, looking along -z; a positive tilt looks
+    down)."""
+    t, r = view.tilt, view.roll
+    tilt = np.array([[1, 0, 0], [0, math.cos(t), math.sin(t)], [0, -math.sin(t), math.cos(t)]])
     roll = np.array([[math.cos(r), -math.sin(r), 0], [math.sin(r), math.cos(r), 0], [0, 0, 1]])
-    R = R @ tilt @ roll
-    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
-    cam.alt.xyaxes = [*R[:, 0], *R[:, 1]]
-    cam.pos = np.asarray(cam.pos, float) + np.asarray(drawn.shift)
+    return R_mount @ tilt @ roll, np.asarray(pos_mount, float) + np.asarray(view.shift, float)
 
 
 def _set_lights(spec, drawn: Randomized) -> None:

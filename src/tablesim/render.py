@@ -96,6 +96,7 @@ class Renderer:
         self._gl = _gl_context(self.width, self.height)
         self._ctx = None
         self._key = None
+        self._warm = False  # the new context still owes its throw-away colour draw (_warm_up)
         self._model = None  # last model bound (its asset key is self._key)
         self._scene = None
         self._opt = mujoco.MjvOption()
@@ -127,6 +128,15 @@ class Renderer:
             self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
             self._scene = mujoco.MjvScene(model, maxgeom=self._max_geom)
             self._key = key
+            self._warm = bool(np.any(model.tex_type == mujoco.mjtTexture.mjTEXTURE_2D))
+
+    def _warm_up(self, model, data, camera_id: int) -> None:
+        """The first colour draw of a new context with 2D textures (randomized materials) differs from every
+        later one by up to a few levels (measured with llvmpipe; skybox-only scenes do not), so a context with
+        them draws once for nothing: every saved image is then a later draw, whatever was drawn before it."""
+        if self._warm:
+            self._draw(model, data, camera_id, segment=False)
+            self._warm = False
 
     def _draw(self, model, data, camera_id: int, segment: bool) -> None:
         self._cam.fixedcamid = camera_id
@@ -154,6 +164,7 @@ class Renderer:
     def render_rgb(self, model, data, camera_id: int) -> np.ndarray:
         """Colour (H, W, 3) uint8 with lights and shadows."""
         self._bind(model)
+        self._warm_up(model, data, camera_id)
         self._draw(model, data, camera_id, segment=False)
         mujoco.mjr_readPixels(self._rgb, None, self._viewport, self._ctx)
         return np.flipud(self._rgb).copy()

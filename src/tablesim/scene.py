@@ -31,11 +31,22 @@ import numpy as np
 from tablesim import paths, randomize
 from tablesim.catalog import Catalog, ObjectClass, load_catalog
 from tablesim.errors import AssetError, LayoutError
-from tablesim.geometry import R_GL_CV, Camera, make_pose, mat_to_quat, project, rgb_to_hsv255, rot_z, transform
+from tablesim.geometry import (
+    R_GL_CV,
+    Camera,
+    make_pose,
+    mat_to_quat,
+    project,
+    quat_to_mat,
+    rgb_to_hsv255,
+    rot_z,
+    transform,
+)
 from tablesim.kinematics import ARM_JOINTS
 from tablesim.placement import Surface, layout_clutter, layout_spread, sample_colours, sample_hues
 from tablesim.presets import SURFACE_SITES, Preset, load_preset
 from tablesim.render import set_camera
+from tablesim.seeding import sample_rng, stream
 
 ROBOT_ROOT = "robot"
 GRIPPERS = ("left_gripper", "right_gripper")
@@ -140,12 +151,27 @@ class Scene:
         self.arm_geoms = self.robot_geoms[[n.startswith(("left_", "right_")) for n in names]]
         self.timings: dict[str, float] = {}
         self.randomized: randomize.Randomized | None = None  # what the preset's randomize block drew
+        self.view = randomize.CameraView()  # where the camera looks now (set_view)
+        cam = self.camera_id
+        self._mount = (quat_to_mat(model.cam_quat[cam].copy()), model.cam_pos[cam].copy())
 
     def camera(self) -> Camera:
         """The head camera at the current state: intrinsics, ``T_world_cam`` (OpenCV frame), sensor range."""
         R = self.data.cam_xmat[self.camera_id].reshape(3, 3) @ R_GL_CV
         c = self.preset.camera
         return Camera(self.intrinsics, make_pose(R, self.data.cam_xpos[self.camera_id]), c.near, c.far)
+
+    def set_view(self, view: randomize.CameraView, forward: bool = True) -> None:
+        """Look from ``view``: the camera's tilt, roll and shift on its mount (model arrays) and the head pan
+        (``head_pan`` joint position and its actuator's target); ``forward`` updates the kinematics."""
+        R, pos = randomize.view_pose(*self._mount, view)
+        self.model.cam_quat[self.camera_id] = mat_to_quat(R)
+        self.model.cam_pos[self.camera_id] = pos
+        self.view = view
+        if view.pan or forward:
+            _pan_head(self, self.data.qpos, force=forward)
+        if forward:
+            mujoco.mj_forward(self.model, self.data)
 
     def T_world_obj(self, obj: SceneObject) -> np.ndarray:
         return make_pose(self.data.xmat[obj.body_id].reshape(3, 3), self.data.xpos[obj.body_id])
@@ -232,7 +258,7 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
     if lights is not None:
         _apply_lights(spec, lights)
     if randomized is not None:
-        randomize.apply(spec, randomized, preset.camera.mount)
+        randomize.apply(spec, randomized)
     for cls in (catalog.get(name) for name in sorted(set(preset.classes))):
         spec.add_mesh(
             name=f"mesh_{cls.name}",
@@ -320,10 +346,11 @@ def pose_arms(scene: Scene, rng: np.random.Generator | None, tries: int = 200) -
     raise LayoutError(f"could not find arm poses clear of the scene in {tries} tries")
 
 
-def _pan_head(scene: Scene, qpos: np.ndarray) -> None:
-    """Turn the head to the drawn pan (``scene.randomized.pan``, rad) in ``qpos`` and hold it there."""
-    pan = scene.randomized.pan if scene.randomized is not None else 0.0
-    if pan == 0.0:
+def _pan_head(scene: Scene, qpos: np.ndarray, force: bool = False) -> None:
+    """Turn the head to the view's pan (``scene.view.pan``, rad) in ``qpos`` and hold it there (a pan of 0
+    leaves the head as it is unless ``force``)."""
+    pan = scene.view.pan
+    if pan == 0.0 and not force:
         return
     j = mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_JOINT, HEAD_PAN)
     a = mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_ACTUATOR, HEAD_PAN)
@@ -423,6 +450,8 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
     data = mujoco.MjData(model)
     scene = Scene(model, data, _scene_objects(model, placements, colours, hues), preset, surfaces)
     scene.randomized = randomized
+    if randomized is not None:
+        scene.set_view(randomized.view, forward=False)
     pose_arms(scene, rng if preset.random_arms else None)
     return scene
 
@@ -455,3 +484,38 @@ def sample_scene(preset: Preset | str, rng: np.random.Generator, catalog: Catalo
     raise LayoutError(
         f"could not draw a valid {preset.name!r} scene in {preset.max_redraws} draws; last: {'; '.join(reasons)}"
     )
+
+
+#: Camera draws per view before a view whose objects leave the image (or arms block it) is an error.
+VIEW_TRIES = 50
+
+
+def sample_view(preset: Preset, seed: int, index: int, cache: dict | None = None) -> Scene:
+    """Sample ``index`` of a run seeded with ``seed``. One view per layout (``preset.views`` = 1): the scene
+    of ``sample_rng(seed, index)``. With N views, samples ``N g .. N g + N - 1`` show the settled layout of
+    ``sample_rng(seed, g)``: view 0 from the layout's own camera draw, view ``v`` > 0 from a camera drawn in the
+    ``randomize.camera`` ranges with ``stream(seed, index, purpose="camera_view")`` (redrawn until every object
+    is in the image and no arm blocks it). ``cache`` (a dict kept by the caller) holds the last settled layout,
+    so N views cost one settle; the bytes are the same with or without it."""
+    if preset.views == 1:
+        return sample_scene(preset, sample_rng(seed, index))
+    group, v = divmod(index, preset.views)
+    cache = {} if cache is None else cache
+    key = (seed, group, preset)
+    if cache.get("key") != key:
+        scene = sample_scene(preset, sample_rng(seed, group))
+        d = scene.data
+        cache.update(key=key, scene=scene, state=(d.qpos.copy(), d.qvel.copy(), d.act.copy(), d.ctrl.copy(), d.time))
+    scene, (qpos, qvel, act, ctrl, t) = cache["scene"], cache["state"]
+    d = scene.data
+    d.qpos[:], d.qvel[:], d.act[:], d.ctrl[:], d.time = qpos, qvel, act, ctrl, t
+    if v == 0:
+        scene.set_view(scene.randomized.view)
+        return scene
+    rng = stream(seed, index, purpose="camera_view")
+    for _ in range(VIEW_TRIES):
+        scene.set_view(randomize.draw_view(preset.randomize.camera, rng))
+        if not scene.problems() and not arms_block_camera(scene):
+            return scene
+    raise LayoutError(f"could not draw view {v} of layout {group} with every object in the image in {VIEW_TRIES} "
+                      "camera draws; narrow the randomize.camera ranges")

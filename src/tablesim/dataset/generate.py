@@ -45,7 +45,7 @@ from tablesim.dataset.sample import sample_intact, write_sample
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.io import atomic_write_bytes, read_json, read_png, write_json, write_png
 from tablesim.presets import load_preset
-from tablesim.seeding import sample_rng, stream
+from tablesim.seeding import stream
 from tablesim.sensors import DEPTH_NOISE_MODELS, DepthSensor
 from tablesim.version import __version__
 from tablesim.versions import differences, stack
@@ -120,6 +120,16 @@ class GenerateConfig:
         return [range(s, min(s + self.shard_size, self.num)) for s in range(0, self.num, self.shard_size)]
 
 
+def _check_views(cfg: GenerateConfig, preset) -> None:
+    """With ``preset.views`` = N, every split must start at a multiple of N: one layout's views never straddle
+    two splits (a ConfigError saying which split does)."""
+    for name, r in cfg.ranges().items():
+        if preset.views > 1 and len(r) and r.start % preset.views:
+            raise ConfigError(f"preset {preset.name!r} has {preset.views} views per layout, but split {name!r} "
+                              f"starts at sample {r.start}; choose --num and --split so that every split starts at "
+                              f"a multiple of {preset.views} (one layout's views must stay in one split)")
+
+
 def noise_rng(seed: int, index: int) -> np.random.Generator:
     """The sensor-noise stream of sample ``index``: independent of the scene stream ``sample_rng``."""
     return stream(seed, index, purpose="depth_noise")
@@ -145,10 +155,10 @@ def _worker_state(cfg: GenerateConfig):
 
 def render_sample(root: Path, cfg: GenerateConfig, index: int) -> dict:
     """Draw, render and write sample ``index``; returns its record."""
-    from tablesim.scene import sample_scene
+    from tablesim.scene import sample_view
 
     preset, renderer = _worker_state(cfg)
-    scene = sample_scene(preset, sample_rng(cfg.seed, index))
+    scene = sample_view(preset, cfg.seed, index, _WORKER.setdefault("layouts", {}))
     frame = renderer.render(scene)
     sensor = DepthSensor(cfg.noise, near=frame.camera.near, far=frame.camera.far)
     depth = sensor.read(frame, noise_rng(cfg.seed, index)).depth
@@ -402,7 +412,7 @@ def generate(out: str | Path, cfg: GenerateConfig, workers: int = 1, backend: st
     if workers < 1:
         raise ConfigError(f"expected --workers >= 1, found {workers}")
 
-    load_preset(cfg.preset, camera=dict(cfg.camera)).intrinsics()  # fail early on a bad preset or camera
+    _check_views(cfg, load_preset(cfg.preset, camera=dict(cfg.camera)))  # fail early on a bad preset or camera
     root = Path(out)
     make_out(root)
     software = stack()
