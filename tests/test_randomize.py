@@ -25,10 +25,10 @@ from test_render import _check_amodal_is_projection, _table_depth_error
 from conftest import SMALL_CAMERA
 
 
-def _preset(**randomize):
+def _preset(base: str = "thesis", **randomize):
     from dataclasses import replace
 
-    return replace(load_preset("thesis", camera=dict(SMALL_CAMERA), num_objects=4, exact=True),
+    return replace(load_preset(base, camera=dict(SMALL_CAMERA), num_objects=4, exact=True),
                    randomize=Randomization.from_dict(randomize))
 
 
@@ -162,3 +162,47 @@ def test_views_need_aligned_splits_and_a_camera_block(tmp_path):
     with pytest.raises(ConfigError, match="multiple of 3"):
         generate(tmp_path / "ds", GenerateConfig(num=4, preset=str(_views_preset(tmp_path)),
                                                  split="train=0.5,val=0.5"), show_progress=False)
+
+
+def test_distractors_hide_objects_but_are_never_annotated():
+    """A distractor moved onto the line of sight to an object: its pixels are background in the instance image,
+    the object's visible mask loses them, its amodal mask keeps them, and it is in no annotation."""
+    p = _preset(distractors={"count": [3, 3], "size": [0.04, 0.05], "shapes": ["sphere"]})
+    scene = sample_scene(p, sample_rng(0, 0))
+    assert len(scene.distractor_bodies) >= 1 and len(scene.objects) == 4
+    m, d = scene.model, scene.data
+    with Renderer(160, 120) as r:
+        before = r.render(scene)
+        target = scene.objects[0]
+        c, o = scene.camera().T_world_cam[:3, 3], scene.T_world_obj(target)[:3, 3]
+        adr = m.jnt_qposadr[m.body_jntadr[scene.distractor_bodies[0]]]
+        d.qpos[adr : adr + 3] = c + 0.8 * (o - c)  # between the camera and the object, nearer the object
+        mujoco.mj_forward(m, d)
+        f = r.render(scene)
+        g2i = np.zeros(m.ngeom, np.int32)
+        g2i[m.body_geomadr[scene.distractor_bodies[0]]] = 99
+        extra = r.render_ids(m, d, scene.camera_id, g2i) == 99
+    assert f.distractors == len(scene.distractor_bodies) and len(f.objects) == 4
+    cut = f.amodal_mask(target.instance_id) & extra
+    assert cut.sum() > 20
+    assert not f.instances[extra].any()  # distractor pixels are background
+    assert not (cut & f.visible_mask(target.instance_id)).any()
+    assert np.array_equal(f.amodal_mask(target.instance_id), before.amodal_mask(target.instance_id))
+    assert f.objects[0].visib_fract < before.objects[0].visib_fract
+
+
+def test_a_dataset_records_its_distractors(tmp_path_factory):
+    import json as _json
+
+    from tablesim.dataset.check import check_dataset
+    from tablesim.dataset.generate import GenerateConfig, generate
+
+    ds = tmp_path_factory.mktemp("distr") / "ds"
+    generate(ds, GenerateConfig(camera=dict(SMALL_CAMERA), num=2, preset="randomized", seed=1, split="val=1"),
+             show_progress=False)
+    assert check_dataset(ds) == []
+    coco = _json.loads((ds / "coco" / "val.json").read_text())
+    records = [_json.loads(p.read_text()) for p in sorted((ds / "records").glob("*.json"))]
+    for img, rec in zip(coco["images"], records):
+        assert img.get("tablesim_distractors", 0) == rec.get("distractors", 0)
+        assert sum(a["image_id"] == img["id"] for a in coco["annotations"]) == len(rec["objects"])

@@ -76,6 +76,7 @@ class Frame:
     - ``instances``: (H, W) int32 visible instance ids, 0 = background (robot, furniture, nothing).
     - ``amodal``: (n, H, W) bool full silhouettes, ``amodal[i - 1]`` for instance id i; None if not rendered.
     - ``objects``: one ``ObjectState`` per instance, ordered by instance id (1..n).
+    - ``distractors``: how many unlabelled distractor bodies the scene holds (their pixels are background).
     """
 
     rgb: np.ndarray = field(repr=False)
@@ -84,6 +85,7 @@ class Frame:
     camera: Camera
     objects: tuple[ObjectState, ...]
     amodal: np.ndarray | None = field(default=None, repr=False)
+    distractors: int = 0  # unlabelled extras in view or not (tablesim.randomize), never in ``objects``
 
     @property
     def shape(self) -> tuple[int, int]:

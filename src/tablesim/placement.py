@@ -149,21 +149,42 @@ def layout_spread(
 
 def _place_discs(radii, surfaces, rng, gap: float, tries: int):
     """(surface index, world xy) for discs of ``radii`` inside the surfaces, ``gap`` apart; None if stuck."""
-    weights = np.array([s.area for s in surfaces]) / sum(s.area for s in surfaces)
     placed: list[tuple[int, np.ndarray, float]] = []
     for r in radii:
-        for _ in range(tries):
-            k = int(rng.choice(len(surfaces), p=weights))
-            s = surfaces[k]
-            if np.any(s.half <= r):
-                continue
-            xy = s.to_world(rng.uniform(-(s.half - r), s.half - r))
-            if all(k != k2 or np.linalg.norm(xy - xy2) >= r + r2 + gap for k2, xy2, r2 in placed):
-                placed.append((k, xy, r))
-                break
-        else:
+        spot = _free_spot(r, surfaces, rng, gap, tries, placed)
+        if spot is None:
             return None
+        placed.append((*spot, r))
     return [(k, xy) for k, xy, _ in placed]
+
+
+def _free_spot(r: float, surfaces, rng, gap: float, tries: int, placed) -> tuple[int, np.ndarray] | None:
+    """A random (surface index, world xy) for a disc of radius ``r`` inside a surface, ``gap`` clear of the
+    ``placed`` discs ``(surface, xy, radius)``; None after ``tries`` misses."""
+    weights = np.array([s.area for s in surfaces]) / sum(s.area for s in surfaces)
+    for _ in range(tries):
+        k = int(rng.choice(len(surfaces), p=weights))
+        s = surfaces[k]
+        if np.any(s.half <= r):
+            continue
+        xy = s.to_world(rng.uniform(-(s.half - r), s.half - r))
+        if all(k != k2 or np.linalg.norm(xy - xy2) >= r + r2 + gap for k2, xy2, r2 in placed):
+            return k, xy
+    return None
+
+
+def place_clear_of(radii, surfaces, rng, placements, gap: float, tries: int = 100) -> list:
+    """For each disc of ``radii`` (m, in order) a spot ``(surface index, world xy)`` on the boards, ``gap`` clear
+    of the placements' footprints (discs of half their diameter) and of the discs placed before it; None for a
+    disc that finds none in ``tries`` draws (an unlabelled extra left out, not a failed layout)."""
+    placed = [(p.surface, p.T_world_obj[:2, 3], 0.5 * p.cls.diameter) for p in placements]
+    out = []
+    for r in radii:
+        spot = _free_spot(r, surfaces, rng, gap, tries, placed)
+        out.append(spot)
+        if spot is not None:
+            placed.append((*spot, r))
+    return out
 
 
 def layout_clutter(

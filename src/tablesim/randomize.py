@@ -6,9 +6,11 @@
                   shadows: 0.7}
       materials: {table: [checker, gradient, noise, flat], floor: [checker, noise, flat], textures: DIR,
                   image_share: 0.3}
+      distractors: {count: [0, 3], size: [0.015, 0.05], shapes: [box, sphere, cylinder, capsule, ellipsoid]}
 
 Every sub-block and key is optional; a preset without ``randomize:`` draws nothing, so its samples keep their
-bytes. Draws come from the sample's scene generator, in a fixed order (camera, lights, materials), right after
+bytes. Draws come from the sample's scene generator, in a fixed order (camera, lights, materials, distractor
+shapes; their places after them, ``tablesim.scene``), right after
 the thesis' key/fill light draw; :func:`draw` returns plain data (``Randomized``) that :func:`apply` writes into
 the spec and ``tablesim.scene`` records beside the sample.
 
@@ -25,6 +27,10 @@ the spec and ``tablesim.scene`` records beside the sample.
   (``checker``, ``gradient``, ``noise``: flat with random speckles, ``flat``: one colour) in two random colours,
   or, with probability ``image_share``, an image from ``textures`` (PNG files, sorted by name; relative to the
   preset file). Their hues join the background's, so object hues stay clear of them (the thesis' rule).
+- **distractors**: ``count`` unlabelled MuJoCo primitives (``shapes``; half sizes uniform in ``size`` m, grey to
+  muted colours, saturation at most ``DISTRACTOR_MAX_SATURATION``) dropped on the boards clear of the labelled
+  objects. They are in rgb and depth and hide what is behind them (visible masks and ``visib_fract`` account
+  for them), are never annotated, and each record counts them (``distractors``).
 """
 
 from __future__ import annotations
@@ -40,6 +46,8 @@ from tablesim.errors import ConfigError
 from tablesim.geometry import hsv255_to_rgb, rgb_to_hsv255
 
 TEXTURE_KINDS = ("checker", "gradient", "noise", "flat")
+DISTRACTOR_SHAPES = ("box", "sphere", "cylinder", "capsule", "ellipsoid")
+DISTRACTOR_MAX_SATURATION = 90.0  # of 255: distractors stay muted, so the thesis' hue rule keeps its meaning
 #: The base scenes' materials that ``materials`` re-textures, per role.
 MATERIALS = {"table": ("scene_table", "scene_shelf"), "floor": ("scene_floor",)}
 LIGHT_ELEVATION_DEG = (35.0, 85.0)
@@ -100,20 +108,29 @@ class MaterialRandomization:
 
 
 @dataclass(frozen=True)
+class DistractorRandomization:
+    count: tuple[int, int] = (0, 3)
+    size: tuple[float, float] = (0.015, 0.05)
+    shapes: tuple[str, ...] = DISTRACTOR_SHAPES
+
+
+@dataclass(frozen=True)
 class Randomization:
     """A preset's ``randomize:`` block, parsed; a part left out is None (nothing drawn for it)."""
 
     camera: CameraJitter | None = None
     lights: LightRandomization | None = None
     materials: MaterialRandomization | None = None
+    distractors: DistractorRandomization | None = None
 
     @classmethod
     def from_dict(cls, d, where: str = "randomize", base: Path | None = None) -> Randomization:
         """Parse the block; ``base`` the folder a relative ``textures`` folder is taken from."""
-        d = _keys(d, ("camera", "lights", "materials"), where)
+        d = _keys(d, ("camera", "lights", "materials", "distractors"), where)
         return cls(camera=_camera(d["camera"], f"{where}.camera") if "camera" in d else None,
                    lights=_lights(d["lights"], f"{where}.lights") if "lights" in d else None,
-                   materials=_materials(d["materials"], f"{where}.materials", base) if "materials" in d else None)
+                   materials=_materials(d["materials"], f"{where}.materials", base) if "materials" in d else None,
+                   distractors=_distractors(d["distractors"], f"{where}.distractors") if "distractors" in d else None)
 
 
 def _camera(d, where: str) -> CameraJitter:
@@ -157,6 +174,16 @@ def _materials(d, where: str, base: Path | None) -> MaterialRandomization:
     return MaterialRandomization(kinds["table"], kinds["floor"], files, share)
 
 
+def _distractors(d, where: str) -> DistractorRandomization:
+    d = _keys(d, ("count", "size", "shapes"), where)
+    shapes = d.get("shapes", list(DISTRACTOR_SHAPES))
+    shapes = [shapes] if isinstance(shapes, str) else shapes
+    if not isinstance(shapes, (list, tuple)) or not shapes or any(x not in DISTRACTOR_SHAPES for x in shapes):
+        raise ConfigError(f"{where}.shapes: expected a list of shapes from {list(DISTRACTOR_SHAPES)}, found {shapes!r}")
+    return DistractorRandomization(_range(d, "count", where, [0, 3], 0, 12, whole=True),
+                                   _range(d, "size", where, [0.015, 0.05], 0.005, 0.15), tuple(shapes))
+
+
 # --------------------------------------------------------------------------------------------------- drawing
 
 
@@ -184,6 +211,17 @@ class Texture:
 
 
 @dataclass(frozen=True)
+class Distractor:
+    """One unlabelled primitive: ``shape`` (a :data:`DISTRACTOR_SHAPES` entry), MuJoCo ``size`` (3,) m (half
+    sizes; radius first for round shapes), ``rgb`` in [0, 1], ``radius`` m of its footprint disc."""
+
+    shape: str
+    size: tuple[float, float, float]
+    rgb: tuple[float, float, float]
+    radius: float
+
+
+@dataclass(frozen=True)
 class CameraView:
     """Where the camera looks in one image: head ``pan`` (rad, the ``head_pan`` joint), ``tilt`` and ``roll``
     (rad, about the camera's own x and viewing axes on its mount) and ``shift`` (3,) m in the mount frame."""
@@ -202,6 +240,7 @@ class Randomized:
     lights: tuple[Light, ...] = ()
     ambient: float | None = None
     textures: dict = field(default_factory=dict)  # role -> Texture
+    distractors: tuple[Distractor, ...] = ()
 
     def hues(self, min_saturation: float) -> np.ndarray:
         """Hues (degrees) of the drawn material colours with a saturation (of 255) of at least
@@ -232,7 +271,22 @@ def draw(rand: Randomization, rng: np.random.Generator, centre) -> Randomized:
     if rand.materials is not None:
         out["textures"] = {role: _draw_texture(rand.materials, getattr(rand.materials, role), rng)
                            for role in ("table", "floor")}
+    if rand.distractors is not None:
+        r = rand.distractors
+        out["distractors"] = tuple(_draw_distractor(r, rng) for _ in range(int(rng.integers(r.count[0],
+                                                                                           r.count[1] + 1))))
     return Randomized(**out)
+
+
+def _draw_distractor(r: DistractorRandomization, rng: np.random.Generator) -> Distractor:
+    shape = r.shapes[int(rng.integers(len(r.shapes)))]
+    a, b, c = (float(x) for x in rng.uniform(*r.size, size=3))
+    size = {"box": (a, b, c), "sphere": (a, 0.0, 0.0), "cylinder": (a, b, 0.0), "capsule": (a, b, 0.0),
+            "ellipsoid": (a, b, c)}[shape]
+    radius = {"box": math.hypot(a, b), "sphere": a, "cylinder": a, "capsule": a + b, "ellipsoid": max(a, b, c)}[shape]
+    hsv = [rng.uniform(0, 360), rng.uniform(0, DISTRACTOR_MAX_SATURATION), rng.uniform(50, 230)]
+    rgb = tuple(float(x) for x in hsv255_to_rgb(np.array([hsv]))[0])
+    return Distractor(shape, size, rgb, float(radius))
 
 
 def draw_view(c: CameraJitter, rng: np.random.Generator) -> CameraView:

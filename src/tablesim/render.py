@@ -240,7 +240,7 @@ class Renderer:
         t3 = time.perf_counter()
         self.timings = {"rgb": t1 - t0, "ids+depth": t2 - t1, "amodal": t3 - t2}
         objects = tuple(_object_state(o, Tw, Tc, ids, full) for o, Tw, Tc in zip(scene.objects, poses, T_cam))
-        return Frame(rgb, depth, ids, cam, objects, full)
+        return Frame(rgb, depth, ids, cam, objects, full, len(getattr(scene, "distractor_bodies", ())))
 
     def close(self) -> None:
         if self._ctx is not None:

@@ -43,7 +43,14 @@ from tablesim.geometry import (
     transform,
 )
 from tablesim.kinematics import ARM_JOINTS
-from tablesim.placement import Surface, layout_clutter, layout_spread, sample_colours, sample_hues
+from tablesim.placement import (
+    Surface,
+    layout_clutter,
+    layout_spread,
+    place_clear_of,
+    sample_colours,
+    sample_hues,
+)
 from tablesim.presets import SURFACE_SITES, Preset, load_preset
 from tablesim.render import set_camera
 from tablesim.seeding import sample_rng, stream
@@ -152,6 +159,7 @@ class Scene:
         self.timings: dict[str, float] = {}
         self.randomized: randomize.Randomized | None = None  # what the preset's randomize block drew
         self.view = randomize.CameraView()  # where the camera looks now (set_view)
+        self.distractor_bodies: tuple[int, ...] = ()  # unlabelled extras (randomize.distractors), never annotated
         cam = self.camera_id
         self._mount = (quat_to_mat(model.cam_quat[cam].copy()), model.cam_pos[cam].copy())
 
@@ -241,7 +249,7 @@ def _light_params(rng: np.random.Generator) -> dict:
 
 
 def compose(preset: Preset, placements, colours, lights: dict | None, catalog: Catalog,
-            randomized: randomize.Randomized | None = None) -> mujoco.MjModel:
+            randomized: randomize.Randomized | None = None, extras=()) -> mujoco.MjModel:
     """Compile the base scene plus one free body and mesh geom per placement (named ``obj_01`` ...).
 
     The meshes of all the preset's classes are added (sorted by name), used or not, so every model of a
@@ -281,12 +289,44 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
             density=400.0,
             group=2,
         )
+    for k, (d, T) in enumerate(extras, start=1):
+        _add_distractor(spec, k, d, T)
     try:
         return spec.compile()
     except ValueError as exc:
         raise AssetError(
             f"could not compile scene {preset.scene!r} with {len(placements)} objects: {exc}"
         ) from exc
+
+
+#: MuJoCo geom types of the distractor shapes (``tablesim.randomize.DISTRACTOR_SHAPES``).
+_DISTRACTOR_GEOMS = {"box": mujoco.mjtGeom.mjGEOM_BOX, "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+                     "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER, "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+                     "ellipsoid": mujoco.mjtGeom.mjGEOM_ELLIPSOID}
+
+
+def _add_distractor(spec: mujoco.MjSpec, k: int, d: randomize.Distractor, T_world: np.ndarray) -> None:
+    """One unlabelled free body ``distractor_{k:02d}`` with one primitive geom at ``T_world``."""
+    body = spec.worldbody.add_body(name=f"distractor_{k:02d}", pos=T_world[:3, 3], quat=mat_to_quat(T_world[:3, :3]))
+    body.add_freejoint(name=f"distractor_{k:02d}_free")
+    body.add_geom(name=f"distractor_{k:02d}_{d.shape}", type=_DISTRACTOR_GEOMS[d.shape], size=list(d.size),
+                  rgba=[*d.rgb, 1.0], condim=6, friction=list(OBJECT_FRICTION), density=400.0, group=2)
+
+
+def _distractor_poses(distractors, surfaces, placements, rng) -> list:
+    """(distractor, T_world (4, 4)) for each drawn distractor that finds room on a board (``place_clear_of``),
+    resting on its lowest point with a random yaw."""
+    spots = place_clear_of([d.radius for d in distractors], surfaces, rng, placements, gap=0.01)
+    out = []
+    for d, spot in zip(distractors, spots):
+        if spot is None:
+            continue
+        k, xy = spot
+        half_height = d.size[2] if d.shape in ("box", "ellipsoid") else (d.size[0] if d.shape == "sphere" else
+                                                                         d.size[1] + (d.shape == "capsule") * d.size[0])
+        T = make_pose(rot_z(rng.uniform(-math.pi, math.pi)), [*xy, surfaces[k].centre[2] + half_height + 0.002])
+        out.append((d, T))
+    return out
 
 
 def _apply_lights(spec: mujoco.MjSpec, lights: dict) -> None:
@@ -399,10 +439,13 @@ def arms_block_camera(scene: Scene, clearance: float = ARM_CAMERA_CLEARANCE, bor
 
 
 def _place_objects_qpos(scene: Scene, qpos: np.ndarray) -> None:
-    """Write the objects' spawn poses (body poses of the compiled model) into ``qpos``."""
-    for o in scene.objects:
-        qpos[o.qpos_adr : o.qpos_adr + 3] = scene.model.body_pos[o.body_id]
-        qpos[o.qpos_adr + 3 : o.qpos_adr + 7] = scene.model.body_quat[o.body_id]
+    """Write the objects' (and distractors') spawn poses (body poses of the compiled model) into ``qpos``."""
+    m = scene.model
+    bodies = [o.body_id for o in scene.objects] + list(scene.distractor_bodies)
+    for b in bodies:
+        adr = m.jnt_qposadr[m.body_jntadr[b]]
+        qpos[adr : adr + 3] = m.body_pos[b]
+        qpos[adr + 3 : adr + 7] = m.body_quat[b]
 
 
 def _scene_objects(model, placements, colours, hues) -> list[SceneObject]:
@@ -446,10 +489,13 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
         bg = np.concatenate([bg, randomized.hues(BACKGROUND_MIN_SATURATION)])
     hues = sample_hues(len(placements), bg, rng)
     colours = sample_colours(hues, rng)
-    model = compose(preset, placements, colours, lights, catalog, randomized)
+    extras = _distractor_poses(randomized.distractors, surfaces, placements, rng) if randomized else []
+    model = compose(preset, placements, colours, lights, catalog, randomized, extras)
     data = mujoco.MjData(model)
     scene = Scene(model, data, _scene_objects(model, placements, colours, hues), preset, surfaces)
     scene.randomized = randomized
+    scene.distractor_bodies = tuple(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"distractor_{k:02d}")
+                                    for k in range(1, len(extras) + 1))
     if randomized is not None:
         scene.set_view(randomized.view, forward=False)
     pose_arms(scene, rng if preset.random_arms else None)

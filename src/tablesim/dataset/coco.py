@@ -112,6 +112,7 @@ def _image_entry(record: dict) -> dict:
         "split": str(_field(record, "split", where)),
         "scene_id": int(_field(record, "scene_id", where)),
         "im_id": int(_field(record, "im_id", where)),
+        **({"tablesim_distractors": int(record["distractors"])} if record.get("distractors") else {}),
     }
 
 

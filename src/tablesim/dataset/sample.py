@@ -69,6 +69,7 @@ def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray
         "rgb": paths.rgb, "depth": paths.depth, "depth_clean": clean,
         "cam_K": _flat(frame.camera.K), "depth_scale": DEPTH_SCALE, "T_world_cam": _flat(frame.camera.T_world_cam),
         "depth_range": [frame.camera.near, frame.camera.far], "objects": objects,
+        **({"distractors": frame.distractors} if frame.distractors else {}),  # absent without: old bytes kept
     }
     record["files"] = {rel: file_digest(root / rel) for rel in written_files(record)}
     write_json(root / paths.record, record)
