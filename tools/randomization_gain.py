@@ -1,0 +1,98 @@
+"""Does training on randomized scenes survive a shifted test set? Train the learned segmenter twice, the same way
+on the same number of images (plain ``thesis`` scenes; ``randomized`` scenes), and test both on plain thesis
+test scenes and on the ``shifted`` preset (another K, the head turned, warm lamp light, checker textures; no
+training preset draws that combination).
+
+    python tools/randomization_gain.py [--train 300] [--test 100] [--epochs 12] [--size 320x240] [--out data/gain]
+
+Every step is a ``tablesim`` command (printed, and written into the section); a step whose output exists is
+skipped, so an interrupted run continues. Writes the section "Randomization gain" of docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_render import machine, write_section  # noqa: E402
+
+TABLESIM = str(Path(sys.executable).parent / "tablesim")
+
+
+def run(cmd: list[str], done: Path, log: list[str]) -> None:
+    log.append(" ".join(shlex.quote(c) for c in ["tablesim", *cmd[1:]]))
+    if done.exists():
+        print(f"skip (exists): {log[-1]}")
+        return
+    print(f"run: {log[-1]}", flush=True)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True)
+    print(f"  {time.perf_counter() - t0:.0f} s", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--train", type=int, default=300)
+    ap.add_argument("--test", type=int, default=100)
+    ap.add_argument("--epochs", type=int, default=12)
+    ap.add_argument("--classifier-epochs", type=int, default=6)
+    ap.add_argument("--size", default="320x240")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default="data/gain")
+    args = ap.parse_args()
+    out = Path(args.out)
+    w, h = args.size.split("x")
+    size = ["--width", w, "--height", h]
+    log: list[str] = []
+    sets = {"train_thesis": ("thesis", args.train, 201, "train=0.9,val=0.1"),
+            "train_randomized": ("randomized", args.train, 201, "train=0.9,val=0.1"),
+            "test_thesis": ("thesis", args.test, 202, "test=1"),
+            "test_shifted": ("shifted", args.test, 203, "test=1")}
+    for name, (preset, num, seed, split) in sets.items():
+        run([TABLESIM, "generate", "--out", str(out / name), "--preset", preset, "--num", str(num), "--seed",
+             str(seed), "--split", split, "--workers", str(args.workers), "--quiet", *size],
+            out / name / "dataset.json", log)
+    for train in ("thesis", "randomized"):
+        ckpt = out / f"seg_{train}.pt"
+        run([TABLESIM, "train", "--data", str(out / f"train_{train}"), "--out", str(ckpt), "--epochs",
+             str(args.epochs), "--augment", "medium", "--resolution", args.size, "--classifier-epochs",
+             str(args.classifier_epochs), "--seed", "0"], ckpt, log)
+    cells = {}
+    for train in ("thesis", "randomized"):
+        for test in ("thesis", "shifted"):
+            report = out / f"eval_{train}_on_{test}"
+            run([TABLESIM, "evaluate", "--data", str(out / f"test_{test}"), "--split", "test", "--segmenter",
+                 "learned", "--checkpoint", str(out / f"seg_{train}.pt"), "--pose", "mask", "--quiet", "--out",
+                 str(report)], report / "report.json", log)
+            seg = json.loads((report / "report.json").read_text())["segmentation"]
+            cells[(train, test)] = (seg["detection_rate"], seg["error_rate"], seg["mask_ap"]["mAP"])
+    lines = ["## Randomization gain", "",
+             f"`python tools/randomization_gain.py --train {args.train} --test {args.test} --epochs {args.epochs} "
+             f"--size {args.size} --out {args.out}`, on {machine()}. The learned segmenter trained twice the same "
+             f"way ({args.epochs} epochs, augment medium, {args.classifier_epochs} classifier epochs, seed 0) on "
+             f"{args.train} images of {args.size} (90 % train): plain `thesis` scenes, or `randomized` ones "
+             f"(head pan, camera tilt/roll/shift, 1-4 lights of random colour temperature, procedural textures, "
+             f"distractors); tested on {args.test} new plain thesis scenes and on {args.test} `shifted` scenes "
+             f"(another K, the head turned, warm lamp light, checker textures). Detection and error rate in %, "
+             f"mask mAP (COCO, 0..1):", "",
+             "| trained on | tested on | detected % | wrong class % | mask mAP |", "|---|---|---:|---:|---:|"]
+    for (train, test), (det, err, ap_) in cells.items():
+        lines.append(f"| {train} | {test} | {det:.1f} | {err:.1f} | {ap_:.3f} |")
+    drop = {t: cells[(t, "thesis")][0] - cells[(t, "shifted")][0] for t in ("thesis", "randomized")}
+    lines += ["", f"Detection lost on the shifted set against the plain test set: trained on thesis "
+              f"{drop['thesis']:+.1f} points, trained on randomized {drop['randomized']:+.1f} points (the goal: at "
+              "most 2 for randomized, and less than plain training loses).", "", "Commands:", "", "```bash",
+              *log, "```"]
+    path = write_section("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
