@@ -212,7 +212,7 @@ def test_blur_smooths_noise_on_planes():
 
 def test_depth_noise_errors():
     d = scene_depth()
-    with pytest.raises(ConfigError, match="depth noise model.*heavy, kinect, none, thesis"):
+    with pytest.raises(ConfigError, match="depth noise model.*heavy, kinect, kinect_holes, none, thesis"):
         S.apply_depth_noise(d, K, "realsense", np.random.default_rng(0))
     with pytest.raises(ConfigError, match="unknown KinectNoise parameter"):
         S.kinect_noise(d, K, np.random.default_rng(0), sigma=0.01)
@@ -281,7 +281,7 @@ def test_named_streams_keep_the_former_salts():
     assert draw(seeding.stream(4, 2, 5, purpose="track_depth_noise")) == draw(
         np.random.default_rng(np.random.SeedSequence([4, 2, 5, 7])))
     assert draw(seeding.sample_rng(4, 2)) == draw(np.random.default_rng(np.random.SeedSequence([4, 2])))
-    with pytest.raises(ConfigError, match="unknown random stream purpose 'noise'; expected one of: crop_jitter"):
+    with pytest.raises(ConfigError, match="unknown random stream purpose 'noise'; expected one of: camera_view, crop_jitter"):
         seeding.stream(4, 2, purpose="noise")
 
 
@@ -292,3 +292,23 @@ def test_importing_sensors_does_not_import_albumentations():
     code = "import sys, tablesim.sensors; print('albumentations' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_dark_surfaces_lose_depth_with_kinect_holes():
+    from tablesim.sensors import DepthSensor, apply_depth_noise
+
+    H, W = 60, 80
+    depth = np.full((H, W), 1.0, np.float32)
+    rgb = np.full((H, W, 3), 200, np.uint8)
+    rgb[:, : W // 2] = 10  # a dark left half
+    K = np.array([[80.0, 0, 39.5], [0, 80.0, 29.5], [0, 0, 1]])
+    out = DepthSensor("kinect_holes", near=0.4, far=7.0).measure(depth, K, np.random.default_rng(0), rgb)
+    dark_lost = (out[:, : W // 2] == 0).mean()
+    bright_lost = (out[:, W // 2 + 2 :] == 0).mean()
+    assert dark_lost > 0.6 and bright_lost < 0.05
+    # the plain Kinect model does not read the rgb: the same stream gives the same bytes with or without it
+    a = apply_depth_noise(depth, K, "kinect", np.random.default_rng(1))
+    b = DepthSensor("kinect", near=0.0, far=100.0).measure(depth, K, np.random.default_rng(1), rgb)
+    assert np.array_equal(a, b)
+    with pytest.raises(ConfigError, match="needs the frame's rgb"):
+        apply_depth_noise(depth, K, "kinect_holes", np.random.default_rng(0))

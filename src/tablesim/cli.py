@@ -360,7 +360,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--workers", type=int, default=1)
     gen.add_argument("--split", default="train=0.85,val=0.15")
     gen.add_argument("--format", default="coco,bop", help="comma-separated: coco, bop")
-    gen.add_argument("--noise", default="none", help="depth noise model: none, kinect, thesis, heavy")
+    gen.add_argument("--noise", default="none", help="depth noise model: none, kinect, kinect_holes (stronger "
+                     "holes: dark surfaces, edges), thesis, heavy")
     gen.add_argument("--keep-clean-depth", action="store_true", help="also store the noise-free depth")
     gen.add_argument("--polygons", action="store_true", help="COCO segmentation as polygons instead of RLE")
     gen.add_argument("--backend", default="process", help="process (this machine) or ray (a Ray cluster)")
@@ -396,7 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--motion", default="static", help="tracking protocol: static (thesis: objects at rest) or "
                     "moving (objects slide and turn, an arm sweeps through the view)")
     ev.add_argument("--no-reinit", action="store_true", help="never re-detect and restart low-scoring tracks")
-    ev.add_argument("--noise", default="none", help="test-time depth noise: none, kinect, thesis, heavy")
+    ev.add_argument("--noise", default="none", help="test-time depth noise: none, kinect, kinect_holes, thesis, heavy")
     ev.add_argument("--augment", default="none", help="test-time RGB augmentation: none, flip, medium, heavy")
     ev.add_argument("--offset", default="0", help="mask-pose bias offsets in m, e.g. -0.01,0,0.02 (Table 4.4)")
     ev.add_argument("--seed", type=int, default=0)

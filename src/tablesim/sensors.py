@@ -13,6 +13,8 @@ Depth noise (pure numpy / OpenCV, plain arrays in and out)
   Kinect Sensor Noise for Improved 3D Reconstruction and Tracking", 3DIMPVT): axial noise growing with distance,
   lateral jitter at depth edges, projector shadows, missing depth at discontinuities and grazing angles, and
   1/8-pixel disparity quantization. Parameters and formulas: :class:`KinectNoise`.
+- ``"kinect_holes"``: the same with stronger holes (:data:`KINECT_HOLES`: dark surfaces lose depth, a 2 px band
+  at discontinuities).
 - ``"thesis"``: the thesis' spatially varying noise and blur ("the range of the noise for the depth image is
   between 0 mm to 7 mm; therefore the maximal difference from one pixel to its neighbour, on a planar surface, is
   about 14 mm"; the strength "changes randomly across the image and over time"), see :class:`ThesisNoise`.
@@ -57,7 +59,10 @@ __all__ = [
     "viewing_angles",
 ]
 
-DEPTH_NOISE_MODELS = ("none", "kinect", "thesis", "heavy")
+DEPTH_NOISE_MODELS = ("none", "kinect", "kinect_holes", "thesis", "heavy")
+#: ``kinect_holes``: the Kinect model with the holes a real structured-light sensor leaves made stronger: dark
+#: surfaces lose depth, discontinuities lose a 2 px band.
+KINECT_HOLES = {"dark_value": 45.0, "dark_drop": 0.9, "edge_width_px": 2, "edge_drop": 0.7}
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -241,6 +246,9 @@ class KinectNoise:
          ``edge_drop``.
        - *grazing angles*: drop probability ``clip((theta - grazing_start_deg) / (grazing_full_deg -
          grazing_start_deg), 0, 1)``: none below 75 deg, certain from 87 deg (:func:`viewing_angles`).
+       - *dark surfaces* (weak infrared return): with ``dark_value`` > 0 and the frame's rgb given, a pixel
+         whose luminance (0.299 R + 0.587 G + 0.114 B, of 255) is below ``dark_value`` is dropped with
+         probability ``dark_drop * (1 - luminance / dark_value)`` (the darker, the likelier). Off by default.
        - ``random_drop``: independent dropout of any pixel; ``depth_range``: depths outside it become 0.
 
     Set ``axial=False``, ``quantize=False``, ``lateral_sigma_px=0``, ``shadow=False``, ``edge_drop=0``,
@@ -267,12 +275,15 @@ class KinectNoise:
     grazing_start_deg: float = 75.0
     grazing_full_deg: float = 87.0
     random_drop: float = 0.0
+    dark_value: float = 0.0
+    dark_drop: float = 0.9
     depth_range: tuple[float, float] = (0.4, 7.0)
 
     def __post_init__(self):
         for name in ("sigma_a", "sigma_b", "angle_coeff", "lateral_sigma_px", "edge_jump"):
             _require(getattr(self, name) >= 0, f"KinectNoise.{name} must be >= 0", getattr(self, name))
-        for name in ("edge_drop", "random_drop"):
+        _require(0 <= self.dark_value <= 255, "KinectNoise.dark_value must be a luminance in [0, 255]", self.dark_value)
+        for name in ("edge_drop", "random_drop", "dark_drop"):
             v = getattr(self, name)
             _require(0 <= v <= 1, f"KinectNoise.{name} must be a probability in [0, 1]", v)
         _require(self.baseline > 0, "KinectNoise.baseline must be > 0 metres", self.baseline)
@@ -310,7 +321,9 @@ class KinectNoise:
         fx = self.disparity_fx or fx
         return np.asarray(z, np.float64) ** 2 / (self.subpixel * fx * self.baseline)
 
-    def apply(self, depth, K, rng: np.random.Generator) -> np.ndarray:
+    def apply(self, depth, K, rng: np.random.Generator, rgb=None) -> np.ndarray:
+        """The reading of clean ``depth`` (H, W, m) through ``K``; ``rgb`` (H, W, 3) uint8, for the dark-surface
+        loss only (ignored when ``dark_value`` is 0)."""
         depth = check_depth(depth)
         K = _check_K(K)
         rng = check_rng(rng)
@@ -353,9 +366,23 @@ class KinectNoise:
             drop |= rng.random((H, W)) < p
         if self.random_drop > 0:
             drop |= rng.random((H, W)) < self.random_drop
+        if self.dark_value > 0:
+            drop |= _dark_drop(rgb, (H, W), self.dark_value, self.dark_drop, rng)
         lo, hi = self.depth_range
         drop |= (z < lo) | (z > hi)
         return _finish(np.where(drop, 0.0, z), valid)
+
+
+def _dark_drop(rgb, shape: tuple[int, int], dark_value: float, dark_drop: float, rng) -> np.ndarray:
+    """(H, W) bool: pixels lost on dark surfaces (:class:`KinectNoise`, "dark surfaces")."""
+    if rgb is None:
+        raise ConfigError("KinectNoise.dark_value > 0 needs the frame's rgb (DepthSensor.read passes it)")
+    rgb = np.asarray(rgb)
+    if rgb.shape != (*shape, 3):
+        raise ConfigError(f"expected rgb of shape {(*shape, 3)} beside the depth, found {rgb.shape}")
+    lum = rgb[..., 0] * 0.299 + rgb[..., 1] * 0.587 + rgb[..., 2] * 0.114
+    p = dark_drop * np.clip(1.0 - lum / dark_value, 0.0, 1.0)
+    return rng.random(shape) < p
 
 
 def _projector_shadow(depth: np.ndarray, fb: float, side: int) -> np.ndarray:
@@ -459,6 +486,8 @@ def depth_noise_model(model: str, **params):
         return None
     if model == "kinect":
         return _build(KinectNoise, params)
+    if model == "kinect_holes":
+        return _build(KinectNoise, {**KINECT_HOLES, **params})
     if model == "thesis":
         return _build(ThesisNoise, params)
     if model == "heavy":
@@ -495,11 +524,14 @@ def apply_depth_noise(depth, K, model: str, rng: np.random.Generator, **params) 
     return _apply_noise(depth_noise_model(model, **params), depth, K, rng)
 
 
-def _apply_noise(noise, depth, K, rng: np.random.Generator) -> np.ndarray:
-    """``noise`` (a parameter object of :func:`depth_noise_model`, None for "none") applied to ``depth``."""
+def _apply_noise(noise, depth, K, rng: np.random.Generator, rgb=None) -> np.ndarray:
+    """``noise`` (a parameter object of :func:`depth_noise_model`, None for "none") applied to ``depth``; ``rgb``
+    for the models that read it (the Kinect model's dark surfaces)."""
     if noise is None:
         _check_K(K)
         return no_noise(depth)
+    if isinstance(noise, KinectNoise):
+        return noise.apply(depth, K, rng, rgb)
     return noise.apply(depth, K, rng)
 
 
@@ -532,13 +564,16 @@ class DepthSensor:
     def __repr__(self) -> str:
         return f"DepthSensor({self.noise!r}, near={self.near}, far={self.far})"
 
-    def measure(self, depth, K, rng: np.random.Generator) -> np.ndarray:
-        """(H, W) float32 reading (m, 0 = none) of a clean depth image seen through the 3x3 pinhole ``K``."""
-        return cut_to_range(_apply_noise(self.model, depth, K, rng), self.near, self.far)
+    def measure(self, depth, K, rng: np.random.Generator, rgb=None) -> np.ndarray:
+        """(H, W) float32 reading (m, 0 = none) of a clean depth image seen through the 3x3 pinhole ``K``
+        (``rgb``: the colour image, for models that lose depth on dark surfaces)."""
+        return cut_to_range(_apply_noise(self.model, depth, K, rng, rgb), self.near, self.far)
 
     def read(self, frame, rng: np.random.Generator):
-        """A copy of ``frame`` (any dataclass with ``depth`` and ``camera.K``) with the sensor's depth reading."""
-        return dataclasses.replace(frame, depth=self.measure(frame.depth, frame.camera.K, rng))
+        """A copy of ``frame`` (any dataclass with ``depth`` and ``camera.K``, ``rgb`` if it has one) with the
+        sensor's depth reading."""
+        return dataclasses.replace(frame, depth=self.measure(frame.depth, frame.camera.K, rng,
+                                                             getattr(frame, "rgb", None)))
 
 
 def depth_noise_sigma(model: str, z, theta=0.0, fx: float | None = None, **params) -> np.ndarray:
