@@ -22,6 +22,7 @@ purpose                  salt  ids                         draws
 ``crop_jitter``          7     epoch, image                the classifier's crop jitter of one image
 ``crop_order``           11    epoch                       the classifier's batch order of one epoch
 ``network_crop_jitter``  13    epoch, image, instance      the jitter of one of the network's own instances
+``env_points``           17    (the env's scene seed)      the pixels of an episode's point-cloud observations
 =======================  ====  ==========================  ===============================================
 
 Purposes without a salt share the layout ``[seed, *ids]``: ``evaluation`` of image id ``i + 1`` is the same
@@ -46,6 +47,7 @@ STREAMS: dict[str, int | None] = {
     "crop_jitter": 7,
     "crop_order": 11,
     "network_crop_jitter": 13,
+    "env_points": 17,
 }
 
 

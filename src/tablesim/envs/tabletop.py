@@ -14,7 +14,13 @@ Observation (``spaces.Dict``):
   measurement, bounds [0, far]; with ``rgbd_seg`` also ``segmentation`` (H, W) int32 instance ids
   (0 = background, 1..n as in ``info["objects"]``).
 - ``state`` (no images): ``object_pose`` (max_objects, 7) float32 = world position (m) + quaternion
-  (w, x, y, z), ``object_valid`` (max_objects,) uint8, ``object_category`` (max_objects,) int64 (0 = none).
+  (w, x, y, z) (with ``flat_pose``: one (7 max_objects,) vector), ``object_valid`` (max_objects,) uint8,
+  ``object_category`` (max_objects,) int64 (0 = none).
+- ``pointcloud``: ``points`` (num_points, 3) float32 m in the ``point_frame`` (world | OpenCV camera),
+  ``points_rgb`` (num_points, 3) uint8, ``points_instance`` (num_points,) int32, drawn from the pixels with
+  depth each step by a generator seeded from the episode's (``tablesim.envs.observations.sample_points``).
+- ``image_channels`` (image modes): None = the shapes above; ``"last"`` = depth and segmentation (H, W, 1);
+  ``"first"`` = rgb (3, H, W), depth and segmentation (1, H, W) (what Stable-Baselines3's CNN takes).
 - The ``pick`` task adds ``target_category`` (Discrete(K + 1)) and, with ``state``, ``target_mask``.
 
 Info: ``camera_K`` (3, 3), ``T_world_cam`` (4, 4, OpenCV camera frame), ``T_world_grip`` (2, 4, 4) grip-site
@@ -35,14 +41,16 @@ import numpy as np
 from gymnasium import spaces
 
 from tablesim.catalog import load_catalog
+from tablesim.envs import observations
 from tablesim.envs.controllers import GRIPPER_OPEN, LIMIT_MARGIN, SIDES, arm_index, make_controller, ready_pose
 from tablesim.envs.tasks import make_task
 from tablesim.errors import ConfigError, unknown
 from tablesim.geometry import make_pose, mat_to_quat
 from tablesim.presets import load_preset
 from tablesim.scene import sample_scene, scene_path
+from tablesim.seeding import stream
 
-OBS_MODES = ("rgbd", "rgbd_seg", "state")
+OBS_MODES = ("rgbd", "rgbd_seg", "state", "pointcloud")
 RENDER_MODES = ("rgb_array", "depth_array")
 ARM_STARTS = ("ready", "home", "random")
 MAX_SCENE_DRAWS = 20  # scenes drawn at reset until the task accepts one (then the last is used)
@@ -72,6 +80,11 @@ class TableTopEnv(gym.Env):
         (the keyframe: arms stretched, a kinematic singularity for top-down Cartesian steps) | ``random``
     visibility : compute ``visib_fract`` (amodal passes); None = on for image modes, off for ``state``
     controller_kwargs : options of the controller (e.g. ``{"step": 0.1}`` or ``{"pos_step": 0.01}``)
+    num_points, point_frame : ``pointcloud`` mode: points per observation, ``world`` | ``camera`` frame
+    image_channels : None | ``last`` | ``first``: a channel axis on depth/segmentation (see the module docs)
+    flat_pose : ``state`` mode: ``object_pose`` as one flat vector
+
+    ``config`` holds the constructor's arguments (what ``RecordEpisodes`` writes, to make the env again).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 10}
@@ -93,7 +106,12 @@ class TableTopEnv(gym.Env):
         visibility: bool | None = None,
         task_kwargs: dict | None = None,
         controller_kwargs: dict | None = None,
+        num_points: int = 4096,
+        point_frame: str = "world",
+        image_channels: str | None = None,
+        flat_pose: bool = False,
     ):
+        self.config = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         if obs_mode not in OBS_MODES:
             raise unknown("obs_mode", obs_mode, OBS_MODES)
         if render_mode is not None and render_mode not in RENDER_MODES:
@@ -103,6 +121,12 @@ class TableTopEnv(gym.Env):
         if arm_start not in ARM_STARTS:
             raise unknown("arm_start", arm_start, ARM_STARTS)
         self.obs_mode, self.render_mode, self.arm_start = obs_mode, render_mode, arm_start
+        if point_frame not in observations.POINT_FRAMES:
+            raise unknown("point_frame", point_frame, observations.POINT_FRAMES)
+        self.num_points, self.point_frame = observations.check_num_points(num_points), point_frame
+        self.image_channels = observations.check_image_channels(image_channels)
+        self.flat_pose = bool(flat_pose)
+        self._points_rng = None
         self.preset = self._make_preset(preset, num_objects, int(width), int(height), fy, arm_start == "random")
         self.n_substeps = max(1, round(1.0 / (control_freq * PHYSICS_DT)))
         self.control_dt = self.n_substeps * PHYSICS_DT
@@ -139,14 +163,23 @@ class TableTopEnv(gym.Env):
         if self.obs_mode == "state":
             lo = np.tile(np.array([-POSITION_BOUND, -POSITION_BOUND, -1.0, -1, -1, -1, -1], np.float32), (n, 1))
             hi = np.tile(np.array([POSITION_BOUND, POSITION_BOUND, POSITION_BOUND, 1, 1, 1, 1], np.float32), (n, 1))
+            if self.flat_pose:
+                lo, hi = observations.flat_pose(lo), observations.flat_pose(hi)
             obs["object_pose"] = spaces.Box(lo, hi, dtype=np.float32)
             obs["object_valid"] = spaces.Box(0, 1, (n,), np.uint8)
             obs["object_category"] = spaces.Box(0, K, (n,), np.int64)
+        elif self.obs_mode == "pointcloud":
+            b = observations.points_bound(self.preset.camera.far, POSITION_BOUND, self.point_frame)
+            N = self.num_points
+            obs["points"] = spaces.Box(-b, b, (N, 3), np.float32)
+            obs["points_rgb"] = spaces.Box(0, 255, (N, 3), np.uint8)
+            obs["points_instance"] = spaces.Box(0, n, (N,), np.int32)
         else:
-            obs["rgb"] = spaces.Box(0, 255, (H, W, 3), np.uint8)
-            obs["depth"] = spaces.Box(0.0, self.preset.camera.far, (H, W), np.float32)
+            shape = functools.partial(observations.channel_shape, hw=(H, W), channels=self.image_channels)
+            obs["rgb"] = spaces.Box(0, 255, shape("rgb"), np.uint8)
+            obs["depth"] = spaces.Box(0.0, self.preset.camera.far, shape("depth"), np.float32)
             if self.obs_mode == "rgbd_seg":
-                obs["segmentation"] = spaces.Box(0, n, (H, W), np.int32)
+                obs["segmentation"] = spaces.Box(0, n, shape("segmentation"), np.int32)
         obs.update(self.task.observation_space(n, K, self.obs_mode == "state"))
         return spaces.Dict(obs)
 
@@ -161,7 +194,10 @@ class TableTopEnv(gym.Env):
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        scene_rng = np.random.default_rng(int(self.np_random.integers(2**63)))
+        scene_seed = int(self.np_random.integers(2**63))
+        scene_rng = np.random.default_rng(scene_seed)
+        if self.obs_mode == "pointcloud":
+            self._points_rng = stream(scene_seed, purpose="env_points")
         for _ in range(MAX_SCENE_DRAWS):  # the task may need something in the scene (pick: a graspable object)
             self.scene = sample_scene(self.preset, scene_rng, self.catalog)
             if self.task.accepts(self.scene):
@@ -247,16 +283,28 @@ class TableTopEnv(gym.Env):
         self.frame = None
         if self.obs_mode == "state":
             obs.update(self._object_state())
+            if self.flat_pose:
+                obs["object_pose"] = observations.flat_pose(obs["object_pose"])
             if self.visibility:
                 self.frame = self.renderer.render(self.scene, amodal=True)
+        elif self.obs_mode == "pointcloud":
+            self.frame = self.renderer.render(self.scene, amodal=self.visibility)
+            obs.update(self._points())
         else:
             self.frame = self.renderer.render(self.scene, amodal=self.visibility)
-            obs["rgb"] = self.frame.rgb.copy()
-            obs["depth"] = self.frame.depth.copy()
+            layout = functools.partial(observations.with_channels, channels=self.image_channels)
+            obs["rgb"] = layout("rgb", self.frame.rgb.copy())
+            obs["depth"] = layout("depth", self.frame.depth.copy())
             if self.obs_mode == "rgbd_seg":
-                obs["segmentation"] = self.frame.instances.copy()
+                obs["segmentation"] = layout("segmentation", self.frame.instances.copy())
         obs.update(self.task.observation(self.scene, self.max_objects, self.obs_mode == "state"))
         return obs
+
+    def _points(self) -> dict:
+        pts = observations.sample_points(self.frame, self.num_points, self._points_rng, self.point_frame)
+        space = self.observation_space["points"]
+        pts["points"] = np.clip(pts["points"], space.low, space.high)
+        return pts
 
     def _joints(self) -> np.ndarray:
         d = self.scene.data
