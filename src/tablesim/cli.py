@@ -389,10 +389,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_rerun_arguments(ev)
     ev.set_defaults(func=_cmd_evaluate)
 
-    demo = sub.add_parser("env-demo", help="run a policy in tablesim/TableTop-v0 and write a GIF (head | overview)")
+    demo = sub.add_parser("env-demo", help="run a policy in tablesim/TableTop-v0 and write a GIF or MP4 "
+                          "(head | overview)")
     demo.add_argument("--policy", choices=["random", "scripted"], default="scripted")
     demo.add_argument("--episodes", type=int, default=1)
-    demo.add_argument("--out", default="demo.gif")
+    demo.add_argument("--out", default="demo.gif", help=".gif or .mp4 (MP4: tablesim[video])")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--width", type=int, default=320)
     demo.add_argument("--height", type=int, default=240)
@@ -401,8 +402,8 @@ def build_parser() -> argparse.ArgumentParser:
     _record_arguments(demo)
     demo.set_defaults(func=_cmd_env_demo)
 
-    td = sub.add_parser("track-demo", help="track a scene's objects and draw the tracked model outlines (GIF)")
-    td.add_argument("--out", default="track.gif")
+    td = sub.add_parser("track-demo", help="track a scene's objects and draw the tracked model outlines (GIF or MP4)")
+    td.add_argument("--out", default="track.gif", help=".gif or .mp4 (MP4: tablesim[video])")
     td.add_argument("--tracker", default="particle,gaussian",
                     help=f"one or several comma-separated, side by side: {_listed('tracker')}")
     td.add_argument("--preset", default="thesis")

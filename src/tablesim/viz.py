@@ -1,13 +1,18 @@
-"""Pictures for people: depth colour maps, instance overlays, pose axes and contact sheets (PNG)."""
+"""Pictures for people: depth colour maps, instance overlays, pose axes and contact sheets (PNG), videos (GIF, MP4)."""
 
 from __future__ import annotations
+
+import os
+from pathlib import Path
 
 import cv2
 import numpy as np
 from PIL import Image
 
+from tablesim.errors import ConfigError
 from tablesim.frame import Frame
 from tablesim.geometry import mask_bbox, project, transform
+from tablesim.io import current_umask
 
 AXIS_COLOURS = ((255, 40, 40), (40, 220, 40), (60, 110, 255))  # x red, y green, z blue (RGB)
 
@@ -121,6 +126,68 @@ def write_gif(path, frames: list[np.ndarray], fps: float):
     images = [Image.fromarray(f) for f in frames]
     images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
     return path
+
+
+VIDEO_SUFFIXES = (".gif", ".mp4")
+MP4_INSTALL = "pip install 'tablesim[video]' (imageio-ffmpeg, which ships an ffmpeg binary)"
+
+
+def check_video_path(path) -> Path:
+    """``path`` as a Path if it ends in ``.gif`` or ``.mp4`` (and, for MP4, imageio-ffmpeg is installed), else
+    ConfigError; called before long work, so a bad output path fails first."""
+    path = Path(path)
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise ConfigError(f"expected an output path ending in .gif or .mp4, found {path.name!r}")
+    if path.suffix.lower() == ".mp4":
+        _ffmpeg()
+    return path
+
+
+def _ffmpeg():
+    try:
+        import imageio_ffmpeg
+    except ImportError as exc:
+        raise ConfigError(f"writing MP4 needs imageio-ffmpeg, found it missing ({exc}); {MP4_INSTALL}") from exc
+    return imageio_ffmpeg
+
+
+def write_mp4(path, frames: list[np.ndarray], fps: float, quality: int = 23):
+    """Write ``frames`` ((H, W, 3) uint8, all one size) as an H.264 MP4 (yuv420p, so any player shows it; odd
+    sizes are padded with black to even ones) at ``fps``; ``quality`` is x264's CRF (lower = better). Written
+    beside ``path`` and renamed, like every tablesim file. Returns ``path``."""
+    ffmpeg = _ffmpeg()
+    path = Path(path)
+    if not frames:
+        raise ConfigError(f"expected at least one frame for {path.name!r}, found none")
+    H, W = frames[0].shape[:2]
+    pad = ((0, H % 2), (0, W % 2), (0, 0))
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.mp4")
+    writer = ffmpeg.write_frames(str(tmp), (W + W % 2, H + H % 2), fps=float(fps), codec="libx264",
+                                 pix_fmt_out="yuv420p", macro_block_size=1, quality=None,
+                                 output_params=["-crf", str(int(quality))], ffmpeg_log_level="error")
+    try:
+        writer.send(None)
+        for f in frames:
+            if f.shape[:2] != (H, W):
+                raise ConfigError(f"expected every frame of {path.name!r} to be {H}x{W}, found {f.shape[:2]}")
+            writer.send(np.ascontiguousarray(np.pad(f, pad)))
+        writer.close()
+        os.chmod(tmp, 0o666 & ~current_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        writer.close()
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_video(path, frames: list[np.ndarray], fps: float):
+    """``write_gif`` or ``write_mp4`` by the suffix of ``path`` (``check_video_path``); returns ``path``."""
+    path = check_video_path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".mp4":
+        return write_mp4(path, frames, fps)
+    return write_gif(path, frames, fps)
 
 
 def model_silhouette(points: np.ndarray, T_cam_obj: np.ndarray, K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

@@ -4,8 +4,8 @@ overview camera.
     run_env_demo("scripted", episodes=1, out="demo.gif", seed=0)
 
 The head camera image is the env's own ``rgb`` observation; the overview is MuJoCo's renderer with a free
-camera looking at the robot and table from the front-right. Frames are written with Pillow (GIF only; an
-``.mp4`` path needs ``pip install imageio[ffmpeg]``).
+camera looking at the robot and table from the front-right. Frames are written with Pillow (``.gif``) or
+imageio-ffmpeg (``.mp4``, the ``video`` extra: ``pip install 'tablesim[video]'``).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from tablesim.errors import ConfigError, unknown
-from tablesim.viz import write_gif
+from tablesim.viz import check_video_path, write_video
 
 POLICIES = ("random", "scripted")
 OVERVIEW = {"lookat": (0.55, 0.0, 0.85), "distance": 2.3, "azimuth": 200.0, "elevation": -28.0}
@@ -100,19 +100,14 @@ def run_env_demo(
     record_points: bool = False,
 ) -> dict:
     """Run ``episodes`` of ``policy`` (``random`` | ``scripted``) in a ``pick`` env with ``ee_delta`` control
-    from seeds ``seed, seed + 1, ...`` and write them, one after the other, to the GIF ``out``; ``on_step`` as
+    from seeds ``seed, seed + 1, ...`` and write them, one after the other, to the GIF or MP4 ``out``; ``on_step`` as
     in :func:`record_episode` (steps counted on across episodes, one per GIF frame); with ``record`` also every
     step to that MCAP file (ROS 2 messages, :mod:`tablesim.ros.mcap`; ``record_points``: with point clouds).
 
     Returns ``{"path": Path, "frames": int, "successes": [bool, ...], "record": path or None}``."""
     if policy not in POLICIES:
         raise unknown("policy", policy, POLICIES)
-    out = Path(out)
-    if out.suffix.lower() != ".gif":
-        raise ConfigError(
-            f"expected an output path ending in .gif, found {out.name!r} (MP4 needs `pip install imageio[ffmpeg]`, "
-            "which tablesim does not use)"
-        )
+    out = check_video_path(out)
     if episodes < 1:
         raise ConfigError(f"expected episodes >= 1, found {episodes}")
     env = make_demo_env(width, height, max_steps, preset)
@@ -130,7 +125,6 @@ def run_env_demo(
             successes.append(bool(info.get("success", False)))
     finally:
         run.close()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_gif(out, frames, env.metadata["render_fps"])
+    write_video(out, frames, env.metadata["render_fps"])
     return {"path": out, "frames": len(frames), "successes": successes,
             "record": None if record is None else Path(record)}

@@ -20,26 +20,24 @@ from tablesim.perception.pipeline import Pipeline
 from tablesim.presets import load_preset
 from tablesim.ros.sources import frame_of_render
 from tablesim.seeding import sample_rng
-from tablesim.viz import draw_outlines, model_silhouette, palette, tile, write_gif
+from tablesim.viz import check_video_path, draw_outlines, model_silhouette, palette, tile, write_video
 
 
 def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussian"), preset: str = "thesis",
                    seed: int = 0, motion: str = "moving", seconds: float = 3.0, hz: float = 10.0,
                    segmenter: str = "gt", width: int = 640, height: int = 480, on_frame=None,
                    record: str | Path | None = None, record_points: bool = False) -> dict:
-    """Write the GIF; with ``record`` also an MCAP file of ROS 2 messages (:mod:`tablesim.ros.mcap`: images,
-    camera info, joints, tf of the true poses and of each tracker's estimates as ``estimate/<tracker>/...``,
-    markers; ``record_points``: with point clouds), stamped with the replay time. ``on_frame(t, frame,
-    estimates)``, when given, sees every frame (seconds, the rendered :class:`~tablesim.frame.Frame`, tracker ->
-    its :class:`~tablesim.perception.types.Estimate` list).
+    """Write the GIF or MP4 (by the suffix of ``out``; MP4 needs imageio-ffmpeg); with ``record`` also an MCAP
+    file of ROS 2 messages (:mod:`tablesim.ros.mcap`: images, camera info, joints, tf of the true poses and of
+    each tracker's estimates as ``estimate/<tracker>/...``, markers; ``record_points``: with point clouds),
+    stamped with the replay time. ``on_frame(t, frame, estimates)``, when given, sees every frame (seconds, the
+    rendered :class:`~tablesim.frame.Frame`, tracker -> its :class:`~tablesim.perception.types.Estimate` list).
     Returns {"path", "frames", "reinitialized": {tracker: count}, "record": path or None}."""
     from tablesim.eval.replay import moving_frames, static_frames
     from tablesim.render import Renderer
     from tablesim.scene import sample_scene
 
-    out = Path(out)
-    if out.suffix.lower() != ".gif":
-        raise ConfigError(f"expected an output path ending in .gif, found {out.name!r}")
+    out = check_video_path(out)  # .gif or .mp4
     if motion not in ("static", "moving"):
         raise ConfigError(f"unknown tracking protocol {motion!r}; expected static or moving")
     catalog = load_catalog()
@@ -81,7 +79,7 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
         raise
     finally:
         renderer.close()
-    write_gif(out, images, hz)
+    write_video(out, images, hz)
     if recorder is not None:
         recorder.close()
     return {"path": str(out), "frames": len(images), "reinitialized": reinit,
