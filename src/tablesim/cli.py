@@ -282,6 +282,34 @@ def _cmd_track_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_collect(args: argparse.Namespace) -> int:
+    from tablesim.envs.record import collect
+
+    result = collect(args.out, args.policy, episodes=args.episodes, seed=args.seed, obs_mode=args.obs_mode,
+                     width=args.width, height=args.height, max_steps=args.max_steps, preset=args.preset,
+                     compression=args.compression)
+    ok = sum(result["successes"])
+    print(f"wrote {result['path']} ({result['episodes']} episodes, {result['steps']} steps; "
+          f"successes: {ok}/{len(result['successes'])})")
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from tablesim.envs.record import replay
+
+    demos = None if args.demo is None else [d.strip() for d in args.demo.split(",") if d.strip()]
+    result = replay(args.file, demos, render=args.render, check_versions=not args.allow_other_versions)
+    bad = 0
+    for name, r in result["demos"].items():
+        frames = {True: "equal", False: f"differ from step {r['first_frame_mismatch']}", None: "not recorded"}
+        states = "equal" if r["states_equal"] else f"differ from step {r['first_state_mismatch']}"
+        print(f"{name}: {r['steps']} steps; states {states} (bit for bit); frames {frames[r['frames_equal']]}")
+        bad += (not r["states_equal"]) + (r["frames_equal"] is False)
+    if result["render"] is not None:
+        print(f"wrote {result['render']}")
+    return 1 if bad else 0
+
+
 def _cmd_ros2(args: argparse.Namespace) -> int:
     from tablesim.ros import node
 
@@ -401,6 +429,29 @@ def build_parser() -> argparse.ArgumentParser:
     _add_rerun_arguments(demo)
     _record_arguments(demo)
     demo.set_defaults(func=_cmd_env_demo)
+
+    col = sub.add_parser("collect", help="record episodes of a policy (scripted grasps) to HDF5 for imitation "
+                         "learning (robomimic layout; needs tablesim[record])")
+    col.add_argument("--policy", choices=["random", "scripted"], default="scripted")
+    col.add_argument("--episodes", type=int, default=10)
+    col.add_argument("--out", default="demos.h5")
+    col.add_argument("--seed", type=int, default=0, help="episode k is reset with seed + k")
+    col.add_argument("--obs-mode", default="rgbd", help="rgbd, rgbd_seg, state or pointcloud")
+    col.add_argument("--preset", default="thesis")
+    col.add_argument("--width", type=int, default=160)
+    col.add_argument("--height", type=int, default=120)
+    col.add_argument("--max-steps", type=int, default=150)
+    col.add_argument("--compression", choices=["gzip", "none"], default="gzip")
+    col.set_defaults(func=_cmd_collect)
+
+    rep = sub.add_parser("replay", help="replay a recorded HDF5 file: restore its states, step its actions, compare "
+                         "states and frames bit for bit (exit 1 if any differ)")
+    rep.add_argument("file", help="an HDF5 file written by tablesim collect or RecordEpisodes")
+    rep.add_argument("--demo", default=None, help="comma-separated episodes (demo_0,demo_3; default: all)")
+    rep.add_argument("--render", default=None, metavar="OUT.mp4|OUT.gif", help="write the re-rendered head camera")
+    rep.add_argument("--allow-other-versions", action="store_true", help="replay a file recorded with another "
+                     "tablesim or mujoco version (states may then differ)")
+    rep.set_defaults(func=_cmd_replay)
 
     td = sub.add_parser("track-demo", help="track a scene's objects and draw the tracked model outlines (GIF or MP4)")
     td.add_argument("--out", default="track.gif", help=".gif or .mp4 (MP4: tablesim[video])")

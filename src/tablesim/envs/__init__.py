@@ -10,8 +10,9 @@ that already holds a GL context).
     import gymnasium, tablesim.envs
     env = gymnasium.make("tablesim/TableTop-v0", obs_mode="rgbd", control_mode="ee_delta", task="pick")
 
-``PerceptionWrapper`` (``tablesim.envs.perception_wrapper``: perceived poses in every observation) is imported on
-first use, like the env module.
+``PerceptionWrapper`` (``tablesim.envs.perception_wrapper``: perceived poses in every observation) and
+``RecordEpisodes`` (``tablesim.envs.record``: episodes to HDF5, needs h5py) are imported on first use, like the
+env module.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ def register_envs() -> list[str]:
 
 register_envs()
 
-__all__ = ["ENV_IDS", "PerceptionWrapper", "register_envs"]
+__all__ = ["ENV_IDS", "PerceptionWrapper", "RecordEpisodes", "register_envs"]
 
 
 def __getattr__(name: str):
@@ -43,4 +44,8 @@ def __getattr__(name: str):
         from tablesim.envs.perception_wrapper import PerceptionWrapper
 
         return PerceptionWrapper
+    if name == "RecordEpisodes":
+        from tablesim.envs.record import RecordEpisodes
+
+        return RecordEpisodes
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
