@@ -338,10 +338,23 @@ def test_env_demo_writes_a_gif_of_head_and_overview_cameras(tmp_path):
     assert result["frames"] == 4 and result["successes"] == [False]
     with Image.open(result["path"]) as gif:
         assert gif.size == (128, 48) and gif.n_frames == 4
-    with pytest.raises(ConfigError, match="expected an output path ending in .gif"):
-        run_env_demo("random", out=tmp_path / "demo.mp4")
+    with pytest.raises(ConfigError, match="expected an output path ending in .gif or .mp4, found 'demo.avi'"):
+        run_env_demo("random", out=tmp_path / "demo.avi")
     with pytest.raises(ConfigError, match="unknown policy 'greedy'; expected one of: random, scripted"):
         run_env_demo("greedy", out=tmp_path / "x.gif")
+
+
+def test_env_demo_writes_an_mp4_that_opencv_reads(tmp_path):
+    import cv2
+
+    from tablesim.envs.demo import run_env_demo
+
+    result = run_env_demo("random", episodes=1, out=tmp_path / "demo.mp4", seed=0, width=64, height=48, max_steps=2)
+    video = cv2.VideoCapture(str(result["path"]))
+    assert video.get(cv2.CAP_PROP_FRAME_COUNT) == result["frames"] == 3
+    ok, frame = video.read()
+    assert ok and frame.shape == (48, 128, 3) and frame.std() > 5  # a picture, not a blank
+    video.release()
 
 
 @pytest.mark.parametrize("gym_first", [False, True])

@@ -185,5 +185,18 @@ def test_track_demo_writes_an_animated_gif(tmp_path):
     out = run_track_demo(tmp_path / "track.gif", ("particle", "gaussian"), seconds=0.3, width=160, height=120)
     im = Image.open(out["path"])
     assert im.n_frames == out["frames"] == 4 and im.size == (320, 120)
-    with pytest.raises(ConfigError, match=".gif"):
-        run_track_demo(tmp_path / "track.mp4")
+    with pytest.raises(ConfigError, match="expected an output path ending in .gif or .mp4, found 'track.webm'"):
+        run_track_demo(tmp_path / "track.webm")
+
+
+def test_track_demo_writes_an_mp4_that_opencv_reads(tmp_path):
+    import cv2
+
+    from tablesim.eval.track_demo import run_track_demo
+
+    out = run_track_demo(tmp_path / "track.mp4", ("particle",), seconds=0.2, width=160, height=120)
+    video = cv2.VideoCapture(out["path"])
+    assert video.get(cv2.CAP_PROP_FRAME_COUNT) == out["frames"] == 3
+    ok, frame = video.read()
+    assert ok and frame.shape == (120, 160, 3)
+    video.release()
