@@ -2,12 +2,19 @@
 
 With no display (``DISPLAY``/``WAYLAND_DISPLAY`` unset) and no ``MUJOCO_GL`` chosen by the user, tablesim
 selects EGL, which renders headless (on Mesa's llvmpipe when there is no GPU).
+
+A process forked after it made a GL context inherits a context it cannot use: EGL in the child hangs (e.g.
+Stable-Baselines3's ``SubprocVecEnv(start_method="fork")`` after the parent rendered waits forever in
+``reset``). ``note_gl_context`` registers an ``os.register_at_fork`` hook, and ``check_not_forked`` (called
+before every GL use) raises ``RenderError`` in such a child instead, saying to use spawn or forkserver.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+
+from tablesim.errors import RenderError
 
 GL_HELP = (
     "MuJoCo could not start an OpenGL context (MUJOCO_GL={backend!r}): {error}. "
@@ -26,3 +33,33 @@ def select_backend() -> str:
     if backend in ("egl", "osmesa"):
         os.environ.setdefault("PYOPENGL_PLATFORM", backend)
     return backend
+
+
+FORK_HELP = (
+    "this process (pid {pid}) was forked from process {parent} after that one had created a GL context, which "
+    "cannot be used here (EGL would hang): start worker processes with 'spawn' or 'forkserver', e.g. "
+    "SubprocVecEnv(env_fns, start_method='spawn'), gymnasium's AsyncVectorEnv(env_fns, context='spawn') or "
+    "multiprocessing.get_context('spawn')"
+)
+_GL = {"pid": None, "forked_from": None, "hooked": False}
+
+
+def _after_fork_in_child() -> None:
+    if _GL["pid"] is not None:
+        _GL["forked_from"] = _GL["pid"]
+        _GL["pid"] = None
+
+
+def note_gl_context() -> None:
+    """Record that this process has created a GL context (children forked from now on refuse to render)."""
+    if not _GL["hooked"]:
+        os.register_at_fork(after_in_child=_after_fork_in_child)
+        _GL["hooked"] = True
+    if _GL["forked_from"] is None:
+        _GL["pid"] = os.getpid()
+
+
+def check_not_forked() -> None:
+    """RenderError (``FORK_HELP``) in a process forked after its parent created a GL context."""
+    if _GL["forked_from"] is not None:
+        raise RenderError(FORK_HELP.format(pid=os.getpid(), parent=_GL["forked_from"]))

@@ -23,7 +23,7 @@ import warnings
 import mujoco
 import numpy as np
 
-from tablesim._gl import GL_HELP, select_backend
+from tablesim._gl import GL_HELP, check_not_forked, note_gl_context, select_backend
 from tablesim.errors import RenderError
 from tablesim.frame import Frame, ObjectState
 from tablesim.geometry import CameraIntrinsics, mask_bbox, project, transform
@@ -53,6 +53,7 @@ def set_camera(cam, intr: CameraIntrinsics) -> None:
 def _gl_context(width: int, height: int):
 
 
+    check_not_forked()
     backend = select_backend()
     try:
         with warnings.catch_warnings():
@@ -62,6 +63,7 @@ def _gl_context(width: int, height: int):
             ctx.make_current()
     except Exception as exc:  # noqa: BLE001 - any GL start-up failure gets the same advice
         raise RenderError(GL_HELP.format(backend=backend, error=exc)) from exc
+    note_gl_context()
     return ctx
 
 
@@ -114,6 +116,7 @@ class Renderer:
                 f"expected the model's offscreen buffer to hold {self.width}x{self.height}, "
                 f"found {g.offwidth}x{g.offheight} (set <visual><global offwidth offheight>)"
             )
+        check_not_forked()  # a context inherited through fork hangs
         self._gl.make_current()  # another renderer (ours or MuJoCo's) may have made its context current
         if model is self._model:
             return

@@ -3,7 +3,8 @@ renderer.
 
 The same seed gives the same bytes only with the same stack, so ``dataset.json`` (and ``report.json``) record
 :func:`stack`, and ``tablesim generate --resume`` compares it with the run it continues. A bottom-level module:
-it imports no other tablesim module but ``tablesim._gl`` (MuJoCo and PyOpenGL only inside :func:`gl_renderer`).
+it imports no other tablesim module but ``tablesim._gl`` (which imports ``tablesim.errors``) (MuJoCo and PyOpenGL
+only inside :func:`gl_renderer`).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import os
 import platform
 from importlib import metadata
 
-from tablesim._gl import select_backend
+from tablesim._gl import check_not_forked, note_gl_context, select_backend
 
 #: key -> distribution names (the first one installed gives the version): the libraries whose versions decide the
 #: bytes of a dataset (rendering, noise, PNG coding, meshes, COCO RLE).
@@ -53,12 +54,14 @@ def versions(extra: tuple[str, ...] = ()) -> dict[str, str | None]:
 def gl_renderer() -> str | None:
     """The ``GL_RENDERER`` string (e.g. ``"llvmpipe (LLVM 15.0.7, 256 bits)"``) of a tiny offscreen context of the
     backend in force, read once per process; None when no GL context starts (the renderer reports why)."""
+    check_not_forked()
     backend = select_backend()
     try:
         module = importlib.import_module(f"mujoco.{backend}")
         ctx = module.GLContext(8, 8)
     except Exception:  # noqa: BLE001 - no GL here: nothing rendered, nothing to record
         return None
+    note_gl_context()
     try:
         ctx.make_current()
         from OpenGL import GL
