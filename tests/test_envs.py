@@ -80,7 +80,7 @@ def test_spaces_and_options():
     assert env.preset.intrinsics().fy == pytest.approx(429.6 * H / 480)
     env.close()
     for bad, match in (
-        ({"obs_mode": "pixels"}, "obs_mode 'pixels'; expected one of: rgbd, rgbd_seg, state"),
+        ({"obs_mode": "pixels"}, "obs_mode 'pixels'; expected one of: pointcloud, rgbd, rgbd_seg, state"),
         ({"control_mode": "torque"}, "control_mode 'torque'; expected one of: ee_delta, joint_delta"),
         ({"task": "stack"}, "task 'stack'; expected one of: observe, pick"),
         ({"preset": "kitchen"}, "unknown preset 'kitchen'"),

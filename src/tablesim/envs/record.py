@@ -39,9 +39,13 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from tablesim.envs.demo import make_policy
+from tablesim.envs.policies import run_episode
+from tablesim.envs.tabletop import TableTopEnv
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.io import current_umask, json_ready
 from tablesim.version import __version__
+from tablesim.viz import check_video_path, write_video
 
 INSTALL = "pip install 'tablesim[record]' (h5py)"
 try:
@@ -53,6 +57,7 @@ FORMAT = "tablesim.episodes"
 FORMAT_VERSION = 1
 STATE_SPEC = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 COMPRESSIONS = ("gzip", "none")
+CHUNK_BYTES = 1 << 16  # HDF5 chunks of about 64 kB (or one row, an image, when a row is larger)
 
 
 # ----------------------------------------------------------------------------------------------- MuJoCo state
@@ -211,10 +216,9 @@ class RecordEpisodes(gym.Wrapper):
         for key, values in ep.buffer.items():
             block = np.stack(values)
             if key not in ep.group:
-                big = block.ndim > 2 or block[0].size > 64
+                rows = int(np.clip(CHUNK_BYTES // max(1, block[0].nbytes), 1, 256))  # one image, or many rows
                 ep.group.create_dataset(key, shape=(0, *block.shape[1:]), maxshape=(None, *block.shape[1:]),
-                                        dtype=block.dtype, chunks=(1 if big else 256, *block.shape[1:]),
-                                        **(self._filters if big else {}))
+                                        dtype=block.dtype, chunks=(rows, *block.shape[1:]), **self._filters)
             ds = ep.group[key]
             ds.resize(ep.written + n, axis=0)
             ds[ep.written:] = block
@@ -337,8 +341,6 @@ class EpisodeFile:
 # ----------------------------------------------------------------------------------------------- replay
 def make_env(config: dict):
     """A ``TableTopEnv`` from a recorded ``env_config``; DatasetError when this version does not take it."""
-    from tablesim.envs.tabletop import TableTopEnv
-
     try:
         return TableTopEnv(**config)
     except TypeError as exc:
@@ -407,8 +409,6 @@ def replay(path: str | Path, demos=None, render: str | Path | None = None, check
     re-rendered head-camera frames, one episode after the other, as a GIF or MP4 (``tablesim.viz.write_video``).
 
     Returns ``{"path", "demos": {name: replay_episode's dict}, "render": path or None}``."""
-    from tablesim.viz import check_video_path, write_video
-
     out = None if render is None else check_video_path(render)
     frames = [] if out is not None else None
     results = {}
@@ -434,10 +434,6 @@ def collect(out: str | Path, policy: str = "scripted", episodes: int = 10, seed:
     control from seeds ``seed, seed + 1, ...`` to the HDF5 file ``out``.
 
     Returns ``{"path", "episodes", "steps", "successes": [bool, ...]}``."""
-    from tablesim.envs.demo import make_policy
-    from tablesim.envs.policies import run_episode
-    from tablesim.envs.tabletop import TableTopEnv
-
     if episodes < 1:
         raise ConfigError(f"expected episodes >= 1, found {episodes}")
     env = TableTopEnv(preset=preset, obs_mode=obs_mode, control_mode="ee_delta", task="pick", width=width,
