@@ -99,12 +99,15 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",") if s.strip()]
     cmd = "python tools/bench_record.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    load = os.getloadavg()[0]
+    rows = table(sizes, args.steps, args.episodes)
+    load = f"load average {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
     text = "\n".join([
         f"{SECTION}\n\n`{cmd.strip()}` — `RecordEpisodes` on `TableTopEnv` (preset `thesis`, `ee_delta` "
         f"control, `pick` task, no visibility passes, random actions), {args.episodes} episodes of {args.steps} "
         f"steps per row after a warm-up; the plain `reset`/`step` calls beneath the recorder timed in the same "
-        f"run, on {machine()}.\n",
-        table(sizes, args.steps, args.episodes),
+        f"run, on {machine()} ({load}: a shared machine, so compare within a row).\n",
+        rows,
         "\nRecording = per step: copying the observation (every key), the action and the MuJoCo state "
         "(`mj_getState`, `mjSTATE_INTEGRATION`) into a buffer; every 32 steps and at the episode's end: "
         "appending the buffered rows to resizable HDF5 datasets (chunks of about 64 kB or one image, gzip "
