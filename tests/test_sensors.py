@@ -281,7 +281,8 @@ def test_named_streams_keep_the_former_salts():
     assert draw(seeding.stream(4, 2, 5, purpose="track_depth_noise")) == draw(
         np.random.default_rng(np.random.SeedSequence([4, 2, 5, 7])))
     assert draw(seeding.sample_rng(4, 2)) == draw(np.random.default_rng(np.random.SeedSequence([4, 2])))
-    with pytest.raises(ConfigError, match="unknown random stream purpose 'noise'; expected one of: camera_view, crop_jitter"):
+    with pytest.raises(ConfigError, match="unknown random stream purpose 'noise'; expected one of: camera_view, "
+                                          "crop_jitter"):
         seeding.stream(4, 2, purpose="noise")
 
 

@@ -23,6 +23,7 @@ purpose                  salt  ids                         draws
 ``crop_order``           11    epoch                       the classifier's batch order of one epoch
 ``network_crop_jitter``  13    epoch, image, instance      the jitter of one of the network's own instances
 ``camera_view``          19    sample index                the camera of one view of a multi-view layout
+``env_points``           17    (the env's scene seed)      the pixels of an episode's point-cloud observations
 =======================  ====  ==========================  ===============================================
 
 Purposes without a salt share the layout ``[seed, *ids]``: ``evaluation`` of image id ``i + 1`` is the same
@@ -48,6 +49,7 @@ STREAMS: dict[str, int | None] = {
     "crop_order": 11,
     "network_crop_jitter": 13,
     "camera_view": 19,
+    "env_points": 17,
 }
 
 
