@@ -22,9 +22,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import math
-import re
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -36,14 +34,16 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "src"))
+from tablesim.objects import stable as _stable  # noqa: E402
+from tablesim.objects.importer import catalog_json  # noqa: E402
+from tablesim.objects.symmetry import cube_rotations  # noqa: E402
+
 ASSETS = REPO / "assets"
 PREVIEW = REPO / "data" / "meshes_preview.png"
 
 VESSEL_SECTIONS = 48  # revolve sections for cup, jug, teapot, bowl (bowl's continuous-symmetry error 0.14 mm)
 TUBE_RING = 14  # vertices around a swept tube (spouts, handles)
-MIN_STABLE_PROB = 0.02  # stable poses less likely than this are dropped
-MAX_STABLE_POSES = 8
-MERGE_ANGLE = np.deg2rad(12.0)  # resting directions closer than this are one pose (faceted round bodies)
 OBJ_DIGITS = 9  # decimals in the OBJ files (metres): 1 nm
 
 
@@ -313,15 +313,8 @@ def _half_turns(*axes) -> list[np.ndarray]:
 
 
 def _cube_rotations() -> list[np.ndarray]:
-    """The 23 non-identity rotations of the cube: signed permutation matrices with determinant +1."""
-    mats = []
-    for perm in ([0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]):
-        for signs in np.ndindex(2, 2, 2):
-            m = np.zeros((3, 3))
-            m[np.arange(3), perm] = 1.0 - 2.0 * np.array(signs)
-            if np.linalg.det(m) > 0 and not np.allclose(m, np.eye(3)):
-                mats.append(m)
-    return mats
+    """The 23 non-identity rotations of the cube (the importer's detection candidates)."""
+    return cube_rotations()
 
 
 Z = (0.0, 0.0, 1.0)
@@ -359,60 +352,9 @@ SPECS = [
 
 
 def stable_poses(mesh: trimesh.Trimesh, spec: Spec) -> tuple[np.ndarray, np.ndarray]:
-    """Distinct stable resting poses ``T_rest_obj`` (k, 4, 4) and their probabilities (k,).
-
-    trimesh's quasi-static drop probabilities per convex-hull face; resting directions that a continuous
-    symmetry makes equivalent, or that lie within MERGE_ANGLE of a likelier one, are merged into it;
-    rare poses are dropped and the rest renormalised. Discrete-symmetric copies stay separate poses.
-    """
-    if len(spec.continuous) >= 2:  # the sphere: every orientation is the same resting state
-        return _rest_pose(mesh, np.array([0.0, 0.0, -1.0]))[None], np.ones(1)
-    transforms, probs = trimesh.poses.compute_stable_poses(mesh)
-    downs = -transforms[:, 2, :3]  # the object-frame direction that points down onto the table
-    order = np.lexsort((-downs[:, 0], downs[:, 2], -np.round(probs, 6)))
-    axis = np.asarray(spec.continuous[0]) if spec.continuous else None
-    clusters: list[list[int]] = []  # member indices, the likeliest first
-    for i in order:
-        home = next((c for c in clusters if _rest_angle(downs[i], downs[c[0]], axis) < MERGE_ANGLE), None)
-        if home is None:
-            clusters.append([i])
-        else:
-            home.append(i)
-    mass = np.array([probs[c].sum() for c in clusters])
-    ranked = np.argsort(-np.round(mass, 6), kind="stable")
-    keep = [k for k in ranked if mass[k] >= MIN_STABLE_PROB][:MAX_STABLE_POSES]
-    poses = np.stack([_rest_pose(mesh, downs[_representative(clusters[k], downs, axis)]) for k in keep])
-    return poses, mass[keep] / mass[keep].sum()
-
-
-def _representative(members: list[int], downs: np.ndarray, axis: np.ndarray | None) -> int:
-    """The likeliest member; about a continuous symmetry axis (z), the one whose down points nearest +x."""
-    if axis is None:
-        return members[0]
-    azimuth = np.abs(np.arctan2(downs[members, 1], downs[members, 0]))
-    return members[int(np.argmin(np.round(azimuth, 9)))]
-
-
-def _rest_angle(d1: np.ndarray, d2: np.ndarray, axis: np.ndarray | None) -> float:
-    """Angle (rad) between two resting directions, ignoring rotation about a continuous symmetry axis."""
-    if axis is None:
-        return float(np.arccos(np.clip(d1 @ d2, -1.0, 1.0)))
-    return float(abs(np.arccos(np.clip(d1 @ axis, -1, 1)) - np.arccos(np.clip(d2 @ axis, -1, 1))))
-
-
-def _rest_pose(mesh: trimesh.Trimesh, down: np.ndarray) -> np.ndarray:
-    """T_rest_obj: the smallest rotation turning ``down`` to -z, lifted so the lowest point is at z = 0."""
-    target = np.array([0.0, 0.0, -1.0])
-    axis = np.cross(down, target)
-    if np.linalg.norm(axis) < 1e-9:
-        rotation = np.eye(3) if down @ target > 0 else _rot(X, 180.0)
-    else:
-        angle = np.arctan2(np.linalg.norm(axis), down @ target)
-        rotation = Rotation.from_rotvec(angle * axis / np.linalg.norm(axis)).as_matrix()
-    pose = np.eye(4)
-    pose[:3, :3] = rotation
-    pose[2, 3] = -(mesh.vertices @ rotation[2]).min()
-    return pose
+    """Distinct stable resting poses ``T_rest_obj`` (k, 4, 4) and their probabilities (k,): the importer's
+    ``tablesim.objects.stable.stable_poses`` with the class's declared continuous axes."""
+    return _stable.stable_poses(mesh, spec.continuous)
 
 
 # ------------------------------------------------------------------------------------------------ output
@@ -487,9 +429,8 @@ def write_assets(built: list[tuple[Spec, trimesh.Trimesh]], assets: Path = ASSET
 
 
 def _dumps(obj) -> str:
-    """JSON with two-space indents but every list of numbers on one line (a 4x4 pose is one line)."""
-    text = json.dumps(obj, indent=2)
-    return re.sub(r"\[\s+([^\[\]{}]*?)\s+\]", lambda m: "[" + " ".join(m.group(1).split()) + "]", text) + "\n"
+    """JSON with two-space indents but every list of numbers on one line (the importer's layout)."""
+    return catalog_json(obj)
 
 
 def report(built: list[tuple[Spec, trimesh.Trimesh]]) -> None:
@@ -504,7 +445,6 @@ def report(built: list[tuple[Spec, trimesh.Trimesh]]) -> None:
 
 def render_preview(path: Path = PREVIEW, assets: Path = ASSETS, tile: int = 320) -> None:
     """Render every mesh alone from the side, from above and from below with MuJoCo into one PNG grid."""
-    sys.path.insert(0, str(REPO / "src"))
     importlib.import_module("tablesim")  # picks a headless GL backend before mujoco is imported
     import mujoco
     from PIL import Image

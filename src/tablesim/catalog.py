@@ -3,13 +3,24 @@
 Files (under ``assets/``, made by ``tools/make_meshes.py``):
 
 - ``catalog.json``: ``{"classes": [{"name", "category_id", "mesh", "sets", "stable_poses", "stable_probs"}]}``
-  (``mesh`` relative to ``assets/``; poses flattened row-major);
-- ``models_info.json``: BOP models info, millimetres, keyed by category id as a string;
-- ``meshes/<name>.obj``: watertight triangle meshes in metres.
+  (``mesh`` relative to ``assets/``; poses flattened row-major); an imported class (``tablesim objects add``,
+  ``tablesim.objects``) also has ``"file_origin"`` (see below), ``"watertight"`` (false: an open scan, accepted
+  as given) and ``"source"`` (the file it came from, its units and sha256);
+- ``models_info.json``: BOP models info, millimetres, keyed by category id as a string, in the model frame;
+- ``meshes/<name>.obj``: triangle meshes in metres (watertight unless the entry says otherwise).
+
+A user catalog (``tablesim objects add|import-bop --catalog DIR``) is a folder with the same three parts.
 
 Frames and units. Everything an :class:`ObjectClass` holds is in metres, in the object's *model frame*: origin
 at the centre of the mesh's axis-aligned 3D bounding box, z up, i.e. +z is the object's natural upright
 direction and its base faces -z (BOP's rule; DESIGN.md).
+
+The model file's own frame. An imported mesh is stored re-centred on its bounding box; ``file_origin`` (3,) m is
+where the origin of the file as given lies in the model frame, so ``T_obj_file = translate(file_origin)`` maps
+the file's points (scaled to metres) into the model frame. Poses written to COCO and BOP files are those of the
+file (``ObjectClass.to_file_frame``: ``T_cam_file = T_cam_obj @ T_obj_file``), and so are the BOP ``models/``
+PLYs and their ``models_info`` (``tablesim.dataset.bop``); readers convert back (``from_file_frame``). The
+built-in classes are centred files: their ``T_obj_file`` is the identity and nothing changes for them.
 
 Stable poses. ``stable_poses[i]`` is a 4x4 ``T_rest_obj``: it maps model-frame points into a *rest frame*
 whose xy-plane is the table top (z up, z = 0 on the table) and whose origin lies on the table directly below
@@ -80,6 +91,9 @@ class ObjectClass:
     stable_poses : (s, 4, 4) float64, ``T_rest_obj``, translation in m
     stable_probs : (s,) float64, sums to 1
     sets : tuple of str, e.g. ("thesis", "grasp")
+    T_obj_file : (4, 4) float64, maps points of the mesh file as given (m) into the model frame (a translation;
+        the identity for the built-in classes)
+    watertight : bool, False for an imported open mesh (rendered as given; collision is MuJoCo's convex hull)
     """
 
     name: str
@@ -96,6 +110,27 @@ class ObjectClass:
     stable_poses: np.ndarray = field(repr=False)
     stable_probs: np.ndarray = field(repr=False)
     sets: tuple[str, ...] = ()
+    T_obj_file: np.ndarray = field(default_factory=lambda: _frozen(np.eye(4)), repr=False)
+    watertight: bool = True
+
+    @property
+    def has_file_offset(self) -> bool:
+        """True when the model file's frame differs from the model frame (an off-centre imported file)."""
+        return not np.array_equal(self.T_obj_file, np.eye(4))
+
+    def to_file_frame(self, T_x_obj: np.ndarray) -> np.ndarray:
+        """``T_x_file`` (4, 4): a pose of the model frame turned into the pose of the model file as given."""
+        T_x_obj = np.asarray(T_x_obj, dtype=np.float64)
+        return T_x_obj @ self.T_obj_file if self.has_file_offset else T_x_obj
+
+    def from_file_frame(self, T_x_file: np.ndarray) -> np.ndarray:
+        """``T_x_obj`` (4, 4): the inverse of :meth:`to_file_frame`."""
+        T_x_file = np.asarray(T_x_file, dtype=np.float64)
+        if not self.has_file_offset:
+            return T_x_file
+        T_file_obj = np.eye(4)
+        T_file_obj[:3, 3] = -self.T_obj_file[:3, 3]
+        return T_x_file @ T_file_obj
 
     @functools.cached_property
     def mesh(self) -> trimesh.Trimesh:
@@ -225,7 +260,11 @@ def _load_class(entry, index: int, root: Path, catalog_path: Path, info, info_pa
             f"{catalog_path}: expected {where} to have an integer category_id >= 1, found {category_id!r}"
         )
     mesh_path = root / str(_field(entry, "mesh", catalog_path, where))
-    vertices, faces = load_mesh(mesh_path)
+    watertight = entry.get("watertight", True)
+    if not isinstance(watertight, bool):
+        raise AssetError(f"{catalog_path}: expected 'watertight' of {where} to be true or false, found {watertight!r}")
+    vertices, faces = load_mesh(mesh_path, solid=watertight)
+    origin = _as_array(entry.get("file_origin", [0.0, 0.0, 0.0]), (3,), catalog_path, f"file_origin of {where}")
     record = _model_info(info, category_id, name, info_path)
     sym_discrete, sym_continuous = _symmetries(record, info_path, name)
     poses, probs = _stable_poses(entry, catalog_path, where)
@@ -247,7 +286,15 @@ def _load_class(entry, index: int, root: Path, catalog_path: Path, info, info_pa
         stable_poses=_frozen(poses),
         stable_probs=_frozen(probs),
         sets=_sets(_field(entry, "sets", catalog_path, where), catalog_path, where),
+        T_obj_file=_frozen(_translation(origin)),
+        watertight=watertight,
     )
+
+
+def _translation(offset: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = offset
+    return T
 
 
 def _sets(value, path: Path, where: str) -> tuple[str, ...]:
@@ -265,11 +312,12 @@ def _frozen(array: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------- meshes
 
 
-def load_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
+def load_mesh(path: Path, solid: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Read and check a catalog mesh: vertices (n, 3) float64 m and faces (m, 3) int64.
 
     Raises AssetError unless the file exists, parses as a triangle mesh with faces, is watertight with
-    consistent outward winding, and has its origin at the centre of its bounding box (within ORIGIN_TOL).
+    consistent outward winding (only checked when ``solid``: imported open meshes are accepted as they are),
+    and has its origin at the centre of its bounding box (within ORIGIN_TOL).
     """
     path = Path(path)
     if not path.is_file():
@@ -280,7 +328,8 @@ def load_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise AssetError(f"expected a readable triangle mesh in {path}, found an error: {error}") from error
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise AssetError(f"expected a triangle mesh with faces in {path}, found no faces")
-    _check_solid(mesh, path)
+    if solid:
+        _check_solid(mesh, path)
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     centre = (vertices.min(0) + vertices.max(0)) / 2
     if np.abs(centre).max() > ORIGIN_TOL:

@@ -1,0 +1,78 @@
+"""Stable resting poses of a mesh and their probabilities (``T_rest_obj``; see ``tablesim.catalog``).
+
+trimesh's quasi-static drop probabilities (``trimesh.poses.compute_stable_poses``, computed on the convex hull,
+uniform density) per hull face; resting directions that a continuous symmetry makes equivalent, or that lie
+within ``MERGE_ANGLE`` of a likelier one, are merged into it; rare poses are dropped and the rest renormalised.
+Copies related by a discrete symmetry (the faces of a cube) stay separate poses. The built-in classes
+(``tools/make_meshes.py``) and imported ones (``tablesim.objects.importer``) use this one function.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation
+
+MIN_STABLE_PROB = 0.02  # stable poses less likely than this are dropped
+MAX_STABLE_POSES = 8
+MERGE_ANGLE = np.deg2rad(12.0)  # resting directions closer than this are one pose (faceted round bodies)
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct stable resting poses ``T_rest_obj`` (k, 4, 4), metres, and their probabilities (k,), summing to 1.
+
+    ``mesh``: vertices in the model frame (m); need not be watertight (the hull is what rests on the table).
+    ``continuous``: the mesh's continuous symmetry axes (3,) through the origin; two or more (a sphere) mean
+    every orientation is the same resting state, so one pose is returned.
+    """
+    if len(continuous) >= 2:
+        return rest_pose(mesh, DOWN)[None], np.ones(1)
+    transforms, probs = trimesh.poses.compute_stable_poses(mesh)
+    downs = -transforms[:, 2, :3]  # the object-frame direction that points down onto the table
+    order = np.lexsort((-downs[:, 0], downs[:, 2], -np.round(probs, 6)))
+    axis = np.asarray(continuous[0], dtype=np.float64) if len(continuous) else None
+    clusters: list[list[int]] = []  # member indices, the likeliest first
+    for i in order:
+        home = next((c for c in clusters if _rest_angle(downs[i], downs[c[0]], axis) < MERGE_ANGLE), None)
+        if home is None:
+            clusters.append([i])
+        else:
+            home.append(i)
+    mass = np.array([probs[c].sum() for c in clusters])
+    ranked = np.argsort(-np.round(mass, 6), kind="stable")
+    keep = [k for k in ranked if mass[k] >= MIN_STABLE_PROB][:MAX_STABLE_POSES]
+    poses = np.stack([rest_pose(mesh, downs[_representative(clusters[k], downs, axis)]) for k in keep])
+    return poses, mass[keep] / mass[keep].sum()
+
+
+def _representative(members: list[int], downs: np.ndarray, axis: np.ndarray | None) -> int:
+    """The likeliest member; about a continuous symmetry axis (z), the one whose down points nearest +x."""
+    if axis is None:
+        return members[0]
+    azimuth = np.abs(np.arctan2(downs[members, 1], downs[members, 0]))
+    return members[int(np.argmin(np.round(azimuth, 9)))]
+
+
+def _rest_angle(d1: np.ndarray, d2: np.ndarray, axis: np.ndarray | None) -> float:
+    """Angle (rad) between two resting directions, ignoring rotation about a continuous symmetry axis."""
+    if axis is None:
+        return float(np.arccos(np.clip(d1 @ d2, -1.0, 1.0)))
+    return float(abs(np.arccos(np.clip(d1 @ axis, -1, 1)) - np.arccos(np.clip(d2 @ axis, -1, 1))))
+
+
+def rest_pose(mesh: trimesh.Trimesh, down: np.ndarray) -> np.ndarray:
+    """``T_rest_obj`` (4, 4): the smallest rotation turning the model-frame direction ``down`` (3,) to -z, lifted
+    so the lowest vertex is at z = 0."""
+    axis = np.cross(down, DOWN)
+    if np.linalg.norm(axis) < 1e-9:
+        rotation = np.eye(3) if down @ DOWN > 0 else Rotation.from_rotvec([np.pi, 0.0, 0.0]).as_matrix()
+    else:
+        angle = np.arctan2(np.linalg.norm(axis), down @ DOWN)
+        rotation = Rotation.from_rotvec(angle * axis / np.linalg.norm(axis)).as_matrix()
+    pose = np.eye(4)
+    pose[:3, :3] = rotation
+    pose[2, 3] = -(mesh.vertices @ rotation[2]).min()
+    return pose
