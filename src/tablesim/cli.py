@@ -9,6 +9,8 @@ import argparse
 import sys
 import time
 
+import numpy as np
+
 from tablesim.camera import CAMERA_MODELS
 from tablesim.errors import ConfigError, TablesimError
 from tablesim.perception import stages
@@ -301,6 +303,94 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return main_train(args)
 
 
+BUILTIN_CATALOG = "builtin"
+
+
+def _catalog_dir(args: argparse.Namespace):
+    """``--catalog`` as a folder; None (tablesim's built-in catalog) for ``builtin``."""
+    return None if args.catalog == BUILTIN_CATALOG else args.catalog
+
+
+def _cmd_objects_add(args: argparse.Namespace) -> int:
+    from tablesim.objects.importer import add_objects
+
+    t0 = time.perf_counter()
+    names = add_objects(args.paths, args.catalog, names=args.name, units=args.units, symmetry=args.symmetry)
+    print(f"imported {', '.join(names)} into {args.catalog} ({time.perf_counter() - t0:.2f} s)")
+    return _print_catalog(args.catalog, names)
+
+
+def _cmd_objects_import_bop(args: argparse.Namespace) -> int:
+    from tablesim.objects.importer import import_bop
+
+    t0 = time.perf_counter()
+    names = import_bop(args.models_dir, args.catalog)
+    print(f"imported {len(names)} BOP models into {args.catalog} ({time.perf_counter() - t0:.2f} s)")
+    return _print_catalog(args.catalog, names)
+
+
+def _cmd_objects_list(args: argparse.Namespace) -> int:
+    return _print_catalog(_catalog_dir(args))
+
+
+def _print_catalog(folder, only=None) -> int:
+    from tablesim.catalog import load_catalog
+
+    catalog = load_catalog(folder)
+    print(f"{'id':>3} {'name':16s} {'size (mm)':>20s} {'sym':>9s} {'poses':>5s}  file origin (mm)  sets")
+    for c in catalog:
+        if only is not None and c.name not in only:
+            continue
+        size = "x".join(f"{v:.0f}" for v in np.asarray(c.extents) * 1000)
+        sym = f"{len(c.symmetries_discrete) - 1}d{len(c.symmetries_continuous)}c"
+        origin = ", ".join(f"{v:+.1f}" for v in np.asarray(c.T_obj_file)[:3, 3] * 1000)
+        open_ = "" if c.watertight else " (open mesh)"
+        print(f"{c.category_id:3d} {c.name:16s} {size:>20s} {sym:>9s} {len(c.stable_poses):5d}  ({origin})  "
+              f"{','.join(c.sets)}{open_}")
+    return 0
+
+
+def _cmd_objects_show(args: argparse.Namespace) -> int:
+    from tablesim.catalog import load_catalog
+    from tablesim.io import write_png
+    from tablesim.objects.preview import render_class
+
+    cls = load_catalog(_catalog_dir(args)).get(args.name)
+    print(f"wrote {write_png(args.out, render_class(cls))} ({cls.name}: 4 views, {len(cls.stable_poses)} stable poses)")
+    return 0
+
+
+def _add_objects_parser(sub) -> None:
+    from tablesim.objects.importer import SYMMETRY_MODES, UNITS
+
+    objects = sub.add_parser("objects", help="your own objects: import meshes or a BOP model set into a catalog "
+                             "folder, list it, picture one class")
+    osub = objects.add_subparsers(dest="objects_command", required=True)
+    where = "the catalog folder (made when missing; name it in a preset as catalog: DIR)"
+    add = osub.add_parser("add", help="import mesh files (OBJ, PLY, STL, GLB/glTF, OFF)")
+    add.add_argument("paths", nargs="+", metavar="PATH")
+    add.add_argument("--name", action="append", default=None, help="class name, once per PATH (default: file stem)")
+    add.add_argument("--units", choices=list(UNITS), default="m", help="the files' length unit (default m)")
+    add.add_argument("--symmetry", choices=list(SYMMETRY_MODES), default="auto",
+                     help="auto: detect rotations that map the mesh onto itself and a z axis of revolution")
+    add.add_argument("--catalog", default="catalog", help=f"{where}; default ./catalog")
+    add.set_defaults(func=_cmd_objects_add)
+    bop = osub.add_parser("import-bop", help="import a BOP models/ or models_eval/ folder (mm, models_info.json), "
+                          "keeping its obj ids")
+    bop.add_argument("models_dir", metavar="MODELS_DIR")
+    bop.add_argument("--catalog", default="catalog", help=f"{where}; default ./catalog")
+    bop.set_defaults(func=_cmd_objects_import_bop)
+    for name, func, helptext in (("list", _cmd_objects_list, "list the classes of a catalog"),
+                                 ("show", _cmd_objects_show, "write a PNG of one class: 4 views, its stable poses")):
+        cmd = osub.add_parser(name, help=helptext)
+        if name == "show":
+            cmd.add_argument("name", metavar="NAME")
+            cmd.add_argument("--out", default="object.png")
+        cmd.add_argument("--catalog", default="catalog", help=f"a catalog folder, or '{BUILTIN_CATALOG}' for "
+                         "tablesim's own ten classes; default ./catalog")
+        cmd.set_defaults(func=func)
+
+
 def _record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", default=None, metavar="RUN.mcap",
                         help="also record every frame as ROS 2 messages to this MCAP file (needs tablesim[ros])")
@@ -465,6 +555,7 @@ def build_parser() -> argparse.ArgumentParser:
                       "estimates and per-object errors too")
     _add_rerun_arguments(view)
     view.set_defaults(func=_cmd_view)
+    _add_objects_parser(sub)
     return parser
 
 

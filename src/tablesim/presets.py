@@ -1,7 +1,8 @@
 """Scene presets: the ``Preset`` recipe a scene is drawn from, read from ``scenes/presets/*.yaml``.
 
 A preset names the base scene, the object classes and how many, the layout (``spread`` or ``clutter``) and
-its parameters, the arm and light randomisation, the settling budget and the head camera (a
+its parameters, the arm and light randomisation, the settling budget, the object catalog (``catalog:``, a folder made by
+``tablesim objects add``, relative to the YAML file; default the built-in one) and the head camera (a
 ``tablesim.camera.CameraConfig`` parsed from the YAML's ``camera:`` block). Loading a preset imports no MuJoCo.
 """
 
@@ -16,6 +17,7 @@ import yaml
 
 from tablesim import paths
 from tablesim.camera import DEFAULT_CAMERA, CameraConfig
+from tablesim.catalog import Catalog, load_catalog
 from tablesim.errors import ConfigError, unknown
 from tablesim.geometry import CameraIntrinsics
 
@@ -47,6 +49,7 @@ class Preset:
     camera: CameraConfig = field(default_factory=CameraConfig)
     settle_time: float = 3.0
     max_redraws: int = 25
+    catalog: str | None = None  # an object catalog folder (tablesim objects add); None: the built-in one
 
     def __post_init__(self):
         if self.scene not in SURFACE_SITES:
@@ -64,6 +67,10 @@ class Preset:
             )
         if not isinstance(self.camera, CameraConfig):
             raise ConfigError(f"preset {self.name!r}: expected camera to be a CameraConfig, found {self.camera!r}")
+
+    def object_catalog(self) -> Catalog:
+        """The catalog the preset's classes come from (``catalog:``, else tablesim's built-in one)."""
+        return load_catalog(self.catalog)
 
     def intrinsics(self) -> CameraIntrinsics:
         """The head camera as the renderer draws it: size and full K (any fx, fy and principal point;
@@ -99,6 +106,8 @@ def load_preset(name_or_path: str | Path, **overrides) -> Preset:
             f"preset file {path}: unknown keys {bad}; expected some of {sorted(known - {'name'})}"
         )
     raw["classes"] = tuple(raw.get("classes", ()))
+    if raw.get("catalog") is not None:  # relative to the YAML file
+        raw["catalog"] = str((path.parent / str(raw["catalog"])).resolve())
     block = raw.get("camera")
     raw["camera"] = _camera(path.stem, DEFAULT_CAMERA_BLOCK if block is None else block, overrides.pop("camera", {}))
     return replace(Preset(name=path.stem, **raw), **overrides)

@@ -212,6 +212,12 @@ def _light_params(rng: np.random.Generator) -> dict:
     return {"dir": direction, "key": rng.uniform(0.45, 0.85), "fill": rng.uniform(0.1, 0.35)}
 
 
+def render_faces(cls: ObjectClass) -> np.ndarray:
+    """(m, 3) faces MuJoCo draws for a class: its own, and for an open (non-watertight) mesh also each face turned
+    over, so its inside is drawn (MuJoCo culls back faces) and a view into an open cup sees the cup."""
+    return cls.faces if cls.watertight else np.vstack([cls.faces, cls.faces[:, ::-1]])
+
+
 def compose(preset: Preset, placements, colours, lights: dict | None, catalog: Catalog) -> mujoco.MjModel:
     """Compile the base scene plus one free body and mesh geom per placement (named ``obj_01`` ...).
 
@@ -232,8 +238,9 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
         spec.add_mesh(
             name=f"mesh_{cls.name}",
             uservert=cls.vertices.ravel(),
-            userface=cls.faces.ravel(),
-            inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT,  # hollow shapes: the default overweighs them
+            userface=render_faces(cls).ravel(),
+            inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT  # hollow shapes: the default overweighs them
+            if cls.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,  # an open scan: a shell of mass
         )
     for i, (p, rgba) in enumerate(zip(placements, colours), start=1):
         body = spec.worldbody.add_body(
@@ -383,7 +390,7 @@ def _scene_objects(model, placements, colours, hues) -> list[SceneObject]:
 
 def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None = None) -> Scene:
     """One attempt: choose, lay out, compose, pose the arms. Not settled yet."""
-    catalog = catalog or load_catalog()
+    catalog = catalog or load_catalog(preset.catalog)
     surfaces, cam_pos = _base_info(str(scene_path(preset.scene)), preset.camera.mount)
     classes = _choose_classes(preset, catalog, rng)
     if preset.layout == "spread":

@@ -34,6 +34,10 @@ stores ``cam_R_m2c`` = identity for them (the simulated rotation is kept beside 
 tablesim's reader uses), and tablesim's pose results write identity too (``canonical_rotation``). Results of
 another method on a tablesim dataset must do the same for these obj_ids. The models' symmetries stay as they are.
 
+Frames. Poses (``cam_R_m2c``, ``cam_t_m2c``) and ``models/`` are in the frame of each class's model file as given
+(``tablesim.catalog``: ``ObjectClass.T_obj_file``; the merge turns the records' poses with
+``tablesim.dataset.sample.record_in_file_frame``); for the built-in classes that is tablesim's model frame.
+
 JSON files use bop_toolkit's ``save_json`` layout (one top-level entry per line, keys in numeric order, inner
 keys sorted). All writes are atomic and deterministic. Every loader raises DatasetError naming the file when
 it is missing, truncated or not in the expected form; loaders return what bop_toolkit's ``inout`` returns
@@ -157,10 +161,33 @@ def models_info(catalog) -> dict[str, dict]:
         computed = _computed_info(cls)
         entry = stored.get(str(cls.category_id)) if isinstance(stored, dict) else None
         if entry is None:
-            out[str(cls.category_id)] = computed
+            out[str(cls.category_id)] = file_frame_info(computed, cls)
             continue
         _check_info(entry, computed, cls, info_path)
-        out[str(cls.category_id)] = {k: entry[k] for k in sorted(entry)}
+        out[str(cls.category_id)] = file_frame_info({k: entry[k] for k in sorted(entry)}, cls)
+    return out
+
+
+def file_frame_info(entry: dict, cls) -> dict:
+    """A models_info ``entry`` (mm, tablesim's model frame) in the frame of the class's model file as given
+    (``ObjectClass.T_obj_file``): the box corner and the symmetries' translations and offsets move; unchanged
+    (the same dict) for a class whose file frame is its model frame."""
+    if not cls.has_file_offset:
+        return entry
+    origin = np.asarray(cls.T_obj_file)[:3, 3] * MM_PER_M  # the file's origin in the model frame, mm
+    out = dict(entry)
+    for axis, key in enumerate(("min_x", "min_y", "min_z")):
+        out[key] = float(entry[key] - origin[axis])
+    if "symmetries_discrete" in entry:
+        moved = []
+        for flat in entry["symmetries_discrete"]:
+            S = np.asarray(flat, dtype=np.float64).reshape(4, 4).copy()
+            S[:3, 3] += S[:3, :3] @ origin - origin
+            moved.append(_flat(S))
+        out["symmetries_discrete"] = moved
+    if "symmetries_continuous" in entry:
+        out["symmetries_continuous"] = [{**sym, "offset": _flat(np.asarray(sym["offset"], np.float64) - origin)}
+                                        for sym in entry["symmetries_continuous"]]
     return out
 
 
@@ -235,13 +262,17 @@ MODEL_FOLDERS = ("models", "models_eval")
 
 def write_models(bop_root: str | Path, catalog) -> list[Path]:
     """``models/obj_{id:06d}.ply`` (mm, vertex normals) per class and ``models/models_info.json``, and the same
-    files in ``models_eval/`` (the folder the toolkit's evaluation reads)."""
+    files in ``models_eval/`` (the folder the toolkit's evaluation reads). Each model is in the frame of its
+    model file as given (``ObjectClass.T_obj_file``), as the poses in ``scene_gt.json`` are."""
     bop_root = Path(bop_root)
     written = []
     info = bop_json_bytes(models_info(catalog))
     for cls in catalog:
         normals = np.asarray(cls.mesh.vertex_normals, dtype=np.float64)
-        data = ply_bytes(np.asarray(cls.vertices) * MM_PER_M, normals, cls.faces, comment=f"tablesim {cls.name} mm")
+        vertices = np.asarray(cls.vertices)
+        if cls.has_file_offset:  # the model file's frame as given (T_file_obj = T_obj_file^-1)
+            vertices = vertices - np.asarray(cls.T_obj_file)[:3, 3]
+        data = ply_bytes(vertices * MM_PER_M, normals, cls.faces, comment=f"tablesim {cls.name} mm")
         for folder in MODEL_FOLDERS:
             written.append(atomic_write_bytes(bop_root / folder / f"obj_{int(cls.category_id):06d}.ply", data))
     for folder in MODEL_FOLDERS:

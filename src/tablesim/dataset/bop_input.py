@@ -35,6 +35,8 @@ from tablesim.catalog import (
 )
 from tablesim.codecs import read_depth_png, read_mask_png
 from tablesim.dataset import bop
+from tablesim.dataset.files import manifest_catalog
+from tablesim.dataset.generate import MANIFEST
 from tablesim.dataset.reader import Sample, SampleSequence
 from tablesim.errors import DatasetError
 from tablesim.frame import Truth
@@ -246,8 +248,11 @@ def _read_rgb(scene: Path, im_id: int) -> np.ndarray:
     raise DatasetError(f"{scene}: expected rgb/{im_id:06d}.png or .jpg (or gray/), found none")
 
 
-def eval_catalog(bop_root: str | Path | None) -> Catalog:
-    """The catalog an evaluation scores with: the BOP dataset's models for ``bop_root``, else tablesim's."""
-    if bop_root is None:
-        return load_catalog()
-    return bop_catalog(bop_root)
+def eval_catalog(bop_root: str | Path | None, data: str | Path | None = None) -> Catalog:
+    """The catalog an evaluation scores with: the BOP dataset's models for ``bop_root``, else the one the tablesim
+    dataset at ``data`` was made with (its manifest's ``catalog``), else tablesim's built-in one."""
+    if bop_root is not None:
+        return bop_catalog(bop_root)
+    if data is not None and (Path(data) / MANIFEST).is_file():
+        return manifest_catalog(read_json(Path(data) / MANIFEST), Path(data) / MANIFEST)
+    return load_catalog()

@@ -25,14 +25,30 @@ its position ``j`` gives scene ``j // IMAGES_PER_SCENE`` and image ``j % IMAGES_
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
-from tablesim.errors import ConfigError
+from tablesim.catalog import Catalog, load_catalog
+from tablesim.errors import ConfigError, DatasetError
 
 IMAGES_PER_SCENE = 1000
 DEPTH_SCALE = 0.125  # mm per depth PNG unit: 16 bits hold up to 8.19 m, beyond the 7 m sensor range
 BOP_DIR = "bop"
 COCO_DIR = "coco"
 RECORDS_DIR = "records"
+#: The manifest key naming the object catalog a dataset was made with (absent: tablesim's built-in one).
+CATALOG_KEY = "catalog"
+
+
+def manifest_catalog(manifest: dict, where: str | Path = "dataset.json") -> Catalog:
+    """The object catalog a dataset's manifest names (``"catalog"``: its folder), tablesim's built-in one when
+    it names none. DatasetError naming ``where`` when the named folder is gone."""
+    folder = manifest.get(CATALOG_KEY) if isinstance(manifest, dict) else None
+    if folder is None:
+        return load_catalog()
+    if not Path(folder).is_dir():
+        raise DatasetError(f"{where}: expected the object catalog the dataset was made with at {folder}, found none "
+                           "(import the objects again there, or edit the manifest's 'catalog')")
+    return load_catalog(folder)
 
 
 def parse_split(text: str) -> tuple[tuple[str, float], ...]:

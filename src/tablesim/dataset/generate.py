@@ -31,17 +31,17 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from tablesim.catalog import load_catalog
 from tablesim.dataset import bop, coco
 from tablesim.dataset.files import (
     BOP_DIR,
+    CATALOG_KEY,
     COCO_DIR,
     RECORDS_DIR,
     parse_split,
     sample_paths,
     split_ranges,
 )
-from tablesim.dataset.sample import sample_intact, write_sample
+from tablesim.dataset.sample import record_in_file_frame, sample_intact, write_sample
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.io import atomic_write_bytes, read_json, read_png, write_json, write_png
 from tablesim.presets import load_preset
@@ -229,7 +229,9 @@ def merge(root: Path, cfg: GenerateConfig, records: list[dict], software: dict |
     ``software``: the stack recorded as ``"stack"`` (default: this process's ``tablesim.versions.stack()``)."""
     software = stack() if software is None else software
 
-    catalog = load_catalog()
+    preset = load_preset(cfg.preset, camera=dict(cfg.camera))
+    catalog = preset.object_catalog()
+    records = [record_in_file_frame(r, catalog) for r in records]  # files hold the model files' poses
     by_split: dict[str, list[dict]] = {name: [] for name in cfg.ranges()}
     for r in records:
         by_split[r["split"]].append(r)
@@ -260,6 +262,8 @@ def merge(root: Path, cfg: GenerateConfig, records: list[dict], software: dict |
         "counts": summarize(records),
         "files": {**files, "preview": PREVIEW},
     }
+    if preset.catalog is not None:
+        manifest[CATALOG_KEY] = str(catalog.root)
     write_json(root / MANIFEST, manifest, indent=2)
     return manifest
 

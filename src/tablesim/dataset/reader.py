@@ -2,7 +2,8 @@
 
 Only the published files are read (``dataset.json``, the BOP tree, the COCO split files for image ids), not the
 ``records/`` work log, so a dataset copied without it still loads. Units are converted back to tablesim's:
-metres, 4x4 poses ``T_cam_obj`` (OpenCV camera frame).
+metres, 4x4 poses ``T_cam_obj`` (OpenCV camera frame) of tablesim's model frame (the files hold the pose of each
+class's model file as given; ``ObjectClass.from_file_frame``). The catalog is the one the manifest names.
 """
 
 from __future__ import annotations
@@ -15,10 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from tablesim.catalog import load_catalog
 from tablesim.codecs import read_depth_png, read_mask_png
 from tablesim.dataset import bop
-from tablesim.dataset.files import BOP_DIR, parse_split, split_ranges
+from tablesim.dataset.files import BOP_DIR, manifest_catalog, parse_split, split_ranges
 from tablesim.dataset.generate import MANIFEST
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.frame import Truth
@@ -61,8 +61,8 @@ class DatasetReader:
 
     @cached_property
     def catalog(self):
-
-        return load_catalog()
+        """The object catalog the dataset was made with (its manifest's ``catalog``; default the built-in one)."""
+        return manifest_catalog(self.manifest, self.root / MANIFEST)
 
     def split(self, name: str) -> SplitReader:
         """The images of split ``name``; a DatasetError when the dataset has no such split or it has no images."""
@@ -115,7 +115,7 @@ class SplitReader(SampleSequence):
         stem = f"{im_id:06d}_{gt_id:06d}.png"
         return Truth(
             instance_id=gt_id + 1, label=cls.name, category_id=cls.category_id,
-            T_cam_obj=bop.gt_pose(gt),
+            T_cam_obj=cls.from_file_frame(bop.gt_pose(gt)),  # BOP poses are the model file's
             visib_fract=float(info["visib_fract"]),
             mask_visib=read_mask_png(files.dir / "mask_visib" / stem),
             mask=read_mask_png(files.dir / "mask" / stem),

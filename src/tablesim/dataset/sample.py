@@ -75,6 +75,21 @@ def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray
     return record
 
 
+def record_in_file_frame(record: dict, catalog) -> dict:
+    """``record`` with each object's ``T_cam_obj`` / ``T_world_obj`` turned into the pose of its class's model file
+    as given (``ObjectClass.to_file_frame``), as COCO and BOP files store them; the record itself (unchanged, not a
+    copy) when no class in it has a file offset (every built-in class)."""
+    classes = {o["category_id"]: catalog.by_id(int(o["category_id"])) for o in record["objects"]}
+    if not any(c.has_file_offset for c in classes.values()):
+        return record
+    objects = []
+    for o in record["objects"]:
+        cls = classes[o["category_id"]]
+        objects.append({**o, **{key: _flat(cls.to_file_frame(np.reshape(o[key], (4, 4))))
+                                for key in ("T_cam_obj", "T_world_obj")}})
+    return {**record, "objects": objects}
+
+
 def written_files(record: dict) -> list[str]:
     """The relative paths of the images and masks a record's sample wrote, in writing order."""
     files = [record["rgb"], record["depth"]] + ([record["depth_clean"]] if record.get("depth_clean") else [])

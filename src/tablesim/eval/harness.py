@@ -290,7 +290,7 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int], overlay_out: Path | Non
                     overlays: int = 0) -> list[ImageResult]:
 
     split = open_split(cfg)
-    catalog = eval_catalog(cfg.bop)
+    catalog = eval_catalog(cfg.bop, cfg.data)
     segmenter = stages.build("segmenter", cfg.segmenter, checkpoint=cfg.checkpoint)
     pipeline = Pipeline(segmenter, cfg.refine, None, None, catalog=catalog, seed=cfg.seed)
     estimators = make_pose_estimators(cfg.pose, catalog) if cfg.pose_scored else {}

@@ -126,7 +126,7 @@ def _nanmean(values) -> float:
 
 
 def build_report(cfg, results, seconds: float) -> dict:
-    catalog = eval_catalog(getattr(cfg, "bop", None))
+    catalog = eval_catalog(getattr(cfg, "bop", None), getattr(cfg, "data", None))
     rows = [r for res in results for r in res.rows]
     seg_rows = [r for r in rows if r["stage"] == "segmentation"]
     classes = [c.name for c in catalog if any(r["label"] == c.name for r in seg_rows)]

@@ -43,7 +43,7 @@ from tablesim.catalog import (
 )
 from tablesim.errors import AssetError, ConfigError
 from tablesim.io import atomic_write_bytes, current_umask
-from tablesim.objects.stable import stable_poses
+from tablesim.objects.stable import shell_center_mass, stable_poses
 from tablesim.objects.symmetry import AXES, detect_symmetries
 from tablesim.paths import assets_dir
 
@@ -156,7 +156,8 @@ def prepare(path: str | Path, name: str, category_id: int, units: str = "m", sym
         discrete, continuous = _to_model_frame(declared, origin)
     else:
         discrete, continuous = _symmetries(mesh, symmetry)
-    poses, probs = stable_poses(mesh, [axis for axis, _ in continuous])
+    centre_mass = None if mesh.is_watertight else shell_center_mass(mesh)
+    poses, probs = stable_poses(mesh, [axis for axis, _ in continuous], centre_mass)
     entry = {
         "name": name, "category_id": int(category_id), "mesh": f"meshes/{name}.obj", "sets": list(sets),
         "stable_poses": [_numbers(p) for p in poses], "stable_probs": _numbers(probs),

@@ -21,16 +21,19 @@ MERGE_ANGLE = np.deg2rad(12.0)  # resting directions closer than this are one po
 DOWN = np.array([0.0, 0.0, -1.0])
 
 
-def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = ()) -> tuple[np.ndarray, np.ndarray]:
+def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = (),
+                 center_mass: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Distinct stable resting poses ``T_rest_obj`` (k, 4, 4), metres, and their probabilities (k,), summing to 1.
 
     ``mesh``: vertices in the model frame (m); need not be watertight (the hull is what rests on the table).
     ``continuous``: the mesh's continuous symmetry axes (3,) through the origin; two or more (a sphere) mean
-    every orientation is the same resting state, so one pose is returned.
+    every orientation is the same resting state, so one pose is returned. ``center_mass`` (3,) m: default the
+    solid's (trimesh's, uniform density); an open mesh should pass :func:`shell_center_mass`.
     """
     if len(continuous) >= 2:
         return rest_pose(mesh, DOWN)[None], np.ones(1)
-    transforms, probs = trimesh.poses.compute_stable_poses(mesh)
+    with np.errstate(invalid="ignore"):  # trimesh takes square roots of tiny negative numbers on flat hull faces
+        transforms, probs = trimesh.poses.compute_stable_poses(mesh, center_mass=center_mass)
     downs = -transforms[:, 2, :3]  # the object-frame direction that points down onto the table
     order = np.lexsort((-downs[:, 0], downs[:, 2], -np.round(probs, 6)))
     axis = np.asarray(continuous[0], dtype=np.float64) if len(continuous) else None
@@ -46,6 +49,12 @@ def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = ()) -> tuple[np.n
     keep = [k for k in ranked if mass[k] >= MIN_STABLE_PROB][:MAX_STABLE_POSES]
     poses = np.stack([rest_pose(mesh, downs[_representative(clusters[k], downs, axis)]) for k in keep])
     return poses, mass[keep] / mass[keep].sum()
+
+
+def shell_center_mass(mesh: trimesh.Trimesh) -> np.ndarray:
+    """(3,) m: the centre of mass of the surface as a thin shell of uniform density (an open mesh has no volume;
+    MuJoCo's shell inertia, which the scene uses for it, puts the mass there too)."""
+    return (mesh.triangles_center * mesh.area_faces[:, None]).sum(0) / mesh.area
 
 
 def _representative(members: list[int], downs: np.ndarray, axis: np.ndarray | None) -> int:

@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from tablesim.catalog import load_catalog
 from tablesim.dataset.check.bop import check_camera, check_models
 from tablesim.dataset.check.coco import read_coco
 from tablesim.dataset.check.images import Models, Sensor
@@ -56,8 +55,9 @@ from tablesim.dataset.check.manifest import (
 from tablesim.dataset.check.report import Enough, Problem, Problems, Tally, format_problems, print_report
 from tablesim.dataset.check.scenes import Reference, check_split
 from tablesim.dataset.check.values import few
-from tablesim.dataset.files import BOP_DIR, COCO_DIR
+from tablesim.dataset.files import BOP_DIR, COCO_DIR, manifest_catalog
 from tablesim.errors import TablesimError
+from tablesim.io import read_json
 
 __all__ = ["Problem", "check_dataset", "format_problems", "main", "run_check"]
 
@@ -95,7 +95,7 @@ def _check_all(problems: Problems, tally: Tally) -> None:
         problems.add(MANIFEST, f"expected a dataset written by 'tablesim generate' ({MANIFEST}, {COCO_DIR}/, "
                                f"{BOP_DIR}/), found {'an empty folder' if not entries else few(entries)}")
         return
-    catalog = _load_catalog(problems)
+    catalog = _load_catalog(problems, root)
     sensor = Sensor()
     plan = problems.guarded(MANIFEST, read_manifest, problems, tally, sensor) or discover(root)
     camera, models = None, Models()
@@ -125,9 +125,11 @@ def _split_coco(problems: Problems, tally: Tally, catalog, plan: Plan, split: st
     return coco
 
 
-def _load_catalog(problems: Problems):
+def _load_catalog(problems: Problems, root: Path):
+    """The catalog the manifest names (the built-in one when it names none or there is no manifest)."""
     try:
-        return load_catalog()
+        manifest = read_json(root / MANIFEST) if (root / MANIFEST).is_file() else {}
+        return manifest_catalog(manifest, root / MANIFEST)
     except TablesimError as exc:
         problems.add("(tablesim assets)", f"could not load the object catalog, so class names are not checked: {exc}")
     return None
