@@ -34,9 +34,8 @@ import numpy as np
 from tqdm import tqdm
 
 from tablesim import bop_metrics
-from tablesim.catalog import load_catalog
 from tablesim.dataset.bop import canonical_obj_ids, canonical_pose
-from tablesim.dataset.bop_input import BopDatasetReader
+from tablesim.dataset.bop_input import BopDatasetReader, eval_catalog
 from tablesim.dataset.files import BOP_DIR
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.eval.harness import check_data
@@ -287,8 +286,8 @@ def evaluate_poses(poses: str | Path, out: str | Path, data: str | Path | None =
     estimates = read_results(poses)
     split_reader = reader.split(split)
     with tqdm(total=len(split_reader), unit="image", disable=not show_progress, dynamic_ncols=True) as bar:
-        scores = score_results(split_reader, estimates, with_vsd, progress=lambda: bar.update(1),
-                               names=None if data is None else {c.category_id: c.name for c in load_catalog()})
+        names = None if data is None else {c.category_id: c.name for c in eval_catalog(None, data)}
+        scores = score_results(split_reader, estimates, with_vsd, progress=lambda: bar.update(1), names=names)
     report = json_ready({
         "config": {"poses": str(poses), "method": method, "dataset": dataset, "split": split,
                    "data": None if data is None else str(data), "bop": None if bop is None else str(bop),

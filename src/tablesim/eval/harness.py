@@ -239,7 +239,8 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
         out.seconds[stage] = found.times[kind]
         by_det = {e.detection: e for e in estimates}
         image_s = out.seconds["segment"] + out.seconds.get("refine", 0.0) + out.seconds[stage]
-        out.poses[stage] = [bop_pose(sample, e, image_s, canonical) for e in estimates if e.status != "too_few_points"]
+        out.poses[stage] = [bop_pose(sample, e, image_s, canonical, catalog) for e in estimates
+                            if e.status != "too_few_points"]
         for g_idx, g in enumerate(gts):
             d = int(m.gt_to_det[g_idx])
             row = {**ids, "instance_id": g.instance_id, "label": g.label, "stage": stage, "detected": d >= 0,

@@ -374,12 +374,14 @@ def results_filename(stage: str, split: str, dataset: str = BOP_DATASET) -> str:
     return f"{bop_method(stage)}_{dataset}-{split}.csv"
 
 
-def bop_pose(sample, est, seconds: float, canonical: frozenset[int] = frozenset()) -> dict:
+def bop_pose(sample, est, seconds: float, canonical: frozenset[int] = frozenset(), catalog=None) -> dict:
     """One BOP 19 results row (``POSE_FIELDS``) of estimate ``est`` (``T_cam_obj`` in m, ``category_id``,
     ``score``) on ``sample``'s image: R row-major (the identity for an obj_id in ``canonical``), t in mm,
-    ``seconds`` the image's time."""
-    R = canonical_rotation(est.T_cam_obj[:3, :3], est.category_id, canonical)
-    t = est.T_cam_obj[:3, 3] * 1000.0
+    ``seconds`` the image's time. With ``catalog``, the pose of the class's model file as given, as the
+    dataset's BOP files hold it (``ObjectClass.to_file_frame``; the same pose for the built-in classes)."""
+    T = est.T_cam_obj if catalog is None else catalog.by_id(est.category_id).to_file_frame(est.T_cam_obj)
+    R = canonical_rotation(T[:3, :3], est.category_id, canonical)
+    t = T[:3, 3] * 1000.0
     return {"scene_id": sample.scene_id, "im_id": sample.im_id, "obj_id": est.category_id, "score": est.score,
             "R": " ".join(f"{x:.9g}" for x in R.ravel()), "t": " ".join(f"{x:.6f}" for x in t), "time": seconds}
 

@@ -98,7 +98,7 @@ def track_image(cfg, sample, tracker: str, renderer, catalog, stages: dict) -> t
         _associate(estimates, visible, taken)
         if k in score_at:
             frame_s = float(pipe.last_info["timings"]["total"])
-            poses[stage_name(tracker, score_at[k])] = [bop_pose(sample, e, frame_s, canonical_obj_ids(catalog))
+            poses[stage_name(tracker, score_at[k])] = [bop_pose(sample, e, frame_s, canonical_obj_ids(catalog), catalog)
                                                        for e in estimates]
         by_obj = {taken[e.track_id]: e for e in estimates if e.track_id in taken}
         errs, lost = [], []

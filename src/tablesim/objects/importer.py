@@ -190,10 +190,14 @@ def _pose(R: np.ndarray, t=(0.0, 0.0, 0.0)) -> np.ndarray:
 
 def _to_model_frame(declared: tuple[list, list], origin: np.ndarray) -> tuple[list[np.ndarray], list[tuple]]:
     """File-frame symmetries (m) in the model frame: ``S_obj = T_obj_file S_file T_file_obj`` with
-    ``T_obj_file = translate(origin)``; a continuous axis keeps its direction, its offset moves by ``origin``."""
+    ``T_obj_file = translate(origin)``; a continuous axis keeps its direction, its offset moves by ``origin`` and
+    is then taken as the point of the axis line nearest the model origin."""
     discrete = [_pose(S[:3, :3], S[:3, 3] + origin - S[:3, :3] @ origin) for S in declared[0]]
-    continuous = [(np.asarray(a, np.float64) / np.linalg.norm(a), np.asarray(o, np.float64) + origin)
-                  for a, o in declared[1]]
+    continuous = []
+    for a, o in declared[1]:
+        axis = np.asarray(a, np.float64) / np.linalg.norm(a)
+        offset = np.asarray(o, np.float64) + origin
+        continuous.append((axis, offset - (offset @ axis) * axis))
     return discrete, continuous
 
 
