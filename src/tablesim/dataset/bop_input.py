@@ -35,8 +35,7 @@ from tablesim.catalog import (
 )
 from tablesim.codecs import read_depth_png, read_mask_png
 from tablesim.dataset import bop
-from tablesim.dataset.files import manifest_catalog
-from tablesim.dataset.generate import MANIFEST
+from tablesim.dataset.files import dataset_catalog
 from tablesim.dataset.reader import Sample, SampleSequence
 from tablesim.errors import DatasetError
 from tablesim.frame import Truth
@@ -253,6 +252,4 @@ def eval_catalog(bop_root: str | Path | None, data: str | Path | None = None) ->
     dataset at ``data`` was made with (its manifest's ``catalog``), else tablesim's built-in one."""
     if bop_root is not None:
         return bop_catalog(bop_root)
-    if data is not None and (Path(data) / MANIFEST).is_file():
-        return manifest_catalog(read_json(Path(data) / MANIFEST), Path(data) / MANIFEST)
-    return load_catalog()
+    return load_catalog() if data is None else dataset_catalog(data)

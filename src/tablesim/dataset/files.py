@@ -29,6 +29,7 @@ from pathlib import Path
 
 from tablesim.catalog import Catalog, load_catalog
 from tablesim.errors import ConfigError, DatasetError
+from tablesim.io import read_json
 
 IMAGES_PER_SCENE = 1000
 DEPTH_SCALE = 0.125  # mm per depth PNG unit: 16 bits hold up to 8.19 m, beyond the 7 m sensor range
@@ -49,6 +50,13 @@ def manifest_catalog(manifest: dict, where: str | Path = "dataset.json") -> Cata
         raise DatasetError(f"{where}: expected the object catalog the dataset was made with at {folder}, found none "
                            "(import the objects again there, or edit the manifest's 'catalog')")
     return load_catalog(folder)
+
+
+def dataset_catalog(root: str | Path) -> Catalog:
+    """The object catalog of the dataset at ``root`` (:func:`manifest_catalog` of its ``dataset.json``; the
+    built-in one when there is no manifest)."""
+    path = Path(root) / "dataset.json"
+    return manifest_catalog(read_json(path) if path.is_file() else {}, path)
 
 
 def parse_split(text: str) -> tuple[tuple[str, float], ...]:

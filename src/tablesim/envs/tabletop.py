@@ -34,7 +34,6 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from tablesim.catalog import load_catalog
 from tablesim.envs.controllers import GRIPPER_OPEN, LIMIT_MARGIN, SIDES, arm_index, make_controller, ready_pose
 from tablesim.envs.tasks import make_task
 from tablesim.errors import ConfigError, unknown
@@ -111,7 +110,7 @@ class TableTopEnv(gym.Env):
         self.visibility = obs_mode != "state" if visibility is None else bool(visibility)
         self.controller = make_controller(control_mode, **(controller_kwargs or {}))
         self.task = make_task(task, **(task_kwargs or {}))
-        self.catalog = load_catalog()
+        self.catalog = self.preset.object_catalog()  # the preset's catalog: (default) the built-in one
         self.max_objects = self.preset.num_objects
         self.num_categories = max(self.catalog.category_ids)
         self.action_space = spaces.Box(-1.0, 1.0, (self.controller.action_dim,), np.float32)

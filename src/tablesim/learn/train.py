@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
 from tablesim.augment import AUGMENT_PRESETS
-from tablesim.catalog import load_catalog
+from tablesim.dataset.files import dataset_catalog
 from tablesim.errors import ConfigError
 from tablesim.learn.checkpoint import build_classifier, load_checkpoint, save_checkpoint
 from tablesim.learn.classify import train_classifier
@@ -265,7 +265,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     if device.type == "cpu":
         torch.set_num_threads(cfg.threads or os.cpu_count() or 1)
     torch.manual_seed(cfg.seed)
-    catalog = load_catalog()
+    catalog = dataset_catalog(cfg.data)  # the classes the dataset was made with (its manifest's catalog)
     names, ids = list(catalog.names), list(catalog.category_ids)
 
     model_cfg = ModelConfig(**{"num_classes": len(names), "width": cfg.width, "height": cfg.height, **cfg.model})

@@ -55,9 +55,8 @@ from tablesim.dataset.check.manifest import (
 from tablesim.dataset.check.report import Enough, Problem, Problems, Tally, format_problems, print_report
 from tablesim.dataset.check.scenes import Reference, check_split
 from tablesim.dataset.check.values import few
-from tablesim.dataset.files import BOP_DIR, COCO_DIR, manifest_catalog
+from tablesim.dataset.files import BOP_DIR, COCO_DIR, dataset_catalog
 from tablesim.errors import TablesimError
-from tablesim.io import read_json
 
 __all__ = ["Problem", "check_dataset", "format_problems", "main", "run_check"]
 
@@ -128,8 +127,7 @@ def _split_coco(problems: Problems, tally: Tally, catalog, plan: Plan, split: st
 def _load_catalog(problems: Problems, root: Path):
     """The catalog the manifest names (the built-in one when it names none or there is no manifest)."""
     try:
-        manifest = read_json(root / MANIFEST) if (root / MANIFEST).is_file() else {}
-        return manifest_catalog(manifest, root / MANIFEST)
+        return dataset_catalog(root)
     except TablesimError as exc:
         problems.add("(tablesim assets)", f"could not load the object catalog, so class names are not checked: {exc}")
     return None
