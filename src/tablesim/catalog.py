@@ -55,7 +55,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull
-from scipy.spatial.distance import pdist
+from scipy.spatial.distance import cdist, pdist
 
 from tablesim.errors import AssetError, unknown
 from tablesim.io import read_json
@@ -69,6 +69,7 @@ MODEL_POINT_SEED = 20240  # + category id
 ORIGIN_TOL = 1e-6  # m, model origin vs. bounding-box centre
 ROTATION_TOL = 1e-6  # orthonormality of stored rotations
 MM = 1e-3  # metres per millimetre
+DIAMETER_CHUNK = 4096  # hull vertices per block of the pairwise diameter search
 
 
 @dataclass(frozen=True, eq=False)
@@ -357,7 +358,11 @@ def _check_solid(mesh: trimesh.Trimesh, path: Path) -> None:
 def mesh_diameter(vertices: np.ndarray) -> float:
     """Largest distance (m) between two of the (n, 3) ``vertices`` of a solid (BOP's model diameter)."""
     vertices = np.asarray(vertices, dtype=np.float64)
-    return float(pdist(vertices[ConvexHull(vertices).vertices]).max())
+    hull = vertices[ConvexHull(vertices).vertices]
+    if len(hull) <= DIAMETER_CHUNK:
+        return float(pdist(hull).max())
+    # a dense scan's hull has tens of thousands of vertices: all pairs at once would take gigabytes
+    return float(max(cdist(hull[i:i + DIAMETER_CHUNK], hull[i:]).max() for i in range(0, len(hull), DIAMETER_CHUNK)))
 
 
 def sample_model_points(mesh: trimesh.Trimesh, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -19,6 +19,10 @@ MIN_STABLE_PROB = 0.02  # stable poses less likely than this are dropped
 MAX_STABLE_POSES = 8
 MERGE_ANGLE = np.deg2rad(12.0)  # resting directions closer than this are one pose (faceted round bodies)
 DOWN = np.array([0.0, 0.0, -1.0])
+#: trimesh's drop probabilities take minutes beyond a few thousand hull faces (87 s at 20k); a denser hull is
+#: thinned (its vertices snapped to a grid, the hull of those) to at most this many faces first. The resting
+#: heights still come from the full mesh. No built-in class comes near it, so their poses are unchanged.
+MAX_HULL_FACES = 2000
 
 
 def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = (),
@@ -32,8 +36,11 @@ def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = (),
     """
     if len(continuous) >= 2:
         return rest_pose(mesh, DOWN)[None], np.ones(1)
+    resting = resting_hull(mesh)
+    if resting is not mesh and center_mass is None:
+        center_mass = mesh.center_mass
     with np.errstate(invalid="ignore"):  # trimesh takes square roots of tiny negative numbers on flat hull faces
-        transforms, probs = trimesh.poses.compute_stable_poses(mesh, center_mass=center_mass)
+        transforms, probs = trimesh.poses.compute_stable_poses(resting, center_mass=center_mass)
     downs = -transforms[:, 2, :3]  # the object-frame direction that points down onto the table
     order = np.lexsort((-downs[:, 0], downs[:, 2], -np.round(probs, 6)))
     axis = np.asarray(continuous[0], dtype=np.float64) if len(continuous) else None
@@ -49,6 +56,22 @@ def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = (),
     keep = [k for k in ranked if mass[k] >= MIN_STABLE_PROB][:MAX_STABLE_POSES]
     poses = np.stack([rest_pose(mesh, downs[_representative(clusters[k], downs, axis)]) for k in keep])
     return poses, mass[keep] / mass[keep].sum()
+
+
+def resting_hull(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """What the drop probabilities are computed on: ``mesh`` itself (trimesh takes its convex hull) unless that
+    hull has more than MAX_HULL_FACES faces, else the hull of its vertices snapped to a grid, coarsened until it has
+    at most that many."""
+    hull = mesh.convex_hull
+    if len(hull.faces) <= MAX_HULL_FACES:
+        return mesh
+    cell = float(hull.extents.max()) / 64
+    while True:
+        snapped = np.unique(np.round(hull.vertices / cell), axis=0) * cell
+        coarse = trimesh.convex.convex_hull(snapped)
+        if len(coarse.faces) <= MAX_HULL_FACES:
+            return coarse
+        cell *= 1.4
 
 
 def shell_center_mass(mesh: trimesh.Trimesh) -> np.ndarray:
