@@ -313,3 +313,11 @@ def test_cli_objects_add_list_show(files, tmp_path, capsys):
     assert image.shape == (256 * 3, 1024, 3) and image.std() > 10  # 4 views, then 6 stable poses in 2 rows
     assert main(["objects", "add", str(files["box"]), "--catalog", str(root)]) == 2  # mm read as m: refused
     assert "--units mm" in capsys.readouterr().err
+
+
+def test_the_diameter_of_a_dense_scan_is_exact_without_an_all_pairs_matrix():
+    from tablesim.catalog import mesh_diameter
+
+    ellipsoid = trimesh.creation.icosphere(subdivisions=6, radius=0.04)  # 40962 hull vertices, poles on z
+    ellipsoid.vertices *= [1.0, 0.7, 1.3]
+    assert abs(mesh_diameter(ellipsoid.vertices) - 2 * 1.3 * 0.04) < 1e-12

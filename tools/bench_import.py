@@ -8,7 +8,7 @@ a corner, 10 cm off its centre), ``open_cup.stl`` (an 80 x 90 mm cup without a l
 ``ring.glb`` (a torus, 90 mm across, metres). The timed set adds denser meshes (an icosphere of 20k and 82k faces)
 to show how import time grows with the face count. Each import goes into a fresh catalog folder; the time is the
 whole ``add_objects`` call (read, scale, centre, stable poses, symmetry detection, write, load-and-check), the
-median of ``--repeat`` runs.
+median of ``--repeat`` runs after one untimed warm-up import.
 """
 
 from __future__ import annotations
@@ -53,6 +53,9 @@ def _dense(folder: Path) -> dict[str, tuple[Path, str]]:
 
 
 def time_imports(meshes: dict[str, tuple[Path, str]], repeat: int) -> list[tuple[str, int, float]]:
+    path, units = next(iter(meshes.values()))
+    with tempfile.TemporaryDirectory() as tmp:  # warm up: first-use imports and caches are not an import's time
+        add_objects([path], Path(tmp) / "catalog", units=units)
     rows = []
     for name, (path, units) in meshes.items():
         faces = len(trimesh.load(path, force="mesh").faces)

@@ -361,8 +361,22 @@ def mesh_diameter(vertices: np.ndarray) -> float:
     hull = vertices[ConvexHull(vertices).vertices]
     if len(hull) <= DIAMETER_CHUNK:
         return float(pdist(hull).max())
-    # a dense scan's hull has tens of thousands of vertices: all pairs at once would take gigabytes
-    return float(max(cdist(hull[i:i + DIAMETER_CHUNK], hull[i:]).max() for i in range(0, len(hull), DIAMETER_CHUNK)))
+    return _large_diameter(hull)
+
+
+def _large_diameter(hull: np.ndarray) -> float:
+    """The exact diameter of many (n, 3) hull points without an n x n matrix: a lower bound ``best`` from a few
+    farthest-point hops, then only points that can be the end of a longer chord (``|p - c| + R > best`` about
+    the box centre ``c``) are compared, in blocks."""
+    centre = (hull.min(0) + hull.max(0)) / 2
+    radius = np.linalg.norm(hull - centre, axis=1)
+    a, best = hull[int(np.argmax(radius))], 0.0
+    for _ in range(4):
+        far = np.linalg.norm(hull - a, axis=1)
+        best, a = max(best, float(far.max())), hull[int(np.argmax(far))]
+    ends = hull[radius + radius.max() > best]
+    blocks = (cdist(ends[i:i + DIAMETER_CHUNK], ends[i:]).max() for i in range(0, len(ends), DIAMETER_CHUNK))
+    return float(max([best, *blocks]))
 
 
 def sample_model_points(mesh: trimesh.Trimesh, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -58,9 +58,11 @@ class SymmetryTest:
         self.tree = cKDTree(np.vstack([reference, mesh.vertices]))
 
     def error(self, R: np.ndarray) -> float:
-        """The ``QUANTILE`` distance (m) of the moved probe points to the surface sample."""
-        distances, _ = self.tree.query(self.probe @ np.asarray(R).T)
-        return float(np.quantile(distances, QUANTILE))
+        """The ``QUANTILE`` distance (m) of the moved probe points to the surface sample, capped at twice the
+        tolerance (the search stops there: far points are what makes k-d tree queries slow)."""
+        cap = 2.0 * self.tolerance
+        distances, _ = self.tree.query(self.probe @ np.asarray(R).T, distance_upper_bound=cap)
+        return float(np.quantile(np.minimum(distances, cap), QUANTILE))
 
     def accepts(self, R: np.ndarray) -> bool:
         return self.error(R) <= self.tolerance
