@@ -74,6 +74,13 @@ def test_import_writes_a_catalog_with_the_builtin_layout(catalog_dir, files, tmp
         assert abs(cls.stable_probs.sum() - 1) < 1e-9 and len(cls.model_points) >= 1000
         centre = (cls.vertices.min(0) + cls.vertices.max(0)) / 2
         assert np.abs(centre).max() < 1e-6, "the model frame is the bounding-box centre"
+    import mujoco  # an independent reader of the stored OBJ: MuJoCo itself, from the file
+
+    spec = mujoco.MjSpec()
+    spec.add_mesh(name="box", file=str(catalog_dir / "meshes" / "box_mm.obj"))
+    vertices = spec.compile().mesh_vert
+    size = np.sort(vertices.max(0) - vertices.min(0))  # MuJoCo turns a mesh to its principal axes
+    assert len(vertices) == 8 and np.allclose(size, [0.03, 0.05, 0.08], atol=1e-6)
     # the same inputs give the same bytes
     again = tmp_path / "again"
     add_objects([files["box"]], again, units="mm")
@@ -300,8 +307,9 @@ def test_amodal_masks_of_imported_models_equal_their_projection(catalog_dir):
 
 
 def test_cli_objects_add_list_show(files, tmp_path, capsys):
+    from PIL import Image
+
     from tablesim.cli import main
-    from tablesim.io import read_png
 
     root = tmp_path / "cli"
     assert main(["objects", "add", str(files["box"]), "--units", "mm", "--name", "crate", "--catalog", str(root)]) == 0
@@ -309,7 +317,7 @@ def test_cli_objects_add_list_show(files, tmp_path, capsys):
     assert "crate" in capsys.readouterr().out
     png = tmp_path / "crate.png"
     assert main(["objects", "show", "crate", "--catalog", str(root), "--out", str(png)]) == 0
-    image = read_png(png, "rgb")
+    image = np.asarray(Image.open(png).convert("RGB"))  # read by another library than the writer's
     assert image.shape == (256 * 3, 1024, 3) and image.std() > 10  # 4 views, then 6 stable poses in 2 rows
     assert main(["objects", "add", str(files["box"]), "--catalog", str(root)]) == 2  # mm read as m: refused
     assert "--units mm" in capsys.readouterr().err
