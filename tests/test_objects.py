@@ -329,3 +329,18 @@ def test_the_diameter_of_a_dense_scan_is_exact_without_an_all_pairs_matrix():
     ellipsoid = trimesh.creation.icosphere(subdivisions=6, radius=0.04)  # 40962 hull vertices, poles on z
     ellipsoid.vertices *= [1.0, 0.7, 1.3]
     assert abs(mesh_diameter(ellipsoid.vertices) - 2 * 1.3 * 0.04) < 1e-12
+
+
+def test_the_env_draws_its_presets_imported_objects(catalog_dir, tmp_path):
+    from gymnasium.utils.env_checker import check_env
+
+    from tablesim.envs.tabletop import TableTopEnv
+
+    preset = tmp_path / "mine.yaml"
+    preset.write_text(f"catalog: {catalog_dir}\nclasses: [box_mm, open_cup, can]\nnum_objects: 3\nexact: true\n")
+    env = TableTopEnv(preset=str(preset), obs_mode="state", width=160, height=120)
+    _, info = env.reset(seed=0)
+    assert env.catalog.names == ("box_mm", "open_cup", "can")
+    assert sorted(o.cls.name for o in env.scene.objects) == ["box_mm", "can", "open_cup"]
+    check_env(env)
+    env.close()
