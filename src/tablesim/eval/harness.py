@@ -292,7 +292,7 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int], overlay_out: Path | Non
 
     split = open_split(cfg)
     catalog = eval_catalog(cfg.bop, cfg.data)
-    segmenter = stages.build("segmenter", cfg.segmenter, checkpoint=cfg.checkpoint)
+    segmenter = stages.build("segmenter", cfg.segmenter, checkpoint=cfg.checkpoint, catalog=catalog)
     pipeline = Pipeline(segmenter, cfg.refine, None, None, catalog=catalog, seed=cfg.seed)
     estimators = make_pose_estimators(cfg.pose, catalog) if cfg.pose_scored else {}
     tracking = None

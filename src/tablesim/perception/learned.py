@@ -38,12 +38,13 @@ class LearnedSegmenter:
     """``segmenter(rgb, depth, camera, truth=None, rng=None) -> list[Detection]`` from a trained checkpoint.
 
     ``threshold`` overrides the checkpoint's centre-peak threshold; ``min_score`` drops weaker detections.
+    ``catalog``: the classes the checkpoint must have been trained for (default: the built-in catalog).
     """
 
     needs_truth = False
 
     def __init__(self, checkpoint_path=None, device: str = "cpu", threshold: float | None = None,
-                 min_score: float = 0.0):
+                 min_score: float = 0.0, catalog=None):
         import torch
 
         from tablesim.learn.checkpoint import build_classifier, build_model, load_checkpoint
@@ -60,7 +61,7 @@ class LearnedSegmenter:
             raise ConfigError("device 'cuda' was asked for, but torch finds no CUDA GPU here; use device='cpu'")
         self.path = path
         self.device = torch.device(device)
-        data = load_checkpoint(path)
+        data = load_checkpoint(path, catalog=catalog)
         self.model = build_model(data, path).to(self.device)
         classifier = build_classifier(data, path)
         self.classifier = classifier.to(self.device) if classifier is not None else None

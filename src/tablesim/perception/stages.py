@@ -40,8 +40,8 @@ class StageKind:
     report: str
 
 
-def _learned(checkpoint=None, **_):
-    return learned.LearnedSegmenter(checkpoint)
+def _learned(checkpoint=None, catalog=None, **_):
+    return learned.LearnedSegmenter(checkpoint, catalog=catalog)
 
 
 def _mesh(catalog=None, **_):
