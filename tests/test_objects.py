@@ -243,6 +243,11 @@ def test_stored_poses_reproject_the_model_file_as_given(dataset, files):
     original = trimesh.load(files["box"], process=False)
     model = trimesh.load(dataset / "bop" / "models" / "obj_000001.ply", process=False)  # an independent reader
     assert np.allclose(model.bounds, original.bounds, atol=1e-3)
+    info = json.loads((dataset / "bop" / "models" / "models_info.json").read_text())["1"]
+    assert np.allclose([info["min_x"], info["min_y"], info["min_z"]], original.bounds[0], atol=1e-6)
+    for flat in info["symmetries_discrete"]:  # the half turns about the box centre, in the file's frame
+        S = np.reshape(flat, (4, 4))
+        assert np.allclose(S[:3, :3] @ BOX_OFFSET_MM + S[:3, 3], BOX_OFFSET_MM, atol=1e-6)
     checked = 0
     for scene in sorted((dataset / "bop").glob("*/0000*")):
         gts, cams = bop.load_scene_gt(scene / "scene_gt.json"), bop.load_scene_camera(scene / "scene_camera.json")
