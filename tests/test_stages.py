@@ -15,7 +15,7 @@ from tablesim.perception.segment import DegradedSegmenter
 
 
 def test_every_kind_lists_its_names():
-    assert stages.names("segmenter") == ("gt", "degraded", "color", "learned")
+    assert stages.names("segmenter") == ("gt", "degraded", "color", "learned", "results")
     assert stages.names("refiner") == ("none", "don", "grabcut")
     assert stages.names("pose") == ("mask", "mask_ray", "mesh")
     assert stages.names("tracker") == ("particle", "gaussian")
@@ -24,7 +24,7 @@ def test_every_kind_lists_its_names():
 
 
 @pytest.mark.parametrize("kind, name, match", [
-    ("segmenter", "nope", "unknown segmenter 'nope'; expected one of: gt, degraded, color, learned"),
+    ("segmenter", "nope", "unknown segmenter 'nope'; expected one of: gt, degraded, color, learned, results"),
     ("refiner", "canny", "unknown refiner 'canny'; expected one of: none, don, grabcut"),
     ("pose", "pnp", "unknown pose estimator 'pnp'; expected one of: mask, mask_ray, mesh"),
     ("tracker", "kalman", "unknown tracker 'kalman'; expected one of: particle, gaussian"),

@@ -183,7 +183,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
               "report.json")
         return 0
     args.split = args.split or "val"
-    if args.results:
+    if args.results and args.segmenter != "results":
+        if args.segmenter is not None or args.score_threshold != 0.0:
+            raise TablesimError(f"--results alone scores the file's mask AP; to run stages on its masks use "
+                                f"--segmenter results (found --segmenter {args.segmenter}, --score-threshold "
+                                f"{args.score_threshold})")
+        given = [f"--{n}" for n in ("refine", "pose", "tracker") if getattr(args, n) is not None]
+        if given:
+            raise TablesimError(f"--results alone runs no stage, so {', '.join(given)} would do nothing: add "
+                                "--segmenter results to refine, pose and track the file's masks")
         if args.bop:
             raise TablesimError("--results (COCO results) is scored against a tablesim dataset (--data) only")
         if args.overlays:
@@ -193,10 +201,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"mask mAP {ap['mAP']:.3f}, AP50 {ap['AP50']:.3f}, AP75 {ap['AP75']:.3f}; wrote {args.out}/report.json")
         return 0
 
+    pose = args.pose or "mask"
     cfg = EvalConfig(
-        data=args.data, bop=args.bop, split=args.split, segmenter=args.segmenter, checkpoint=args.checkpoint,
-        refine=args.refine,
-        pose=tuple(p.strip() for p in args.pose.split(",") if p.strip()), tracker=args.tracker,
+        data=args.data, bop=args.bop, split=args.split, segmenter=args.segmenter or "gt", checkpoint=args.checkpoint,
+        refine=args.refine or "none", results=args.results, score_threshold=args.score_threshold,
+        pose=tuple(p.strip() for p in pose.split(",") if p.strip()), tracker=args.tracker or "none",
         track_seconds=_floats(args.track_seconds), motion=args.motion, reinit=not args.no_reinit,
         noise=args.noise, augment=args.augment,
         offsets=_floats(args.offset), seed=args.seed, limit=args.limit, check=not args.skip_check,
@@ -358,15 +367,18 @@ def build_parser() -> argparse.ArgumentParser:
                        "scored with the gt or degraded segmenter and the pose stages; no tracking")
     ev.add_argument("--split", default=None, help="the split to score (default: val; with --poses, the results "
                     "file's)")
-    ev.add_argument("--segmenter", default="gt", choices=stages.names("segmenter"))
+    ev.add_argument("--segmenter", default=None, choices=stages.names("segmenter"),
+                    help="default gt; results: the masks of --results (another detector's COCO results), refined, "
+                    "posed and tracked like a segmenter's")
     ev.add_argument("--checkpoint", default=None,
                     help="weights of the learned segmenter (a tablesim train checkpoint; default: the shipped one)")
-    ev.add_argument("--refine", default="none", choices=stages.names("refiner"),
-                    help="don: Difference-of-Normals edge refinement; grabcut: colour GrabCut from each mask's "
-                    "bands (the paper's Fig. 3 baseline)")
-    ev.add_argument("--pose", default="mask", help=f"comma-separated pose stages: {_listed('pose')}")
-    ev.add_argument("--tracker", default="none", help=f"none or comma-separated trackers ({_listed('tracker')}): "
-                    "replay each image's scene and track its objects (initialised by segmenter + refine + mesh pose)")
+    ev.add_argument("--refine", default=None, choices=stages.names("refiner"),
+                    help="default none; don: Difference-of-Normals edge refinement; grabcut: colour GrabCut from "
+                    "each mask's bands (the paper's Fig. 3 baseline)")
+    ev.add_argument("--pose", default=None, help=f"comma-separated pose stages (default mask): {_listed('pose')}")
+    ev.add_argument("--tracker", default=None, help="none (default) or comma-separated trackers "
+                    f"({_listed('tracker')}): replay each image's scene and track its objects (initialised by "
+                    "segmenter + refine + mesh pose)")
     ev.add_argument("--track-seconds", default="1,3", help="times (s) at which tracked poses are scored")
     ev.add_argument("--motion", default="static", help="tracking protocol: static (thesis: objects at rest) or "
                     "moving (objects slide and turn, an arm sweeps through the view)")
@@ -379,7 +391,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--workers", type=int, default=1)
     ev.add_argument("--skip-check", action="store_true", help="do not run tablesim check on the dataset first")
     ev.add_argument("--quiet", action="store_true")
-    ev.add_argument("--results", default=None, help="score this COCO results file instead of running stages")
+    ev.add_argument("--results", default=None, help="a COCO results file (segm RLE or polygons, scores): alone, "
+                    "its mask AP is scored and no stage runs; with --segmenter results its masks go through "
+                    "--refine, --pose and --tracker")
+    ev.add_argument("--score-threshold", type=float, default=0.0,
+                    help="with --segmenter results: drop results scoring less")
     ev.add_argument("--poses", default=None, help="score this BOP 19 pose results file (METHOD_DATASET-SPLIT.csv, "
                     "any method's) with VSD, MSSD, MSPD and AR as the BOP toolkit does, instead of running stages")
     ev.add_argument("--no-vsd", action="store_true", help="with --poses: leave VSD out (no model rendering)")
@@ -410,7 +426,8 @@ def build_parser() -> argparse.ArgumentParser:
     td.add_argument("--motion", default="moving", help="static or moving (objects slide, an arm sweeps)")
     td.add_argument("--seconds", type=float, default=3.0)
     td.add_argument("--hz", type=float, default=10.0)
-    td.add_argument("--segmenter", default="gt", choices=stages.names("segmenter"), help="initial detections")
+    td.add_argument("--segmenter", default="gt", choices=[n for n in stages.names("segmenter") if n != "results"],
+                    help="initial detections")
     td.add_argument("--width", type=int, default=640)
     td.add_argument("--height", type=int, default=480)
     _add_rerun_arguments(td)

@@ -109,3 +109,66 @@ def write_depth_png(path: str | Path, depth_m: np.ndarray, depth_scale: float) -
 def read_depth_png(path: str | Path, depth_scale: float) -> np.ndarray:
     """(H, W) float32 metres of a 16-bit depth PNG (``value * depth_scale = mm``; 0 = no measurement)."""
     return png_to_depth(read_png(path, expect="depth"), depth_scale)
+
+
+def compressed_rle_counts(counts: str | bytes) -> list[int]:
+    """The run lengths of a COCO compressed RLE string (pycocotools' ``rleFrString``: 6-bit characters from
+    ``'0'``, 5 value bits each, runs after the second stored as the difference to the run two before). A
+    ConfigError names a character outside the alphabet or a string that ends inside a number; pycocotools itself
+    would read such a string past its end."""
+    s = counts.encode("ascii", "replace") if isinstance(counts, str) else bytes(counts)
+    out: list[int] = []
+    p = 0
+    while p < len(s):
+        x, k, more = 0, 0, True
+        while more:
+            if p >= len(s):
+                raise ConfigError(f"expected a COCO compressed RLE string, found one that ends inside a run length "
+                                  f"({s[:40]!r})")
+            c = s[p] - 48
+            if not 0 <= c < 64:
+                raise ConfigError(f"expected a COCO compressed RLE string of characters '0'..'o', found "
+                                  f"{chr(s[p])!r} at {p}")
+            x |= (c & 0x1F) << (5 * k)
+            more = bool(c & 0x20)
+            p, k = p + 1, k + 1
+            if not more and c & 0x10:
+                x -= 1 << (5 * k)  # sign extension
+        if len(out) > 2:
+            x += out[-2]
+        out.append(x)
+    return out
+
+
+def check_segmentation(segm, h: int, w: int, what: str) -> None:
+    """Raise a ConfigError naming ``what`` unless ``segm`` is a COCO segmentation of an (h, w) image that
+    :func:`decode_segmentation` decodes correctly: compressed RLE (``size`` [h, w], run lengths >= 0 summing
+    to h * w), uncompressed RLE (the same, ``counts`` a list of ints) or polygons (lists of >= 3 (x, y) pairs
+    of finite numbers)."""
+    if isinstance(segm, list):
+        for poly in segm:
+            ok = isinstance(poly, list) and len(poly) >= 6 and len(poly) % 2 == 0
+            ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in poly)
+            if not ok:
+                raise ConfigError(f"expected {what} as polygons [[x1, y1, x2, y2, x3, y3, ...], ...], found "
+                                  f"{poly!r:.80}")
+        if not segm:
+            raise ConfigError(f"expected {what} as at least one polygon, found []")
+        return
+    if not isinstance(segm, dict) or "counts" not in segm or "size" not in segm:
+        raise ConfigError(f"expected {what} as COCO RLE {{'size': [H, W], 'counts': ...}} or polygons, found "
+                          f"{segm!r:.80}")
+    if list(segm["size"]) != [h, w]:
+        raise ConfigError(f"expected {what} of size [{h}, {w}] (the image's), found {segm['size']!r}")
+    counts = segm["counts"]
+    if isinstance(counts, list):
+        if not all(isinstance(c, int) and not isinstance(c, bool) for c in counts):
+            raise ConfigError(f"expected {what}'s uncompressed RLE counts as integers, found {counts!r:.80}")
+    elif isinstance(counts, (str, bytes)):
+        counts = compressed_rle_counts(counts)
+    else:
+        raise ConfigError(f"expected {what}'s RLE counts as a string or a list of integers, found "
+                          f"{type(counts).__name__}")
+    if any(c < 0 for c in counts) or sum(counts) != h * w:
+        raise ConfigError(f"expected {what}'s run lengths to be >= 0 and cover the {h}x{w} = {h * w} pixels, found "
+                          f"{len(counts)} runs summing to {sum(counts)} (min {min(counts, default=0)})")

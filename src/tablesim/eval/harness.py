@@ -14,6 +14,12 @@ With ``bop`` set instead of ``data``, the images, truth and object models come f
 (:mod:`tablesim.dataset.bop_input`: its targets only, no ``tablesim check``, no tracking, no learned or colour
 segmenter); the stages and the report are the same.
 
+With ``segmenter="results"`` the detections are another detector's masks: the COCO results file ``results``
+(:class:`~tablesim.perception.segment.ResultsSegmenter`, matched to the images by COCO image id, results under
+``score_threshold`` dropped), checked against the split's COCO file before any work; they are refined, posed and
+(static protocol, or ``reinit`` off) tracked like a segmenter's. :func:`evaluate_results` instead scores such a
+file's mask AP alone, running no stage.
+
 ``evaluate(..., overlays=N)`` also draws the first N images' detections and poses over their rgb
 (``OUT/overlays/{image_id:06d}.png``, :mod:`tablesim.eval.overlays`).
 """
@@ -36,6 +42,7 @@ from tablesim.dataset.bop import canonical_obj_ids, canonical_pose
 from tablesim.dataset.bop_input import BopDatasetReader, eval_catalog
 from tablesim.dataset.check import check_dataset
 from tablesim.dataset.coco import load_coco
+from tablesim.dataset.files import parse_split, split_ranges
 from tablesim.dataset.reader import DatasetReader, images_in, inside
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.eval.overlays import overlay_path, write_overlay
@@ -100,6 +107,8 @@ class EvalConfig:
     limit: int | None = None
     check: bool = True
     bop: str | None = None  # a standard BOP dataset ROOT/NAME instead of ``data`` (tablesim.dataset.bop_input)
+    results: str | None = None  # segmenter "results": the COCO results file it serves
+    score_threshold: float = 0.0  # segmenter "results": results scoring less are dropped
 
     def __post_init__(self):
         if (self.data is None) == (self.bop is None):
@@ -113,6 +122,7 @@ class EvalConfig:
                 raise ConfigError(f"the {self.segmenter} segmenter only knows tablesim's object classes, not those of "
                                   f"the BOP dataset {self.bop}: use --segmenter gt or degraded with --bop")
 
+        self._check_results()
         stages.validate("segmenter", self.segmenter, self.checkpoint)
         stages.validate("refiner", self.refine)
         for p in self.pose:
@@ -132,6 +142,29 @@ class EvalConfig:
         if self.limit is not None and (isinstance(self.limit, bool) or not isinstance(self.limit, int)
                                        or self.limit < 1):
             raise ConfigError(f"expected --limit >= 1 (images) or none for all, found {self.limit!r}")
+
+    def _check_results(self) -> None:
+        """The results segmenter's options: a file with it and only with it, on tablesim images as stored."""
+        if self.segmenter != "results":
+            if self.results is not None or self.score_threshold != 0.0:
+                raise ConfigError(f"a results file and score threshold are for --segmenter results; found segmenter "
+                                  f"{self.segmenter!r} with results={self.results!r}, score_threshold="
+                                  f"{self.score_threshold!r} (alone, --results scores the file's mask AP)")
+            return
+        if self.results is None:
+            raise ConfigError("the results segmenter serves another detector's masks: give the COCO results file "
+                              "(--results FILE)")
+        if self.bop is not None:
+            raise ConfigError(f"COCO results are matched to a tablesim dataset's COCO image ids; found --bop "
+                              f"{self.bop}: use --data with --segmenter results")
+        if self.augment != "none":
+            raise ConfigError(f"the results' masks were found on the stored images; --augment {self.augment} changes "
+                              f"them: use --augment none with --segmenter results")
+        if self.trackers and self.motion == "moving" and self.reinit:
+            raise ConfigError("the results' masks show the stored image, where the moving protocol starts; a "
+                              "re-detection on a later frame would serve them where the objects have moved: use "
+                              "--motion static, or --no-reinit (tracks start from the results and are never "
+                              "re-detected)")
 
     @property
     def trackers(self) -> tuple[str, ...]:
@@ -200,6 +233,9 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
     outlines only where poses are scored)."""
 
     out = ImageResult()
+    select = getattr(pipeline.segmenter, "select", None)  # a results segmenter serves this image's results
+    if select is not None:
+        select(sample.image_id)
     rgb, depth, gts, rng = prepare_inputs(cfg, sample)
     estimators = estimators if estimators is not None else make_pose_estimators(cfg.pose, catalog)
     kinds = list(dict.fromkeys(kind for _, kind, _ in cfg.stages()))
@@ -291,7 +327,7 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int], overlay_out: Path | Non
 
     split = open_split(cfg)
     catalog = eval_catalog(cfg.bop)
-    segmenter = stages.build("segmenter", cfg.segmenter, checkpoint=cfg.checkpoint)
+    segmenter = stages.build("segmenter", cfg.segmenter, checkpoint=cfg.checkpoint, **results_context(cfg))
     pipeline = Pipeline(segmenter, cfg.refine, None, None, catalog=catalog, seed=cfg.seed)
     estimators = make_pose_estimators(cfg.pose, catalog) if cfg.pose_scored else {}
     tracking = None
@@ -340,10 +376,43 @@ def check_data(data: str | Path, check: bool = True) -> Path:
 
 def validate(cfg: EvalConfig):
     """Fail before any long work: the dataset must load, have the split (with images), and pass ``tablesim
-    check`` (unless ``cfg.check`` is off; a BOP dataset is not checked, only read)."""
+    check`` (unless ``cfg.check`` is off; a BOP dataset is not checked, only read); a results segmenter's file
+    is read and every result checked against the split."""
     if cfg.bop is not None:
         return open_split(cfg)
-    return DatasetReader(check_data(cfg.data, cfg.check)).split(cfg.split)
+    split = DatasetReader(check_data(cfg.data, cfg.check)).split(cfg.split)
+    if cfg.segmenter == "results":
+        seg = stages.build("segmenter", "results", **results_context(cfg))
+        if seg.n_results and not seg.n_kept:
+            raise ConfigError(f"expected some results scoring at least --score-threshold {cfg.score_threshold}, found "
+                              f"none of the {seg.n_results} in {cfg.results}")
+    return split
+
+
+def split_coco(root: Path, split: str) -> dict:
+    """The COCO ground-truth dict of ``split`` of the tablesim dataset at ``root`` (a DatasetError without one)."""
+    manifest = read_json(root / "dataset.json")
+    images_in(manifest, split, root)
+    coco_files = manifest.get("files", {}).get("coco", {})
+    if split not in coco_files:
+        raise DatasetError(f"{root}: expected a COCO file for split {split!r}, found splits {sorted(coco_files)}")
+    return read_json(inside(root, coco_files[split], "the COCO file of split " + repr(split)))
+
+
+def results_context(cfg: EvalConfig) -> dict:
+    """The results segmenter's context for :func:`tablesim.perception.stages.build` (``{}`` for any other
+    segmenter): the file, the split's image sizes and class names (from its COCO file), the image ids of the
+    dataset's other splits and the score threshold."""
+    if cfg.segmenter != "results":
+        return {}
+    root = Path(cfg.data)
+    coco = split_coco(root, cfg.split)
+    cfg_ds = read_json(root / "dataset.json")["config"]
+    other = {i + 1: name for name, r in split_ranges(cfg_ds["num"], parse_split(cfg_ds["split"])).items()
+             if name != cfg.split for i in r}
+    return {"results": cfg.results, "score_threshold": cfg.score_threshold, "other_images": other,
+            "images": {im["id"]: (int(im["height"]), int(im["width"])) for im in coco["images"]},
+            "categories": {c["id"]: c["name"] for c in coco["categories"]}}
 
 
 def check_workers(workers) -> int:

@@ -159,12 +159,20 @@ def build_report(cfg, results, seconds: float) -> dict:
         timing[stage] = {"mean_s": float(np.mean(secs)) if secs else math.nan,
                          "per_object_s": float(np.sum(secs)) / n_obj if n_obj else math.nan}
     config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()
-              if not (k == "bop" and v is None)}  # "bop" only for a BOP dataset: tablesim reports stay as they were
+              if not _unset_option(cfg, k, v)}
     report = {"config": config, "images": len(results), "seconds": seconds, "classes": classes,
               "segmentation": segmentation, "pose": pose, "timing": timing, "stack": report_stack(cfg)}
     if cfg.trackers:
         report["tracking"] = tracking_section(cfg, results)
     return json_ready(report)
+
+
+def _unset_option(cfg, key: str, value) -> bool:
+    """A config entry reports leave out while unused, so tablesim reports stay as they were: ``bop`` (only for a
+    BOP dataset), ``results`` and ``score_threshold`` (only with a results segmenter's file)."""
+    if key == "bop":
+        return value is None
+    return key in ("results", "score_threshold") and getattr(cfg, "results", None) is None
 
 
 def report_stack(cfg) -> dict:

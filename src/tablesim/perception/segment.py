@@ -5,6 +5,9 @@
 - ``ColorSegmenter``: the thesis' colour-threshold proof of concept, given the scene's hue-to-label map.
 - ``DegradedSegmenter``: ground-truth masks eroded by a few pixels with a noisy boundary (seeded), imitating a
   low-resolution mask head such as Mask R-CNN's 28x28 one; the edge-refinement stage is measured with it.
+- ``ResultsSegmenter``: another detector's masks, read from a COCO results file (segm RLE or polygons with
+  scores and category ids) and served per image (``select(image_id)``), so they go through refine -> pose ->
+  track like ours.
 
 The learned segmenter is :mod:`tablesim.perception.learned`; :mod:`tablesim.perception.stages` builds all of them
 by name.
@@ -12,10 +15,16 @@ by name.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
 import cv2
 import numpy as np
 
+from tablesim.codecs import check_segmentation, decode_segmentation
 from tablesim.errors import ConfigError
+from tablesim.io import read_json
 from tablesim.perception.types import Detection
 
 
@@ -131,6 +140,91 @@ class ColorSegmenter:
                 if m.sum() >= self.min_pixels:
                     out.append(Detection(label, cid, 1.0, m))
         return out
+
+
+class ResultsSegmenter:
+    """Another detector's COCO results (``[{"image_id", "category_id", "segmentation", "score"}, ...]``: segm as
+    compressed or uncompressed RLE or polygons) served as detections, matched to images by COCO image id.
+
+    ``results`` is the list or the path of its JSON file; ``images`` maps the split's image ids to their (H, W);
+    ``categories`` maps category ids to class names; ``other_images`` (optional) maps the image ids of the
+    dataset's other splits to their split's name, so that a results file of another split is named as such.
+    Results scoring under ``score_threshold`` are dropped. Every result is checked when the segmenter is made
+    (its image, category, score and segmentation, which must decode to the image's size), so bad input fails
+    before any work, with a ConfigError naming ``results[k]``.
+
+    ``select(image_id)`` chooses the image the next calls serve (the evaluation harness selects each sample's);
+    a call gives that image's detections (file order, masks decoded per call), whatever frame it is given, so the
+    frame must show the scene of the selected image. ``needs_truth`` is False: it never reads the ground truth.
+    """
+
+    needs_truth = False
+
+    def __init__(self, results, images: Mapping[int, tuple[int, int]], categories: Mapping[int, str],
+                 score_threshold: float = 0.0, other_images: Mapping[int, str] | None = None):
+        if isinstance(score_threshold, bool) or not isinstance(score_threshold, (int, float)) \
+                or not math.isfinite(score_threshold):
+            raise ConfigError(f"expected the score threshold as a finite number, found {score_threshold!r}")
+        self.source = str(results) if isinstance(results, (str, Path)) else "the results"
+        if isinstance(results, (str, Path)):
+            results = read_json(results, ConfigError)
+        if not isinstance(results, list):
+            raise ConfigError(f"expected {self.source} as a COCO results list [{{image_id, category_id, "
+                              f"segmentation, score}}, ...], found {type(results).__name__}")
+        self.images, self.categories = dict(images), dict(categories)
+        self.score_threshold = float(score_threshold)
+        self.by_image: dict[int, list[dict]] = {i: [] for i in self.images}
+        other = dict(other_images or {})
+        for k, r in enumerate(results):
+            self._check(k, r, other)
+            if r["score"] >= self.score_threshold:
+                self.by_image[r["image_id"]].append(r)
+        self.n_results, self.n_kept = len(results), sum(len(v) for v in self.by_image.values())
+        self.image_id: int | None = None
+
+    def _check(self, k: int, r, other: dict) -> None:
+        where = f"results[{k}] of {self.source}"
+        if not isinstance(r, Mapping):
+            raise ConfigError(f"expected {where} as a dict, found {type(r).__name__}")
+        missing = [key for key in ("image_id", "category_id", "segmentation", "score") if key not in r]
+        if missing:
+            raise ConfigError(f"expected {where} to have image_id, category_id, segmentation and score, found it "
+                              f"without {missing}")
+        image_id, cid, score = r["image_id"], r["category_id"], r["score"]
+        for key, v in (("image_id", image_id), ("category_id", cid)):
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ConfigError(f"expected {where}'s {key} as an integer, found {v!r}")
+        if image_id not in self.images:
+            if image_id in other:
+                raise ConfigError(f"expected {where} to name an image of this split, found image_id {image_id!r} of "
+                                  f"split {other[image_id]!r}: are these results of another split?")
+            raise ConfigError(f"expected {where} to name an image of this split (ids {min(self.images)}.."
+                              f"{max(self.images)}), found image_id {image_id!r}")
+        if cid not in self.categories:
+            raise ConfigError(f"expected {where} to name a category in {sorted(self.categories)}, found "
+                              f"category_id {cid!r}")
+        if isinstance(score, bool) or not isinstance(score, (int, float)) or not math.isfinite(score):
+            raise ConfigError(f"expected {where}'s score as a finite number, found {score!r}")
+        check_segmentation(r["segmentation"], *self.images[image_id], f"{where}'s segmentation")
+
+    def select(self, image_id: int) -> ResultsSegmenter:
+        """Serve image ``image_id``'s results from now on (a ConfigError for an image the split lacks)."""
+        if image_id not in self.images:
+            raise ConfigError(f"expected an image id of the results' split, found {image_id!r}")
+        self.image_id = image_id
+        return self
+
+    def __call__(self, rgb, depth, camera, truth=None, rng=None) -> list[Detection]:
+        if self.image_id is None:
+            raise ConfigError("the results segmenter serves one image's results at a time: call "
+                              "select(image_id) first")
+        h, w = self.images[self.image_id]
+        if depth is not None and tuple(np.shape(depth)) != (h, w):
+            raise ConfigError(f"expected a frame of image {self.image_id}'s size {h}x{w}, found depth of shape "
+                              f"{np.shape(depth)}")
+        return [Detection(self.categories[r["category_id"]], int(r["category_id"]), float(r["score"]),
+                          decode_segmentation(r["segmentation"], h, w).astype(bool))
+                for r in self.by_image[self.image_id]]
 
 
 def _kmeans_pp_labels(pts: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:

@@ -1,7 +1,10 @@
 """The one registry of perception stage kinds: name -> factory, for segmenters, refiners, pose estimators and trackers.
 
-- ``segmenter``: ``gt``, ``degraded``, ``color``, ``learned`` (context: ``checkpoint``, a path, learned only);
-  a segmenter is ``seg(rgb, depth, camera, truth=None, rng=None) -> list[Detection]``;
+- ``segmenter``: ``gt``, ``degraded``, ``color``, ``learned`` (context: ``checkpoint``, a path, learned only),
+  ``results`` (another detector's COCO results; context: ``results``, the file or list, ``images`` {image id:
+  (H, W)}, ``categories`` {category id: name}, optional ``score_threshold`` and ``other_images``; see
+  :class:`~tablesim.perception.segment.ResultsSegmenter`); a segmenter is
+  ``seg(rgb, depth, camera, truth=None, rng=None) -> list[Detection]``;
 - ``refiner``: ``none`` (built as None), ``don``, ``grabcut``; a refiner is ``(detections, depth, camera) ->
   detections`` (one with ``needs_rgb``, GrabCut, also takes ``rgb=``);
 - ``pose``: ``mask``, ``mask_ray``, ``mesh`` (context: ``catalog``); an estimator is
@@ -25,7 +28,7 @@ from tablesim.errors import AssetError, ConfigError, unknown
 from tablesim.perception import learned
 from tablesim.perception.pose import MaskPose, MeshPose
 from tablesim.perception.refine import DonRefiner, GrabCutRefiner
-from tablesim.perception.segment import ColorSegmenter, DegradedSegmenter, GroundTruthSegmenter
+from tablesim.perception.segment import ColorSegmenter, DegradedSegmenter, GroundTruthSegmenter, ResultsSegmenter
 from tablesim.perception.track import GaussianTracker, ParticleTracker
 
 TRACKER_METHODS = ("initialize", "update", "add", "score")
@@ -44,6 +47,14 @@ def _learned(checkpoint=None, **_):
     return learned.LearnedSegmenter(checkpoint)
 
 
+def _results(results=None, images=None, categories=None, score_threshold=0.0, other_images=None, **_):
+    if results is None or images is None or categories is None:
+        raise ConfigError("the results segmenter serves a COCO results file: give results= (the file, e.g. "
+                          "`tablesim evaluate --segmenter results --results FILE`), images= and categories= (the "
+                          "split's image sizes and class names)")
+    return ResultsSegmenter(results, images, categories, score_threshold, other_images)
+
+
 def _mesh(catalog=None, **_):
     pose = MeshPose(catalog=catalog)
     pose.warmup()
@@ -60,6 +71,7 @@ REGISTRY: dict[str, dict[str, StageKind]] = {
         "degraded": (lambda **_: DegradedSegmenter(), None),
         "color": (lambda **_: ColorSegmenter(), None),
         "learned": (_learned, None),
+        "results": (_results, None),
     }),
     "refiner": _entries({
         "none": (lambda **_: None, None),
