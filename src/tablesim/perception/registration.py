@@ -33,6 +33,9 @@ import math
 import numpy as np
 
 S2_FLOOR = 1e-7  # m^2, (0.3 mm)^2: the variance never goes below this
+#: exponents of the CPD's Gaussians are cut at this value: exp(-60) ~ 1e-26 is nothing beside the outlier term, and
+#: it keeps float32 out of subnormal numbers (exp below about -87), which made every later product many times slower
+EXP_FLOOR = -60.0
 
 
 class Backend:
@@ -80,6 +83,10 @@ class Backend:
     def clip_min(self, a, lo: float):
         return np.maximum(a, lo) if self.lib == "numpy" else a.clamp(min=lo)
 
+    def clip_min_(self, a, lo: float):
+        """``a`` clipped below at ``lo``, in place."""
+        return np.maximum(a, lo, out=a) if self.lib == "numpy" else a.clamp_(min=lo)
+
     def cross(self, a, b):
         return np.cross(a, b) if self.lib == "numpy" else self.xp.linalg.cross(a, b)
 
@@ -105,6 +112,17 @@ class Backend:
 # ---------------------------------------------------------------------------------------------------- helpers
 
 
+def rowdot(bk: Backend, a, b):
+    """(...,) dot products of the last axes of ``a`` and ``b`` (..., 3): an einsum, several times faster than
+    ``(a * b).sum(axis=-1)`` over so short an axis."""
+    return bk.xp.einsum("...k,...k->...", a, b)
+
+
+def wsum(bk: Backend, wts, a):
+    """(B, k) weighted sums ``sum_m wts_m a_m`` of ``a`` (B, M, k) with ``wts`` (B, M), as a matrix product."""
+    return (wts[:, None, :] @ a)[:, 0, :]
+
+
 def posed(bk: Backend, Y, R, t):
     """(B, M, 3) model points under the transforms."""
     return Y @ R.swapaxes(1, 2) + t[:, None, :]
@@ -112,14 +130,14 @@ def posed(bk: Backend, Y, R, t):
 
 def sq_dists(bk: Backend, X, Q):
     """(B, M, N) squared distances between posed model points Q (B, M, 3) and observations X (B, N, 3)."""
-    d = (Q * Q).sum(axis=2)[:, :, None] + (X * X).sum(axis=2)[:, None, :] - 2.0 * (Q @ X.swapaxes(1, 2))
+    d = rowdot(bk, Q, Q)[:, :, None] + rowdot(bk, X, X)[:, None, :] - 2.0 * (Q @ X.swapaxes(1, 2))
     return bk.clip_min(d, 0.0)
 
 
 def front_facing(bk: Backend, Q, Yn, R, yw, eye):
     """(B, M) 0/1: the posed model points whose normal faces the camera centre ``eye`` (B, 3), times ``yw``."""
     n = Yn @ R.swapaxes(1, 2)
-    f = (n * (Q - eye[:, None, :])).sum(axis=2) < 0
+    f = rowdot(bk, n, Q - eye[:, None, :]) < 0
     return f * yw
 
 
@@ -160,11 +178,24 @@ def initial_variance(bk: Backend, X, xw, Q, pi):
     weightings: O(B (M + N)) instead of forming the (B, M, N) distances."""
     sp = bk.clip_min(pi.sum(axis=1), 1e-12)
     sx = bk.clip_min(xw.sum(axis=1), 1e-12)
-    mq = (pi[:, :, None] * Q).sum(axis=1) / sp[:, None]
-    mx = (xw[:, :, None] * X).sum(axis=1) / sx[:, None]
-    eq = (pi * (Q * Q).sum(axis=2)).sum(axis=1) / sp
-    ex = (xw * (X * X).sum(axis=2)).sum(axis=1) / sx
+    mq = wsum(bk, pi, Q) / sp[:, None]
+    mx = wsum(bk, xw, X) / sx[:, None]
+    eq = (pi * rowdot(bk, Q, Q)).sum(axis=1) / sp
+    ex = (xw * rowdot(bk, X, X)).sum(axis=1) / sx
     return bk.clip_min(eq + ex - 2.0 * (mq * mx).sum(axis=1), 1e-12) / 3.0
+
+
+def _gaussians(bk: Backend, Q, X, XX, pi, inv):
+    """(B, M, N) ``E_mn = pi_m exp(-|x_n - q_m|^2 inv)`` with the exponent cut at ``EXP_FLOOR`` (invisible model
+    points, ``pi_m = 0``, land there too). The whole exponent ``log pi_m - inv |q_m|^2 + 2 inv q_m . x_n -
+    inv |x_n|^2`` is one matrix product of augmented coordinates ``[2 inv q, log pi - inv |q|^2, 1]`` and
+    ``[x, 1, -inv |x|^2]``, so the (B, M, N) array is written once, then clipped and exponentiated in place."""
+    lead = bk.xp.log(bk.clip_min(pi, 1e-30)) - rowdot(bk, Q, Q) * inv[:, None]  # (B, M)
+    one_q, one_x = Q[:, :, :1] * 0 + 1, X[:, :, :1] * 0 + 1
+    Qa = bk.concat([Q * (2.0 * inv)[:, None, None], lead[:, :, None], one_q], 2)
+    Xa = bk.concat([X, one_x, -(XX * inv[:, None])[:, :, None]], 2)
+    E = Qa @ Xa.swapaxes(1, 2)
+    return bk.exp_(bk.clip_min_(E, EXP_FLOOR))
 
 
 def cpd_rigid(bk: Backend, X, xw, Y, Yn, yw, R, t, w: float = 0.1, iters: int = 20, s2=None,
@@ -177,9 +208,9 @@ def cpd_rigid(bk: Backend, X, xw, Y, Yn, yw, R, t, w: float = 0.1, iters: int = 
     ``r_n = xw_n / (sum_m E_mn + c)``, ``P 1 = E r``, ``P^T 1 = r * sum_m E_mn`` and ``P X = E (r X)``.
     """
     eye = _zeros_eye(bk, X, eye)
-    xp = bk.xp
     Nn = bk.clip_min(xw.sum(axis=1), 1.0)
-    XX = (X * X).sum(axis=2)
+    XX = rowdot(bk, X, X)
+    ones_m = yw[:, None, :] * 0 + 1  # (B, 1, M)
     for _ in range(iters):
         Q = posed(bk, Y, R, t)
         vis = front_facing(bk, Q, Yn, R, yw, eye) if visibility else yw
@@ -188,27 +219,22 @@ def cpd_rigid(bk: Backend, X, xw, Y, Yn, yw, R, t, w: float = 0.1, iters: int = 
         if s2 is None:
             s2 = initial_variance(bk, X, xw, Q, pi)
         inv = 1.0 / (2.0 * s2)
-        with np.errstate(divide="ignore"):
-            a = xp.log(pi) - (Q * Q).sum(axis=2) * inv[:, None]  # (B, M), -inf where invisible
-        E = Q @ X.swapaxes(1, 2)
-        E *= (2.0 * inv)[:, None, None]
-        E += a[:, :, None]
-        E -= (XX * inv[:, None])[:, None, :]
-        E = bk.exp_(E)
+        E = _gaussians(bk, Q, X, XX, pi, inv)
         c = (2.0 * math.pi * s2) ** 1.5 * (w / (1.0 - w)) / Nn
-        S = E.sum(axis=1)  # (B, N)
+        S = (ones_m @ E)[:, 0, :]  # (B, N): sum over the model points (a matrix product beats a strided sum)
         r = xw / (S + c[:, None])
-        P1 = (E @ r[:, :, None])[:, :, 0]  # (B, M)
+        PrX = E @ bk.concat([r[:, :, None], X * r[:, :, None]], 2)  # (B, M, 4): P 1 and P X in one product
+        P1, PX = PrX[:, :, 0], PrX[:, :, 1:]
         Pt1 = r * S  # (B, N)
-        PX = E @ (X * r[:, :, None])  # (B, M, 3)
         NP = bk.clip_min(P1.sum(axis=1), 1e-12)
-        mu_x = (Pt1[:, :, None] * X).sum(axis=1) / NP[:, None]
-        mu_y = (P1[:, :, None] * Y).sum(axis=1) / NP[:, None]
+        mu_x = wsum(bk, Pt1, X) / NP[:, None]
+        mu_y = wsum(bk, P1, Y) / NP[:, None]
         A = PX.swapaxes(1, 2) @ Y - NP[:, None, None] * (mu_x[:, :, None] * mu_y[:, None, :])
         R = proper_rotation(bk, A)
         t = mu_x - (R @ mu_y[:, :, None])[:, :, 0]
-        Xh2 = (Pt1 * ((X - mu_x[:, None, :]) ** 2).sum(axis=2)).sum(axis=1)
-        Yh2 = (P1 * ((Y - mu_y[:, None, :]) ** 2).sum(axis=2)).sum(axis=1)
+        Xc, Yc = X - mu_x[:, None, :], Y - mu_y[:, None, :]
+        Xh2 = (Pt1 * rowdot(bk, Xc, Xc)).sum(axis=1)
+        Yh2 = (P1 * rowdot(bk, Yc, Yc)).sum(axis=1)
         trAR = (A * R).sum(axis=(1, 2))
         s2 = bk.clip_min((Xh2 - 2.0 * trAR + Yh2) / (3.0 * NP), S2_FLOOR)
     return R, t, s2
@@ -218,13 +244,16 @@ def cpd_rigid(bk: Backend, X, xw, Y, Yn, yw, R, t, w: float = 0.1, iters: int = 
 
 
 def nearest_visible(bk: Backend, X, Q, vis):
-    """Index (B, N) of the nearest visible posed model point to each observation, and the distance (B, N)."""
-    E = Q @ X.swapaxes(1, 2)
+    """Index (B, N) of the nearest visible posed model point to each observation, the point (B, N, 3) and the
+    distance (B, N). The (B, N, M) score matrix keeps the model points along its last, contiguous axis, where
+    ``argmin`` is several times faster than across rows."""
+    E = X @ Q.swapaxes(1, 2)
     E *= -2.0
-    E += ((Q * Q).sum(axis=2) + (1.0 - vis) * 1e6)[:, :, None]
-    j = E.argmin(axis=1)
+    E += (rowdot(bk, Q, Q) + (1.0 - vis) * 1e6)[:, None, :]
+    j = E.argmin(axis=2)
     q = bk.gather_rows(Q, j)
-    d = bk.xp.sqrt(((X - q) ** 2).sum(axis=2))
+    dx = X - q
+    d = bk.xp.sqrt(rowdot(bk, dx, dx))
     return j, q, d
 
 
@@ -243,13 +272,13 @@ def icp_point_to_plane(bk: Backend, X, xw, Y, Yn, yw, R, t, iters: int = 10, max
         j, q, d = nearest_visible(bk, X, Q, vis)
         n = bk.gather_rows(Yn @ R.swapaxes(1, 2), j)
         wgt = xw * (d < 3.0 * tau) / (1.0 + (d / tau) ** 2)
-        r = ((X - q) * n).sum(axis=2)  # (B, N)
+        r = rowdot(bk, X - q, n)  # (B, N)
         J = bk.concat([bk.cross(q, n), n], 2)
         H = (J * wgt[:, :, None]).swapaxes(1, 2) @ J
         # Levenberg damping relative to H's scale: keeps the step finite along a symmetry's null direction
         lam = 1e-4 * (H * bk.asarray(np.eye(6))[None]).sum(axis=(1, 2)) / 6.0 + 1e-12
         H = H + lam[:, None, None] * bk.asarray(np.eye(6))[None]
-        g = (J * (wgt * r)[:, :, None]).sum(axis=1)[:, :, None]
+        g = wsum(bk, wgt * r, J)[:, :, None]
         xi = bk.xp.linalg.solve(H, g)[:, :, 0]
         dR = rodrigues(bk, xi[:, :3])
         R = dR @ R
@@ -274,7 +303,7 @@ def fit_scores(bk: Backend, X, xw, Y, Yn, yw, R, t, depth, K, tau: float = 0.005
     vis = front_facing(bk, Q, Yn, R, yw, eye)
     j, q, d = nearest_visible(bk, X, Q, vis)
     n = bk.gather_rows(Yn @ R.swapaxes(1, 2), j)
-    d_plane = ((X - q) * n).sum(axis=2).abs() if bk.lib == "torch" else np.abs(((X - q) * n).sum(axis=2))
+    d_plane = abs(rowdot(bk, X - q, n))
     Nn = bk.clip_min(xw.sum(axis=1), 1.0)
     inl = (xw * ((d_plane < tau) & (d < lateral))).sum(axis=1) / Nn
     if depth is None:
