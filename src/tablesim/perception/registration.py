@@ -99,6 +99,20 @@ class Backend:
             return np.take_along_axis(a, idx[:, :, None], axis=1)
         return self.xp.gather(a, 1, idx[:, :, None].expand(-1, -1, a.shape[2]))
 
+    def take(self, a, idx):
+        """a (B, M), idx (B, K) -> (B, K)."""
+        if self.lib == "numpy":
+            return np.take_along_axis(a, idx, axis=1)
+        return self.xp.gather(a, 1, idx)
+
+    def visible_first(self, vis):
+        """(B, K) indices of each row's entries with ``vis`` > 0 first (in order), then the others; K is the
+        largest count of such entries in a row (at least 1)."""
+        k = max(1, int(self.numpy((vis > 0).sum(axis=1)).max()))
+        if self.lib == "numpy":
+            return np.argsort(vis <= 0, axis=1, kind="stable")[:, :k]
+        return self.xp.argsort((vis <= 0).to(self.xp.uint8), dim=1, stable=True)[:, :k]
+
     def exp_(self, a):
         return np.exp(a, out=a) if self.lib == "numpy" else a.exp_()
 
@@ -210,7 +224,6 @@ def cpd_rigid(bk: Backend, X, xw, Y, Yn, yw, R, t, w: float = 0.1, iters: int = 
     eye = _zeros_eye(bk, X, eye)
     Nn = bk.clip_min(xw.sum(axis=1), 1.0)
     XX = rowdot(bk, X, X)
-    ones_m = yw[:, None, :] * 0 + 1  # (B, 1, M)
     for _ in range(iters):
         Q = posed(bk, Y, R, t)
         vis = front_facing(bk, Q, Yn, R, yw, eye) if visibility else yw
@@ -219,20 +232,23 @@ def cpd_rigid(bk: Backend, X, xw, Y, Yn, yw, R, t, w: float = 0.1, iters: int = 
         if s2 is None:
             s2 = initial_variance(bk, X, xw, Q, pi)
         inv = 1.0 / (2.0 * s2)
-        E = _gaussians(bk, Q, X, XX, pi, inv)
+        # only the visible model points (pi > 0) take part; the others would only add exp(EXP_FLOOR) terms
+        idx = bk.visible_first(pi)
+        Qv, Yv, pi = bk.gather_rows(Q, idx), bk.gather_rows(Y, idx), bk.take(pi, idx)
+        E = _gaussians(bk, Qv, X, XX, pi, inv)
         c = (2.0 * math.pi * s2) ** 1.5 * (w / (1.0 - w)) / Nn
-        S = (ones_m @ E)[:, 0, :]  # (B, N): sum over the model points (a matrix product beats a strided sum)
+        S = ((pi[:, None, :] * 0 + 1) @ E)[:, 0, :]  # (B, N): sum over the model points, as a product
         r = xw / (S + c[:, None])
         PrX = E @ bk.concat([r[:, :, None], X * r[:, :, None]], 2)  # (B, M, 4): P 1 and P X in one product
         P1, PX = PrX[:, :, 0], PrX[:, :, 1:]
         Pt1 = r * S  # (B, N)
         NP = bk.clip_min(P1.sum(axis=1), 1e-12)
         mu_x = wsum(bk, Pt1, X) / NP[:, None]
-        mu_y = wsum(bk, P1, Y) / NP[:, None]
-        A = PX.swapaxes(1, 2) @ Y - NP[:, None, None] * (mu_x[:, :, None] * mu_y[:, None, :])
+        mu_y = wsum(bk, P1, Yv) / NP[:, None]
+        A = PX.swapaxes(1, 2) @ Yv - NP[:, None, None] * (mu_x[:, :, None] * mu_y[:, None, :])
         R = proper_rotation(bk, A)
         t = mu_x - (R @ mu_y[:, :, None])[:, :, 0]
-        Xc, Yc = X - mu_x[:, None, :], Y - mu_y[:, None, :]
+        Xc, Yc = X - mu_x[:, None, :], Yv - mu_y[:, None, :]
         Xh2 = (Pt1 * rowdot(bk, Xc, Xc)).sum(axis=1)
         Yh2 = (P1 * rowdot(bk, Yc, Yc)).sum(axis=1)
         trAR = (A * R).sum(axis=(1, 2))
@@ -246,11 +262,14 @@ def cpd_rigid(bk: Backend, X, xw, Y, Yn, yw, R, t, w: float = 0.1, iters: int = 
 def nearest_visible(bk: Backend, X, Q, vis):
     """Index (B, N) of the nearest visible posed model point to each observation, the point (B, N, 3) and the
     distance (B, N). The (B, N, M) score matrix keeps the model points along its last, contiguous axis, where
-    ``argmin`` is several times faster than across rows."""
-    E = X @ Q.swapaxes(1, 2)
+    ``argmin`` is several times faster than across rows, and only the visible model points (and as many others
+    as the problem with the most visible ones has more) take part."""
+    idx = bk.visible_first(vis)
+    Qv, vis_v = bk.gather_rows(Q, idx), bk.take(vis, idx)
+    E = X @ Qv.swapaxes(1, 2)
     E *= -2.0
-    E += (rowdot(bk, Q, Q) + (1.0 - vis) * 1e6)[:, None, :]
-    j = E.argmin(axis=2)
+    E += (rowdot(bk, Qv, Qv) + (1.0 - vis_v) * 1e6)[:, None, :]
+    j = bk.take(idx, E.argmin(axis=2))
     q = bk.gather_rows(Q, j)
     dx = X - q
     d = bk.xp.sqrt(rowdot(bk, dx, dx))
