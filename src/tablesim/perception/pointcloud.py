@@ -44,6 +44,53 @@ def remove_statistical_outliers(points: np.ndarray, k: int = 8, ratio: float = 2
     return points[keep], keep
 
 
+def mask_points_without_outliers(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, k: int = 8, ratio: float = 2.0,
+                                 radius: int = 2) -> np.ndarray:
+    """:func:`mask_points` then :func:`remove_statistical_outliers`, with each point's ``k`` nearest neighbours
+    looked for among the masked points of its (2 radius + 1)^2 pixel window instead of a KD-tree over the cloud.
+
+    On a depth image a point's nearest 3D neighbours are its image neighbours (a surface's neighbouring points
+    project to neighbouring pixels, points of other surfaces are far in depth), so the kept points are the same
+    but for a few at depth edges, in a fraction of the time; a point with fewer than ``k`` neighbours in its
+    window is an outlier. Returns the kept points (n, 3) in :func:`mask_points`' (row-major) order."""
+    depth = np.asarray(depth)
+    mask = np.asarray(mask, dtype=bool)
+    if depth.ndim != 2 or mask.shape != depth.shape:
+        raise ConfigError(f"expected an (H, W) depth and a mask of the same shape, found {depth.shape}, {mask.shape}")
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return np.zeros((0, 3))
+    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    z = depth[r0:r1, c0:c1].astype(np.float64)
+    valid = mask[r0:r1, c0:c1] & (z > 0)
+    v, u = np.nonzero(valid)
+    zz = z[v, u]
+    pts = np.stack([(u + c0 - K[0, 2]) * zz / K[0, 0], (v + r0 - K[1, 2]) * zz / K[1, 1], zz], axis=1)
+    n = len(pts)
+    if n <= k + 1:
+        return pts
+    h, w = valid.shape
+    grid = np.full((3, h + 2 * radius, w + 2 * radius), np.inf, dtype=np.float32)
+    grid[:, v + radius, u + radius] = pts.T
+    centre = grid[:, radius:radius + h, radius:radius + w]
+    d2 = np.empty(((2 * radius + 1) ** 2 - 1, h, w), dtype=np.float32)
+    j = 0
+    with np.errstate(invalid="ignore"):  # inf - inf where neither pixel has a point: no neighbour (nan -> inf)
+        for dv in range(2 * radius + 1):
+            for du in range(2 * radius + 1):
+                if (dv, du) != (radius, radius):
+                    diff = grid[:, dv:dv + h, du:du + w] - centre
+                    d2[j] = np.einsum("kij,kij->ij", diff, diff)
+                    j += 1
+    d = np.sqrt(np.nan_to_num(d2[:, v, u].T, nan=np.inf))  # (n, window - 1) distances to the window's points
+    mean_d = np.partition(d, k - 1, axis=1)[:, :k].mean(axis=1, dtype=np.float64)
+    ok = np.isfinite(mean_d)
+    if ok.sum() <= 1:
+        return pts
+    keep = ok & (mean_d <= mean_d[ok].mean() + ratio * mean_d[ok].std())
+    return pts[keep]
+
+
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     """One point per occupied voxel of edge ``voxel`` (m): the mean of the points in it (deterministic order)."""
     points = np.asarray(points, dtype=np.float64)

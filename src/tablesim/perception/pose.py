@@ -27,7 +27,7 @@ from tablesim.perception import registration as reg
 from tablesim.perception.pointcloud import (
     depth_noise_level,
     downsample_to,
-    mask_points,
+    mask_points_without_outliers,
     remove_statistical_outliers,
     smooth_masked_depth,
 )
@@ -209,6 +209,15 @@ def _class_model(cls, n_coarse: int, n_fine: int, yaws: int, generic: bool) -> _
     return _ClassModel(cls, Yc, Nc, Yf, Nf, np.array(keep))
 
 
+def _best_per_owner(cost: np.ndarray, owner: np.ndarray, n: int, keep: int) -> np.ndarray:
+    """Indices of the ``keep`` lowest-cost hypotheses of each of the ``n`` owners (ties: the earlier first)."""
+    sel = []
+    for i in range(n):
+        idx = np.flatnonzero(owner == i)
+        sel += list(idx[np.argsort(cost[idx], kind="stable")[:keep]])
+    return np.array(sel, dtype=np.int64)
+
+
 @dataclass
 class _Instance:
     k: int
@@ -244,7 +253,8 @@ class MeshPose:
                  w: float = 0.1, yaws: int = 6, generic: bool = True,
                  schedule: tuple[tuple[int, int], ...] = ((4, 8), (8, 2)), n_coarse: int = 80,
                  n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 4,
-                 icp_iters: int = 10, min_points: int = 30, outlier_k: int = 8, outlier_ratio: float = 2.0,
+                 icp_iters: int = 10, prescreen: int = 0, min_points: int = 30, outlier_k: int = 8,
+                 outlier_ratio: float = 2.0,
                  denoise_above: float = 0.004, denoise_target: float = 0.004, denoise_max_radius: int = 6):
         if catalog is None:
 
@@ -256,7 +266,7 @@ class MeshPose:
         self.w, self.yaws, self.generic = float(w), int(yaws), bool(generic)
         self.schedule = tuple((int(i), int(k)) for i, k in schedule)
         self.n_coarse, self.n_fine, self.m_coarse, self.m_fine = n_coarse, n_fine, m_coarse, m_fine
-        self.fine_cpd_iters, self.icp_iters = fine_cpd_iters, icp_iters
+        self.fine_cpd_iters, self.icp_iters, self.prescreen = fine_cpd_iters, icp_iters, int(prescreen)
         self.min_points, self.outlier_k, self.outlier_ratio = min_points, outlier_k, outlier_ratio
         self.denoise_above, self.denoise_target = float(denoise_above), float(denoise_target)
         self.denoise_max_radius = int(denoise_max_radius)
@@ -295,7 +305,8 @@ class MeshPose:
                 sel = np.asarray(det.mask, dtype=bool) & (depth > 0)
                 smoothed[sel] = depth[sel]
             sigma = sigma / (2 * r + 1)
-        inst = self._instance(det, mask_points(depth, K, det.mask), k)
+        pts = mask_points_without_outliers(depth, K, det.mask, self.outlier_k, self.outlier_ratio)
+        inst = self._instance(det, pts, k, remove_outliers=False)
         if inst is not None:
             inst.noise = sigma
         return inst
@@ -390,21 +401,20 @@ class MeshPose:
         R, t = bk.asarray(R0), bk.asarray(np.concatenate(t0))
         s2 = None
         # ---- coarse CPD with successive halving: all hypotheses a few iterations, then the best ones on
-        for iters, keep in self.schedule:
+        # (with ``prescreen``, first only the best initial poses by their fit score, before any iteration)
+        stages = ([(0, self.prescreen)] if self.prescreen else []) + list(self.schedule)
+        for iters, keep in stages:
             X, xw, Y, Yn, yw = self._pack([insts[i].coarse - centre[i] for i in owner],
                                           [(insts[i].model.Yc, insts[i].model.Nc) for i in owner])
             eye = bk.asarray(-centre[owner])
-            R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, iters, s2=s2, eye=eye)
+            if iters:
+                R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, iters, s2=s2, eye=eye)
             inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.006, eye=eye)
-            cost = bk.numpy(1.0 - inl + viol)
-            sel = []
-            for i in range(len(insts)):
-                idx = np.flatnonzero(owner == i)
-                sel += list(idx[np.argsort(cost[idx], kind="stable")[:keep]])
-            sel = np.array(sel)
+            sel = _best_per_owner(bk.numpy(1.0 - inl + viol), owner, len(insts), keep)
             owner, hyp = owner[sel], hyp[sel]
             sel_t = bk.asindex(sel)
-            R, t, s2 = R[sel_t], t[sel_t], s2[sel_t]
+            R, t = R[sel_t], t[sel_t]
+            s2 = None if s2 is None else s2[sel_t]
         # ---- fine: CPD on more points, point-to-plane ICP, final score
         X, xw, Y, Yn, yw = self._pack([insts[i].fine - centre[i] for i in owner],
                                       [(insts[i].model.Yf, insts[i].model.Nf) for i in owner])

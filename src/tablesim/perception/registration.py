@@ -95,14 +95,15 @@ class Backend:
 
     def gather_rows(self, a, idx):
         """a (B, M, k), idx (B, N) -> (B, N, k)."""
-        if self.lib == "numpy":
-            return np.take_along_axis(a, idx[:, :, None], axis=1)
+        if self.lib == "numpy":  # flat indices: several times faster than take_along_axis at these sizes
+            B, M, k = a.shape
+            return a.reshape(B * M, k)[_flat(idx, M)].reshape(idx.shape[0], idx.shape[1], k)
         return self.xp.gather(a, 1, idx[:, :, None].expand(-1, -1, a.shape[2]))
 
     def take(self, a, idx):
         """a (B, M), idx (B, K) -> (B, K)."""
         if self.lib == "numpy":
-            return np.take_along_axis(a, idx, axis=1)
+            return a.reshape(-1)[_flat(idx, a.shape[1])].reshape(idx.shape)
         return self.xp.gather(a, 1, idx)
 
     def visible_first(self, vis):
@@ -124,6 +125,11 @@ class Backend:
 
 
 # ---------------------------------------------------------------------------------------------------- helpers
+
+
+def _flat(idx: np.ndarray, M: int) -> np.ndarray:
+    """Row indices ``idx`` (B, K) into rows of length ``M`` as indices into the flattened (B * M) array."""
+    return (idx + (np.arange(idx.shape[0]) * M)[:, None]).reshape(-1)
 
 
 def rowdot(bk: Backend, a, b):
