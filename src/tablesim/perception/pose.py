@@ -251,10 +251,9 @@ class MeshPose:
 
     def __init__(self, catalog=None, backend: str = "numpy", device: str | None = None, dtype: str = "float32",
                  w: float = 0.1, yaws: int = 6, generic: bool = True,
-                 schedule: tuple[tuple[int, int], ...] = ((4, 8), (8, 2)), n_coarse: int = 80,
-                 n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 4,
-                 icp_iters: int = 10, prescreen: int = 0, min_points: int = 30, outlier_k: int = 8,
-                 outlier_ratio: float = 2.0,
+                 schedule: tuple[tuple[int, int], ...] = ((3, 8), (6, 2)), n_coarse: int = 56,
+                 n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 2,
+                 icp_iters: int = 7, min_points: int = 30, outlier_k: int = 8, outlier_ratio: float = 2.0,
                  denoise_above: float = 0.004, denoise_target: float = 0.004, denoise_max_radius: int = 6):
         if catalog is None:
 
@@ -266,7 +265,7 @@ class MeshPose:
         self.w, self.yaws, self.generic = float(w), int(yaws), bool(generic)
         self.schedule = tuple((int(i), int(k)) for i, k in schedule)
         self.n_coarse, self.n_fine, self.m_coarse, self.m_fine = n_coarse, n_fine, m_coarse, m_fine
-        self.fine_cpd_iters, self.icp_iters, self.prescreen = fine_cpd_iters, icp_iters, int(prescreen)
+        self.fine_cpd_iters, self.icp_iters = fine_cpd_iters, icp_iters
         self.min_points, self.outlier_k, self.outlier_ratio = min_points, outlier_k, outlier_ratio
         self.denoise_above, self.denoise_target = float(denoise_above), float(denoise_target)
         self.denoise_max_radius = int(denoise_max_radius)
@@ -401,20 +400,16 @@ class MeshPose:
         R, t = bk.asarray(R0), bk.asarray(np.concatenate(t0))
         s2 = None
         # ---- coarse CPD with successive halving: all hypotheses a few iterations, then the best ones on
-        # (with ``prescreen``, first only the best initial poses by their fit score, before any iteration)
-        stages = ([(0, self.prescreen)] if self.prescreen else []) + list(self.schedule)
-        for iters, keep in stages:
+        for iters, keep in self.schedule:
             X, xw, Y, Yn, yw = self._pack([insts[i].coarse - centre[i] for i in owner],
                                           [(insts[i].model.Yc, insts[i].model.Nc) for i in owner])
             eye = bk.asarray(-centre[owner])
-            if iters:
-                R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, iters, s2=s2, eye=eye)
+            R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, iters, s2=s2, eye=eye)
             inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.006, eye=eye)
             sel = _best_per_owner(bk.numpy(1.0 - inl + viol), owner, len(insts), keep)
             owner, hyp = owner[sel], hyp[sel]
             sel_t = bk.asindex(sel)
-            R, t = R[sel_t], t[sel_t]
-            s2 = None if s2 is None else s2[sel_t]
+            R, t, s2 = R[sel_t], t[sel_t], s2[sel_t]
         # ---- fine: CPD on more points, point-to-plane ICP, final score
         X, xw, Y, Yn, yw = self._pack([insts[i].fine - centre[i] for i in owner],
                                       [(insts[i].model.Yf, insts[i].model.Nf) for i in owner])
