@@ -2,15 +2,15 @@
 
     .venv/bin/python tools/bench_pose.py --data data/pose_ds --split val --ref-objects 15 --noise heavy
 
-Both get the same inputs: the ground-truth visible masks of the split's images, back-projected and cleaned by
-the same statistical outlier removal. MeshPose runs on every image (all instances of an image in one batched
-call), on the clean depth and, with ``--noise``, on the same images with that test-time depth noise (drawn
-exactly as ``tablesim evaluate --noise`` draws it, so the numbers match the harness). The reference runs on
-``--ref-objects`` objects spread evenly over the split (it takes about a second per object and initial
-rotation), from the single initial rotation MeshPose's winning hypothesis started from (so it is spared the
+Both get the same inputs: the ground-truth visible masks of the split's images, back-projected and cleaned by the
+same statistical outlier removal (``mask_points_without_outliers``). MeshPose runs on every image (all instances of
+an image in one batched call), on the clean depth and, with ``--noise``, on the same images with that test-time
+depth noise (drawn exactly as ``tablesim evaluate --noise`` draws it, so the numbers match the harness). The
+reference runs on ``--ref-objects`` objects spread evenly over the split (it takes about a second per object and
+initial rotation), from the single initial rotation MeshPose's winning hypothesis started from (so it is spared the
 search over initial rotations, and its time is per one start), on the 1000-point model and up to 500 observed
-points; MeshPose's accuracy and time on exactly those objects stand beside it. Writes "## Pose estimation"
-into docs/benchmarks.md.
+points; MeshPose's accuracy and time on exactly those objects stand beside it. Writes "## Pose estimation" into
+docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import cpd_reference  # noqa: E402
 from tablesim import metrics  # noqa: E402
 from tablesim.catalog import load_catalog  # noqa: E402
 from tablesim.dataset.reader import DatasetReader  # noqa: E402
-from tablesim.perception.pointcloud import downsample_to, mask_points, remove_statistical_outliers  # noqa: E402
+from tablesim.perception.pointcloud import downsample_to, mask_points_without_outliers  # noqa: E402
 from tablesim.perception.pose import MaskPose, MeshPose  # noqa: E402
 from tablesim.perception.types import Detection  # noqa: E402
 
@@ -65,18 +65,20 @@ def main(argv=None) -> None:
     est.warmup()
     mask_b = MaskPose(bias="ray_class", catalog=cat)
     err = {"mesh": {}, "mask_ray": {}, "noisy": {}}
-    secs = {"mesh": 0.0, "noisy": 0.0}
+    secs = {"mesh": 0.0, "noisy": 0.0, "mesh_cpu": 0.0}
     count = 0
-    objs = []  # (label, sample index, detection index, MeshPose error, MeshPose ms per object in that frame, R0)
+    objs = []  # (label, sample index, detection index, MeshPose error, MeshPose ms per object in that frame, R0,
+    #            MeshPose CPU ms per object in that frame)
     for s in range(n):
         smp = split[s]
         gts = [g for g in smp.gts if g.mask_visib.any()]
         dets = [Detection(g.label, g.category_id, 1.0, g.mask_visib) for g in gts]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = est(dets, smp.depth, smp.camera)
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         inits = list(est.last_initial_rotations)
         secs["mesh"] += dt
+        secs["mesh_cpu"] += dc
         count += len(dets)
         for k, (g, e, m) in enumerate(zip(gts, res, mask_b(dets, smp.depth, smp.camera))):
             cls = cat.get(g.label)
@@ -85,7 +87,7 @@ def main(argv=None) -> None:
             dm = metrics.adds(g.T_cam_obj[:3, :3], m.T_cam_obj[:3, 3], g.T_cam_obj[:3, :3], g.T_cam_obj[:3, 3],
                               cls.model_points) if m.status == "ok" else np.inf
             err["mask_ray"].setdefault(g.label, []).append(dm)
-            objs.append((g.label, s, k, d, 1000 * dt / len(dets), inits[k]))
+            objs.append((g.label, s, k, d, 1000 * dt / len(dets), inits[k], 1000 * dc / len(dets)))
         if args.noise != "none":
             _, depth, gts_n, _ = prepare_inputs(noise_cfg, smp)
             dets_n = [Detection(g.label, g.category_id, 1.0, g.mask_visib) for g in gts_n]
@@ -97,21 +99,21 @@ def main(argv=None) -> None:
                 err["noisy"].setdefault(g.label, []).append(d)
     # ---- the reference on objects spread evenly over the split, from MeshPose's winning initial rotation
     pick = np.unique(np.linspace(0, len(objs) - 1, min(args.ref_objects, len(objs))).round().astype(int))
-    ref = []  # (label, reference error, reference ms, MeshPose error, MeshPose ms)
+    ref = []  # (label, reference error, reference ms, MeshPose error, MeshPose ms, reference / MeshPose CPU ms)
     for j in pick:
-        label, s, k, d_mesh, ms_mesh, R0 = objs[j]
+        label, s, k, d_mesh, ms_mesh, R0, cpu_mesh = objs[j]
         if R0 is None:
             continue
         smp = split[s]
         g = [g for g in smp.gts if g.mask_visib.any()][k]
         cls = cat.get(label)
-        t1 = time.perf_counter()
-        pts = mask_points(smp.depth, smp.camera.K, g.mask_visib)
-        pts, _ = remove_statistical_outliers(pts, est.outlier_k, est.outlier_ratio)
+        t1, c1 = time.perf_counter(), time.process_time()
+        pts = mask_points_without_outliers(smp.depth, smp.camera.K, g.mask_visib, est.outlier_k, est.outlier_ratio)
         X = downsample_to(pts, 500, cls.diameter)
         Y = cls.model_points[np.linspace(0, len(cls.model_points) - 1, 1000).round().astype(int)]
         T = cpd_reference.register(X, Y, R0[None])
-        ref.append((label, _adds(cls, T, g.T_cam_obj), 1000 * (time.perf_counter() - t1), d_mesh, ms_mesh))
+        ref.append((label, _adds(cls, T, g.T_cam_obj), 1000 * (time.perf_counter() - t1), d_mesh, ms_mesh,
+                    1000 * (time.process_time() - c1), cpu_mesh))
     names = [c for c in cat.names if c in err["mesh"]]
 
     def row(kind, label):
@@ -163,7 +165,8 @@ def main(argv=None) -> None:
         "",
         f"Time per object (wall clock, whole frame batched, incl. back-projection, outlier removal and smoothing): "
         f"mesh_pose {ms_mesh:.1f} ms clean" + (f", {ms_noisy:.1f} ms under `{args.noise}`" if noisy else "")
-        + ". Thesis: 1-16 s per scene (probreg CPD).",
+        + f" (CPU time of the process, less disturbed by other work on the shared cores: "
+        f"{1000 * secs['mesh_cpu'] / max(1, count):.1f} ms clean). Thesis: 1-16 s per scene (probreg CPD).",
         "",
     ]
     if ref:
@@ -171,20 +174,22 @@ def main(argv=None) -> None:
         e_mesh = np.array([r[3] for r in ref])
         t_ref = np.mean([r[2] for r in ref])
         t_mesh = np.mean([r[4] for r in ref])
+        c_ref, c_mesh = np.mean([r[5] for r in ref]), np.mean([r[6] for r in ref])
         lines += [
             f"Reference: textbook dense CPD (tools/cpd_reference.py: full P matrix, uniform priors, at most 50 "
             f"iterations) on {len(ref)} objects spread evenly over the split, clean depth, started from the one "
             "initial rotation MeshPose's returned hypothesis started from (MeshPose searches all of its initial "
             "rotations; the reference gets the winning one for free), 1000 model points, up to 500 observed.",
             "",
-            "| on these objects | ADD-S AUC | mean ADD-S (mm) | max ADD-S (mm) | ms per object |",
-            "|---|---|---|---|---|",
+            "| on these objects | ADD-S AUC | mean ADD-S (mm) | max ADD-S (mm) | ms per object | CPU ms per object |",
+            "|---|---|---|---|---|---|",
             f"| mesh_pose (all initial rotations, batched) | {metrics.adds_auc(e_mesh):.1f} | "
-            f"{1000 * e_mesh.mean():.2f} | {1000 * e_mesh.max():.1f} | {t_mesh:.1f} |",
+            f"{1000 * e_mesh.mean():.2f} | {1000 * e_mesh.max():.1f} | {t_mesh:.1f} | {c_mesh:.1f} |",
             f"| reference CPD (one initial rotation) | {metrics.adds_auc(e_ref):.1f} | {1000 * e_ref.mean():.2f} | "
-            f"{1000 * e_ref.max():.1f} | {t_ref:.0f} |",
+            f"{1000 * e_ref.max():.1f} | {t_ref:.0f} | {c_ref:.0f} |",
             "",
-            f"The reference takes {t_ref / max(t_mesh, 1e-9):.0f}x MeshPose's time per object from a single start; "
+            f"The reference takes {t_ref / max(t_mesh, 1e-9):.0f}x MeshPose's time per object from a single start "
+            f"({c_ref / max(c_mesh, 1e-9):.0f}x in CPU time); "
             f"with MeshPose's whole initial set (up to 50 rotations for a class) it would take that many times "
             f"longer again. Classes: {', '.join(sorted({r[0] for r in ref}))}.",
             "",
