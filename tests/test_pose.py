@@ -15,6 +15,8 @@ from tablesim.perception import registration as reg
 from tablesim.perception.pointcloud import (
     depth_noise_level,
     estimate_normals,
+    mask_points,
+    mask_points_without_outliers,
     remove_statistical_outliers,
     smooth_masked_depth,
     voxel_downsample,
@@ -245,6 +247,28 @@ def test_mesh_pose_on_rendered_frames(rendered):
     errs = np.array(errs)
     assert len(errs) >= 10
     assert np.mean(errs < 0.01) >= 0.8, np.round(errs * 1000, 1)
+
+
+def test_outlier_removal_over_the_pixel_window_keeps_what_the_kd_tree_keeps(rendered):
+    """The window search finds the same k nearest neighbours as a KD-tree but at depth edges: the kept points
+    agree (>= 97 % of each object's), and a flying pixel planted inside a mask is removed by both."""
+    K = rendered[0].camera.K
+    for frame in rendered:
+        depth = frame.depth.copy()
+        for o in frame.objects:
+            mask = frame.instances == o.instance_id
+            if mask.sum() < 60:
+                continue
+            v, u = np.argwhere(mask)[len(np.argwhere(mask)) // 2]
+            depth[v, u] += 0.2  # 20 cm behind its neighbours
+            pts = mask_points(depth, K, mask)
+            want = {tuple(p) for p in remove_statistical_outliers(pts, 8, 2.0)[0]}
+            got = {tuple(p) for p in mask_points_without_outliers(depth, K, mask, 8, 2.0)}
+            assert len(want ^ got) <= 0.03 * len(pts), (o.label, len(want ^ got), len(pts))
+            flying = tuple(mask_points(depth, K, mask & (np.arange(mask.size).reshape(mask.shape)
+                                                          == v * mask.shape[1] + u))[0])
+            assert flying not in got and flying not in want
+    assert mask_points_without_outliers(depth, K, np.zeros_like(mask)).shape == (0, 3)
 
 
 def test_mask_pose_offset_and_ray_class_bias(rendered):

@@ -82,7 +82,7 @@ def mask_points_without_outliers(depth: np.ndarray, K: np.ndarray, mask: np.ndar
                     diff = grid[:, dv:dv + h, du:du + w] - centre
                     d2[j] = np.einsum("kij,kij->ij", diff, diff)
                     j += 1
-    d = np.sqrt(np.nan_to_num(d2[:, v, u].T, nan=np.inf))  # (n, window - 1) distances to the window's points
+    d = np.sqrt(np.nan_to_num(d2[:, v, u].T, nan=np.inf, posinf=np.inf))  # (n, window - 1) distances, inf: none
     mean_d = np.partition(d, k - 1, axis=1)[:, :k].mean(axis=1, dtype=np.float64)
     ok = np.isfinite(mean_d)
     if ok.sum() <= 1:
