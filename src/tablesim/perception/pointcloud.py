@@ -1,5 +1,10 @@
 """Point clouds from masked depth: back-projection, statistical outlier removal, voxel downsampling, normals.
 
+The statistical outlier removal comes twice: over any cloud with a KD-tree (:func:`remove_statistical_outliers`),
+and over a mask's depth pixels with each point's neighbours looked for in its pixel window
+(:func:`mask_points_without_outliers`, what the mesh pose uses: the same points kept but for a few at depth edges,
+in about half the time).
+
 All functions take and return float64 (n, 3) arrays in metres (camera frame unless said otherwise) and never
 raise on small inputs: too few points simply come back unchanged (or empty).
 """

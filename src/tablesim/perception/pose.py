@@ -237,7 +237,14 @@ class MeshPose:
     ``schedule`` the coarse CPD's successive halving: ``(iterations, hypotheses kept per instance)`` per stage,
     point budgets ``n_coarse``/``n_fine`` (observed) and ``m_coarse``/``m_fine`` (model), ``fine_cpd_iters`` and
     ``icp_iters`` of the fine stage, ``min_points`` below which the status is "too_few_points", and the
-    statistical outlier removal's ``outlier_k`` neighbours and ``outlier_ratio`` (std multiples).
+    statistical outlier removal's ``outlier_k`` neighbours and ``outlier_ratio`` (std multiples; over each
+    point's pixel window for depth images, :func:`~tablesim.perception.pointcloud.mask_points_without_outliers`,
+    with a KD-tree for point clouds).
+
+    Speed (issue 22 item 8, ``tools/bench_pose.py``): the registration keeps float32 out of subnormal numbers,
+    lets only the visible model points into the CPD E-step and the nearest-point search, and forms each (B, M, N)
+    array once; the defaults (``n_coarse`` 56, ``schedule`` (3, 8), (6, 2), ``fine_cpd_iters`` 2, ``icp_iters``
+    7; before: 80, (4, 8), (8, 2), 4, 10) search less at the same ADD-S AUC within 0.1 on thesis scenes.
 
     Noisy depth (``__call__`` only): when the estimated noise std inside a mask (:func:`depth_noise_level`) is
     above ``denoise_above`` (m; 0 switches this off), the masked depth is smoothed first by a local linear fit
