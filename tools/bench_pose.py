@@ -11,12 +11,18 @@ initial rotation), from the single initial rotation MeshPose's winning hypothesi
 search over initial rotations, and its time is per one start), on the 1000-point model and up to 500 observed
 points; MeshPose's accuracy and time on exactly those objects stand beside it. Writes "## Pose estimation" into
 docs/benchmarks.md.
+
+With ``--baseline-src DIR`` (the ``src`` folder of another commit, e.g. ``git archive REV src | tar -x -C DIR``)
+the same run also times that commit's ``MeshPose()`` against this one's: ``--rounds`` alternating passes over the
+split's clean images, the baseline's in a child process (this script with ``--mesh-only``, that ``src`` first on
+the path), CPU time per object, medians; a "before / after" table is added to the section.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -30,7 +36,7 @@ import cpd_reference  # noqa: E402
 from tablesim import metrics  # noqa: E402
 from tablesim.catalog import load_catalog  # noqa: E402
 from tablesim.dataset.reader import DatasetReader  # noqa: E402
-from tablesim.perception.pointcloud import downsample_to, mask_points_without_outliers  # noqa: E402
+from tablesim.perception.pointcloud import downsample_to  # noqa: E402
 from tablesim.perception.pose import MaskPose, MeshPose  # noqa: E402
 from tablesim.perception.types import Detection  # noqa: E402
 
@@ -43,6 +49,57 @@ def _adds(cls, T, T_gt):
     return metrics.adds(T[:3, :3], T[:3, 3], T_gt[:3, :3], T_gt[:3, 3], cls.model_points)
 
 
+def mesh_pass(split, n: int, est, cat) -> tuple[float, float]:
+    """One pass of ``est`` over the first ``n`` images (ground-truth masks, clean depth): (CPU ms per object,
+    mean per-class ADD-S AUC)."""
+    cpu, count, err = 0.0, 0, {}
+    for s in range(n):
+        smp = split[s]
+        gts = [g for g in smp.gts if g.mask_visib.any()]
+        dets = [Detection(g.label, g.category_id, 1.0, g.mask_visib) for g in gts]
+        c0 = time.process_time()
+        res = est(dets, smp.depth, smp.camera)
+        cpu += time.process_time() - c0
+        count += len(dets)
+        for g, e in zip(gts, res):
+            err.setdefault(g.label, []).append(_adds(cat.get(g.label), e.T_cam_obj, g.T_cam_obj))
+    auc = float(np.mean([metrics.adds_auc(np.array(v)) for v in err.values()]))
+    return 1000 * cpu / max(1, count), auc
+
+
+def _baseline_pass(args) -> tuple[float, float]:
+    """:func:`mesh_pass` of the ``--baseline-src`` commit's ``MeshPose()``, in a child process."""
+    env = {**os.environ, "PYTHONPATH": str(Path(args.baseline_src).resolve()),
+           "TABLESIM_ROOT": str(Path(__file__).resolve().parent.parent)}
+    cmd = [sys.executable, __file__, "--mesh-only", "--data", args.data, "--split", args.split]
+    if args.limit is not None:
+        cmd += ["--limit", str(args.limit)]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout.split()
+    return float(out[-2]), float(out[-1])
+
+
+def compare_baseline(args, split, n: int, est, cat) -> list[str]:
+    """``--rounds`` alternating passes of the baseline's and this ``MeshPose()``: the section's lines."""
+    base, new = [], []
+    for _ in range(args.rounds):
+        base.append(_baseline_pass(args))
+        new.append(mesh_pass(split, n, est, cat))
+    b, a = (np.median([r[0] for r in x]) for x in (base, new))
+    return [
+        f"Before / after (`--baseline-src {args.baseline_src}`: that commit's `MeshPose()` in a child process, "
+        f"{args.rounds} alternating passes over the {n} images, clean depth, CPU time per object, medians):",
+        "",
+        "| MeshPose() | CPU ms per object | ADD-S AUC (mean of classes) |",
+        "|---|---|---|",
+        f"| before (baseline) | {b:.1f} | {base[0][1]:.2f} |",
+        f"| after (this commit) | {a:.1f} | {new[0][1]:.2f} |",
+        "",
+        f"After / before: {b / max(a, 1e-9):.2f}x faster (passes: before {', '.join(f'{r[0]:.1f}' for r in base)}; "
+        f"after {', '.join(f'{r[0]:.1f}' for r in new)} ms).",
+        "",
+    ]
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="data/pose_ds")
@@ -53,7 +110,17 @@ def main(argv=None) -> None:
     ap.add_argument("--seed", type=int, default=0, help="the noise seed (tablesim evaluate --seed)")
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--baseline-src", default=None, help="also time this src folder's MeshPose() (before / after)")
+    ap.add_argument("--rounds", type=int, default=3, help="alternating passes with --baseline-src")
+    ap.add_argument("--mesh-only", action="store_true", help=argparse.SUPPRESS)  # the baseline's child process
     args = ap.parse_args(argv)
+    if args.mesh_only:
+        cat = load_catalog()
+        split = DatasetReader(args.data).split(args.split)
+        est = MeshPose(catalog=cat)
+        est.warmup()
+        print(*mesh_pass(split, len(split) if args.limit is None else min(args.limit, len(split)), est, cat))
+        return
     load_start = os.getloadavg()[0]
     from tablesim.eval.harness import EvalConfig, prepare_inputs
 
@@ -99,6 +166,8 @@ def main(argv=None) -> None:
                 err["noisy"].setdefault(g.label, []).append(d)
     # ---- the reference on objects spread evenly over the split, from MeshPose's winning initial rotation
     pick = np.unique(np.linspace(0, len(objs) - 1, min(args.ref_objects, len(objs))).round().astype(int))
+    from tablesim.perception.pointcloud import mask_points_without_outliers
+
     ref = []  # (label, reference error, reference ms, MeshPose error, MeshPose ms, reference / MeshPose CPU ms)
     for j in pick:
         label, s, k, d_mesh, ms_mesh, R0, cpu_mesh = objs[j]
@@ -130,8 +199,9 @@ def main(argv=None) -> None:
     ms_mesh = 1000 * secs["mesh"] / max(1, count)
     ms_noisy = 1000 * secs["noisy"] / max(1, count)
     noisy = args.noise != "none"
+    base = f" --baseline-src {args.baseline_src} --rounds {args.rounds}" if args.baseline_src else ""
     cmd = (f"`.venv/bin/python tools/bench_pose.py --data {args.data} --split {args.split} --ref-objects "
-           f"{args.ref_objects} --noise {args.noise}`")
+           f"{args.ref_objects} --noise {args.noise}{base}`")
     lines = [
         SECTION, "",
         f"Command: {cmd} (dataset: `.venv/bin/tablesim generate --out data/pose_ds --num 200 --workers 2 --seed 7`, "
@@ -194,6 +264,8 @@ def main(argv=None) -> None:
             f"longer again. Classes: {', '.join(sorted({r[0] for r in ref}))}.",
             "",
         ]
+    if args.baseline_src:
+        lines += compare_baseline(args, split, n, est, cat)
     text = "\n".join(lines)
     print(text)
     if not args.no_write:
