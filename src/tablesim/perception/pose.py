@@ -243,7 +243,7 @@ class MeshPose:
 
     Speed (issue 22 item 8, ``tools/bench_pose.py``): the registration keeps float32 out of subnormal numbers,
     lets only the visible model points into the CPD E-step and the nearest-point search, and forms each (B, M, N)
-    array once; the defaults (``n_coarse`` 56, ``schedule`` (3, 8), (6, 2), ``fine_cpd_iters`` 2, ``icp_iters``
+    array once; the defaults (``n_coarse`` 56, ``schedule`` (4, 8), (6, 2), ``fine_cpd_iters`` 2, ``icp_iters``
     7; before: 80, (4, 8), (8, 2), 4, 10) search less at the same ADD-S AUC within 0.1 on thesis scenes.
 
     Noisy depth (``__call__`` only): when the estimated noise std inside a mask (:func:`depth_noise_level`) is
@@ -258,7 +258,7 @@ class MeshPose:
 
     def __init__(self, catalog=None, backend: str = "numpy", device: str | None = None, dtype: str = "float32",
                  w: float = 0.1, yaws: int = 6, generic: bool = True,
-                 schedule: tuple[tuple[int, int], ...] = ((3, 8), (6, 2)), n_coarse: int = 56,
+                 schedule: tuple[tuple[int, int], ...] = ((4, 8), (6, 2)), n_coarse: int = 56,
                  n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 2,
                  icp_iters: int = 7, min_points: int = 30, outlier_k: int = 8, outlier_ratio: float = 2.0,
                  denoise_above: float = 0.004, denoise_target: float = 0.004, denoise_max_radius: int = 6):
