@@ -86,7 +86,8 @@ def compare_baseline(args, split, n: int, est, cat) -> list[str]:
         new.append(mesh_pass(split, n, est, cat))
     b, a = (np.median([r[0] for r in x]) for x in (base, new))
     return [
-        f"Before / after (`--baseline-src {args.baseline_src}`: that commit's `MeshPose()` in a child process, "
+        f"Before / after (`--baseline-src {args.baseline_src}`, another commit's `src` folder, made by `git archive "
+        f"REV src | tar -x -C DIR`: its `MeshPose()` in a child process, "
         f"{args.rounds} alternating passes over the {n} images, clean depth, CPU time per object, medians):",
         "",
         "| MeshPose() | CPU ms per object | ADD-S AUC (mean of classes) |",
