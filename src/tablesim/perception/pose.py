@@ -243,8 +243,9 @@ class MeshPose:
 
     Speed (issue 22 item 8, ``tools/bench_pose.py``): the registration keeps float32 out of subnormal numbers,
     lets only the visible model points into the CPD E-step and the nearest-point search, and forms each (B, M, N)
-    array once; the defaults (``n_coarse`` 56, ``schedule`` (4, 8), (6, 2), ``fine_cpd_iters`` 2, ``icp_iters``
-    7; before: 80, (4, 8), (8, 2), 4, 10) search less at the same ADD-S AUC within 0.1 on thesis scenes.
+    array once. The search itself (points, initial rotations, schedule, iterations) is as before: cutting it
+    (fewer coarse points, a shorter schedule, fewer fine CPD or ICP iterations) cost the jug's AUC, BOP AR_MSSD /
+    AR_MSPD or a synthetic case with 20 % outliers, depending on the cut.
 
     Noisy depth (``__call__`` only): when the estimated noise std inside a mask (:func:`depth_noise_level`) is
     above ``denoise_above`` (m; 0 switches this off), the masked depth is smoothed first by a local linear fit
@@ -258,9 +259,9 @@ class MeshPose:
 
     def __init__(self, catalog=None, backend: str = "numpy", device: str | None = None, dtype: str = "float32",
                  w: float = 0.1, yaws: int = 6, generic: bool = True,
-                 schedule: tuple[tuple[int, int], ...] = ((4, 8), (6, 2)), n_coarse: int = 56,
-                 n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 2,
-                 icp_iters: int = 7, min_points: int = 30, outlier_k: int = 8, outlier_ratio: float = 2.0,
+                 schedule: tuple[tuple[int, int], ...] = ((4, 8), (8, 2)), n_coarse: int = 80,
+                 n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 4,
+                 icp_iters: int = 10, min_points: int = 30, outlier_k: int = 8, outlier_ratio: float = 2.0,
                  denoise_above: float = 0.004, denoise_target: float = 0.004, denoise_max_radius: int = 6):
         if catalog is None:
 
