@@ -27,7 +27,7 @@ from tablesim.perception import registration as reg
 from tablesim.perception.pointcloud import (
     depth_noise_level,
     downsample_to,
-    mask_points,
+    mask_points_without_outliers,
     remove_statistical_outliers,
     smooth_masked_depth,
 )
@@ -209,6 +209,15 @@ def _class_model(cls, n_coarse: int, n_fine: int, yaws: int, generic: bool) -> _
     return _ClassModel(cls, Yc, Nc, Yf, Nf, np.array(keep))
 
 
+def _best_per_owner(cost: np.ndarray, owner: np.ndarray, n: int, keep: int) -> np.ndarray:
+    """Indices of the ``keep`` lowest-cost hypotheses of each of the ``n`` owners (ties: the earlier first)."""
+    sel = []
+    for i in range(n):
+        idx = np.flatnonzero(owner == i)
+        sel += list(idx[np.argsort(cost[idx], kind="stable")[:keep]])
+    return np.array(sel, dtype=np.int64)
+
+
 @dataclass
 class _Instance:
     k: int
@@ -228,7 +237,15 @@ class MeshPose:
     ``schedule`` the coarse CPD's successive halving: ``(iterations, hypotheses kept per instance)`` per stage,
     point budgets ``n_coarse``/``n_fine`` (observed) and ``m_coarse``/``m_fine`` (model), ``fine_cpd_iters`` and
     ``icp_iters`` of the fine stage, ``min_points`` below which the status is "too_few_points", and the
-    statistical outlier removal's ``outlier_k`` neighbours and ``outlier_ratio`` (std multiples).
+    statistical outlier removal's ``outlier_k`` neighbours and ``outlier_ratio`` (std multiples; over each
+    point's pixel window for depth images, :func:`~tablesim.perception.pointcloud.mask_points_without_outliers`,
+    with a KD-tree for point clouds).
+
+    Speed (issue 22 item 8, ``tools/bench_pose.py``): the registration keeps float32 out of subnormal numbers,
+    lets only the visible model points into the CPD E-step and the nearest-point search, and forms each (B, M, N)
+    array once. The search itself (points, initial rotations, schedule, iterations) is as before: cutting it
+    (fewer coarse points, a shorter schedule, fewer fine CPD or ICP iterations) cost the jug's AUC, BOP AR_MSSD /
+    AR_MSPD or a synthetic case with 20 % outliers, depending on the cut.
 
     Noisy depth (``__call__`` only): when the estimated noise std inside a mask (:func:`depth_noise_level`) is
     above ``denoise_above`` (m; 0 switches this off), the masked depth is smoothed first by a local linear fit
@@ -295,7 +312,8 @@ class MeshPose:
                 sel = np.asarray(det.mask, dtype=bool) & (depth > 0)
                 smoothed[sel] = depth[sel]
             sigma = sigma / (2 * r + 1)
-        inst = self._instance(det, mask_points(depth, K, det.mask), k)
+        pts = mask_points_without_outliers(depth, K, det.mask, self.outlier_k, self.outlier_ratio)
+        inst = self._instance(det, pts, k, remove_outliers=False)
         if inst is not None:
             inst.noise = sigma
         return inst
@@ -396,12 +414,7 @@ class MeshPose:
             eye = bk.asarray(-centre[owner])
             R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, iters, s2=s2, eye=eye)
             inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.006, eye=eye)
-            cost = bk.numpy(1.0 - inl + viol)
-            sel = []
-            for i in range(len(insts)):
-                idx = np.flatnonzero(owner == i)
-                sel += list(idx[np.argsort(cost[idx], kind="stable")[:keep]])
-            sel = np.array(sel)
+            sel = _best_per_owner(bk.numpy(1.0 - inl + viol), owner, len(insts), keep)
             owner, hyp = owner[sel], hyp[sel]
             sel_t = bk.asindex(sel)
             R, t, s2 = R[sel_t], t[sel_t], s2[sel_t]
