@@ -32,6 +32,7 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
 from tablesim.augment import AUGMENT_PRESETS
+from tablesim.catalog import Catalog
 from tablesim.dataset.files import dataset_catalog
 from tablesim.errors import ConfigError
 from tablesim.learn.checkpoint import build_classifier, load_checkpoint, save_checkpoint
@@ -249,6 +250,18 @@ def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limi
     return {**best, "images": len(frames), "grid": rows}
 
 
+def training_catalog(data) -> Catalog:
+    """The object catalog of one dataset folder or several (``TrainConfig.data``); several must share one
+    (a ConfigError naming the two that differ)."""
+    roots = [data] if isinstance(data, (str, Path)) else list(data)
+    catalogs = [dataset_catalog(r) for r in roots]
+    for root, cat in zip(roots[1:], catalogs[1:]):
+        if cat.root != catalogs[0].root:
+            raise ConfigError(f"expected the training datasets to share one object catalog, found {roots[0]} made "
+                              f"with {catalogs[0].root} and {root} with {cat.root}")
+    return catalogs[0]
+
+
 def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     """Train (or continue) a segmenter; returns {"out", "epoch", "history", "params", ...}."""
 
@@ -265,7 +278,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     if device.type == "cpu":
         torch.set_num_threads(cfg.threads or os.cpu_count() or 1)
     torch.manual_seed(cfg.seed)
-    catalog = dataset_catalog(cfg.data)  # the classes the dataset was made with (its manifest's catalog)
+    catalog = training_catalog(cfg.data)  # the classes the datasets were made with (their manifests' catalog)
     names, ids = list(catalog.names), list(catalog.category_ids)
 
     model_cfg = ModelConfig(**{"num_classes": len(names), "width": cfg.width, "height": cfg.height, **cfg.model})
