@@ -417,3 +417,15 @@ def test_split_halves_of_one_surface_are_merged(monkeypatch):
     assert C.border_depth_step(stepped, a, b) == pytest.approx(0.05, abs=1e-6)
     _, _, groups = C.merge_splits(None, rgb, stepped, [a, b, far], probs)
     assert groups == [[0], [1], [2]]
+
+
+def test_training_catalog_of_one_or_several_datasets(tmp_path):
+    from tablesim.catalog import load_catalog
+    from tablesim.learn.train import training_catalog
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    builtin = load_catalog()
+    assert training_catalog(str(a)) is builtin  # no manifest: the built-in catalog
+    assert training_catalog([str(a), str(b)]) is builtin  # the CLI passes --data as a list
