@@ -205,4 +205,5 @@ def test_a_dataset_records_its_distractors(tmp_path_factory):
     records = [_json.loads(p.read_text()) for p in sorted((ds / "records").glob("*.json"))]
     for img, rec in zip(coco["images"], records):
         assert img.get("tablesim_distractors", 0) == rec.get("distractors", 0)
+        assert img.get("tablesim_tinted_light") is True and rec.get("tinted_light") is True  # randomized lights
         assert sum(a["image_id"] == img["id"] for a in coco["annotations"]) == len(rec["objects"])

@@ -113,6 +113,7 @@ def _image_entry(record: dict) -> dict:
         "scene_id": int(_field(record, "scene_id", where)),
         "im_id": int(_field(record, "im_id", where)),
         **({"tablesim_distractors": int(record["distractors"])} if record.get("distractors") else {}),
+        **({"tablesim_tinted_light": True} if record.get("tinted_light") else {}),
     }
 
 

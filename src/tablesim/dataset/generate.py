@@ -163,7 +163,8 @@ def render_sample(root: Path, cfg: GenerateConfig, index: int) -> dict:
     sensor = DepthSensor(cfg.noise, near=frame.camera.near, far=frame.camera.far)
     depth = sensor.read(frame, noise_rng(cfg.seed, index)).depth
     paths = sample_paths(index, cfg.ranges())
-    return write_sample(root, frame, paths, depth, keep_clean_depth=cfg.keep_clean_depth)
+    tinted = scene.randomized is not None and bool(scene.randomized.lights)
+    return write_sample(root, frame, paths, depth, keep_clean_depth=cfg.keep_clean_depth, tinted_light=tinted)
 
 
 def run_shard(root: str, cfg_dict: dict, indices: list[int]) -> int:

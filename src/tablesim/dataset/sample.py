@@ -35,10 +35,12 @@ def _flat(T: np.ndarray) -> list[float]:
 
 
 def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray | None = None,
-                 keep_clean_depth: bool = False) -> dict:
+                 keep_clean_depth: bool = False, tinted_light: bool = False) -> dict:
     """Write a frame's images and masks under ``root`` and return its record (also written, last).
 
     ``depth`` is the depth to store (e.g. after sensor noise); the frame's clean depth by default.
+    ``tinted_light``: the scene's lights are not white (randomized colour temperatures), so the rgb does not show
+    the objects' hues as they are; the record says so (``tinted_light``) and the checker skips its hue test.
     """
     depth = frame.depth if depth is None else depth
     write_png(root / paths.rgb, frame.rgb)
@@ -70,6 +72,7 @@ def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray
         "cam_K": _flat(frame.camera.K), "depth_scale": DEPTH_SCALE, "T_world_cam": _flat(frame.camera.T_world_cam),
         "depth_range": [frame.camera.near, frame.camera.far], "objects": objects,
         **({"distractors": frame.distractors} if frame.distractors else {}),  # absent without: old bytes kept
+        **({"tinted_light": True} if tinted_light else {}),
     }
     record["files"] = {rel: file_digest(root / rel) for rel in written_files(record)}
     write_json(root / paths.record, record)

@@ -258,7 +258,10 @@ def check_annotation(problems: Problems, tally: Tally, ctx: AnnotationContext, v
 def check_annotation_hue(problems: Problems, ctx: AnnotationContext, view: ImageView, ann: dict, visib,
                          where: str) -> None:
     """In hue mode (the annotation has a ``hue``, degrees): the rgb's mean hue under the (H, W) bool visible
-    mask ``visib`` (None: unknown) is that hue."""
+    mask ``visib`` (None: unknown) is that hue; not under tinted (randomized colour temperature) lights, whose
+    images are marked ``tablesim_tinted_light``."""
+    if ctx.img.get("tablesim_tinted_light"):
+        return
     hue = number(ann.get("hue"))
     rgb = view.cache.get(view.P.rgb)
     if hue is None or not 0.0 <= hue < 360.0 or rgb is None or visib is None or visib.shape != rgb.shape[:2]:
