@@ -87,7 +87,9 @@ def main() -> None:
     drop = {t: cells[(t, "thesis")][0] - cells[(t, "shifted")][0] for t in ("thesis", "randomized")}
     lines += ["", f"Detection lost on the shifted set against the plain test set: trained on thesis "
               f"{drop['thesis']:+.1f} points, trained on randomized {drop['randomized']:+.1f} points (the goal: at "
-              "most 2 for randomized, and less than plain training loses).", "", "Commands:", "", "```bash",
+              "most 2 for randomized, and less than plain training loses). Read it with the plain-scene rows: a model "
+              "that finds little loses little, so the goal counts only where the randomized model is as good as the "
+              "plain one on plain scenes.", "", "Commands:", "", "```bash",
               *log, "```"]
     path = write_section("\n".join(lines) + "\n")
     print("\n".join(lines))
