@@ -67,7 +67,7 @@ def _render(cls: ObjectClass, T_rest_obj: np.ndarray | None, views) -> list[np.n
 
 def _label(image: np.ndarray, text: str) -> np.ndarray:
     image = np.ascontiguousarray(image)
-    cv2.putText(image, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (20, 20, 20), 1, cv2.LINE_AA)
+    cv2.putText(image, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (235, 235, 235), 1, cv2.LINE_AA)
     return image
 
 
@@ -80,7 +80,7 @@ def render_class(cls: ObjectClass) -> np.ndarray:
     poses = [_label(_render(cls, T, [(45.0, -15.0)])[0], f"stable pose {i}: p = {p:.2f}")
              for i, (T, p) in enumerate(zip(cls.stable_poses, cls.stable_probs))]
     rows = [np.hstack(tiles)]
-    blank = np.full_like(tiles[0], 255)
+    blank = np.zeros_like(tiles[0])  # black, as the views' background
     for start in range(0, len(poses), POSES_PER_ROW):
         row = poses[start:start + POSES_PER_ROW]
         rows.append(np.hstack(row + [blank] * (POSES_PER_ROW - len(row))))
