@@ -54,28 +54,31 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)
     ap.add_argument("--obs", default="rgbd")
+    ap.add_argument("--worker-threads", type=int, default=1, help="LP_NUM_THREADS of each worker (0: llvmpipe's "
+                    "default, one per core)")
     args = ap.parse_args()
     one = _make(args.width, args.height, args.obs)()
     one.action_space.seed(0)
     single = _rate(one, args.steps, 0)
     one.close()
-    os.environ["LP_NUM_THREADS"] = "1"  # the spawned workers read it when their GL starts
+    if args.worker_threads:
+        os.environ["LP_NUM_THREADS"] = str(args.worker_threads)  # the spawned workers read it when their GL starts
     vec = gym.vector.AsyncVectorEnv([_make(args.width, args.height, args.obs)] * 2, context="spawn")
     vec.action_space.seed(0)
     try:
         double = _rate(vec, args.steps, 0)
     finally:
         vec.close()
+    threads = f"`LP_NUM_THREADS={args.worker_threads}`" if args.worker_threads else "llvmpipe's default threads"
     lines = ["## Vector envs", "",
              f"`python tools/bench_vector_env.py --steps {args.steps} --width {args.width} --height {args.height} "
              f"--obs {args.obs}` — `{ENV_ID}` ({args.obs}, no visibility passes, random actions), one env in the "
-             f"process against `gymnasium.vector.AsyncVectorEnv` of 2 (`context=\"spawn\"`, `LP_NUM_THREADS=1` per "
+             f"process against `gymnasium.vector.AsyncVectorEnv` of 2 (`context=\"spawn\"`, {threads} per "
              f"worker), {args.steps} steps each after a warm-up, in one run on {machine()}.", "",
              "| | env steps / s | ratio |", "|---|---:|---:|",
              f"| 1 env | {single:.1f} | 1.00 |", f"| AsyncVectorEnv, 2 envs | {double:.1f} | {double / single:.2f} |",
-             "", "The documented way for 2 cores: `AsyncVectorEnv(..., context=\"spawn\")` with `LP_NUM_THREADS=1` "
-             "in the environment before the workers start (one llvmpipe rasterizer thread each); the issue's goal "
-             "is 1.7x."]
+             "", "`context=\"spawn\"` is required (a fork after a GL context is refused). The issue's goal is "
+             "1.7x on 2 cores."]
     path = write_section("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wrote {path}")
