@@ -18,7 +18,7 @@ from tablesim.geometry import hue_distance, rgb_to_hsv255
 from tablesim.presets import load_preset
 from tablesim.randomize import Randomization, blackbody_rgb
 from tablesim.render import Renderer
-from tablesim.scene import sample_scene
+from tablesim.scene import sample_scene, saturated_hues
 from tablesim.seeding import sample_rng
 from test_render import _check_amodal_is_projection, _table_depth_error
 
@@ -71,7 +71,7 @@ def test_lights_and_materials_reach_the_model():
     tex = m.mat_texid[table, mujoco.mjtTextureRole.mjTEXROLE_RGB]
     assert tex >= 0 and m.tex_width[tex] == 256 and drawn.textures["table"].kind == "checker"
     # the object hues keep the thesis margin from the table's saturated colours
-    table_hues = drawn.hues(40.0)
+    table_hues = saturated_hues(drawn.colours())
     if table_hues.size:
         hues = np.array([o.hue for o in scene.objects])
         assert hue_distance(hues[:, None], table_hues[None, :]).min() >= 15.0 - 1e-9

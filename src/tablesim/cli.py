@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from tablesim.camera import CAMERA_MODELS
+from tablesim.camera import CAMERA_MODELS, CameraConfig, camera_fields
 from tablesim.errors import ConfigError, TablesimError
 from tablesim.perception import stages
 
@@ -24,8 +24,6 @@ def _camera_overrides(args: argparse.Namespace) -> dict:
     size = {k: v for k, v in (("width", args.width), ("height", args.height), ("fy", args.fy)) if v is not None}
     if getattr(args, "camera", None) is None:
         return size
-    from tablesim.camera import CameraConfig, camera_fields
-
     fields = camera_fields(args.camera)
     if {"width", "height"} & set(size) and "fy" not in size:
         c = CameraConfig(**fields)

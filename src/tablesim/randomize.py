@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from tablesim.errors import ConfigError
-from tablesim.geometry import hsv255_to_rgb, rgb_to_hsv255
+from tablesim.geometry import hsv255_to_rgb
 
 TEXTURE_KINDS = ("checker", "gradient", "noise", "flat")
 DISTRACTOR_SHAPES = ("box", "sphere", "cylinder", "capsule", "ellipsoid")
@@ -242,14 +242,10 @@ class Randomized:
     textures: dict = field(default_factory=dict)  # role -> Texture
     distractors: tuple[Distractor, ...] = ()
 
-    def hues(self, min_saturation: float) -> np.ndarray:
-        """Hues (degrees) of the drawn material colours with a saturation (of 255) of at least
-        ``min_saturation``: the ones that count as background colours."""
+    def colours(self) -> np.ndarray:
+        """(n, 3) rgb in [0, 1] of the drawn procedural textures (images left out): background colours."""
         rgb = [c for t in self.textures.values() for c in (t.rgb1, t.rgb2) if t.kind != "image"]
-        if not rgb:
-            return np.zeros(0)
-        hsv = rgb_to_hsv255(np.asarray(rgb))
-        return hsv[hsv[:, 1] >= min_saturation, 0]
+        return np.asarray(rgb, dtype=np.float64).reshape(-1, 3)
 
 
 def blackbody_rgb(kelvin: float) -> np.ndarray:

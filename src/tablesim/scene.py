@@ -110,8 +110,16 @@ def background_hues(model: mujoco.MjModel, exclude_geoms=()) -> np.ndarray:
     colours = [model.geom_rgba[keep, :3]]
     if model.nmat:
         colours.append(model.mat_rgba[:, :3])
-    hsv = rgb_to_hsv255(np.concatenate(colours))
-    return np.unique(np.round(hsv[hsv[:, 1] >= BACKGROUND_MIN_SATURATION, 0], 3))
+    return np.unique(np.round(saturated_hues(np.concatenate(colours)), 3))
+
+
+def saturated_hues(rgb: np.ndarray) -> np.ndarray:
+    """Hues (degrees) of the (n, 3) rgb colours in [0, 1] saturated enough to count as background
+    (``BACKGROUND_MIN_SATURATION``)."""
+    if len(rgb) == 0:
+        return np.zeros(0)
+    hsv = rgb_to_hsv255(np.asarray(rgb))
+    return hsv[hsv[:, 1] >= BACKGROUND_MIN_SATURATION, 0]
 
 
 # --------------------------------------------------------------------------------------------- scenes
@@ -493,7 +501,7 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
     randomized = None
     if preset.randomize is not None:  # drawn only when asked: presets without it keep their streams and bytes
         randomized = randomize.draw(preset.randomize, rng, np.mean([s.centre for s in surfaces], axis=0))
-        bg = np.concatenate([bg, randomized.hues(BACKGROUND_MIN_SATURATION)])
+        bg = np.concatenate([bg, saturated_hues(randomized.colours())])
     hues = sample_hues(len(placements), bg, rng)
     colours = sample_colours(hues, rng)
     extras = _distractor_poses(randomized.distractors, surfaces, placements, rng) if randomized else []
