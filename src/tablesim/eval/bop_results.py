@@ -218,7 +218,9 @@ def score_results(split_reader, estimates: list[PoseEstimate], with_vsd: bool = 
     for e in estimates:
         by_image.setdefault((e.scene_id, e.im_id), []).append(e)
     canonical = canonical_obj_ids(catalog)
-    renderers: dict = {}
+    from tablesim.eval.model_depth import VsdRenderers
+
+    renderers = VsdRenderers()
     cache: dict = {}
     groups: list[Group] = []
     used = 0
@@ -227,16 +229,14 @@ def score_results(split_reader, estimates: list[PoseEstimate], with_vsd: bool = 
             sample = split_reader[k]
             counts = split_reader.inst_counts(k)
             mine = [e for e in by_image.get((sample.scene_id, sample.im_id), []) if e.obj_id in counts]
-            model_depth = _renderer(renderers, sample.camera.intrinsics) if with_vsd else None
+            model_depth = renderers.get(sample.camera.intrinsics) if with_vsd else None
             image_groups = score_image(sample, mine, counts, catalog, model_depth, cache)
             used += sum(g.scores.size for g in image_groups)
             groups += image_groups
             if progress is not None:
                 progress()
     finally:
-        for r in renderers.values():
-            if r is not None:
-                r.close()
+        renderers.close()
     times = {(e.scene_id, e.im_id): e.time for e in estimates}
     per_object = {names[o]: _ar([g for g in groups if g.obj_id == o])
                   for o in sorted({g.obj_id for g in groups})}
@@ -250,15 +250,6 @@ def score_results(split_reader, estimates: list[PoseEstimate], with_vsd: bool = 
                                 and not np.allclose(e.T_cam_obj[:3, :3], np.eye(3), atol=1e-6)),
         "per_object": per_object,
     }
-
-
-def _renderer(renderers: dict, intrinsics):
-    """The VSD renderer of a camera (one per distinct intrinsics), None where MuJoCo cannot render it."""
-    if intrinsics not in renderers:
-        from tablesim.eval.model_depth import vsd_renderer
-
-        renderers[intrinsics] = vsd_renderer(intrinsics)
-    return renderers[intrinsics]
 
 
 def split_folder(split: str) -> str:

@@ -338,28 +338,21 @@ def _evaluate_chunk(cfg: EvalConfig, indices: list[int], overlay_out: Path | Non
         mesh = estimators.get("mesh") or make_pose_estimators(("mesh",), catalog)["mesh"]
         tracking = {"renderer": renderer_for(split[indices[0]]), "segmenter": pipeline.segmenter,
                     "refiner": pipeline.refiner, "mesh": mesh}
-    model_depths: dict = {}  # camera intrinsics -> its model depth renderer (a BOP dataset's K varies per image)
+    from tablesim.eval.model_depth import VsdRenderers
+
+    model_depths = VsdRenderers()
     try:
         out = []
         for k in indices:
             sample = split[k]
-            model_depth = None
-            if cfg.pose_scored:
-                intr = sample.camera.intrinsics
-                if intr not in model_depths:
-                    from tablesim.eval.model_depth import vsd_renderer
-
-                    model_depths[intr] = vsd_renderer(intr)
-                model_depth = model_depths[intr]
+            model_depth = model_depths.get(sample.camera.intrinsics) if cfg.pose_scored else None
             overlay = overlay_path(overlay_out, sample.image_id) if overlay_out is not None and k < overlays else None
             out.append(evaluate_image(cfg, sample, pipeline, catalog, estimators, tracking, model_depth, overlay))
         return out
     finally:
         if tracking is not None:
             tracking["renderer"].close()
-        for model_depth in model_depths.values():
-            if model_depth is not None:
-                model_depth.close()
+        model_depths.close()
 
 
 def check_data(data: str | Path, check: bool = True) -> Path:

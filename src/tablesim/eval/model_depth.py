@@ -69,6 +69,19 @@ class ModelDepthRenderer:
         self.close()
 
 
-def vsd_renderer(intrinsics: CameraIntrinsics) -> ModelDepthRenderer:
-    """The VSD model depth renderer for a camera (any pinhole K)."""
-    return ModelDepthRenderer(intrinsics)
+class VsdRenderers:
+    """One :class:`ModelDepthRenderer` per distinct camera, made on first use (a BOP dataset's K varies per
+    image); ``close()`` closes them all."""
+
+    def __init__(self):
+        self._by_camera: dict[CameraIntrinsics, ModelDepthRenderer] = {}
+
+    def get(self, intrinsics: CameraIntrinsics) -> ModelDepthRenderer:
+        if intrinsics not in self._by_camera:
+            self._by_camera[intrinsics] = ModelDepthRenderer(intrinsics)
+        return self._by_camera[intrinsics]
+
+    def close(self) -> None:
+        for r in self._by_camera.values():
+            r.close()
+        self._by_camera.clear()
