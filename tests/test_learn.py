@@ -169,6 +169,34 @@ def test_training_is_deterministic(dataset, tmp_path):
     assert len(a["step_losses"]) == 2 and a["step_losses"] == b["step_losses"]
 
 
+def test_init_starts_from_a_checkpoints_weights(dataset, tmp_path):
+    a = tmp_path / "a.pt"
+    train(_cfg(dataset, a, max_steps=2, val_split=None), log=lambda *_: None)
+    stats = ("running_mean", "running_var", "num_batches_tracked")  # batch-norm statistics move without lr
+    base = {k: v for k, v in load_checkpoint(a)["model"].items() if not k.endswith(stats)}
+    lines = []  # lr 0: the one step changes no weight, so the run's weights are those it started from
+    train(_cfg(dataset, tmp_path / "b.pt", max_steps=1, val_split=None, lr=0.0, init=str(a), seed=5), log=lines.append)
+    got = load_checkpoint(tmp_path / "b.pt")
+    assert all(torch.equal(got["model"][k], v) for k, v in base.items())
+    assert got["model_config"]["extra"]["init"] == str(a) and any(t.startswith("initialised") for t in lines)
+    train(_cfg(dataset, tmp_path / "c.pt", max_steps=1, val_split=None, lr=0.0, seed=5), log=lambda *_: None)
+    assert not all(torch.equal(load_checkpoint(tmp_path / "c.pt")["model"][k], v) for k, v in base.items())
+
+    from tablesim.learn.checkpoint import save_checkpoint  # other classes: the class-sized layers start afresh
+
+    two = PanopticNet(ModelConfig(num_classes=2, width=RES[0], height=RES[1], **TINY))
+    save_checkpoint(tmp_path / "two.pt", two, ["cube", "sphere"], [1, 2], epoch=1)
+    lines = []
+    train(_cfg(dataset, tmp_path / "d.pt", max_steps=1, val_split=None, lr=0.0, init=str(tmp_path / "two.pt")),
+          log=lines.append)
+    got, old = load_checkpoint(tmp_path / "d.pt")["model"], two.state_dict()
+    fresh = [k for k in got if got[k].shape != old[k].shape]
+    assert fresh and all(torch.equal(got[k], old[k]) for k in got if k not in fresh and not k.endswith(stats))
+    assert any("start afresh" in t for t in lines) and len(load_checkpoint(tmp_path / "d.pt")["class_names"]) == 10
+    with pytest.raises(ConfigError, match="--resolution"):
+        train(_cfg(dataset, tmp_path / "e.pt", width=320, height=240, init=str(a)), log=lambda *_: None)
+
+
 def test_bad_checkpoints_give_clear_errors(tmp_path):
     with pytest.raises(AssetError, match="found no file"):
         load_checkpoint(tmp_path / "missing.pt")

@@ -25,6 +25,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--classifier-epochs", type=int, default=12,
                    help="epochs of the second-stage instance classifier, fit after the network (0: none)")
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    p.add_argument("--init", default=None, metavar="CHECKPOINT",
+                   help="start from this checkpoint's weights (fine-tune, e.g. assets/models/segmenter.pt; "
+                        "class-sized layers start afresh when its classes differ); same --resolution")
     return p
 
 
@@ -37,7 +40,7 @@ def main_train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(data=args.data, out=args.out, epochs=args.epochs, augment=args.augment, width=width,
                       height=height, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
                       workers=args.workers, limit=args.limit, cache=not args.no_cache,
-                      classifier_epochs=args.classifier_epochs)
+                      classifier_epochs=args.classifier_epochs, init=args.init)
     result = train(cfg, resume=args.resume)
     print(f"wrote {result['out']} (epoch {result['epoch']}), {result['csv']}, {result['png']}")
     return 0

@@ -80,6 +80,7 @@ class TrainConfig:
     ohem: float = 0.2  # share of the hardest pixels the semantic loss averages over (1 = all)
     classifier_epochs: int = 12  # the second-stage instance classifier, fit after the network (0 = none)
     model: dict = field(default_factory=dict)  # overrides of ModelConfig fields
+    init: str | None = None  # start from this checkpoint's weights (fine-tuning, e.g. the shipped segmenter)
 
     def __post_init__(self):
         if self.epochs < 1 or self.batch_size < 1:
@@ -262,6 +263,34 @@ def training_catalog(data) -> Catalog:
     return catalogs[0]
 
 
+def init_config(init: dict, cfg: TrainConfig, num_classes: int) -> ModelConfig:
+    """The network config of a run started from checkpoint ``init`` (``--init``): its architecture and input
+    resolution, this run's class count; its grouping calibration is dropped (this run calibrates its own)."""
+    base = ModelConfig.from_dict(init["model_config"])
+    if (base.width, base.height) != (cfg.width, cfg.height):
+        raise ConfigError(f"--init {cfg.init}: expected a checkpoint trained at the run's --resolution "
+                          f"{cfg.width}x{cfg.height}, found one trained at {base.width}x{base.height}")
+    extra = {k: v for k, v in base.extra.items() if k != "calibration"}
+    return replace(base, num_classes=num_classes, **cfg.model, extra={**extra, "init": str(cfg.init)})
+
+
+def init_weights(model: PanopticNet, init: dict, names: list[str], path) -> str:
+    """Copy checkpoint ``init``'s weights into ``model``: all of them when its classes are ``names`` (in
+    order), else every tensor whose shape fits (the class-sized output layers start afresh). Returns a log line."""
+    state = model.state_dict()
+    same = list(init["class_names"]) == list(names)
+    taken = {k: v for k, v in init["model"].items() if k in state and state[k].shape == v.shape}
+    if same and len(taken) != len(state):
+        raise ConfigError(f"--init {path}: expected weights that fit the network, found "
+                          f"{len(state) - len(taken)} of {len(state)} tensors missing or of another shape")
+    model.load_state_dict({**state, **taken})
+    fresh = sorted(set(state) - set(taken))
+    how = "its classes are this dataset's" if same else (
+        f"its classes ({', '.join(init['class_names'])}) are not this dataset's: {len(fresh)} class-sized "
+        f"tensors start afresh ({', '.join(fresh)})")
+    return f"initialised {len(taken)} of {len(state)} tensors from {path} ({how})"
+
+
 def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     """Train (or continue) a segmenter; returns {"out", "epoch", "history", "params", ...}."""
 
@@ -287,7 +316,12 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
         if (model_cfg.width, model_cfg.height) != (cfg.width, cfg.height):
             raise ConfigError(f"{out} was trained at {model_cfg.width}x{model_cfg.height}, not at "
                               f"{cfg.width}x{cfg.height}; resume with the same --resolution")
+    if ckpt is None and cfg.init:
+        init = load_checkpoint(cfg.init, check_classes=False)
+        model_cfg = init_config(init, cfg, len(names))
     model = PanopticNet(model_cfg).to(device)
+    if ckpt is None and cfg.init:
+        log(init_weights(model, init, names, cfg.init))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     start_epoch, step, history = 0, 0, []
     if ckpt is not None:
