@@ -285,6 +285,10 @@ def test_classifier_fits_the_training_instances(dataset):
     assert len(crops[2]) >= 20 and len(hist) == 30
     assert hist[-1]["train_loss"] < 0.5 * hist[0]["train_loss"]
     assert accuracy(model, *crops) >= 0.9
+    kw = dict(epochs=1, seed=1, device="cpu", batch_size=16, lr=1e-12, jitter=False, log=lambda *_: None)
+    tuned, _ = train_classifier(ds, None, len(ds.classes), start=model, **kw)  # --init: it starts from `model`
+    fresh, _ = train_classifier(ds, None, len(ds.classes), **kw)
+    assert accuracy(tuned, *crops) >= 0.9 > accuracy(fresh, *crops)
 
 
 class _TruthNet(torch.nn.Module):

@@ -325,18 +325,22 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
 
 
 def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int, device, lr: float = 2e-3,
-                     batch_size: int = 128, jitter: bool = True, net=None,
+                     batch_size: int = 128, jitter: bool = True, net=None, start=None,
                      log=print) -> tuple[InstanceClassifier, list[dict]]:
     """Fit an :class:`InstanceClassifier` on the ground-truth instances of ``train_ds`` and, given the network
     ``net``, its imperfect instances there (:func:`network_instances`) (fresh ``AUGMENT`` and jitter every epoch;
     ``jitter=False``: the plain crops); returns it (eval mode) and per-epoch rows
-    {epoch, train_loss, train_acc, instances, network_instances, seconds, val_acc}."""
+    {epoch, train_loss, train_acc, instances, network_instances, seconds, val_acc}. ``start``: a classifier of
+    the same classes to fine-tune instead of a fresh one (``tablesim train --init``)."""
 
 
     train_ds = copy.copy(train_ds)  # shares the image cache; only the augmentation differs
     train_ds.augment, train_ds.augmenter = AUGMENT, augmentation(AUGMENT, train_ds.seed)
     torch.manual_seed(seed + 17)
-    model = InstanceClassifier(ClassifierConfig(num_classes=num_classes)).to(device)
+    model = InstanceClassifier(start.config if start is not None else ClassifierConfig(num_classes=num_classes))
+    if start is not None:
+        model.load_state_dict(start.state_dict())
+    model = model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     val = collect_crops(val_ds, 0, seed, jitter=False) if val_ds is not None else None
     extra = []

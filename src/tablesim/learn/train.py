@@ -13,7 +13,8 @@ on the validation split (stored in the model config, ``extra["calibration"]`` re
 grouping version, so resuming a checkpoint calibrated for an older grouping calibrates again), then the
 second-stage instance classifier (:mod:`tablesim.learn.classify`) is fit on the training images' ground-truth
 instances and the network's own imperfect instances there for ``classifier_epochs`` and stored in the same
-checkpoint. Resuming a finished network whose checkpoint lacks either step does just that step (a classifier
+checkpoint. ``init`` (``--init``) starts the network, and the classifier when the classes are the same, from
+another checkpoint's weights (fine-tuning: thesis Table 4.6's transfer). Resuming a finished network whose checkpoint lacks either step does just that step (a classifier
 fit for another number of epochs than asked for, or before the grouping was calibrated again, is fit again).
 """
 
@@ -291,6 +292,15 @@ def init_weights(model: PanopticNet, init: dict, names: list[str], path) -> str:
     return f"initialised {len(taken)} of {len(state)} tensors from {path} ({how})"
 
 
+def init_classifier(path, names: list[str]):
+    """The instance classifier of checkpoint ``path`` (``--init``) to fine-tune, when it has one for the classes
+    ``names``; else None (a fresh one is fit)."""
+    if not path:
+        return None
+    init = load_checkpoint(path, check_classes=False)
+    return build_classifier(init, path) if list(init["class_names"]) == list(names) else None
+
+
 def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     """Train (or continue) a segmenter; returns {"out", "epoch", "history", "params", ...}."""
 
@@ -408,7 +418,8 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     fitted = len(ckpt.get("classifier_history", [])) if ckpt is not None and "classifier" in ckpt else None
     if cfg.classifier_epochs and (ran or regrouped or fitted != cfg.classifier_epochs):
         classifier, classifier_history = train_classifier(train_ds, val_ds, len(names), cfg.classifier_epochs,
-                                                          cfg.seed, device, net=model, log=log)
+                                                          cfg.seed, device, net=model, log=log,
+                                                          start=init_classifier(cfg.init, names))
         write_rows(out.with_name(out.stem + "_classifier.csv"), classifier_history,
                    ("epoch", "train_loss", "train_acc", "val_acc", "instances", "network_instances", "seconds"))
         save(classifier, classifier_history)
