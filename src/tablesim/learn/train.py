@@ -14,8 +14,9 @@ grouping version, so resuming a checkpoint calibrated for an older grouping cali
 second-stage instance classifier (:mod:`tablesim.learn.classify`) is fit on the training images' ground-truth
 instances and the network's own imperfect instances there for ``classifier_epochs`` and stored in the same
 checkpoint. ``init`` (``--init``) starts the network, and the classifier when the classes are the same, from
-another checkpoint's weights (fine-tuning: thesis Table 4.6's transfer). Resuming a finished network whose checkpoint lacks either step does just that step (a classifier
-fit for another number of epochs than asked for, or before the grouping was calibrated again, is fit again).
+another checkpoint's weights (fine-tuning: thesis Table 4.6's transfer). Resuming a finished network whose
+checkpoint lacks either step does just that step (a classifier fit for another number of epochs than asked for,
+or before the grouping was calibrated again, is fit again).
 """
 
 from __future__ import annotations
