@@ -60,9 +60,11 @@ def main() -> None:
             out / name / "dataset.json", log)
     for train in ("thesis", "randomized"):
         ckpt = out / f"seg_{train}.pt"
+        # --resume: a run stopped mid-way continues from its last epoch; done once the classifier is written
         run([TABLESIM, "train", "--data", str(out / f"train_{train}"), "--out", str(ckpt), "--epochs",
              str(args.epochs), "--augment", "medium", "--resolution", args.size, "--classifier-epochs",
-             str(args.classifier_epochs), "--seed", "0"], ckpt, log)
+             str(args.classifier_epochs), "--seed", "0", "--resume"], ckpt.with_name(ckpt.stem + "_classifier.csv"),
+            log)
     cells = {}
     for train in ("thesis", "randomized"):
         for test in ("thesis", "shifted"):
