@@ -32,6 +32,10 @@ class DatasetError(TablesimError):
     """A dataset file is missing, truncated, corrupt or inconsistent."""
 
 
+class MissingExtraError(TablesimError, ImportError):
+    """An optional extra the chosen option needs is not installed (the message gives the install command)."""
+
+
 class RenderError(TablesimError):
     """The renderer could not start (no GL backend) or was given inconsistent input."""
 

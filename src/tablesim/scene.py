@@ -53,6 +53,7 @@ from tablesim.placement import (
 )
 from tablesim.presets import SURFACE_SITES, Preset, load_preset
 from tablesim.render import set_camera
+from tablesim.robots import apply_robot
 from tablesim.seeding import sample_rng, stream
 
 ROBOT_ROOT = "robot"
@@ -76,6 +77,24 @@ def scene_path(scene: str) -> Path:
     if not path.is_file():
         raise AssetError(f"expected the base scene file {path}, found none")
     return path
+
+
+def base_spec(scene: str, robot: str = "baxter") -> mujoco.MjSpec:
+    """A fresh ``MjSpec`` of the base scene ``scene`` with ``robot`` (``tablesim.robots``) in it."""
+    spec = mujoco.MjSpec.from_file(str(scene_path(scene)))
+    apply_robot(spec, robot)
+    return spec
+
+
+@functools.lru_cache(maxsize=8)
+def base_model(scene: str, robot: str = "baxter") -> mujoco.MjModel:
+    """The compiled base scene with ``robot`` and no objects (cached; treat it as read-only)."""
+    if robot == "baxter":  # the scene file as it is
+        return mujoco.MjModel.from_xml_path(str(scene_path(scene)))
+    try:
+        return base_spec(scene, robot).compile()
+    except ValueError as exc:
+        raise AssetError(f"could not compile scene {scene!r} with robot {robot!r}: {exc}") from exc
 
 
 @functools.lru_cache(maxsize=8)
@@ -268,7 +287,7 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
 
     The meshes of all the preset's classes are added (sorted by name), used or not, so every model of a
     preset has the same assets and one render context serves them all."""
-    spec = mujoco.MjSpec.from_file(str(scene_path(preset.scene)))
+    spec = base_spec(preset.scene, preset.robot)
     intr = preset.intrinsics()
     cam = spec.camera(preset.camera.mount)
     if cam is None:
@@ -497,7 +516,7 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
             classes, surfaces, rng, cam_pos, preset.cluster_radius, preset.tilted_fraction, preset.upright
         )
     lights = _light_params(rng) if preset.random_lights else None
-    bg = _background_hues_of(preset.scene)
+    bg = _background_hues_of(preset.scene, preset.robot)
     randomized = None
     if preset.randomize is not None:  # drawn only when asked: presets without it keep their streams and bytes
         randomized = randomize.draw(preset.randomize, rng, np.mean([s.centre for s in surfaces], axis=0))
@@ -518,8 +537,8 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
 
 
 @functools.lru_cache(maxsize=8)
-def _background_hues_of(scene: str) -> np.ndarray:
-    return background_hues(mujoco.MjModel.from_xml_path(str(scene_path(scene))))
+def _background_hues_of(scene: str, robot: str) -> np.ndarray:
+    return background_hues(base_model(scene, robot))
 
 
 def sample_scene(preset: Preset | str, rng: np.random.Generator, catalog: Catalog | None = None) -> Scene:

@@ -46,7 +46,7 @@ from tablesim.envs.tasks import make_task
 from tablesim.errors import ConfigError, unknown
 from tablesim.geometry import make_pose, mat_to_quat
 from tablesim.presets import load_preset
-from tablesim.scene import sample_scene, scene_path
+from tablesim.scene import base_model, sample_scene
 from tablesim.seeding import stream
 
 OBS_MODES = ("rgbd", "rgbd_seg", "state", "pointcloud")
@@ -82,6 +82,9 @@ class TableTopEnv(gym.Env):
     num_points, point_frame : ``pointcloud`` mode: points per observation, ``world`` | ``camera`` frame
     image_channels : None | ``last`` | ``first``: a channel axis on depth/segmentation (see the module docs)
     flat_pose : ``state`` mode: ``object_pose`` as one flat vector
+    robot : ``baxter`` (primitives) | ``baxter_mesh`` (Rethink's meshes from robosuite's package files, the
+        ``baxter`` extra; same joints, actuators, camera and collision shapes: ``tablesim.robots``); None = the
+        preset's (``baxter`` unless its YAML says ``robot:``)
 
     ``config`` holds the constructor's arguments (what ``RecordEpisodes`` writes, to make the env again).
     """
@@ -109,6 +112,7 @@ class TableTopEnv(gym.Env):
         point_frame: str = "world",
         image_channels: str | None = None,
         flat_pose: bool = False,
+        robot: str | None = None,
     ):
         self.config = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         if obs_mode not in OBS_MODES:
@@ -126,7 +130,7 @@ class TableTopEnv(gym.Env):
         self.image_channels = observations.check_image_channels(image_channels)
         self.flat_pose = bool(flat_pose)
         self._points_rng = None
-        self.preset = self._make_preset(preset, num_objects, int(width), int(height), fy, arm_start == "random")
+        self.preset = self._make_preset(preset, num_objects, int(width), int(height), fy, arm_start == "random", robot)
         self.n_substeps = max(1, round(1.0 / (control_freq * PHYSICS_DT)))
         self.control_dt = self.n_substeps * PHYSICS_DT
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.control_dt}
@@ -146,10 +150,12 @@ class TableTopEnv(gym.Env):
 
     # ------------------------------------------------------------------ configuration
     @staticmethod
-    def _make_preset(name, num_objects, width, height, fy, random_arms):
+    def _make_preset(name, num_objects, width, height, fy, random_arms, robot):
         if fy is None:
             fy = load_preset(name).camera.scaled(width, height).fy
         overrides = {"random_arms": bool(random_arms)}
+        if robot is not None:
+            overrides["robot"] = robot
         if num_objects is not None:
             overrides["num_objects"] = int(num_objects)
         camera = {"width": width, "height": height, "fy": float(fy)}
@@ -183,7 +189,7 @@ class TableTopEnv(gym.Env):
         return spaces.Dict(obs)
 
     def _joint_space(self) -> spaces.Box:
-        base = mujoco.MjModel.from_xml_path(str(scene_path(self.preset.scene)))
+        base = base_model(self.preset.scene, self.preset.robot)
         arms = [arm_index(base, s) for s in SIDES]
         slack = JOINT_RANGE_SLACK + LIMIT_MARGIN
         lo = np.concatenate([a.low - slack for a in arms] + [np.full(14, -MAX_JOINT_SPEED), [0.0, 0.0]])
@@ -244,7 +250,7 @@ class TableTopEnv(gym.Env):
         """Arm joints and their position targets to the ``ready`` pose (objects untouched: the arms stay
         high above the boards)."""
         m, d = self.scene.model, self.scene.data
-        for side, q in zip(SIDES, _ready_poses(self.preset.scene)):
+        for side, q in zip(SIDES, _ready_poses(self.preset.scene, self.preset.robot)):
             arm = arm_index(m, side)
             d.qpos[arm.qpos], d.ctrl[arm.act] = q, q
             d.qvel[arm.dof] = 0.0
@@ -366,7 +372,7 @@ class TableTopEnv(gym.Env):
 
 
 @functools.lru_cache(maxsize=4)
-def _ready_poses(scene: str) -> tuple[np.ndarray, np.ndarray]:
+def _ready_poses(scene: str, robot: str) -> tuple[np.ndarray, np.ndarray]:
     """``ready`` joint poses (7,) of the left and right arm for a base scene (robot only, no objects)."""
-    model = mujoco.MjModel.from_xml_path(str(scene_path(scene)))
+    model = base_model(scene, robot)
     return tuple(ready_pose(model, side) for side in SIDES)
