@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import importlib.util
 import subprocess
 import sys
 import warnings
@@ -25,6 +26,14 @@ TABLE, SHELF = "tablesim/TableTop-v0", "tablesim/Shelf-v0"
 
 register_envs()
 
+#: The controller tests run on both robots; ``baxter_mesh`` needs robosuite's files (tests/test_baxter_mesh.py).
+ROBOTS = [
+    "baxter",
+    pytest.param("baxter_mesh", marks=pytest.mark.skipif(
+        importlib.util.find_spec("robosuite") is None,
+        reason="robot baxter_mesh needs robosuite's files: pip install --no-deps robosuite==1.5.2")),
+]
+
 
 def make(env_id: str = TABLE, **kwargs):
     kwargs = {"width": W, "height": H, **kwargs}
@@ -34,6 +43,14 @@ def make(env_id: str = TABLE, **kwargs):
 @pytest.fixture
 def state_env():
     env = make(obs_mode="state", control_mode="ee_delta", task="pick").unwrapped
+    yield env
+    env.close()
+
+
+@pytest.fixture(params=ROBOTS)
+def robot_state_env(request):
+    """``state_env`` on each robot."""
+    env = make(obs_mode="state", control_mode="ee_delta", task="pick", robot=request.param).unwrapped
     yield env
     env.close()
 
@@ -123,8 +140,9 @@ def test_seeded_reset_reproduces_the_episode():
 
 
 # ----------------------------------------------------------------------------------------------- controllers
-def test_joint_delta_moves_joints_by_at_most_the_step_within_limits():
-    env = make(obs_mode="state", control_mode="joint_delta").unwrapped
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_joint_delta_moves_joints_by_at_most_the_step_within_limits(robot):
+    env = make(obs_mode="state", control_mode="joint_delta", robot=robot).unwrapped
     obs, _ = env.reset(seed=1)
     q0 = obs["joints"][:14].copy()
     a = np.zeros(16, np.float32)
@@ -167,8 +185,8 @@ def _grip_pos(env, side: int) -> np.ndarray:
     return env.scene.data.site_xpos[env.controller.arms[side].site].copy()
 
 
-def test_ee_delta_moves_the_grip_site_by_the_commanded_step(state_env):
-    env = state_env
+def test_ee_delta_moves_the_grip_site_by_the_commanded_step(robot_state_env):
+    env = robot_state_env
     env.reset(seed=2)
     zero = np.zeros(10, np.float32)
     zero[[4, 9]] = 1.0
@@ -270,8 +288,8 @@ def test_pick_reward_increases_as_the_gripper_approaches(state_env):
     assert not task.is_grasped(env.scene) and task.success is False
 
 
-def test_scripted_policy_picks_the_target(state_env):
-    policy = ScriptedGraspPolicy(env.catalog if (env := state_env) else None)
+def test_scripted_policy_picks_the_target(robot_state_env):
+    policy = ScriptedGraspPolicy(env.catalog if (env := robot_state_env) else None)
     for seed in (0, 1):
         result = run_episode(env, policy, seed, max_steps=150)
         assert result["success"], result

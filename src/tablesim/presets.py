@@ -1,9 +1,10 @@
 """Scene presets: the ``Preset`` recipe a scene is drawn from, read from ``scenes/presets/*.yaml``.
 
-A preset names the base scene, the object classes and how many, the layout (``spread`` or ``clutter``) and
-its parameters, the robot (``robot:``, ``ROBOTS``), the arm and light randomisation, the settling budget, the object catalog (``catalog:``, a folder made by
-``tablesim objects add``, relative to the YAML file; default the built-in one) and the head camera (a
-``tablesim.camera.CameraConfig`` parsed from the YAML's ``camera:`` block). Loading a preset imports no MuJoCo.
+A preset names the base scene, the robot (``robot:``, one of ``ROBOTS``), the object classes and how many, the
+layout (``spread`` or ``clutter``) and its parameters, the arm and light randomisation, the settling budget, the
+object catalog (``catalog:``, a folder made by ``tablesim objects add``, relative to the YAML file; default the
+built-in one) and the head camera (a ``tablesim.camera.CameraConfig`` parsed from the YAML's ``camera:`` block).
+Loading a preset imports no MuJoCo.
 """
 
 from __future__ import annotations

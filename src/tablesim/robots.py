@@ -49,6 +49,7 @@ ROBOT_LINKS = {"torso": "robot_torso", "head": "head",
 FINGER_OFFSET = 0.00855, 0.017  # m: (y, z) of robosuite's finger frame in the primitive finger frame
 GRIPPER_SHIFT = 0.0226  # m: robosuite's finger root (0.0444 m) to the primitive's (0.05 + 0.017 m) on the hand z
 PEDESTAL_HEIGHT = 1.127  # m: the pedestal mesh's feet (z = -1.127 m in its file) on the floor
+VISUAL_ONLY = {"contype": 0, "conaffinity": 0, "group": 1}  # what the added geoms are: drawn, never colliding
 
 
 def check_robot(robot: str) -> str:
@@ -95,71 +96,62 @@ def dress_baxter(spec: mujoco.MjSpec, assets: Path) -> None:
         for geom in body.geoms:
             if geom.name not in KEEP_VISIBLE:
                 geom.group = HIDDEN_GROUP
-    robot, gripper, mount = (_load(assets / f) for f in (ROBOT_FILE, GRIPPER_FILE, MOUNT_FILE))
-    _copy_visuals(spec, robot, assets / ROBOT_FILE, "rs_baxter_", {k: (v, np.zeros(3)) for k, v in ROBOT_LINKS.items()})
+    robot = _add_assets(spec, assets / ROBOT_FILE, "rs_baxter_")
+    _add_visuals(spec, robot, "rs_baxter_", {k: (v, (0.0, 0.0, 0.0)) for k, v in ROBOT_LINKS.items()})
+    gripper = _add_assets(spec, assets / GRIPPER_FILE, "rs_gripper_")
     y, z = FINGER_OFFSET
     for side in ("left", "right"):
-        anchors = {
-            "gripper_base": (f"{side}_hand", np.array([0.0, 0.0, GRIPPER_SHIFT])),
-            "l_finger": (f"{side}_finger_l_link", np.array([0.0, -y, z])),
-            "r_finger": (f"{side}_finger_r_link", np.array([0.0, y, z])),
-        }
-        _copy_visuals(spec, gripper, assets / GRIPPER_FILE, f"rs_gripper_{side}_", anchors, assets_once=side == "left",
-                      asset_prefix="rs_gripper_")
-        hand = spec.body(f"{side}_hand")
-        hand.add_geom(name=f"{side}_gripper_spacer", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.036, 0, 0],
-                      fromto=[0, 0, -0.002, 0, 0, GRIPPER_SHIFT + 0.002], rgba=[0.05, 0.05, 0.05, 1],
-                      contype=0, conaffinity=0, group=1)
-    _copy_visuals(spec, mount, assets / MOUNT_FILE, "rs_mount_", {"pedestal": ("robot", np.array([0, 0, PEDESTAL_HEIGHT]))})
-    head = spec.body("head")
-    head.add_geom(name="head_camera_bracket", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0.12, 0, 0.085],
-                  size=[0.012, 0.02, 0.03], rgba=[0.08, 0.08, 0.08, 1], contype=0, conaffinity=0, group=1)
+        anchors = {"gripper_base": (f"{side}_hand", (0.0, 0.0, GRIPPER_SHIFT)),
+                   "l_finger": (f"{side}_finger_l_link", (0.0, -y, z)),
+                   "r_finger": (f"{side}_finger_r_link", (0.0, y, z))}
+        _add_visuals(spec, gripper, "rs_gripper_", anchors, geom_prefix=f"rs_gripper_{side}_")
+        spec.body(f"{side}_hand").add_geom(
+            name=f"{side}_gripper_spacer", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.036, 0, 0],
+            fromto=[0, 0, -0.002, 0, 0, GRIPPER_SHIFT + 0.002], rgba=[0.05, 0.05, 0.05, 1], **VISUAL_ONLY)
+    mount = _add_assets(spec, assets / MOUNT_FILE, "rs_mount_")
+    _add_visuals(spec, mount, "rs_mount_", {"pedestal": ("robot", (0.0, 0.0, PEDESTAL_HEIGHT))})
+    spec.body("head").add_geom(name="head_camera_bracket", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0.12, 0, 0.085],
+                               size=[0.012, 0.02, 0.03], rgba=[0.08, 0.08, 0.08, 1], **VISUAL_ONLY)
 
 
 @functools.lru_cache(maxsize=8)
 def _parsed(path: str) -> mujoco.MjSpec:
+    """robosuite's model file at ``path`` as a spec (read only: its elements are copied, never attached)."""
     try:
         return mujoco.MjSpec.from_file(path)
     except ValueError as exc:
         raise AssetError(f"could not parse robosuite's model file {path}: {exc}") from exc
 
 
-def _load(path: Path) -> mujoco.MjSpec:
-    return _parsed(str(path))
-
-
-def _copy_visuals(spec, src: mujoco.MjSpec, path: Path, prefix: str, anchors: dict, assets_once: bool = True,
-                  asset_prefix: str | None = None) -> None:
-    """Add the visual geoms (contype = conaffinity = 0) of ``src`` found at or below its bodies named in ``anchors``
-    (name -> (body of ``spec``, offset (3,) m of the source body's frame in it)) to those bodies, with the meshes and
-    materials they use (named ``asset_prefix`` + their name, added once)."""
-    asset_prefix = prefix if asset_prefix is None else asset_prefix
+def _add_assets(spec: mujoco.MjSpec, path: Path, prefix: str) -> mujoco.MjSpec:
+    """Add the meshes (by absolute file path) and materials of the model file ``path`` to ``spec``, named
+    ``prefix`` + their name; returns the file's spec."""
+    src = _parsed(str(path))
     folder = path.parent / src.meshdir
-    used: list[mujoco.MjsGeom] = []
+    for m in src.meshes:
+        spec.add_mesh(name=prefix + m.name, file=str(folder / m.file), inertia=m.inertia)
+    for mat in src.materials:
+        spec.add_material(name=prefix + mat.name, rgba=mat.rgba, specular=mat.specular, shininess=mat.shininess)
+    return src
+
+
+def _add_visuals(spec: mujoco.MjSpec, src: mujoco.MjSpec, prefix: str, anchors: dict, geom_prefix: str = "") -> None:
+    """Add the visual geoms (contype = conaffinity = 0) of ``src`` at or below its bodies named in ``anchors``
+    (name -> (body of ``spec``, offset (3,) m of the source body's frame in it)) to those bodies; their meshes and
+    materials are the ones ``_add_assets`` added with ``prefix``."""
     for name, (target, offset) in anchors.items():
-        body = src.body(name)
-        dst = spec.body(target)
+        body, dst = src.body(name), spec.body(target)
         if body is None or dst is None:
-            raise AssetError(f"expected body {name!r} in {path} and {target!r} in the scene, found "
-                             f"{'none' if body is None else 'it'} and {'none' if dst is None else 'it'}")
-        posed = _visual_geoms(body, np.asarray(offset, float), _unit_quat(), src, stop=set(anchors))
+            raise AssetError(f"expected body {name!r} in robosuite's {src.modelname!r} and body {target!r} in the "
+                             f"scene, found {'none' if body is None else 'it'} and {'none' if dst is None else 'it'}")
+        posed = _visual_geoms(body, np.asarray(offset, float), np.array([1.0, 0.0, 0.0, 0.0]), src, set(anchors))
         for k, (geom, pos, quat) in enumerate(posed):
-            g = dst.add_geom(name=f"{prefix}{name}_{k}", type=geom.type, size=geom.size, pos=pos, quat=quat,
-                             rgba=geom.rgba, contype=0, conaffinity=0, group=1, density=0)
+            g = dst.add_geom(name=f"{geom_prefix or prefix}{name}_{k}", type=geom.type, size=geom.size, pos=pos,
+                             quat=quat, rgba=geom.rgba, density=0, **VISUAL_ONLY)
             if geom.type == mujoco.mjtGeom.mjGEOM_MESH:
-                g.meshname = asset_prefix + geom.meshname
+                g.meshname = prefix + geom.meshname
             if geom.material:
-                g.material = asset_prefix + geom.material
-            used.append(geom)
-    if assets_once:
-        meshes = {g.meshname for g in used if g.type == mujoco.mjtGeom.mjGEOM_MESH}
-        for m in src.meshes:
-            if m.name in meshes:
-                spec.add_mesh(name=asset_prefix + m.name, file=str(folder / m.file), inertia=m.inertia)
-        for mat in src.materials:
-            if mat.name in {g.material for g in used}:
-                spec.add_material(name=asset_prefix + mat.name, rgba=mat.rgba, specular=mat.specular,
-                                  shininess=mat.shininess)
+                g.material = prefix + geom.material
 
 
 def _visual_geoms(body, pos: np.ndarray, quat: np.ndarray, src, stop: set):
@@ -171,10 +163,6 @@ def _visual_geoms(body, pos: np.ndarray, quat: np.ndarray, src, stop: set):
     for child in body.bodies:
         if child.name not in stop:
             yield from _visual_geoms(child, *_compose(pos, quat, child.pos, _orientation(child, src)), src, stop)
-
-
-def _unit_quat() -> np.ndarray:
-    return np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def _orientation(element, src: mujoco.MjSpec) -> np.ndarray:
