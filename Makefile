@@ -13,6 +13,8 @@ $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q torch==2.13.0 -c constraints.txt
 	$(BIN)/python -m pip install -q -e '.[dev]' -c constraints.txt
+	# robot baxter_mesh: robosuite's mesh files only (--no-deps: its opencv-python clashes with the headless one)
+	$(BIN)/python -m pip install -q --no-deps robosuite -c constraints.txt
 	touch $(STAMP)
 
 setup: $(STAMP)

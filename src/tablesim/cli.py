@@ -277,7 +277,7 @@ def _cmd_env_demo(args: argparse.Namespace) -> int:
 
     result = run_env_demo(args.policy, episodes=args.episodes, out=args.out, seed=args.seed,
                           width=args.width, height=args.height, max_steps=args.max_steps, on_step=on_step,
-                          record=args.record, record_points=args.points)
+                          record=args.record, record_points=args.points, robot=args.robot)
     if log is not None:
         log.close()
     print(f"wrote {result['path']} ({result['frames']} frames; successes: {result['successes']})")
@@ -556,6 +556,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--width", type=int, default=320)
     demo.add_argument("--height", type=int, default=240)
     demo.add_argument("--max-steps", type=int, default=100)
+    demo.add_argument("--robot", default=None, help="baxter (primitives, the default) | baxter_mesh (robosuite's "
+                      "meshes: pip install --no-deps robosuite==1.5.2)")
     _add_rerun_arguments(demo)
     _record_arguments(demo)
     demo.set_defaults(func=_cmd_env_demo)

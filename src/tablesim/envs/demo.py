@@ -31,12 +31,14 @@ def _overview_camera():
     return cam
 
 
-def make_demo_env(width: int = 320, height: int = 240, max_steps: int = 100, preset: str = "thesis"):
-    """The demo's env: a ``pick`` task with ``ee_delta`` control, rgbd observations, no visibility passes."""
+def make_demo_env(width: int = 320, height: int = 240, max_steps: int = 100, preset: str = "thesis",
+                  robot: str | None = None):
+    """The demo's env: a ``pick`` task with ``ee_delta`` control, rgbd observations, no visibility passes
+    (``robot``: None = the preset's, or ``baxter`` | ``baxter_mesh``)."""
     from tablesim.envs.tabletop import TableTopEnv
 
     return TableTopEnv(preset=preset, obs_mode="rgbd", control_mode="ee_delta", task="pick", width=width,
-                       height=height, max_episode_steps=max_steps, visibility=False)
+                       height=height, max_episode_steps=max_steps, visibility=False, robot=robot)
 
 
 def make_policy(policy: str, env, seed: int):
@@ -98,11 +100,13 @@ def run_env_demo(
     on_step=None,
     record: str | Path | None = None,
     record_points: bool = False,
+    robot: str | None = None,
 ) -> dict:
     """Run ``episodes`` of ``policy`` (``random`` | ``scripted``) in a ``pick`` env with ``ee_delta`` control
     from seeds ``seed, seed + 1, ...`` and write them, one after the other, to the GIF or MP4 ``out``; ``on_step`` as
     in :func:`record_episode` (steps counted on across episodes, one per GIF frame); with ``record`` also every
-    step to that MCAP file (ROS 2 messages, :mod:`tablesim.ros.mcap`; ``record_points``: with point clouds).
+    step to that MCAP file (ROS 2 messages, :mod:`tablesim.ros.mcap`; ``record_points``: with point clouds);
+    ``robot`` as in :class:`~tablesim.envs.tabletop.TableTopEnv`.
 
     Returns ``{"path": Path, "frames": int, "successes": [bool, ...], "record": path or None}``."""
     if policy not in POLICIES:
@@ -110,7 +114,7 @@ def run_env_demo(
     out = check_video_path(out)
     if episodes < 1:
         raise ConfigError(f"expected episodes >= 1, found {episodes}")
-    env = make_demo_env(width, height, max_steps, preset)
+    env = make_demo_env(width, height, max_steps, preset, robot)
     run = env
     frames, successes = [], []
     try:
