@@ -84,11 +84,31 @@ def test_every_baxter_mesh_sits_on_its_link_where_robosuite_puts_it():
     assert len(visual) > 30
     for g in visual:
         mesh = "rs_baxter_" + mujoco.mj_id2name(theirs, mujoco.mjtObj.mjOBJ_MESH, theirs.geom_dataid[g])
-        mine = np.flatnonzero(ours.geom_dataid == ours.mesh(mesh).id)
+        mine = np.flatnonzero((ours.geom_dataid == ours.mesh(mesh).id) & (ours.geom_type == mujoco.mjtGeom.mjGEOM_MESH))
+        assert len(mine) == np.sum(theirs.geom_dataid[visual] == theirs.geom_dataid[g]), mesh  # each mesh once
         p, R = _pose(theirs, d_theirs, g, o_theirs)
         poses = [_pose(ours, d_ours, k, o_ours) for k in mine]
         err = min(np.linalg.norm(q - p) + np.abs(S - R).max() for q, S in poses)
         assert err < 1e-5, mesh
+
+
+@needs_robosuite
+@pytest.mark.parametrize("opening", [0.0, 0.045])
+def test_the_gripper_s_fingertip_meshes_sit_on_the_colliding_pads(opening):
+    """Closed and open, each Rethink fingertip mesh is at its finger's (hidden, colliding) pad: what the camera sees
+    grasping is what physics grasps with."""
+    model = scene.base_model("table", "baxter_mesh")
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    for side in ("left", "right"):
+        for f in "lr":
+            data.qpos[model.joint(f"{side}_finger_{f}").qposadr[0]] = opening
+    mujoco.mj_forward(model, data)
+    for side in ("left", "right"):
+        for f in "lr":
+            pad = data.geom_xpos[model.geom(f"{side}_finger_{f}_pad").id]
+            tip = data.geom_xpos[model.geom(f"rs_gripper_{side}_{f}_finger_1").id]  # half_round_tip
+            assert np.linalg.norm(tip - pad) < 0.01, (side, f, tip - pad)
 
 
 def _robot_geoms(model) -> np.ndarray:
@@ -149,8 +169,10 @@ def test_the_head_camera_sees_the_table_as_on_the_primitive_robot():
 
 @needs_robosuite
 def test_check_env_passes_on_the_mesh_robot():
-    env = gymnasium.make("tablesim/TableTop-v0", robot="baxter_mesh", obs_mode="rgbd", control_mode="ee_delta",
-                         visibility=False, width=W, height=H)
+    # state observations and rgb_array renders: the spaces do not depend on the robot, its images are drawn once
+    # per reset here (each mesh pass costs about 0.1 s on a software renderer, whatever the image size)
+    env = gymnasium.make("tablesim/TableTop-v0", robot="baxter_mesh", obs_mode="state", control_mode="ee_delta",
+                         render_mode="rgb_array", width=W, height=H)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env.unwrapped)
