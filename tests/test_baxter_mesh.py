@@ -5,6 +5,7 @@ robosuite. The controller tests that run on both robots are in tests/test_envs.p
 from __future__ import annotations
 
 import importlib.util
+import sys
 import types
 import warnings
 
@@ -178,4 +179,5 @@ def test_check_env_passes_on_the_mesh_robot():
         check_env(env.unwrapped)
     assert [str(w.message) for w in caught if "gymnasium" in w.filename] == []
     assert env.unwrapped.config["robot"] == "baxter_mesh"
+    assert "robosuite" not in sys.modules  # its files are read, the package (and its heavy imports) never loaded
     env.close()
