@@ -537,7 +537,7 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
 
 
 @functools.lru_cache(maxsize=8)
-def _background_hues_of(scene: str, robot: str) -> np.ndarray:
+def _background_hues_of(scene: str, robot: str = "baxter") -> np.ndarray:
     return background_hues(base_model(scene, robot))
 
 
