@@ -19,7 +19,7 @@ from pathlib import Path
 import yaml
 
 from tablesim.errors import ConfigError, unknown
-from tablesim.geometry import CameraIntrinsics
+from tablesim.geometry import CameraIntrinsics, dist_coefficients
 
 #: The thesis' head camera: 640x480 px with fy = 429.6 px = 0.895 H (a 58.4 deg vertical field of view). A
 #: camera given without ``fy`` has this field of view at its own height.
@@ -27,6 +27,9 @@ DEFAULT_WIDTH, DEFAULT_HEIGHT, DEFAULT_FY = 640, 480, 429.6
 HEAD_MOUNT = "head_camera"  # the camera's name in the robot's MJCF
 
 _REAL = ("fx", "fy", "cx", "cy", "near", "far")
+#: The lens coefficients' key in the files tablesim writes (BOP ``camera.json`` and ``scene_camera.json``, COCO
+#: image entries): OpenCV's ``[k1, k2, p1, p2, k3]``; BOP has no field for them. Absent = an ideal pinhole.
+DIST_FILE_KEY = "tablesim_dist_coeffs"
 
 
 @dataclass(frozen=True)
@@ -37,7 +40,9 @@ class CameraConfig:
     Left out: ``fy`` = the default camera's field of view at this height (``DEFAULT_FY * height /
     DEFAULT_HEIGHT``), ``fx = fy``, principal point at the image centre ``((W-1)/2, (H-1)/2)``.
     ``shadow_size`` (texels of the shadow map rendered with this camera; None = chosen from the width) is a
-    render setting kept here because presets give it in their camera block.
+    render setting kept here because presets give it in their camera block. ``distortion``: the lens's OpenCV
+    coefficients ``(k1, k2, p1, p2, k3)`` (given as 4 or 5 numbers or a mapping of those names; ``()`` = an ideal
+    pinhole, the default; ``tablesim.lens`` renders it).
     """
 
     width: int = DEFAULT_WIDTH
@@ -50,6 +55,7 @@ class CameraConfig:
     far: float = 7.0
     mount: str = HEAD_MOUNT
     shadow_size: int | None = None
+    distortion: tuple[float, ...] = ()
 
     def __post_init__(self):
         if not _is_whole(self.width) or not _is_whole(self.height) or self.width <= 0 or self.height <= 0:
@@ -58,6 +64,10 @@ class CameraConfig:
             )
         self._fill_defaults()
         self._check()
+        try:
+            object.__setattr__(self, "distortion", dist_coefficients(self.distortion))
+        except ConfigError as exc:
+            raise ConfigError(f"camera.distortion: {exc}") from None
 
     def _fill_defaults(self) -> None:
         """Resolve the K entries left out (None): fy from the default field of view, fx = fy, centred."""
@@ -106,11 +116,12 @@ class CameraConfig:
 
     def intrinsics(self) -> CameraIntrinsics:
         """The pinhole model (size and full K) of this camera."""
-        return CameraIntrinsics(self.width, self.height, self.fx, self.fy, self.cx, self.cy)
+        return CameraIntrinsics(self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.distortion)
 
     def scaled(self, width: int, height: int) -> CameraConfig:
         """The same camera (same field of view) at ``width`` x ``height`` px: K scaled per axis, principal point
-        by the pixel-centre convention ``(c + 0.5) * s - 0.5``; range, mount and shadow size kept."""
+        by the pixel-centre convention ``(c + 0.5) * s - 0.5``; range, mount, shadow size and distortion kept (the
+        coefficients act on normalized coordinates, which scaling leaves as they are)."""
         return replace(
             self, width=width, height=height,
             fx=self.fx * width / self.width, fy=self.fy * height / self.height,
@@ -126,6 +137,11 @@ def _parse(where: str, key: str, value):
     """One camera field from YAML/JSON/CLI: whole numbers for sizes, numbers for K and range, text for mount."""
     if value is None and key in ("fx", "fy", "cx", "cy", "shadow_size"):
         return None
+    if key == "distortion":
+        try:
+            return dist_coefficients(value)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}.distortion: {exc}") from None
     if key == "mount":
         if not isinstance(value, str):
             raise ConfigError(f"{where}.mount: expected the MJCF camera's name (text), found {value!r}")
@@ -181,6 +197,12 @@ CAMERA_MODELS = {m.name: m for m in (
                                       "cy": 255.3, "near": 0.8, "far": 4.0}, "kinect",
                 "K: the TUM RGB-D benchmark's calibration of its Freiburg 1 Kinect (RGB), fx != fy and an "
                 "off-centre principal point as a real sensor has; range as kinect_v1"),
+    CameraModel("kinect_v1_tum_fr1_lens", {"width": 640, "height": 480, "fx": 517.3, "fy": 516.5, "cx": 318.6,
+                                           "cy": 255.3, "near": 0.8, "far": 4.0,
+                                           "distortion": (0.2624, -0.9531, -0.0054, 0.0026, 1.1633)}, "kinect",
+                "kinect_v1_tum_fr1 with its lens: the same TUM RGB-D calibration table ('Freiburg 1 RGB' row of "
+                "the benchmark's file-formats page, 'Intrinsic Camera Calibration of the Kinect') gives "
+                "d0..d4 = 0.2624 -0.9531 -0.0054 0.0026 1.1633, OpenCV's k1 k2 p1 p2 k3"),
     CameraModel("realsense_d435_1280", _d435(1280, 720), "kinect",
                 "K: Intel RealSense D435 colour sensor field of view 69.4 x 42.5 deg (D400 datasheet) over "
                 "1280x720, centred; range: the datasheet's ideal range 0.3-3 m; noise: stereo depth error grows "
@@ -200,7 +222,8 @@ def camera_model(name) -> CameraModel:
 
 def camera_fields(spec: str | Path) -> dict:
     """The camera fields (``CameraConfig`` keys) of ``spec``: a named camera (:data:`CAMERA_MODELS`), a BOP
-    ``camera.json`` (``width, height, fx, fy, cx, cy``; ``depth_scale`` is the dataset's, not the camera's) or a
+    ``camera.json`` (``width, height, fx, fy, cx, cy``; ``depth_scale`` is the dataset's, not the camera's; the
+    lens coefficients, when it has them, as ``distortion`` or as tablesim writes them, :data:`DIST_FILE_KEY`) or a
     YAML/JSON camera block (``CameraConfig`` fields, optionally ``model``). Checked: a ConfigError names the file
     and what is wrong."""
     if str(spec) in CAMERA_MODELS:
@@ -218,6 +241,13 @@ def camera_fields(spec: str | Path) -> dict:
     if not isinstance(block, Mapping):
         raise ConfigError(f"{path}: expected a mapping of camera fields, found {block!r}")
     block = {k: v for k, v in block.items() if k != "depth_scale"}  # a BOP camera.json's dataset depth unit
+    if DIST_FILE_KEY in block:  # the coefficients as tablesim writes them into a BOP camera.json
+        if "distortion" in block:
+            raise ConfigError(f"{path}: expected the distortion once, as 'distortion' or {DIST_FILE_KEY!r}, found both")
+        block["distortion"] = block.pop(DIST_FILE_KEY)
     config = CameraConfig.from_dict(block, where=str(path))
-    return {f.name: getattr(config, f.name) for f in fields(CameraConfig)
-            if f.name in ("width", "height", "fx", "fy", "cx", "cy", "near", "far") or f.name in block}
+    out = {f.name: getattr(config, f.name) for f in fields(CameraConfig)
+           if f.name in ("width", "height", "fx", "fy", "cx", "cy", "near", "far") or f.name in block}
+    if "distortion" in out:
+        out["distortion"] = list(out["distortion"])  # plain JSON, as GenerateConfig.camera keeps it
+    return out

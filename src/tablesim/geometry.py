@@ -12,6 +12,7 @@ Conventions (see DESIGN.md):
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -88,13 +89,40 @@ def rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
     return float(math.acos(min(1.0, max(-1.0, c))))
 
 
+#: The names of OpenCV's lens distortion coefficients, in its order (``cv2.projectPoints``' ``distCoeffs``).
+DIST_KEYS = ("k1", "k2", "p1", "p2", "k3")
+
+
+def dist_coefficients(dist) -> tuple[float, ...]:
+    """OpenCV's 5 coefficients ``(k1, k2, p1, p2, k3)`` of ``dist`` (4 or 5 numbers, k3 = 0 when left out, or a
+    mapping of :data:`DIST_KEYS` names), or ``()`` for none (``None``, empty or all zero)."""
+    if isinstance(dist, dict):
+        bad = sorted(map(str, set(dist) - set(DIST_KEYS)))
+        if bad:
+            raise ConfigError(f"expected distortion coefficients named {list(DIST_KEYS)}, found {bad}")
+        dist = [dist.get(k, 0.0) for k in DIST_KEYS]
+    if isinstance(dist, np.ndarray):
+        dist = dist.ravel().tolist()
+    if dist is None or (isinstance(dist, (list, tuple)) and len(dist) == 0):
+        return ()
+    ok = isinstance(dist, (list, tuple)) and len(dist) in (4, 5) and all(
+        isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(x) for x in dist)
+    if not ok:
+        raise ConfigError(f"expected OpenCV distortion coefficients [k1, k2, p1, p2] or [k1, k2, p1, p2, k3] "
+                          f"(finite numbers), found {dist!r}")
+    d = tuple(float(x) for x in dist) + (0.0,) * (5 - len(dist))
+    return d if any(d) else ()
+
+
 #: px: a principal point this close to the image centre (and fx this close to fy) counts as centred.
 CENTRE_TOL = 1e-9
 
 
 @dataclass(frozen=True)
 class CameraIntrinsics:
-    """A pinhole camera: image size in pixels, focal lengths and principal point in pixels."""
+    """A camera: image size in pixels, focal lengths and principal point in pixels, and ``dist`` the lens
+    distortion coefficients of OpenCV's model ``(k1, k2, p1, p2, k3)`` (``()``: an ideal pinhole; the distorted
+    projection and its inverse are ``tablesim.lens``'s)."""
 
     width: int
     height: int
@@ -102,12 +130,14 @@ class CameraIntrinsics:
     fy: float
     cx: float
     cy: float
+    dist: tuple[float, ...] = ()
 
     def __post_init__(self):
         if self.width <= 0 or self.height <= 0:
             raise ConfigError(f"expected a positive image size, found {self.width}x{self.height}")
         if self.fx <= 0 or self.fy <= 0:
             raise ConfigError(f"expected positive focal lengths, found fx={self.fx}, fy={self.fy}")
+        object.__setattr__(self, "dist", dist_coefficients(self.dist))
 
     @classmethod
     def centred(cls, width: int, height: int, fy: float, fx: float | None = None) -> CameraIntrinsics:
@@ -141,7 +171,7 @@ class CameraIntrinsics:
         w, h = round(self.width * factor), round(self.height * factor)
         sx, sy = w / self.width, h / self.height
         return CameraIntrinsics(
-            w, h, self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5
+            w, h, self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5, self.dist
         )
 
 

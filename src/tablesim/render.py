@@ -11,6 +11,11 @@ Passes per frame:
 - amodal: objects are split into layers whose projected boxes do not overlap; each layer is one more
   segmentation render with every other geom hidden (model alpha 0), giving full silhouettes.
 All images are flipped once so row 0 is the top row.
+
+A camera with lens distortion (``CameraIntrinsics.dist``) is drawn as the ideal pinhole of a slightly larger canvas
+(``scene.render_intrinsics``, ``tablesim.lens.ideal_camera``) and every pass is then remapped into the distorted
+image (``tablesim.lens.LensMaps``): rgb bilinearly, ids, depth and amodal masks from the nearest canvas pixel, so
+masks, visible fractions and boxes are those of the distorted image.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import warnings
 import mujoco
 import numpy as np
 
+from tablesim import lens
 from tablesim._gl import GL_HELP, check_not_forked, note_gl_context, select_backend
 from tablesim.errors import RenderError
 from tablesim.frame import Frame, ObjectState
@@ -104,17 +110,25 @@ class Renderer:
         self._opt = mujoco.MjvOption()
         self._cam = mujoco.MjvCamera()
         self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
-        self._viewport = mujoco.MjrRect(0, 0, self.width, self.height)
-        self._rgb = np.empty((self.height, self.width, 3), np.uint8)
-        self._depth = np.empty((self.height, self.width), np.float32)
+        self._size = (0, 0)
+        self._use_size(self.width, self.height)
         self.timings: dict[str, float] = {}
+
+    def _use_size(self, width: int, height: int) -> None:
+        """Draw and read ``width`` x ``height`` px from now on (the image, or a distorted camera's ideal canvas)."""
+        if (width, height) != self._size:
+            self._size = (width, height)
+            self._viewport = mujoco.MjrRect(0, 0, width, height)
+            self._rgb = np.empty((height, width, 3), np.uint8)
+            self._depth = np.empty((height, width), np.float32)
 
     # ------------------------------------------------------------------ low level
     def _bind(self, model: mujoco.MjModel) -> None:
         g = model.vis.global_
-        if g.offwidth < self.width or g.offheight < self.height:
+        W, H = self._size
+        if g.offwidth < W or g.offheight < H:
             raise RenderError(
-                f"expected the model's offscreen buffer to hold {self.width}x{self.height}, "
+                f"expected the model's offscreen buffer to hold {W}x{H}, "
                 f"found {g.offwidth}x{g.offheight} (set <visual><global offwidth offheight>)"
             )
         check_not_forked()  # a context inherited through fork hangs
@@ -202,7 +216,7 @@ class Renderer:
     def render_amodal(self, model, data, camera_id, geom_to_instance, layers) -> np.ndarray:
         """(n, H, W) bool full silhouettes; ``layers`` lists instance ids drawn together (non-overlapping)."""
         n = int(geom_to_instance.max(initial=0))
-        out = np.zeros((n, self.height, self.width), bool)
+        out = np.zeros((n, self._size[1], self._size[0]), bool)
         alpha = model.geom_rgba[:, 3].copy()
         try:
             for layer in layers:
@@ -227,6 +241,8 @@ class Renderer:
         model, data = scene.model, scene.data
         mujoco.mj_forward(model, data)
         cam = scene.camera()
+        drawn = getattr(scene, "render_intrinsics", intr)  # the ideal canvas of a distorted camera, else intr
+        self._use_size(drawn.width, drawn.height)
         g2i = np.zeros(model.ngeom, np.int32)
         g2i[scene.object_geoms] = np.arange(1, len(scene.objects) + 1)
         t0 = time.perf_counter()
@@ -238,10 +254,15 @@ class Renderer:
         T_cam = [cam.T_cam_world @ T for T in poses]
         full = None
         if amodal:
-            layers = amodal_layers([o.cls.model_points for o in scene.objects], T_cam, cam.K, intr.shape)
+            layers = amodal_layers([o.cls.model_points for o in scene.objects], T_cam, drawn.K, drawn.shape)
             full = self.render_amodal(model, data, scene.camera_id, g2i, layers)
         t3 = time.perf_counter()
-        self.timings = {"rgb": t1 - t0, "ids+depth": t2 - t1, "amodal": t3 - t2}
+        if intr.dist:
+            maps = lens.lens_maps(intr)
+            rgb, ids, depth = maps.linear(rgb), maps.nearest(ids), maps.nearest(depth)
+            full = None if full is None else maps.nearest(full)
+        self.timings = {"rgb": t1 - t0, "ids+depth": t2 - t1, "amodal": t3 - t2,
+                        **({"lens": time.perf_counter() - t3} if intr.dist else {})}
         objects = tuple(_object_state(o, Tw, Tc, ids, full) for o, Tw, Tc in zip(scene.objects, poses, T_cam))
         return Frame(rgb, depth, ids, cam, objects, full, len(getattr(scene, "distractor_bodies", ())))
 

@@ -28,7 +28,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from tablesim import paths, randomize
+from tablesim import lens, paths, randomize
 from tablesim.catalog import Catalog, ObjectClass, load_catalog
 from tablesim.errors import AssetError, LayoutError
 from tablesim.geometry import (
@@ -152,7 +152,8 @@ class Scene:
         self.objects: tuple[SceneObject, ...] = tuple(objects)
         self.preset = preset
         self.surfaces: tuple[Surface, ...] = tuple(surfaces)
-        self.intrinsics = preset.intrinsics()
+        self.intrinsics = preset.intrinsics()  # the image as saved (with the lens's distortion, if any)
+        self.render_intrinsics = lens.ideal_camera(self.intrinsics)  # the pinhole MuJoCo draws (tablesim.lens)
         self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, preset.camera.mount)
         root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_ROOT)
         if root < 0:
@@ -234,6 +235,9 @@ class Scene:
             p = transform(T_cam_world, T[None, :3, 3])
             in_range = cam.near < p[0, 2] < cam.far
             u, v = project(K, p)[0] if in_range else (-1.0, -1.0)
+            if in_range and self.intrinsics.dist:
+                in_range = bool(lens.in_view(self.intrinsics, p)[0])
+                u, v = lens.project(self.intrinsics, p)[0]
             if not (in_range and 0 <= u <= W - 1 and 0 <= v <= H - 1):
                 out.append(f"{o.name} is out of the camera's view")
         if self.robot_contacts(np.arange(self.model.ngeom)):
@@ -269,7 +273,7 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
     The meshes of all the preset's classes are added (sorted by name), used or not, so every model of a
     preset has the same assets and one render context serves them all."""
     spec = mujoco.MjSpec.from_file(str(scene_path(preset.scene)))
-    intr = preset.intrinsics()
+    intr = lens.ideal_camera(preset.intrinsics())  # a distorted camera is drawn as a pinhole, then remapped
     cam = spec.camera(preset.camera.mount)
     if cam is None:
         raise AssetError(f"scene {preset.scene!r}: expected a camera named {preset.camera.mount!r}, found none")
@@ -442,9 +446,9 @@ def arms_block_camera(scene: Scene, clearance: float = ARM_CAMERA_CLEARANCE, bor
     near = (p[:, 2] > 0.02) & (p[:, 2] < clearance)
     if not near.any():
         return False
-    uv = project(cam.K, p[near])
+    uv = project(cam.K, p[near]) if not cam.intrinsics.dist else lens.project(cam.intrinsics, p[near])
     W, H = scene.intrinsics.width, scene.intrinsics.height
-    inside = (
+    inside = (lens.in_view(cam.intrinsics, p[near]) if cam.intrinsics.dist else True) & (
         (uv[:, 0] > border * W)
         & (uv[:, 0] < (1 - border) * W)
         & (uv[:, 1] > border * H)
