@@ -128,10 +128,12 @@ def ideal_camera(intr: CameraIntrinsics, margin: int = RENDER_MARGIN_PX) -> Came
 @dataclass(frozen=True, eq=False)
 class LensMaps:
     """For each pixel (v, u) of the distorted image ``camera``, its source in the ideal canvas ``ideal``:
-    ``map_u``, ``map_v`` (H, W) float32 sub-pixel positions and ``rows``, ``cols`` (H, W) int64 nearest pixels."""
+    ``map_u``, ``map_v`` (H, W) float32 sub-pixel positions and ``rows``, ``cols`` (H, W) int64 nearest pixels;
+    ``rays`` (H, W, 2) float64 the ideal normalized coordinates ``(X/Z, Y/Z)`` each pixel sees."""
 
     camera: CameraIntrinsics
     ideal: CameraIntrinsics
+    rays: np.ndarray = field(repr=False)
     map_u: np.ndarray = field(repr=False)
     map_v: np.ndarray = field(repr=False)
     rows: np.ndarray = field(repr=False)
@@ -162,4 +164,4 @@ def lens_maps(intr: CameraIntrinsics, margin: int = RENDER_MARGIN_PX) -> LensMap
     mv = (intr.fy * xy[..., 1] + ideal.cy).astype(np.float32)
     cols = np.clip(np.floor(intr.fx * xy[..., 0] + ideal.cx + 0.5), 0, ideal.width - 1).astype(np.int64)
     rows = np.clip(np.floor(intr.fy * xy[..., 1] + ideal.cy + 0.5), 0, ideal.height - 1).astype(np.int64)
-    return LensMaps(intr, ideal, mu, mv, rows, cols)
+    return LensMaps(intr, ideal, xy, mu, mv, rows, cols)

@@ -2,7 +2,9 @@
 
 Written under the BOP root (``DIR/bop``, see ``tablesim.dataset.files``), in millimetres as BOP requires:
 
-- ``camera.json``: ``cx, cy, depth_scale, fx, fy, height, width``.
+- ``camera.json``: ``cx, cy, depth_scale, fx, fy, height, width``; for a camera with lens distortion also
+  ``tablesim_dist_coeffs`` (OpenCV's ``[k1, k2, p1, p2, k3]``; BOP has no field for them, so the name is ours),
+  which ``scene_camera.json`` then carries per image too. A pinhole camera's files have BOP's keys only.
 - ``models/obj_{id:06d}.ply``: the class mesh in mm with vertex normals (binary little-endian PLY with
   ``property float x y z nx ny nz`` and ``property list uchar int vertex_indices``, the types bop_toolkit's
   ``load_ply`` reads); ``models/models_info.json``: per ``str(obj_id)`` the diameter, ``min_x/y/z``,
@@ -52,6 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tablesim.camera import DIST_FILE_KEY
 from tablesim.catalog import MODELS_INFO_FILE
 from tablesim.codecs import png_to_depth_mm
 from tablesim.errors import AssetError, DatasetError
@@ -312,6 +315,7 @@ def write_camera(bop_root: str | Path, record: dict) -> Path:
         "cx": float(K[0, 2]), "cy": float(K[1, 2]), "depth_scale": float(_get(record, "depth_scale", "the record")),
         "fx": float(K[0, 0]), "fy": float(K[1, 1]),
         "height": int(_get(record, "height", "the record")), "width": int(_get(record, "width", "the record")),
+        **_dist(record),
     }
     return save_json(Path(bop_root) / "camera.json", camera)
 
@@ -340,7 +344,14 @@ def scene_camera(record: dict) -> dict:
         "cam_R_w2c": _flat(T_cam_world[:3, :3]),
         "cam_t_w2c": _flat(T_cam_world[:3, 3] * MM_PER_M),
         "depth_scale": float(_get(record, "depth_scale", "a record")),
+        **_dist(record),
     }
+
+
+def _dist(record: dict) -> dict:
+    """The lens coefficients entry of a record's camera (``{DIST_FILE_KEY: [k1, k2, p1, p2, k3]}``), or ``{}``
+    for a pinhole camera (BOP has no field for them; the files of a pinhole camera keep BOP's keys only)."""
+    return {DIST_FILE_KEY: _flat(record[DIST_FILE_KEY])} if record.get(DIST_FILE_KEY) else {}
 
 
 def scene_gt(record: dict, canonical: frozenset[int] = frozenset()) -> list[dict]:
@@ -497,7 +508,8 @@ def _image_dict(content, path: Path, entry: str) -> dict:
 
 
 def load_scene_camera(path: str | Path) -> dict[int, dict]:
-    """``{im_id: {"cam_K": (3, 3), "depth_scale": float, "cam_R_w2c": (3, 3), "cam_t_w2c": (3, 1) mm}}``."""
+    """``{im_id: {"cam_K": (3, 3), "depth_scale": float, "cam_R_w2c": (3, 3), "cam_t_w2c": (3, 1) mm}}``, and
+    ``DIST_FILE_KEY``: a 5-tuple (k1, k2, p1, p2, k3) where the camera has lens distortion."""
     path = Path(path)
     content = _image_dict(load_json(path, keys_to_int=True), path, "camera entries")
     for im_id, cam in content.items():
@@ -511,6 +523,8 @@ def load_scene_camera(path: str | Path) -> dict[int, dict]:
             cam["cam_t_w2c"] = _array(cam["cam_t_w2c"], (3, 1), path, f"cam_t_w2c of {where}")
         if "depth_scale" in cam:
             cam["depth_scale"] = float(_array(cam["depth_scale"], (1,), path, f"depth_scale of {where}")[0])
+        if DIST_FILE_KEY in cam:
+            cam[DIST_FILE_KEY] = tuple(_array(cam[DIST_FILE_KEY], (5,), path, f"{DIST_FILE_KEY} of {where}").tolist())
     return content
 
 
@@ -691,4 +705,5 @@ def image_camera(cam: dict, shape: tuple[int, int], near: float, far: float) -> 
     T_cam_world = np.eye(4)
     if "cam_R_w2c" in cam and "cam_t_w2c" in cam:
         T_cam_world = make_pose(cam["cam_R_w2c"], cam["cam_t_w2c"].ravel() * (1.0 / MM_PER_M))
-    return Camera(CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2]), invert(T_cam_world), near, far)
+    intr = CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], cam.get(DIST_FILE_KEY, ()))
+    return Camera(intr, invert(T_cam_world), near, far)

@@ -7,7 +7,8 @@ Layout of a file written by :func:`build_coco` + :func:`write_coco`::
      "images": [{"id": record index + 1, "file_name": RGB path relative to the dataset root, "width", "height",
                  "depth_file": depth PNG path relative to the dataset root, "depth_scale": mm per PNG unit,
                  "cam_K": 3x3 (px), "T_world_cam": 4x4 (m, OpenCV camera frame),
-                 "split", "scene_id", "im_id": the image's place in the BOP tree}],
+                 "split", "scene_id", "im_id": the image's place in the BOP tree,
+                 "tablesim_dist_coeffs": OpenCV's [k1, k2, p1, p2, k3], only for a camera with lens distortion}],
      "annotations": [{"id": 1.., "image_id", "category_id", "segmentation", "area", "bbox": [x, y, w, h],
                       "iscrowd": 0, "T_cam_obj": 4x4 (m), "visib_fract", "bbox_amodal": [x, y, w, h],
                       "hue", "tablesim_instance_id", "gt_id"}]}
@@ -34,6 +35,7 @@ import numpy as np
 from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 
+from tablesim.camera import DIST_FILE_KEY
 from tablesim.errors import DatasetError
 from tablesim.io import read_json, write_json
 
@@ -112,6 +114,7 @@ def _image_entry(record: dict) -> dict:
         "split": str(_field(record, "split", where)),
         "scene_id": int(_field(record, "scene_id", where)),
         "im_id": int(_field(record, "im_id", where)),
+        **({DIST_FILE_KEY: [float(x) for x in record[DIST_FILE_KEY]]} if record.get(DIST_FILE_KEY) else {}),
         **({"tablesim_distractors": int(record["distractors"])} if record.get("distractors") else {}),
         **({"tablesim_tinted_light": True} if record.get("tinted_light") else {}),
     }

@@ -6,6 +6,7 @@ merge never re-reads images::
     {"index", "split", "split_index", "scene_id", "im_id", "width", "height",
      "rgb", "depth", "depth_clean" (or null): paths relative to the dataset root,
      "cam_K": 9 floats (row-major, px), "depth_scale": mm per depth PNG unit, "T_world_cam": 16 floats (m),
+     "tablesim_dist_coeffs": OpenCV's [k1, k2, p1, p2, k3] (only for a camera with lens distortion),
      "objects": [{"gt_id", "instance_id", "label", "category_id", "name", "hue", "rgba",
                   "T_cam_obj", "T_world_obj": 16 floats each (m, row-major),
                   "px_count_all", "px_count_visib", "px_count_valid", "visib_fract",
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tablesim.camera import DIST_FILE_KEY
 from tablesim.codecs import encode_mask, write_depth_png, write_mask_png
 from tablesim.dataset.files import DEPTH_SCALE, SamplePaths
 from tablesim.frame import Frame
@@ -70,6 +72,7 @@ def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray
         "scene_id": paths.scene_id, "im_id": paths.im_id, "width": intr.width, "height": intr.height,
         "rgb": paths.rgb, "depth": paths.depth, "depth_clean": clean,
         "cam_K": _flat(frame.camera.K), "depth_scale": DEPTH_SCALE, "T_world_cam": _flat(frame.camera.T_world_cam),
+        **({DIST_FILE_KEY: list(intr.dist)} if intr.dist else {}),  # absent for a pinhole: old bytes kept
         "depth_range": [frame.camera.near, frame.camera.far], "objects": objects,
         **({"distractors": frame.distractors} if frame.distractors else {}),  # absent without: old bytes kept
         **({"tinted_light": True} if tinted_light else {}),

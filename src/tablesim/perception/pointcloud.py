@@ -16,11 +16,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from tablesim.errors import ConfigError
-from tablesim.geometry import backproject
+from tablesim.geometry import CameraIntrinsics
+from tablesim.geometry import backproject as pinhole_backproject
+from tablesim.lens import backproject, undistort_normalized
 
 
-def mask_points(depth: np.ndarray, K: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Camera-frame points (n, 3) of the pixels in ``mask`` with a depth measurement (depth > 0)."""
+def mask_points(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, dist=()) -> np.ndarray:
+    """Camera-frame points (n, 3) of the pixels in ``mask`` with a depth measurement (depth > 0); ``dist`` the
+    lens's OpenCV coefficients (each pixel's ray undistorted, ``tablesim.lens``; ``()``: a pinhole camera)."""
     depth = np.asarray(depth)
     mask = np.asarray(mask)
     if depth.ndim != 2 or mask.shape != depth.shape:
@@ -30,10 +33,13 @@ def mask_points(depth: np.ndarray, K: np.ndarray, mask: np.ndarray) -> np.ndarra
     if rows.size == 0:
         return np.zeros((0, 3))
     r0, c0 = int(rows[0]), int(cols[0])
+    if dist:  # the same pixels in the same (row-major) order, each through the lens
+        H, W = depth.shape
+        return backproject(depth, CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], tuple(dist)), mask)
     Kc = np.array(K, dtype=np.float64, copy=True)
     Kc[0, 2] -= c0  # the same pixels, in the same order, from the mask's bounding box only
     Kc[1, 2] -= r0
-    return backproject(depth[r0:rows[-1] + 1, c0:cols[-1] + 1], Kc, mask[r0:rows[-1] + 1, c0:cols[-1] + 1])
+    return pinhole_backproject(depth[r0:rows[-1] + 1, c0:cols[-1] + 1], Kc, mask[r0:rows[-1] + 1, c0:cols[-1] + 1])
 
 
 def remove_statistical_outliers(points: np.ndarray, k: int = 8, ratio: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
@@ -50,14 +56,15 @@ def remove_statistical_outliers(points: np.ndarray, k: int = 8, ratio: float = 2
 
 
 def mask_points_without_outliers(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, k: int = 8, ratio: float = 2.0,
-                                 radius: int = 2) -> np.ndarray:
+                                 radius: int = 2, dist=()) -> np.ndarray:
     """:func:`mask_points` then :func:`remove_statistical_outliers`, with each point's ``k`` nearest neighbours
     looked for among the masked points of its (2 radius + 1)^2 pixel window instead of a KD-tree over the cloud.
 
     On a depth image a point's nearest 3D neighbours are its image neighbours (a surface's neighbouring points
     project to neighbouring pixels, points of other surfaces are far in depth), so the kept points are the same
     but for a few at depth edges, in a fraction of the time; a point with fewer than ``k`` neighbours in its
-    window is an outlier. Returns the kept points (n, 3) in :func:`mask_points`' (row-major) order."""
+    window is an outlier. Returns the kept points (n, 3) in :func:`mask_points`' (row-major) order; ``dist`` as
+    there."""
     depth = np.asarray(depth)
     mask = np.asarray(mask, dtype=bool)
     if depth.ndim != 2 or mask.shape != depth.shape:
@@ -70,7 +77,12 @@ def mask_points_without_outliers(depth: np.ndarray, K: np.ndarray, mask: np.ndar
     valid = mask[r0:r1, c0:c1] & (z > 0)
     v, u = np.nonzero(valid)
     zz = z[v, u]
-    pts = np.stack([(u + c0 - K[0, 2]) * zz / K[0, 0], (v + r0 - K[1, 2]) * zz / K[1, 1], zz], axis=1)
+    if dist:
+        xy = undistort_normalized(CameraIntrinsics(c1, r1, K[0, 0], K[1, 1], K[0, 2], K[1, 2], tuple(dist)),
+                                  np.stack([u + c0, v + r0], axis=1).astype(np.float64))
+        pts = np.stack([xy[:, 0] * zz, xy[:, 1] * zz, zz], axis=1)
+    else:
+        pts = np.stack([(u + c0 - K[0, 2]) * zz / K[0, 0], (v + r0 - K[1, 2]) * zz / K[1, 1], zz], axis=1)
     n = len(pts)
     if n <= k + 1:
         return pts

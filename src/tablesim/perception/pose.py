@@ -22,7 +22,8 @@ import numpy as np
 
 from tablesim.catalog import load_catalog
 from tablesim.errors import ConfigError
-from tablesim.geometry import backproject, make_pose, rot_z
+from tablesim.geometry import make_pose, rot_z
+from tablesim.lens import backproject
 from tablesim.perception import registration as reg
 from tablesim.perception.pointcloud import (
     depth_noise_level,
@@ -120,7 +121,7 @@ class MaskPose:
     def __call__(self, detections: list[Detection], depth: np.ndarray, camera) -> list[PoseEstimate]:
         out = []
         for k, det in enumerate(detections):
-            pts = backproject(depth, camera.K, det.mask)
+            pts = backproject(depth, camera.intrinsics, det.mask)  # through the lens, if it has distortion
             if len(pts) < MIN_POINTS:
                 out.append(PoseEstimate(det.label, det.category_id, np.eye(4), 0.0, k, False, "too_few_points"))
                 continue
@@ -297,7 +298,7 @@ class MeshPose:
 
     # -------------------------------------------------------------------------------------------- stages
     def prepare(self, det: Detection, depth: np.ndarray, K: np.ndarray, k: int,
-                smoothed: np.ndarray | None = None) -> _Instance | None:
+                smoothed: np.ndarray | None = None, dist=()) -> _Instance | None:
         """Back-project, clean and downsample one detection's points; None when too few remain.
 
         When the depth inside the mask is noisy (:func:`depth_noise_level` above ``denoise_above``) it is first
@@ -312,7 +313,7 @@ class MeshPose:
                 sel = np.asarray(det.mask, dtype=bool) & (depth > 0)
                 smoothed[sel] = depth[sel]
             sigma = sigma / (2 * r + 1)
-        pts = mask_points_without_outliers(depth, K, det.mask, self.outlier_k, self.outlier_ratio)
+        pts = mask_points_without_outliers(depth, K, det.mask, self.outlier_k, self.outlier_ratio, dist=dist)
         inst = self._instance(det, pts, k, remove_outliers=False)
         if inst is not None:
             inst.noise = sigma
@@ -349,7 +350,7 @@ class MeshPose:
         self.last_initial_rotations = [None] * len(detections)
         smoothed = depth.copy()
         for k, det in enumerate(detections):
-            inst = self.prepare(det, depth, K, k, smoothed)
+            inst = self.prepare(det, depth, K, k, smoothed, camera.intrinsics.dist)
             if inst is None:
                 out[k] = PoseEstimate(det.label, det.category_id, np.eye(4), 0.0, k, True, "too_few_points")
             else:

@@ -24,7 +24,20 @@ from tablesim.dataset.bop import (
 from tablesim.dataset.check.content import sample_surface
 from tablesim.dataset.check.images import ImageView, Model, Models, Sensor, depth_scale_ok
 from tablesim.dataset.check.report import Problems, Tally
-from tablesim.dataset.check.values import TOL_K, TOL_MODEL_MM, array, box, differs, few, integer, is_rotation, number
+from tablesim.camera import DIST_FILE_KEY
+from tablesim.dataset.check.values import (
+    TOL_K,
+    TOL_MODEL_MM,
+    array,
+    box,
+    differs,
+    differs_lens,
+    few,
+    integer,
+    is_rotation,
+    lens_coefficients,
+    number,
+)
 from tablesim.dataset.files import BOP_DIR
 from tablesim.errors import TablesimError
 from tablesim.io import read_json
@@ -36,8 +49,8 @@ REPROJECTION_VERTICES = 500  # deterministic subset of each model's vertices
 
 
 def check_camera(problems: Problems, sensor: Sensor) -> dict | None:
-    """``camera.json``, also against the manifest config's camera; with ``K`` (3, 3) and ``shape`` (H, W) added,
-    or None when unusable."""
+    """``camera.json``, also against the manifest config's camera; with ``K`` (3, 3), ``shape`` (H, W) and ``dist``
+    (the lens's OpenCV coefficients, ``()`` for a pinhole) added, or None when unusable."""
     rel = f"{BOP_DIR}/camera.json"
     cam = read_json(problems.root / rel)
     if not isinstance(cam, dict) or any(number(cam.get(k)) is None for k in CAMERA_KEYS):
@@ -48,6 +61,11 @@ def check_camera(problems: Problems, sensor: Sensor) -> dict | None:
                           f"{cam['height']!r}")
         return None
     depth_scale_ok(problems, rel, cam["depth_scale"], "depth_scale")
+    dist = lens_coefficients(cam.get(DIST_FILE_KEY))
+    if dist is None:
+        problems.add(rel, f"expected {DIST_FILE_KEY} as OpenCV's 5 lens coefficients [k1, k2, p1, p2, k3], found "
+                          f"{cam[DIST_FILE_KEY]!r}")
+        return None
     intr = sensor.intrinsics
     if intr is not None:
         want = {"width": intr.width, "height": intr.height, "fx": intr.fx, "fy": intr.fy, "cx": intr.cx,
@@ -55,8 +73,11 @@ def check_camera(problems: Problems, sensor: Sensor) -> dict | None:
         bad = {k: cam[k] for k, v in want.items() if abs(cam[k] - v) > TOL_K}
         if bad:
             problems.add(rel, f"expected the camera of the manifest's config {want}, found {bad}")
+        if differs_lens(dist, intr.dist):
+            problems.add(rel, f"expected the lens of the manifest's config, {DIST_FILE_KEY} = {list(intr.dist)}, "
+                              f"found {list(dist)}")
     return {**cam, "K": np.array([[cam["fx"], 0, cam["cx"]], [0, cam["fy"], cam["cy"]], [0, 0, 1.0]]),
-            "shape": (int(cam["height"]), int(cam["width"]))}
+            "shape": (int(cam["height"]), int(cam["width"])), "dist": dist}
 
 
 def check_models(problems: Problems, tally: Tally, catalog, models: Models) -> None:
@@ -203,8 +224,8 @@ def load_scene_gt_coco(problems: Problems, tally: Tally, catalog, sdir: str):
 
 
 def check_scene_camera(problems: Problems, rel: str, im: int, cam: dict, camera: dict | None):
-    """Image ``im``'s ``scene_camera.json`` entry (against ``camera.json`` when it loaded): its (3, 3) cam_K and
-    depth_scale (None when not sane)."""
+    """Image ``im``'s ``scene_camera.json`` entry (against ``camera.json`` when it loaded): its (3, 3) cam_K,
+    depth_scale (None when not sane) and lens coefficients (``()``: none)."""
     missing = [k for k in SCENE_CAMERA_KEYS if k not in cam]
     if missing:
         problems.add(rel, f"image {im}: expected the keys {list(SCENE_CAMERA_KEYS)}, missing {missing}")
@@ -221,7 +242,12 @@ def check_scene_camera(problems: Problems, rel: str, im: int, cam: dict, camera:
         if scale is not None and abs(scale - camera["depth_scale"]) > 1e-12:
             problems.add(rel, f"image {im}: expected depth_scale {camera['depth_scale']} (camera.json's), "
                               f"found {scale}")
-    return K, scale
+    dist = tuple(cam.get(DIST_FILE_KEY, ()))  # the loader checked its 5 numbers
+    dist = dist if any(dist) else ()
+    if camera is not None and differs_lens(dist, camera["dist"]):
+        problems.add(rel, f"image {im}: expected {DIST_FILE_KEY} equal to camera.json's {list(camera['dist'])}, "
+                          f"found {list(dist)}")
+    return K, scale, dist
 
 
 def check_gt_coco(problems: Problems, view: ImageView, gcoco, info_list, gt_list) -> None:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tablesim.codecs import decode_segmentation
+from tablesim.camera import DIST_FILE_KEY
 from tablesim.dataset.bop import TRUE_ROTATION_KEY
 from tablesim.dataset.check.content import check_hue
 from tablesim.dataset.check.images import ImageView, decode_once, depth_scale_ok
@@ -21,9 +22,11 @@ from tablesim.dataset.check.values import (
     TOL_POSE_T_MM,
     array,
     box,
+    differs_lens,
     fill_holes,
     integer,
     is_rotation,
+    lens_coefficients,
     mask_box,
     number,
 )
@@ -142,9 +145,11 @@ def check_categories(problems: Problems, catalog, rel: str, categories: list) ->
         problems.add(rel, f"expected category ids 1..{len(categories)}, found {ids}")
 
 
-def check_coco_image(problems: Problems, rel: str, img: dict, P: SamplePaths, cam: dict | None, camera, K, scale):
+def check_coco_image(problems: Problems, rel: str, img: dict, P: SamplePaths, cam: dict | None, camera, K, scale,
+                     dist=None):
     """A COCO image against the file plan and BOP's camera (``camera.json``, the scene_camera entry ``cam``, the
-    (3, 3) ``K`` and depth ``scale`` so far); (K, scale) completed from the image where BOP had none."""
+    (3, 3) ``K``, depth ``scale`` and lens coefficients ``dist`` so far, None: unknown); (K, scale, dist)
+    completed from the image where BOP had none."""
     where = f"image {img['id']} ({P.split} scene {P.scene_id} im {P.im_id})"
     for key, want in (("file_name", P.rgb), ("depth_file", P.depth)):
         if img[key] != want:
@@ -166,7 +171,15 @@ def check_coco_image(problems: Problems, rel: str, img: dict, P: SamplePaths, ca
             problems.add(rel, f"{where}: expected depth_scale {scale} (BOP's), found {img['depth_scale']}")
         scale = img["depth_scale"] if scale is None else scale
     check_camera_pose(problems, rel, where, img, cam)
-    return K, scale
+    cdist = lens_coefficients(img.get(DIST_FILE_KEY))
+    if cdist is None:
+        problems.add(rel, f"{where}: expected {DIST_FILE_KEY} as OpenCV's 5 lens coefficients, found "
+                          f"{img[DIST_FILE_KEY]!r}")
+    elif dist is not None and differs_lens(cdist, dist):
+        problems.add(rel, f"{where}: expected {DIST_FILE_KEY} equal to BOP's {list(dist)}, found {list(cdist)}")
+    elif dist is None:
+        dist = cdist
+    return K, scale, dist
 
 
 def check_camera_pose(problems: Problems, rel: str, where: str, img: dict, cam: dict | None) -> None:

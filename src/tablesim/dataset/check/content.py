@@ -13,7 +13,8 @@ import cv2
 import numpy as np
 
 from tablesim.dataset.check.report import Problems
-from tablesim.geometry import hue_distance
+from tablesim import lens
+from tablesim.geometry import CameraIntrinsics, hue_distance
 from tablesim.sensors import DEPTH_NOISE_MODELS, depth_noise_sigma
 
 SURFACE_POINTS = 4000  # area-weighted samples of each model's surface, model frame
@@ -58,17 +59,29 @@ def sample_surface(pts: np.ndarray, faces: np.ndarray | None, count: int = SURFA
     return Surface(p, normals[k])
 
 
-def model_depth(surface: Surface, K: np.ndarray, R: np.ndarray, t: np.ndarray, shape) -> tuple:
+def image_points(P: np.ndarray, K: np.ndarray, dist, shape) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel positions (n, 2) of camera-frame points ``P`` (n, 3) with z > 0 through camera ``K`` (3, 3) and the
+    lens coefficients ``dist`` (``()``: a pinhole; ``tablesim.lens.project``, OpenCV's ``projectPoints``), and
+    (n,) bool: which of them the lens can see at all (``lens.in_view``; all for a pinhole)."""
+    if not dist:
+        return (P @ np.asarray(K, np.float64).T)[:, :2] / P[:, 2:3], np.ones(len(P), bool)
+    intr = CameraIntrinsics(shape[1], shape[0], K[0, 0], K[1, 1], K[0, 2], K[1, 2], tuple(dist))
+    return lens.project(intr, P), lens.in_view(intr, P)
+
+
+def model_depth(surface: Surface, K: np.ndarray, R: np.ndarray, t: np.ndarray, shape, dist=()) -> tuple:
     """The posed model's depth where its points land: (pixel rows, pixel cols, z in mm) of the nearest camera-
-    facing surface point per pixel, for ``R`` (3, 3), ``t`` (3,) mm, camera ``K`` (3, 3), image ``shape`` (H, W)."""
+    facing surface point per pixel, for ``R`` (3, 3), ``t`` (3,) mm, camera ``K`` (3, 3) with lens ``dist``,
+    image ``shape`` (H, W)."""
     H, W = shape
     P = surface.pts @ R.T + t
     keep = P[:, 2] > 1e-6
     if surface.normals is not None:
         keep &= ((surface.normals @ R.T) * P).sum(1) < 0  # facing the camera
     P = P[keep]
-    uv = np.rint((P @ np.asarray(K, np.float64).T)[:, :2] / P[:, 2:3])
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    uv, seen = image_points(P, K, dist, shape)
+    uv = np.rint(uv)
+    inside = seen & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
     uv, z = uv[inside].astype(np.int64), P[inside, 2]
     idx = uv[:, 1] * W + uv[:, 0]
     order = np.lexsort((z, idx))  # by pixel, nearest first
@@ -107,10 +120,10 @@ def inner(mask: np.ndarray) -> np.ndarray:
 
 
 def check_model_depth(problems: Problems, depth_rel: str, where: str, surface: Surface, K, R, t, visib,
-                      depth_mm: np.ndarray, noise: str | None, mask_rel: str) -> None:
+                      depth_mm: np.ndarray, noise: str | None, mask_rel: str, dist=()) -> None:
     """The stored depth (H, W) mm under the visible mask ``visib`` against the posed model's depth: the median
     of stored - model over the compared pixels within ``DEPTH_TOL_MM`` + the noise model's std at the pose's z."""
-    rows, cols, z = model_depth(surface, K, R, t, visib.shape)
+    rows, cols, z = model_depth(surface, K, R, t, visib.shape, dist)
     core = np.zeros_like(visib)
     rs, cs = box_slices(visib)
     core[rs, cs] = inner(visib[rs, cs])

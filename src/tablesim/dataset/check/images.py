@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from tablesim.dataset.bop import TRUE_ROTATION_KEY
-from tablesim.dataset.check.content import Surface, check_model_depth
+from tablesim.dataset.check.content import Surface, check_model_depth, image_points
 from tablesim.dataset.check.report import Problems, Tally
 from tablesim.dataset.check.values import TOL_FRACTION, box, few, integer, is_rotation, mask_box, number
 from tablesim.dataset.files import SamplePaths
@@ -115,7 +115,7 @@ def check_depth(problems: Problems, rel: str, depth: np.ndarray, scale: float, s
 class ImageView:
     """What one image's GT checks share: its paths, camera (3, 3) ``K`` (None: unknown), depth in mm (None:
     unknown), (H, W) ``shape``, the decoded PNG ``cache``, the PNG names ``seen`` per image folder and the depth
-    ``noise`` model (None: unknown)."""
+    ``noise`` model (None: unknown) and ``dist`` the lens's OpenCV coefficients (``()``: a pinhole camera)."""
 
     P: SamplePaths
     K: np.ndarray | None
@@ -124,6 +124,7 @@ class ImageView:
     cache: dict
     seen: dict
     noise: str | None = None
+    dist: tuple[float, ...] = ()
 
 
 def check_gt(problems: Problems, tally: Tally, view: ImageView, gt: int, info, pose, models: Models,
@@ -188,12 +189,12 @@ def check_pose(problems: Problems, tally: Tally, view: ImageView, gt: int, pose:
                           f"{t[2]:.1f} mm")
         return
     if model is not None and view.K is not None and amodal is not None:
-        check_reprojection(problems, tally, rel, where, model, view.K, R, t, amodal, P.mask(gt))
+        check_reprojection(problems, tally, rel, where, model, view.K, R, t, amodal, P.mask(gt), view.dist)
     depth_mm = view.depth_mm
     if model is not None and model.surface is not None and view.K is not None and depth_mm is not None \
             and visib is not None:
         check_model_depth(problems, P.depth, where, model.surface, view.K, R, t, visib, depth_mm, view.noise,
-                          P.mask_visib(gt))
+                          P.mask_visib(gt), view.dist)
     if model is not None and depth_mm is not None and visib is not None:
         sel = visib & (depth_mm > 0)
         if int(sel.sum()) >= DEPTH_POSE_MIN_PIXELS:
@@ -236,15 +237,16 @@ def check_gt_info(problems: Problems, rel: str, where: str, info: dict, amodal, 
 
 
 def check_reprojection(problems: Problems, tally: Tally, rel: str, where: str, model: Model, K, R, t, amodal,
-                       mask_rel: str) -> None:
-    """Whether the model's vertices, posed by (3, 3) ``R`` and (3,) ``t`` in mm and projected by (3, 3) ``K``,
-    land in the (H, W) bool amodal mask dilated by 1 px."""
+                       mask_rel: str, dist=()) -> None:
+    """Whether the model's vertices, posed by (3, 3) ``R`` and (3,) ``t`` in mm and projected by (3, 3) ``K``
+    through the lens ``dist`` (OpenCV's coefficients, ``()``: none), land in the (H, W) bool amodal mask dilated
+    by 1 px."""
     H, W = amodal.shape
     P = model.pts @ R.T + t
     P = P[P[:, 2] > 1e-6]
-    uv = (P @ np.asarray(K).T)[:, :2] / P[:, 2:3]
+    uv, seen = image_points(P, K, dist, (H, W))
     uv = np.clip(np.rint(uv), -1, max(W, H)).astype(np.int64)
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    inside = seen & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
     n_in = int(inside.sum())
     n_mask = int(amodal.sum())
     tally.checked["poses"] += 1

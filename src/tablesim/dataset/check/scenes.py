@@ -144,11 +144,12 @@ def check_image(problems: Problems, tally: Tally, ref: Reference, files: SceneFi
         shape = (integer(img["height"]), integer(img["width"]))
     K = camera["K"] if camera is not None else None
     scale = camera["depth_scale"] if camera is not None else None
+    dist = camera["dist"] if camera is not None else None
     if cam is not None:
-        K, cam_scale = check_scene_camera(problems, f"{sdir}/scene_camera.json", im, cam, camera)
+        K, cam_scale, dist = check_scene_camera(problems, f"{sdir}/scene_camera.json", im, cam, camera)
         scale = cam_scale if cam_scale is not None else scale
     if img is not None:
-        K, scale = check_coco_image(problems, coco.rel, img, P, cam, camera, K, scale)
+        K, scale, dist = check_coco_image(problems, coco.rel, img, P, cam, camera, K, scale, dist)
 
     # rgb and depth
     seen["rgb"].add(f"{im:06d}.png")
@@ -162,7 +163,7 @@ def check_image(problems: Problems, tally: Tally, ref: Reference, files: SceneFi
     depth_mm = None
     if depth is not None and scale is not None:
         depth_mm = check_depth(problems, P.depth, depth, scale, ref.sensor_mm)
-    view = ImageView(P, K, depth_mm, shape, cache, seen, ref.noise)
+    view = ImageView(P, K, depth_mm, shape, cache, seen, ref.noise, dist or ())
 
     # ground truth per object
     if gt_list is not None and info_list is not None and len(gt_list) != len(info_list):

@@ -29,6 +29,20 @@ def integer(v) -> int | None:
     return int(x) if x is not None and x == int(x) else None
 
 
+def lens_coefficients(v) -> tuple[float, ...] | None:
+    """``v`` (a file's ``tablesim_dist_coeffs``, absent = None) as OpenCV's 5 lens coefficients, ``()`` for none
+    (absent or all zero), or None when it is not 5 finite numbers."""
+    if v is None:
+        return ()
+    a = array(v, 5)
+    return None if a is None else (tuple(float(x) for x in a) if a.any() else ())
+
+
+def differs_lens(a: tuple, b: tuple) -> bool:
+    """Whether two lens coefficient tuples (``()`` = none) differ by more than ``TOL_K``."""
+    return np.abs(np.asarray(a or (0.0,) * 5) - np.asarray(b or (0.0,) * 5)).max() > TOL_K
+
+
 def array(v, n: int) -> np.ndarray | None:
     """``v`` (any nesting) as n finite float64 numbers, or None."""
     try:
