@@ -18,7 +18,7 @@ from tablesim.geometry import hue_distance, rgb_to_hsv255
 from tablesim.presets import load_preset
 from tablesim.randomize import Randomization, blackbody_rgb
 from tablesim.render import Renderer
-from tablesim.scene import sample_scene, saturated_hues
+from tablesim.scene import draw_scene, sample_scene, saturated_hues
 from tablesim.seeding import sample_rng
 from test_render import _check_amodal_is_projection, _table_depth_error
 
@@ -207,3 +207,37 @@ def test_a_dataset_records_its_distractors(tmp_path_factory):
         assert img.get("tablesim_distractors", 0) == rec.get("distractors", 0)
         assert img.get("tablesim_tinted_light") is True and rec.get("tinted_light") is True  # randomized lights
         assert sum(a["image_id"] == img["id"] for a in coco["annotations"]) == len(rec["objects"])
+
+
+def test_object_finish_reaches_the_compiled_model_and_hues_stay():
+    p = _preset(materials={"table": "flat", "object_specular": [0.1, 0.4], "object_shininess": [0.6, 0.9]})
+    scene = draw_scene(p, sample_rng(4, 0))
+    finish = scene.randomized.object_finish
+    assert len(finish) == len(scene.objects) == 4
+    for o, f in zip(scene.objects, finish):
+        mat = scene.model.geom_matid[o.geom_id]
+        assert mat >= 0 and mujoco.mj_id2name(scene.model, mujoco.mjtObj.mjOBJ_MATERIAL, mat) == f"object_finish_{o.instance_id:02d}"
+        assert 0.1 <= f.specular <= 0.4 and 0.6 <= f.shininess <= 0.9
+        assert scene.model.mat_specular[mat] == pytest.approx(f.specular) and \
+            scene.model.mat_shininess[mat] == pytest.approx(f.shininess)
+        assert np.allclose(scene.model.geom_rgba[o.geom_id], o.rgba)  # the object's hue colour is kept
+    assert len({f.specular for f in finish}) == 4  # drawn per object
+    only = draw_scene(_preset(materials={"object_shininess": [0.2, 0.2]}), sample_rng(4, 0)).randomized.object_finish
+    assert all(f.specular is None and f.shininess == 0.2 for f in only)
+
+
+def test_object_finish_is_drawn_after_everything_else():
+    """With and without the finish keys a scene draws the same layout, hues and arm poses, and the finish draws
+    are the stream's last: presets without them keep every draw, and so their bytes."""
+    from tablesim.randomize import draw_object_finish
+
+    plain, finished = _preset(materials={"table": "flat"}), _preset(
+        materials={"table": "flat", "object_specular": [0.0, 0.5], "object_shininess": [0.0, 1.0]})
+    rng_a, rng_b = sample_rng(4, 0), sample_rng(4, 0)
+    a, b = draw_scene(plain, rng_a), draw_scene(finished, rng_b)
+    assert a.randomized.object_finish == () and (a.model.geom_matid[a.object_geoms] == -1).all()
+    assert [o.hue for o in a.objects] == [o.hue for o in b.objects]
+    assert np.array_equal(a.data.qpos, b.data.qpos)  # objects and arms where they were
+    draw_object_finish(finished.randomize.materials, rng_a, len(a.objects))  # the plain stream, then the finish
+    assert rng_a.bit_generator.state == rng_b.bit_generator.state
+    assert load_preset("randomized").randomize.materials.object_finish  # the randomized preset has it

@@ -5,7 +5,7 @@
       lights:    {count: [1, 4], intensity: [0.3, 0.9], temperature: [2700, 7500], ambient: [0.05, 0.35],
                   shadows: 0.7}
       materials: {table: [checker, gradient, noise, flat], floor: [checker, noise, flat], textures: DIR,
-                  image_share: 0.3}
+                  image_share: 0.3, object_specular: [0, 0.5], object_shininess: [0, 1]}
       distractors: {count: [0, 3], size: [0.015, 0.05], shapes: [box, sphere, cylinder, capsule, ellipsoid]}
 
 Every sub-block and key is optional; a preset without ``randomize:`` draws nothing, so its samples keep their
@@ -27,6 +27,10 @@ the spec and ``tablesim.scene`` records beside the sample.
   (``checker``, ``gradient``, ``noise``: flat with random speckles, ``flat``: one colour) in two random colours,
   or, with probability ``image_share``, an image from ``textures`` (PNG files, sorted by name; relative to the
   preset file). Their hues join the background's, so object hues stay clear of them (the thesis' rule).
+  ``object_specular`` and ``object_shininess`` (MuJoCo material values in [0, 1]; each optional) give every
+  object its own material finish, drawn per object (uniform) from the sample's stream *after* every other draw
+  of the scene (the arm poses included, :func:`draw_object_finish`), so a preset without them keeps its bytes;
+  the objects keep their unique hue colours (geom rgba overrides the material's).
 - **distractors**: ``count`` unlabelled MuJoCo primitives (``shapes``; half sizes uniform in ``size`` m, grey to
   muted colours, saturation at most ``DISTRACTOR_MAX_SATURATION``) dropped on the boards clear of the labelled
   objects. They are in rgb and depth and hide what is behind them (visible masks and ``visib_fract`` account
@@ -105,6 +109,13 @@ class MaterialRandomization:
     floor: tuple[str, ...] = TEXTURE_KINDS
     textures: tuple[Path, ...] = ()
     image_share: float = 0.0
+    object_specular: tuple[float, float] | None = None  # None: the objects keep MuJoCo's default finish
+    object_shininess: tuple[float, float] | None = None
+
+    @property
+    def object_finish(self) -> bool:
+        """Whether objects get a drawn material finish (specular and/or shininess)."""
+        return self.object_specular is not None or self.object_shininess is not None
 
 
 @dataclass(frozen=True)
@@ -150,7 +161,7 @@ def _lights(d, where: str) -> LightRandomization:
 
 
 def _materials(d, where: str, base: Path | None) -> MaterialRandomization:
-    d = _keys(d, ("table", "floor", "textures", "image_share"), where)
+    d = _keys(d, ("table", "floor", "textures", "image_share", "object_specular", "object_shininess"), where)
     kinds = {}
     for role in ("table", "floor"):
         v = d.get(role, list(TEXTURE_KINDS))
@@ -171,7 +182,9 @@ def _materials(d, where: str, base: Path | None) -> MaterialRandomization:
     if share > 0 and not files:
         raise ConfigError(f"{where}.image_share: {share} of the materials should be images, but no textures "
                           "folder is given")
-    return MaterialRandomization(kinds["table"], kinds["floor"], files, share)
+    return MaterialRandomization(kinds["table"], kinds["floor"], files, share,
+                                 _range(d, "object_specular", where, None, 0.0, 1.0),
+                                 _range(d, "object_shininess", where, None, 0.0, 1.0))
 
 
 def _distractors(d, where: str) -> DistractorRandomization:
@@ -222,6 +235,14 @@ class Distractor:
 
 
 @dataclass(frozen=True)
+class Finish:
+    """One object's material finish: MuJoCo ``specular`` and ``shininess`` in [0, 1] (None: MuJoCo's default)."""
+
+    specular: float | None = None
+    shininess: float | None = None
+
+
+@dataclass(frozen=True)
 class CameraView:
     """Where the camera looks in one image: head ``pan`` (rad, the ``head_pan`` joint), ``tilt`` and ``roll``
     (rad, about the camera's own x and viewing axes on its mount) and ``shift`` (3,) m in the mount frame."""
@@ -241,6 +262,7 @@ class Randomized:
     ambient: float | None = None
     textures: dict = field(default_factory=dict)  # role -> Texture
     distractors: tuple[Distractor, ...] = ()
+    object_finish: tuple[Finish, ...] = ()  # per object (instance id order), drawn last (draw_object_finish)
 
     def colours(self) -> np.ndarray:
         """(n, 3) rgb in [0, 1] of the drawn procedural textures (images left out): background colours."""
@@ -272,6 +294,36 @@ def draw(rand: Randomization, rng: np.random.Generator, centre) -> Randomized:
         out["distractors"] = tuple(_draw_distractor(r, rng) for _ in range(int(rng.integers(r.count[0],
                                                                                            r.count[1] + 1))))
     return Randomized(**out)
+
+
+def draw_object_finish(m: MaterialRandomization, rng: np.random.Generator, n: int) -> tuple[Finish, ...]:
+    """The finish of ``n`` objects, per object specular then shininess (each only when its range is given); no
+    draw at all when neither is. Called after every other draw of a scene, so adding it changes nothing before."""
+    out = []
+    for _ in range(n if m.object_finish else 0):
+        spec = float(rng.uniform(*m.object_specular)) if m.object_specular is not None else None
+        shin = float(rng.uniform(*m.object_shininess)) if m.object_shininess is not None else None
+        out.append(Finish(spec, shin))
+    return tuple(out)
+
+
+def object_material(i: int) -> str:
+    """The MjSpec material name of object ``i`` (1-based) when objects get a finish."""
+    return f"object_finish_{i:02d}"
+
+
+def apply_object_finish(model, finish: tuple[Finish, ...]) -> None:
+    """Write the drawn finishes into the compiled ``model``'s object materials (:func:`object_material`)."""
+    import mujoco
+
+    for i, f in enumerate(finish, start=1):
+        mat = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL, object_material(i))
+        if mat < 0:
+            raise ConfigError(f"expected the material {object_material(i)!r} of object {i} in the model, found none")
+        if f.specular is not None:
+            model.mat_specular[mat] = f.specular
+        if f.shininess is not None:
+            model.mat_shininess[mat] = f.shininess
 
 
 def _draw_distractor(r: DistractorRandomization, rng: np.random.Generator) -> Distractor:

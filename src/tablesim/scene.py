@@ -22,7 +22,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import mujoco
@@ -293,6 +293,9 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
             inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT  # hollow shapes: the default overweighs them
             if cls.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,  # an open scan: a shell of mass
         )
+    finish = _object_finish(preset)
+    for i in range(1, preset.num_objects + 1 if finish else 1):  # always all of them: one asset set per preset
+        spec.add_material(name=randomize.object_material(i), rgba=[1.0, 1.0, 1.0, 1.0])
     for i, (p, rgba) in enumerate(zip(placements, colours), start=1):
         body = spec.worldbody.add_body(
             name=f"obj_{i:02d}", pos=p.T_world_obj[:3, 3], quat=mat_to_quat(p.T_world_obj[:3, :3])
@@ -307,6 +310,7 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
             friction=list(OBJECT_FRICTION),
             density=400.0,
             group=2,
+            **({"material": randomize.object_material(i)} if finish else {}),  # its rgba still wins: the hue
         )
     for k, (d, T) in enumerate(extras, start=1):
         _add_distractor(spec, k, d, T)
@@ -316,6 +320,13 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
         raise AssetError(
             f"could not compile scene {preset.scene!r} with {len(placements)} objects: {exc}"
         ) from exc
+
+
+def _object_finish(preset: Preset) -> bool:
+    """Whether the preset's objects get a drawn material finish (``randomize.materials.object_specular`` /
+    ``object_shininess``)."""
+    r = preset.randomize
+    return r is not None and r.materials is not None and r.materials.object_finish
 
 
 #: MuJoCo geom types of the distractor shapes (``tablesim.randomize.DISTRACTOR_SHAPES``).
@@ -518,6 +529,10 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
     if randomized is not None:
         scene.set_view(randomized.view, forward=False)
     pose_arms(scene, rng if preset.random_arms else None)
+    if _object_finish(preset):  # the last draw of all, so presets without it keep every earlier draw
+        finish = randomize.draw_object_finish(preset.randomize.materials, rng, len(placements))
+        randomize.apply_object_finish(model, finish)
+        scene.randomized = replace(randomized, object_finish=finish)
     return scene
 
 
