@@ -19,8 +19,8 @@ from tablesim.camera import DIST_FILE_KEY, CameraConfig, camera_fields
 from tablesim.catalog import load_catalog
 from tablesim.errors import ConfigError
 from tablesim.geometry import CameraIntrinsics, project, transform
-from tablesim.presets import load_preset
 from tablesim.perception.pointcloud import mask_points, mask_points_without_outliers
+from tablesim.presets import load_preset
 from tablesim.scene import sample_scene
 from tablesim.seeding import sample_rng
 

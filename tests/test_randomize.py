@@ -216,10 +216,11 @@ def test_object_finish_reaches_the_compiled_model_and_hues_stay():
     assert len(finish) == len(scene.objects) == 4
     for o, f in zip(scene.objects, finish):
         mat = scene.model.geom_matid[o.geom_id]
-        assert mat >= 0 and mujoco.mj_id2name(scene.model, mujoco.mjtObj.mjOBJ_MATERIAL, mat) == f"object_finish_{o.instance_id:02d}"
+        name = mujoco.mj_id2name(scene.model, mujoco.mjtObj.mjOBJ_MATERIAL, mat)
+        assert mat >= 0 and name == f"object_finish_{o.instance_id:02d}"
         assert 0.1 <= f.specular <= 0.4 and 0.6 <= f.shininess <= 0.9
-        assert scene.model.mat_specular[mat] == pytest.approx(f.specular) and \
-            scene.model.mat_shininess[mat] == pytest.approx(f.shininess)
+        assert scene.model.mat_specular[mat] == pytest.approx(f.specular)
+        assert scene.model.mat_shininess[mat] == pytest.approx(f.shininess)
         assert np.allclose(scene.model.geom_rgba[o.geom_id], o.rgba)  # the object's hue colour is kept
     assert len({f.specular for f in finish}) == 4  # drawn per object
     only = draw_scene(_preset(materials={"object_shininess": [0.2, 0.2]}), sample_rng(4, 0)).randomized.object_finish

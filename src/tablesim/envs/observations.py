@@ -19,6 +19,7 @@ import numpy as np
 
 from tablesim.errors import ConfigError, unknown
 from tablesim.geometry import transform
+from tablesim.lens import undistort_normalized
 
 POINT_FRAMES = ("world", "camera")
 IMAGE_CHANNELS = (None, "last", "first")
@@ -81,7 +82,11 @@ def sample_points(frame, n: int, rng: np.random.Generator, point_frame: str = "w
     v, u = v[pick], u[pick]
     K = cam.intrinsics.K
     z = depth[v, u].astype(np.float64)
-    p = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=1)
+    if cam.intrinsics.dist:  # each pixel's ray through the lens
+        xy = undistort_normalized(cam.intrinsics, np.stack([u, v], axis=1).astype(np.float64))
+        p = np.stack([xy[:, 0] * z, xy[:, 1] * z, z], axis=1)
+    else:
+        p = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=1)
     if point_frame == "world":
         p = transform(cam.T_world_cam, p)
     out["points"][:] = p

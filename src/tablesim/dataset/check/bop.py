@@ -11,6 +11,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 from scipy.spatial.distance import pdist
 
+from tablesim.camera import DIST_FILE_KEY
 from tablesim.codecs import uncompressed_rle
 from tablesim.dataset.bop import (
     IGNORE_VISIB_FRACT,
@@ -24,7 +25,6 @@ from tablesim.dataset.bop import (
 from tablesim.dataset.check.content import sample_surface
 from tablesim.dataset.check.images import ImageView, Model, Models, Sensor, depth_scale_ok
 from tablesim.dataset.check.report import Problems, Tally
-from tablesim.camera import DIST_FILE_KEY
 from tablesim.dataset.check.values import (
     TOL_K,
     TOL_MODEL_MM,

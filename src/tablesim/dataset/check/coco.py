@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tablesim.codecs import decode_segmentation
 from tablesim.camera import DIST_FILE_KEY
+from tablesim.codecs import decode_segmentation
 from tablesim.dataset.bop import TRUE_ROTATION_KEY
 from tablesim.dataset.check.content import check_hue
 from tablesim.dataset.check.images import ImageView, decode_once, depth_scale_ok

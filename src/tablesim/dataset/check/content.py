@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from tablesim.dataset.check.report import Problems
 from tablesim import lens
+from tablesim.dataset.check.report import Problems
 from tablesim.geometry import CameraIntrinsics, hue_distance
 from tablesim.sensors import DEPTH_NOISE_MODELS, depth_noise_sigma
 
