@@ -76,9 +76,10 @@ def main() -> None:
         maps = f"{t_maps * 1000:.0f}" if rows[name].intrinsics().dist else "—"
         lines.append(f"| {name} | {w}x{h} | {maps} | {per[name]:.3f} | {remap[name] / args.num * 1000:.1f} | "
                      f"{per[name] / base:.2f}x |")
-    lines += ["", "The remap itself (bilinear rgb, nearest ids, depth and amodal masks) is a few milliseconds; the "
-              "rest of the difference is the larger or smaller canvas MuJoCo draws and sampling noise (different "
-              "arm redraws per row, a shared machine)."]
+    lines += ["", "The remap column is the time of the remap itself (bilinear rgb, nearest ids, depth and amodal "
+              "masks); the rest of the difference is the larger or smaller canvas MuJoCo draws (every pass draws "
+              "all of its pixels) and sampling noise (the rows' scenes differ where a lens changes which arm poses "
+              "are redrawn; a shared machine)."]
     text = "\n".join(lines) + "\n"
     print(text)
     if not args.no_write:

@@ -146,7 +146,15 @@ class LensMaps:
     def nearest(self, image: np.ndarray) -> np.ndarray:
         """(..., H, W) of an (..., H', W') ideal canvas image (depth, ids, a stack of masks): each pixel the
         nearest canvas pixel's value, never a blend."""
-        return np.ascontiguousarray(image[..., self.rows, self.cols])
+        image = np.ascontiguousarray(image)
+        lead = image.shape[:-2]
+        flat = image.reshape(lead + (-1,))
+        return np.take(flat, self.flat, axis=-1).reshape(lead + self.rows.shape)
+
+    @functools.cached_property
+    def flat(self) -> np.ndarray:
+        """(H W,) int64 row-major canvas index of each pixel's nearest canvas pixel (``rows``, ``cols``)."""
+        return (self.rows * self.ideal.width + self.cols).ravel()
 
 
 @functools.lru_cache(maxsize=8)
