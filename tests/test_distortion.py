@@ -96,6 +96,15 @@ def test_camera_files_carry_the_lens(tmp_path):
 
 
 @pytest.fixture(scope="module")
+def renderer():
+    """A renderer of its own: it is left drawing this module's canvas, which the shared one must not be."""
+    from tablesim.render import Renderer
+
+    with Renderer(CAMERA["width"], CAMERA["height"]) as r:
+        yield r
+
+
+@pytest.fixture(scope="module")
 def distorted(renderer):
     preset = load_preset("thesis", camera=dict(CAMERA), num_objects=7, exact=True)
     scene = sample_scene(preset, sample_rng(5, 0))
