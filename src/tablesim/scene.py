@@ -22,13 +22,13 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from tablesim import paths, randomize
+from tablesim import lens, paths, randomize
 from tablesim.catalog import Catalog, ObjectClass, load_catalog
 from tablesim.errors import AssetError, LayoutError
 from tablesim.geometry import (
@@ -171,7 +171,8 @@ class Scene:
         self.objects: tuple[SceneObject, ...] = tuple(objects)
         self.preset = preset
         self.surfaces: tuple[Surface, ...] = tuple(surfaces)
-        self.intrinsics = preset.intrinsics()
+        self.intrinsics = preset.intrinsics()  # the image as saved (with the lens's distortion, if any)
+        self.render_intrinsics = lens.ideal_camera(self.intrinsics)  # the pinhole MuJoCo draws (tablesim.lens)
         self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, preset.camera.mount)
         root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_ROOT)
         if root < 0:
@@ -253,6 +254,9 @@ class Scene:
             p = transform(T_cam_world, T[None, :3, 3])
             in_range = cam.near < p[0, 2] < cam.far
             u, v = project(K, p)[0] if in_range else (-1.0, -1.0)
+            if in_range and self.intrinsics.dist:
+                in_range = bool(lens.in_view(self.intrinsics, p)[0])
+                u, v = lens.project(self.intrinsics, p)[0]
             if not (in_range and 0 <= u <= W - 1 and 0 <= v <= H - 1):
                 out.append(f"{o.name} is out of the camera's view")
         if self.robot_contacts(np.arange(self.model.ngeom)):
@@ -288,7 +292,7 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
     The meshes of all the preset's classes are added (sorted by name), used or not, so every model of a
     preset has the same assets and one render context serves them all."""
     spec = base_spec(preset.scene, preset.robot)
-    intr = preset.intrinsics()
+    intr = lens.ideal_camera(preset.intrinsics())  # a distorted camera is drawn as a pinhole, then remapped
     cam = spec.camera(preset.camera.mount)
     if cam is None:
         raise AssetError(f"scene {preset.scene!r}: expected a camera named {preset.camera.mount!r}, found none")
@@ -308,6 +312,9 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
             inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT  # hollow shapes: the default overweighs them
             if cls.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,  # an open scan: a shell of mass
         )
+    finish = _object_finish(preset)
+    for i in range(1, preset.num_objects + 1 if finish else 1):  # always all of them: one asset set per preset
+        spec.add_material(name=randomize.object_material(i), rgba=[1.0, 1.0, 1.0, 1.0])
     for i, (p, rgba) in enumerate(zip(placements, colours), start=1):
         body = spec.worldbody.add_body(
             name=f"obj_{i:02d}", pos=p.T_world_obj[:3, 3], quat=mat_to_quat(p.T_world_obj[:3, :3])
@@ -322,6 +329,7 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
             friction=list(OBJECT_FRICTION),
             density=400.0,
             group=2,
+            **({"material": randomize.object_material(i)} if finish else {}),  # its rgba still wins: the hue
         )
     for k, (d, T) in enumerate(extras, start=1):
         _add_distractor(spec, k, d, T)
@@ -331,6 +339,13 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
         raise AssetError(
             f"could not compile scene {preset.scene!r} with {len(placements)} objects: {exc}"
         ) from exc
+
+
+def _object_finish(preset: Preset) -> bool:
+    """Whether the preset's objects get a drawn material finish (``randomize.materials.object_specular`` /
+    ``object_shininess``)."""
+    r = preset.randomize
+    return r is not None and r.materials is not None and r.materials.object_finish
 
 
 #: MuJoCo geom types of the distractor shapes (``tablesim.randomize.DISTRACTOR_SHAPES``).
@@ -461,9 +476,9 @@ def arms_block_camera(scene: Scene, clearance: float = ARM_CAMERA_CLEARANCE, bor
     near = (p[:, 2] > 0.02) & (p[:, 2] < clearance)
     if not near.any():
         return False
-    uv = project(cam.K, p[near])
+    uv = project(cam.K, p[near]) if not cam.intrinsics.dist else lens.project(cam.intrinsics, p[near])
     W, H = scene.intrinsics.width, scene.intrinsics.height
-    inside = (
+    inside = (lens.in_view(cam.intrinsics, p[near]) if cam.intrinsics.dist else True) & (
         (uv[:, 0] > border * W)
         & (uv[:, 0] < (1 - border) * W)
         & (uv[:, 1] > border * H)
@@ -533,6 +548,10 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
     if randomized is not None:
         scene.set_view(randomized.view, forward=False)
     pose_arms(scene, rng if preset.random_arms else None)
+    if _object_finish(preset):  # the last draw of all, so presets without it keep every earlier draw
+        finish = randomize.draw_object_finish(preset.randomize.materials, rng, len(placements))
+        randomize.apply_object_finish(model, finish)
+        scene.randomized = replace(randomized, object_finish=finish)
     return scene
 
 
