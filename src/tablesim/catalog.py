@@ -5,7 +5,10 @@ Files (under ``assets/``, made by ``tools/make_meshes.py``):
 - ``catalog.json``: ``{"classes": [{"name", "category_id", "mesh", "sets", "stable_poses", "stable_probs"}]}``
   (``mesh`` relative to ``assets/``; poses flattened row-major); an imported class (``tablesim objects add``,
   ``tablesim.objects``) also has ``"file_origin"`` (see below), ``"watertight"`` (false: an open scan, accepted
-  as given) and ``"source"`` (the file it came from, its units and sha256);
+  as given), ``"source"`` (the file it came from, its units and sha256) and, where the file had a texture or vertex
+  colours, ``"texture"``: ``{"image": "textures/<name>.png", "uv": "textures/<name>.uv.npy", "from": ...}``
+  (``tablesim.objects.appearance``; drawn with a preset's ``appearance: texture``; a missing file is a warning
+  and the class is drawn in its hue);
 - ``models_info.json``: BOP models info, millimetres, keyed by category id as a string, in the model frame;
 - ``meshes/<name>.obj``: triangle meshes in metres (watertight unless the entry says otherwise).
 
@@ -48,6 +51,7 @@ outward unit normal of the face each point lies on.
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,8 +61,8 @@ import trimesh
 from scipy.spatial import ConvexHull
 from scipy.spatial.distance import cdist, pdist
 
-from tablesim.errors import AssetError, unknown
-from tablesim.io import read_json
+from tablesim.errors import AppearanceWarning, AssetError, DatasetError, unknown
+from tablesim.io import read_json, read_png
 from tablesim.paths import assets_dir
 
 CATALOG_FILE = "catalog.json"
@@ -95,6 +99,8 @@ class ObjectClass:
     T_obj_file : (4, 4) float64, maps points of the mesh file as given (m) into the model frame (a translation;
         the identity for the built-in classes)
     watertight : bool, False for an imported open mesh (rendered as given; collision is MuJoCo's convex hull)
+    texture : Path to the class's own texture image (RGB PNG), or None (no appearance of its own: drawn in its hue)
+    face_uv : (m, 3, 2) float32 texture coordinates of each face corner (OBJ convention: v up), or None
     """
 
     name: str
@@ -113,6 +119,13 @@ class ObjectClass:
     sets: tuple[str, ...] = ()
     T_obj_file: np.ndarray = field(default_factory=lambda: _frozen(np.eye(4)), repr=False)
     watertight: bool = True
+    texture: Path | None = None
+    face_uv: np.ndarray | None = field(default=None, repr=False)
+
+    @functools.cached_property
+    def texture_image(self) -> np.ndarray | None:
+        """(H, W, 3) uint8 RGB of ``texture`` (row 0 the image's top), read once; None without a texture."""
+        return None if self.texture is None else read_png(self.texture, "rgb")
 
     @property
     def has_file_offset(self) -> bool:
@@ -289,7 +302,32 @@ def _load_class(entry, index: int, root: Path, catalog_path: Path, info, info_pa
         sets=_sets(_field(entry, "sets", catalog_path, where), catalog_path, where),
         T_obj_file=_frozen(_translation(origin)),
         watertight=watertight,
+        **_texture(entry.get("texture"), root, len(faces), catalog_path, where),
     )
+
+
+def _texture(record, root: Path, n_faces: int, path: Path, where: str) -> dict:
+    """``texture`` and ``face_uv`` of a class's ``"texture"`` entry (empty without one). A missing file is an
+    AppearanceWarning naming it (the class is then drawn in its hue); a broken one an AssetError."""
+    if record is None:
+        return {}
+    if not isinstance(record, dict) or not isinstance(record.get("image"), str) or not isinstance(record.get("uv"), str):
+        raise AssetError(f"{path}: expected 'texture' of {where} to be {{\"image\": PNG, \"uv\": .npy}}, found {record!r}")
+    image, uv_file = root / record["image"], root / record["uv"]
+    for f in (image, uv_file):
+        if not f.is_file():
+            warnings.warn(f"{path}: expected the texture file {f} of {where}, found none; it is drawn in its hue",
+                          AppearanceWarning, stacklevel=5)
+            return {}
+    try:
+        uv = np.load(uv_file, allow_pickle=False)
+        read_png(image, "rgb")
+    except (OSError, ValueError, DatasetError) as exc:
+        raise AssetError(f"{path}: expected readable texture files of {where}, found an error: {exc}") from exc
+    if uv.shape != (n_faces, 3, 2) or not np.isfinite(uv).all():
+        raise AssetError(f"{uv_file}: expected ({n_faces}, 3, 2) finite texture coordinates (one per face corner of "
+                         f"{where}), found an array of shape {uv.shape}")
+    return {"texture": image, "face_uv": _frozen(uv.astype(np.float32))}
 
 
 def _translation(offset: np.ndarray) -> np.ndarray:

@@ -36,6 +36,10 @@ class RenderError(TablesimError):
     """The renderer could not start (no GL backend) or was given inconsistent input."""
 
 
+class AppearanceWarning(UserWarning):
+    """An object's own appearance could not be used (a missing texture file): it is drawn in its hue instead."""
+
+
 def unknown(kind: str, name: object, valid) -> ConfigError:
     """Build the error for an unknown name: ``unknown('class', 'mug', names)``."""
     return ConfigError(f"unknown {kind} {name!r}; expected one of: {', '.join(sorted(map(str, valid)))}")

@@ -3,7 +3,9 @@
 A preset names the base scene, the object classes and how many, the layout (``spread`` or ``clutter``) and
 its parameters, the arm and light randomisation, the settling budget, the object catalog (``catalog:``, a folder made by
 ``tablesim objects add``, relative to the YAML file; default the built-in one) and the head camera (a
-``tablesim.camera.CameraConfig`` parsed from the YAML's ``camera:`` block). Loading a preset imports no MuJoCo.
+``tablesim.camera.CameraConfig`` parsed from the YAML's ``camera:`` block) and how objects look (``appearance:``
+``hue``, the default and the thesis', ``texture`` or ``random_texture``; ``tablesim.appearance``). Loading a preset
+imports no MuJoCo.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from tablesim.randomize import Randomization
 #: Base scenes (``scenes/<name>.xml``) and the names of their board sites objects are placed on.
 SURFACE_SITES = {"table": ("workspace",), "shelf": ("workspace_0", "workspace_1")}
 LAYOUTS = ("spread", "clutter")
+#: How objects look (``tablesim.appearance``): unique hues (the thesis), their own textures, random textures.
+APPEARANCES = ("hue", "texture", "random_texture")
 #: The camera block of a preset file without one.
 DEFAULT_CAMERA_BLOCK = {"width": DEFAULT_CAMERA.width, "height": DEFAULT_CAMERA.height, "fy": DEFAULT_CAMERA.fy}
 
@@ -53,12 +57,15 @@ class Preset:
     randomize: Randomization | None = None  # domain randomization (tablesim.randomize); None: nothing drawn
     views: int = 1  # images per settled layout, each from its own camera view (needs randomize.camera)
     catalog: str | None = None  # an object catalog folder (tablesim objects add); None: the built-in one
+    appearance: str = "hue"  # hue, texture or random_texture (tablesim.appearance)
 
     def __post_init__(self):
         if self.scene not in SURFACE_SITES:
             raise unknown("scene", self.scene, SURFACE_SITES)
         if self.layout not in LAYOUTS:
             raise unknown("layout", self.layout, LAYOUTS)
+        if self.appearance not in APPEARANCES:
+            raise unknown("appearance", self.appearance, APPEARANCES)
         if not isinstance(self.num_objects, int) or self.num_objects < 1:
             raise ConfigError(f"expected num_objects >= 1, found {self.num_objects!r}")
         if not self.classes:

@@ -315,6 +315,39 @@ def _draw_texture(m: MaterialRandomization, kinds: tuple[str, ...], rng: np.rand
     return Texture(kind, rgb1, rgb2, repeat, file)
 
 
+#: Procedural textures of objects under a preset's ``appearance: random_texture`` (``tablesim.appearance``).
+OBJECT_TEXTURE_KINDS = ("checker", "gradient", "noise")
+OBJECT_TEXTURE_REPEAT = (8.0, 30.0)  # texture repeats per metre: checker squares of 1.7-6 cm
+OBJECT_NOISE_SHARE = (0.1, 0.4)  # share of a noise texture's pixels in the second colour
+
+
+def draw_object_texture(rng: np.random.Generator) -> Texture:
+    """One object's procedural texture: a kind of :data:`OBJECT_TEXTURE_KINDS` and two random colours (any hue,
+    saturation 60-255 and value 60-230 of 255), ``repeat`` in :data:`OBJECT_TEXTURE_REPEAT` per metre."""
+    kind = OBJECT_TEXTURE_KINDS[int(rng.integers(len(OBJECT_TEXTURE_KINDS)))]
+    hsv = np.column_stack([rng.uniform(0, 360, 2), rng.uniform(60, 255, 2), rng.uniform(60, 230, 2)])
+    rgb1, rgb2 = (tuple(float(x) for x in c) for c in hsv255_to_rgb(hsv))
+    return Texture(kind, rgb1, rgb2, float(rng.uniform(*OBJECT_TEXTURE_REPEAT)))
+
+
+def texture_pixels(tex: Texture, size: int, rng: np.random.Generator) -> np.ndarray:
+    """(size, size, 3) uint8 image of a procedural ``tex`` that tiles seamlessly: ``checker`` 2 x 2 squares (as
+    MuJoCo's builtin), ``gradient`` rgb1 -> rgb2 -> rgb1 down the rows, ``noise`` rgb1 with a random share of pixels
+    (drawn from ``rng``) in rgb2, ``flat`` rgb1."""
+    c1, c2 = np.asarray(tex.rgb1), np.asarray(tex.rgb2)
+    k = np.arange(size)
+    if tex.kind == "checker":
+        w = (((k[:, None] * 2) // size + (k[None, :] * 2) // size) % 2).astype(float)
+    elif tex.kind == "gradient":
+        w = np.repeat((1 - np.abs(2 * (k + 0.5) / size - 1))[:, None], size, axis=1)
+    elif tex.kind == "noise":
+        w = (rng.uniform(size=(size, size)) < rng.uniform(*OBJECT_NOISE_SHARE)).astype(float)
+    else:
+        w = np.zeros((size, size))
+    rgb = (1 - w)[..., None] * c1 + w[..., None] * c2
+    return np.clip(np.round(rgb * 255), 0, 255).astype(np.uint8)
+
+
 # -------------------------------------------------------------------------------------------------- applying
 
 

@@ -28,7 +28,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from tablesim import paths, randomize
+from tablesim import appearance, paths, randomize
 from tablesim.catalog import Catalog, ObjectClass, load_catalog
 from tablesim.errors import AssetError, LayoutError
 from tablesim.geometry import (
@@ -139,6 +139,7 @@ class SceneObject:
     geom_id: int
     qpos_adr: int
     dof_adr: int
+    appearance: str = "hue"  # how it looks: hue, texture (its own) or random_texture (tablesim.appearance)
 
 
 class Scene:
@@ -168,6 +169,7 @@ class Scene:
         self.randomized: randomize.Randomized | None = None  # what the preset's randomize block drew
         self.view = randomize.CameraView()  # where the camera looks now (set_view)
         self.distractor_bodies: tuple[int, ...] = ()  # unlabelled extras (randomize.distractors), never annotated
+        self.object_textures: tuple[randomize.Texture, ...] = ()  # per object, appearance: random_texture
         cam = self.camera_id
         self._mount = (quat_to_mat(model.cam_quat[cam].copy()), model.cam_pos[cam].copy())
 
@@ -281,6 +283,7 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
         _apply_lights(spec, lights)
     if randomized is not None:
         randomize.apply(spec, randomized)
+    looks = {}  # class name -> material of its own texture (appearance: texture)
     for cls in (catalog.get(name) for name in sorted(set(preset.classes))):
         spec.add_mesh(
             name=f"mesh_{cls.name}",
@@ -288,7 +291,10 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
             userface=render_faces(cls).ravel(),
             inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT  # hollow shapes: the default overweighs them
             if cls.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,  # an open scan: a shell of mass
+            **_texcoords(cls, preset.appearance),
         )
+        if appearance.look_of(cls, preset.appearance) == "texture":
+            looks[cls.name] = appearance.add_class_texture(spec, cls)
     for i, (p, rgba) in enumerate(zip(placements, colours), start=1):
         body = spec.worldbody.add_body(
             name=f"obj_{i:02d}", pos=p.T_world_obj[:3, 3], quat=mat_to_quat(p.T_world_obj[:3, :3])
@@ -298,11 +304,11 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
             name=f"obj_{i:02d}_{p.cls.name}",
             type=mujoco.mjtGeom.mjGEOM_MESH,
             meshname=f"mesh_{p.cls.name}",
-            rgba=list(rgba),
             condim=6,
             friction=list(OBJECT_FRICTION),
             density=400.0,
             group=2,
+            **_look(spec, preset.appearance, i, looks.get(p.cls.name), rgba),
         )
     for k, (d, T) in enumerate(extras, start=1):
         _add_distractor(spec, k, d, T)
@@ -312,6 +318,25 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
         raise AssetError(
             f"could not compile scene {preset.scene!r} with {len(placements)} objects: {exc}"
         ) from exc
+
+
+def _texcoords(cls: ObjectClass, mode: str) -> dict:
+    """``add_mesh`` keywords of a class's texture coordinates under the appearance ``mode`` (none in hue mode);
+    an open mesh's turned-over faces (``render_faces``) take their face's UVs in their corner order."""
+    uv = appearance.mesh_uv(cls, mode)
+    if uv is None:
+        return {}
+    if not cls.watertight:
+        uv = np.concatenate([uv, uv[:, ::-1]])
+    return {"usertexcoord": uv.ravel(), "userfacetexcoord": np.arange(uv.shape[0] * 3)}
+
+
+def _look(spec: mujoco.MjSpec, mode: str, instance: int, own: str | None, rgba) -> dict:
+    """``add_geom`` keywords of object ``instance``'s look: its class's material (``own``, texture mode) or a
+    random texture slot of its own (random_texture), in white; else its hue colour ``rgba``."""
+    if mode == "random_texture":
+        own = appearance.add_instance_slot(spec, instance)
+    return {"rgba": list(rgba)} if own is None else {"material": own, "rgba": list(appearance.WHITE)}
 
 
 #: MuJoCo geom types of the distractor shapes (``tablesim.randomize.DISTRACTOR_SHAPES``).
@@ -463,7 +488,7 @@ def _place_objects_qpos(scene: Scene, qpos: np.ndarray) -> None:
         qpos[adr + 3 : adr + 7] = m.body_quat[b]
 
 
-def _scene_objects(model, placements, colours, hues) -> list[SceneObject]:
+def _scene_objects(model, placements, colours, hues, mode: str = "hue") -> list[SceneObject]:
     objs = []
     for i, (p, rgba, hue) in enumerate(zip(placements, colours, hues), start=1):
         b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj_{i:02d}")
@@ -480,6 +505,7 @@ def _scene_objects(model, placements, colours, hues) -> list[SceneObject]:
                 int(model.body_geomadr[b]),
                 int(model.jnt_qposadr[j]),
                 int(model.jnt_dofadr[j]),
+                appearance.look_of(p.cls, mode),
             )
         )
     return objs
@@ -507,13 +533,16 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
     extras = _distractor_poses(randomized.distractors, surfaces, placements, rng) if randomized else []
     model = compose(preset, placements, colours, lights, catalog, randomized, extras)
     data = mujoco.MjData(model)
-    scene = Scene(model, data, _scene_objects(model, placements, colours, hues), preset, surfaces)
+    scene = Scene(model, data, _scene_objects(model, placements, colours, hues, preset.appearance), preset, surfaces)
     scene.randomized = randomized
     scene.distractor_bodies = tuple(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"distractor_{k:02d}")
                                     for k in range(1, len(extras) + 1))
     if randomized is not None:
         scene.set_view(randomized.view, forward=False)
     pose_arms(scene, rng if preset.random_arms else None)
+    if preset.appearance == "random_texture":  # the last draws of the stream: every other draw is hue mode's
+        scene.object_textures = tuple(appearance.paint_random_textures(model, [o.instance_id for o in scene.objects],
+                                                                       rng))
     return scene
 
 

@@ -16,11 +16,12 @@ Written under the BOP root (``DIR/bop``, see ``tablesim.dataset.files``), in mil
   targets: ``{"im_id", "scene_id"}`` per image of the split), in the BOP root.
 - ``{split}/{scene_id:06d}/``, keys ``str(im_id)``:
   ``scene_camera.json`` (``cam_K`` 9, ``depth_scale``, ``cam_R_w2c`` 9, ``cam_t_w2c`` 3 mm: world-to-camera in
-  the OpenCV camera frame, the inverse of ``T_world_cam``); ``scene_gt.json`` (lists over GT ids of
-  ``obj_id, cam_R_m2c`` 9, ``cam_t_m2c`` 3 mm); ``scene_gt_info.json`` (``bbox_obj, bbox_visib, px_count_all,
-  px_count_valid, px_count_visib, visib_fract``; boxes ``[-1, -1, -1, -1]`` when their mask is empty, as
-  bop_toolkit's ``calc_gt_info`` writes them); ``scene_gt_coco.json`` (bop_toolkit's ``calc_gt_coco``
-  output: see :func:`scene_gt_coco`).
+  the OpenCV camera frame, the inverse of ``T_world_cam``; ``tablesim_appearance`` when the objects are not drawn
+  in their hues: ``texture``, ``random_texture``); ``scene_gt.json`` (lists over GT ids of ``obj_id, cam_R_m2c``
+  9, ``cam_t_m2c`` 3 mm; ``tablesim_appearance`` on an object that looks otherwise than its image says);
+  ``scene_gt_info.json`` (``bbox_obj, bbox_visib, px_count_all, px_count_valid, px_count_visib, visib_fract``;
+  boxes ``[-1, -1, -1, -1]`` when their mask is empty, as bop_toolkit's ``calc_gt_info`` writes them);
+  ``scene_gt_coco.json`` (bop_toolkit's ``calc_gt_coco`` output: see :func:`scene_gt_coco`).
 
 Differences from bop_toolkit's own ``calc_gt_info``: masks come from the renderer, not from a depth test, and
 ``px_count_all`` counts the amodal silhouette *inside the image* (bop_toolkit renders on a 3x larger canvas and
@@ -63,7 +64,9 @@ INFO_TOL_MM = 1e-3  # models_info.json vs. the catalog's meshes
 IGNORE_VISIB_FRACT = 0.1  # calc_gt_coco: a GT less visible than this is flagged "ignore"
 NO_BBOX = [-1, -1, -1, -1]
 TARGET_VISIB_MIN = 0.1  # enumerate_test_targets.py's min_visib_fract: a GT at least this visible is a target
-TRUE_ROTATION_KEY = "tablesim_cam_R_m2c"  # scene_gt.json: the simulated rotation of a canonical (sphere) GT
+TRUE_ROTATION_KEY = "tablesim_cam_R_m2c"
+#: scene_camera.json: the image's appearance when not hue; scene_gt.json: an object's where it is not the image's
+APPEARANCE_KEY = "tablesim_appearance"  # scene_gt.json: the simulated rotation of a canonical (sphere) GT
 
 
 # ------------------------------------------------------------------------------------------------ helpers
@@ -340,6 +343,7 @@ def scene_camera(record: dict) -> dict:
         "cam_R_w2c": _flat(T_cam_world[:3, :3]),
         "cam_t_w2c": _flat(T_cam_world[:3, 3] * MM_PER_M),
         "depth_scale": float(_get(record, "depth_scale", "a record")),
+        **({APPEARANCE_KEY: str(record["appearance"])} if record.get("appearance") else {}),
     }
 
 
@@ -354,6 +358,8 @@ def scene_gt(record: dict, canonical: frozenset[int] = frozenset()) -> list[dict
                  "cam_t_m2c": _flat(T[:3, 3] * MM_PER_M), "obj_id": obj_id}
         if obj_id in canonical:
             entry[TRUE_ROTATION_KEY] = _flat(T[:3, :3])
+        if o.get("appearance"):
+            entry[APPEARANCE_KEY] = str(o["appearance"])
         out.append(entry)
     return out
 

@@ -7,10 +7,12 @@ Layout of a file written by :func:`build_coco` + :func:`write_coco`::
      "images": [{"id": record index + 1, "file_name": RGB path relative to the dataset root, "width", "height",
                  "depth_file": depth PNG path relative to the dataset root, "depth_scale": mm per PNG unit,
                  "cam_K": 3x3 (px), "T_world_cam": 4x4 (m, OpenCV camera frame),
-                 "split", "scene_id", "im_id": the image's place in the BOP tree}],
+                 "split", "scene_id", "im_id": the image's place in the BOP tree,
+                 "tablesim_appearance": texture | random_texture (absent: hue)}],
      "annotations": [{"id": 1.., "image_id", "category_id", "segmentation", "area", "bbox": [x, y, w, h],
                       "iscrowd": 0, "T_cam_obj": 4x4 (m), "visib_fract", "bbox_amodal": [x, y, w, h],
-                      "hue", "tablesim_instance_id", "gt_id"}]}
+                      "hue", "tablesim_instance_id", "gt_id",
+                      "tablesim_appearance": only where the object's look is not the image's}]}
 
 - ``segmentation`` is the visible mask as compressed RLE (``{"size": [H, W], "counts": str}``), exactly the
   mask in ``mask_visib/``; with ``polygons=True`` it is a list of polygons instead (see :func:`mask_to_polygons`:
@@ -46,6 +48,16 @@ DEFAULT_INFO = {
 IMAGE_KEYS = ("id", "file_name", "width", "height")
 ANNOTATION_KEYS = ("id", "image_id", "category_id", "segmentation", "area", "bbox", "iscrowd")
 CATEGORY_KEYS = ("id", "name")
+#: How the objects look (``tablesim.appearance``): on an image when not ``hue``, on an annotation whose object
+#: looks otherwise than its image says (drawn in its hue in texture mode: a class without a texture).
+APPEARANCE_FIELD = "tablesim_appearance"
+
+
+def appearance_of(image: dict, annotation: dict | None = None) -> str:
+    """The appearance of a COCO image (``hue`` when it has no ``tablesim_appearance``) or of one annotation on it."""
+    if annotation is not None and annotation.get(APPEARANCE_FIELD):
+        return str(annotation[APPEARANCE_FIELD])
+    return str(image.get(APPEARANCE_FIELD) or "hue")
 
 
 def coco_categories(catalog) -> list[dict]:
@@ -114,6 +126,7 @@ def _image_entry(record: dict) -> dict:
         "im_id": int(_field(record, "im_id", where)),
         **({"tablesim_distractors": int(record["distractors"])} if record.get("distractors") else {}),
         **({"tablesim_tinted_light": True} if record.get("tinted_light") else {}),
+        **({APPEARANCE_FIELD: str(record["appearance"])} if record.get("appearance") else {}),
     }
 
 
@@ -147,6 +160,7 @@ def _annotation(obj: dict, ann_id: int, image: dict, polygons: bool, where: str)
         "hue": float(_field(obj, "hue", where)),
         "tablesim_instance_id": int(_field(obj, "instance_id", where)),
         "gt_id": int(_field(obj, "gt_id", where)),
+        **({APPEARANCE_FIELD: str(obj["appearance"])} if obj.get("appearance") else {}),
     }
 
 

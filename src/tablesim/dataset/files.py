@@ -38,6 +38,14 @@ COCO_DIR = "coco"
 RECORDS_DIR = "records"
 #: The manifest key naming the object catalog a dataset was made with (absent: tablesim's built-in one).
 CATALOG_KEY = "catalog"
+#: The manifest key of how a dataset's objects look (``tablesim.appearance``; absent: hue, the thesis').
+APPEARANCE_KEY = "tablesim_appearance"
+
+
+def manifest_appearance(manifest: dict) -> str:
+    """A dataset's appearance (``hue``, ``texture``, ``random_texture``) from its manifest; ``hue`` when unsaid."""
+    value = manifest.get(APPEARANCE_KEY) if isinstance(manifest, dict) else None
+    return str(value) if value else "hue"
 
 
 def manifest_catalog(manifest: dict, where: str | Path = "dataset.json") -> Catalog:

@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from tablesim.dataset import bop, coco
 from tablesim.dataset.files import (
+    APPEARANCE_KEY,
     BOP_DIR,
     CATALOG_KEY,
     COCO_DIR,
@@ -164,7 +165,8 @@ def render_sample(root: Path, cfg: GenerateConfig, index: int) -> dict:
     depth = sensor.read(frame, noise_rng(cfg.seed, index)).depth
     paths = sample_paths(index, cfg.ranges())
     tinted = scene.randomized is not None and bool(scene.randomized.lights)
-    return write_sample(root, frame, paths, depth, keep_clean_depth=cfg.keep_clean_depth, tinted_light=tinted)
+    return write_sample(root, frame, paths, depth, keep_clean_depth=cfg.keep_clean_depth, tinted_light=tinted,
+                        appearance=preset.appearance, looks=[o.appearance for o in scene.objects])
 
 
 def run_shard(root: str, cfg_dict: dict, indices: list[int]) -> int:
@@ -275,6 +277,8 @@ def merge(root: Path, cfg: GenerateConfig, records: list[dict], software: dict |
     }
     if preset.catalog is not None:
         manifest[CATALOG_KEY] = str(catalog.root)
+    if preset.appearance != "hue":  # absent: hue (old manifests keep their bytes)
+        manifest[APPEARANCE_KEY] = preset.appearance
     write_json(root / MANIFEST, manifest, indent=2)
     return manifest
 

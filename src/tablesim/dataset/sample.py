@@ -10,7 +10,9 @@ merge never re-reads images::
                   "T_cam_obj", "T_world_obj": 16 floats each (m, row-major),
                   "px_count_all", "px_count_visib", "px_count_valid", "visib_fract",
                   "bbox_obj", "bbox_visib": [x, y, w, h] px,
-                  "mask", "mask_visib": paths, "rle_visib": COCO compressed RLE {"size": [H, W], "counts": str}}],
+                  "mask", "mask_visib": paths, "rle_visib": COCO compressed RLE {"size": [H, W], "counts": str},
+                  "appearance" (only where it is not the image's: an object drawn in its hue in texture mode)}],
+     "appearance": the preset's appearance, only when it is not "hue" (texture, random_texture),
      "files": {path: {"bytes": size, "sha256": hex digest}} of every image and mask written (paths as above)}
 
 ``px_count_valid`` counts amodal-mask pixels with a depth measurement (BOP's definition), on the depth as
@@ -20,6 +22,7 @@ and ``files`` tells whether its files are still intact (``sample_intact``; ``tab
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -35,13 +38,18 @@ def _flat(T: np.ndarray) -> list[float]:
 
 
 def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray | None = None,
-                 keep_clean_depth: bool = False, tinted_light: bool = False) -> dict:
+                 keep_clean_depth: bool = False, tinted_light: bool = False, appearance: str = "hue",
+                 looks: Sequence[str] | None = None) -> dict:
     """Write a frame's images and masks under ``root`` and return its record (also written, last).
 
     ``depth`` is the depth to store (e.g. after sensor noise); the frame's clean depth by default.
     ``tinted_light``: the scene's lights are not white (randomized colour temperatures), so the rgb does not show
     the objects' hues as they are; the record says so (``tinted_light``) and the checker skips its hue test.
+    ``appearance``: the preset's (``tablesim.appearance``), recorded as ``"appearance"`` unless it is ``hue``;
+    ``looks``: each object's own (in instance order; default all ``appearance``), recorded on the objects whose
+    look differs (a class without a texture in texture mode: ``"hue"``).
     """
+    looks = [appearance] * len(frame.objects) if looks is None else list(looks)
     depth = frame.depth if depth is None else depth
     write_png(root / paths.rgb, frame.rgb)
     write_depth_png(root / paths.depth, depth, DEPTH_SCALE)
@@ -63,6 +71,7 @@ def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray
             "px_count_valid": int((full & (depth > 0)).sum()), "visib_fract": float(o.visib_fract),
             "bbox_obj": list(o.bbox_obj), "bbox_visib": list(o.bbox_visib),
             "mask": paths.mask(gt), "mask_visib": paths.mask_visib(gt), "rle_visib": encode_mask(visible),
+            **({"appearance": looks[gt]} if looks[gt] != appearance else {}),  # fell back (absent: old bytes kept)
         })
     intr = frame.camera.intrinsics
     record = {
@@ -73,6 +82,7 @@ def write_sample(root: Path, frame: Frame, paths: SamplePaths, depth: np.ndarray
         "depth_range": [frame.camera.near, frame.camera.far], "objects": objects,
         **({"distractors": frame.distractors} if frame.distractors else {}),  # absent without: old bytes kept
         **({"tinted_light": True} if tinted_light else {}),
+        **({"appearance": appearance} if appearance != "hue" else {}),
     }
     record["files"] = {rel: file_digest(root / rel) for rel in written_files(record)}
     write_json(root / paths.record, record)

@@ -42,7 +42,7 @@ from tablesim.dataset.bop import canonical_obj_ids, canonical_pose
 from tablesim.dataset.bop_input import BopDatasetReader, eval_catalog
 from tablesim.dataset.check import check_dataset
 from tablesim.dataset.coco import load_coco
-from tablesim.dataset.files import parse_split, split_ranges
+from tablesim.dataset.files import manifest_appearance, parse_split, split_ranges
 from tablesim.dataset.reader import DatasetReader, images_in, inside
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.eval.overlays import overlay_path, write_overlay
@@ -60,6 +60,7 @@ from tablesim.versions import stack
 from tablesim.workers import exit_with_parent
 
 BOP_REFUSED_SEGMENTERS = ("learned", "color")  # trained on / tuned to tablesim's classes
+HUE_SEGMENTERS = ("color",)  # need the objects' unique hues (a dataset with appearance: hue)
 
 
 def open_split(cfg: EvalConfig):
@@ -375,6 +376,7 @@ def validate(cfg: EvalConfig):
     is read and every result checked against the split."""
     if cfg.bop is not None:
         return open_split(cfg)
+    check_appearance(cfg, Path(cfg.data))  # before the (long) check
     split = DatasetReader(check_data(cfg.data, cfg.check)).split(cfg.split)
     if cfg.segmenter == "results":
         seg = stages.build("segmenter", "results", **results_context(cfg))
@@ -382,6 +384,18 @@ def validate(cfg: EvalConfig):
             raise ConfigError(f"expected some results scoring at least --score-threshold {cfg.score_threshold}, found "
                               f"none of the {seg.n_results} in {cfg.results}")
     return split
+
+
+def check_appearance(cfg: EvalConfig, root: Path) -> None:
+    """The ``color`` segmenter finds objects by their unique hues: a ConfigError on a dataset whose objects are
+    drawn otherwise (its manifest's ``tablesim_appearance``: texture, random_texture)."""
+    if cfg.segmenter not in HUE_SEGMENTERS or not (root / "dataset.json").is_file():
+        return  # no manifest: check_data says so
+    look = manifest_appearance(read_json(root / "dataset.json"))
+    if cfg.segmenter in HUE_SEGMENTERS and look != "hue":
+        raise ConfigError(f"the {cfg.segmenter} segmenter finds objects by their unique hues; expected a dataset "
+                          f"generated with appearance: hue, found {root} made with appearance: {look} (use "
+                          "--segmenter gt, degraded or learned)")
 
 
 def split_coco(root: Path, split: str) -> dict:

@@ -13,6 +13,9 @@ Import computes, per mesh:
   BOP ``models_info.json`` gives (converted from the file frame to the model frame);
 - ``models_info`` (diameter, box, symmetries in mm); model points are sampled when the catalog loads.
 
+- its own appearance, where it has one: a texture image and UVs, or vertex colours baked into a texture
+  (``tablesim.objects.appearance``; ``textures/<name>.png`` and ``.uv.npy``), drawn with ``appearance: texture``.
+
 Open (non-watertight) meshes are accepted and marked ``"watertight": false``. Writing is atomic: the new catalog
 is built and loaded (validated) in a temporary folder beside the target, then swapped in, so a failed import
 leaves the catalog as it was. The same inputs give the same bytes.
@@ -43,6 +46,7 @@ from tablesim.catalog import (
 )
 from tablesim.errors import AssetError, ConfigError
 from tablesim.io import atomic_write_bytes, current_umask
+from tablesim.objects.appearance import read_look
 from tablesim.objects.stable import shell_center_mass, stable_poses
 from tablesim.objects.symmetry import AXES, detect_symmetries
 from tablesim.paths import assets_dir
@@ -67,6 +71,7 @@ class Prepared:
     obj_text: str = field(repr=False)
     entry: dict = field(repr=False)  # catalog.json entry
     info: dict = field(repr=False)  # models_info.json entry (mm, model frame)
+    files: dict = field(default_factory=dict, repr=False)  # more catalog files: relative path -> bytes (textures)
 
 
 # ---------------------------------------------------------------------------------------------- reading
@@ -164,7 +169,11 @@ def prepare(path: str | Path, name: str, category_id: int, units: str = "m", sym
         "file_origin": _numbers(origin), "watertight": bool(mesh.is_watertight),
         "source": {"file": path.name, "units": units, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()},
     }
-    return Prepared(name, int(category_id), text, entry, _info(mesh, discrete, continuous))
+    look = read_look(path, UNITS[units], centre, mesh)  # its texture or vertex colours (tablesim.objects.appearance)
+    if look is not None:
+        entry["texture"] = look.entry(name)
+    files = look.files(name) if look is not None else {}
+    return Prepared(name, int(category_id), text, entry, _info(mesh, discrete, continuous), files)
 
 
 def _obj_text(mesh: trimesh.Trimesh) -> str:
@@ -325,6 +334,8 @@ def write_catalog(catalog_dir: str | Path, prepared: Sequence[Prepared], sources
             shutil.copytree(root, tmp, dirs_exist_ok=True)
         for p in prepared:
             atomic_write_bytes(tmp / p.entry["mesh"], p.obj_text.encode())
+            for rel, data in p.files.items():
+                atomic_write_bytes(tmp / rel, data)
         atomic_write_bytes(tmp / MODELS_INFO_FILE, catalog_json(info).encode())
         atomic_write_bytes(tmp / CATALOG_FILE, catalog_json({"classes": classes}).encode())
         load_catalog(tmp)  # the full check of what will be the catalog

@@ -27,7 +27,7 @@ from tablesim.dataset.check.values import (
     mask_box,
     number,
 )
-from tablesim.dataset.coco import load_coco
+from tablesim.dataset.coco import appearance_of, load_coco
 from tablesim.dataset.files import SamplePaths
 from tablesim.errors import DatasetError
 from tablesim.io import read_json
@@ -259,8 +259,9 @@ def check_annotation_hue(problems: Problems, ctx: AnnotationContext, view: Image
                          where: str) -> None:
     """In hue mode (the annotation has a ``hue``, degrees): the rgb's mean hue under the (H, W) bool visible
     mask ``visib`` (None: unknown) is that hue; not under tinted (randomized colour temperature) lights, whose
-    images are marked ``tablesim_tinted_light``."""
-    if ctx.img.get("tablesim_tinted_light"):
+    images are marked ``tablesim_tinted_light``, nor on objects drawn otherwise than in their hue (the image's or
+    the annotation's ``tablesim_appearance``: texture, random_texture)."""
+    if ctx.img.get("tablesim_tinted_light") or appearance_of(ctx.img, ann) != "hue":
         return
     hue = number(ann.get("hue"))
     rgb = view.cache.get(view.P.rgb)
