@@ -187,12 +187,23 @@ def test_a_textured_box_shows_its_texture_colours_on_the_right_faces(name, catal
     assert seen == {"red", "blue"}, "some draw shows both the +z face and another face"
 
 
-def test_masks_and_depth_are_the_same_in_every_appearance(catalog_dir, tmp_path, renderer):
-    from tablesim.scene import sample_scene
+def test_masks_and_depth_are_the_same_in_every_appearance_redraws_included(catalog_dir, tmp_path, renderer,
+                                                                           monkeypatch):
+    import tablesim.scene as scene_module
 
+    problems = scene_module.Scene.problems
+    calls = []
+
+    def first_draw_invalid(self):  # every sample's first draw is redrawn: the streams must agree after it too
+        calls.append(1)
+        return ["forced redraw"] if len(calls) == 1 else problems(self)
+
+    monkeypatch.setattr(scene_module.Scene, "problems", first_draw_invalid)
     frames, looks = {}, {}
     for mode in ("hue", "texture", "random_texture"):
-        scene = sample_scene(load_preset(_preset(tmp_path, catalog_dir, mode)), sample_rng(3, 0))
+        calls.clear()
+        scene = scene_module.sample_scene(load_preset(_preset(tmp_path, catalog_dir, mode)), sample_rng(3, 0))
+        assert len(calls) == 2
         frames[mode], looks[mode] = renderer.render(scene), [o.appearance for o in scene.objects]
     assert looks["texture"].count("texture") == 2 and "hue" in looks["texture"], "plain falls back to its hue"
     assert set(looks["random_texture"]) == {"random_texture"}

@@ -7,8 +7,9 @@
   A class without a texture (every built-in one) falls back to its hue, recorded per object (``"hue"``).
 - ``random_texture``: each object gets a procedural texture of its own per sample (checker, gradient or noise in
   two random colours, ``tablesim.randomize.draw_object_texture``), drawn from the sample's scene stream after
-  every other draw (layout, hues, lights, randomization, arm poses), so the scene of a seed is the same in every
-  mode and only the look differs. The UVs are a box projection of the model (``box_uv``: each face in the two
+  every other draw (layout, hues, lights, randomization, arm poses, the redraws of invalid layouts:
+  ``tablesim.scene.sample_scene`` paints them last), so the scene of a seed is the same in every mode and only
+  the look differs. The UVs are a box projection of the model (``box_uv``: each face in the two
   coordinates, metres, across its normal's largest axis), scaled by the material's ``texrepeat``; each instance
   has its own texture and material slot (``objtex_NN``, ``objmat_NN``), written into the compiled model
   (``paint_random_textures``).

@@ -102,10 +102,11 @@ def _cmd_show(args: argparse.Namespace) -> int:
         f"wrote {path} ({preset.name}, seed {args.seed}, {len(frame.objects)} objects, "
         f"{time.perf_counter() - t0:.2f} s)"
     )
-    for o in frame.objects:
+    for o, so in zip(frame.objects, scene.objects):
         t = o.T_cam_obj[:3, 3]
+        look = f"hue {o.hue:5.1f}" if so.appearance == "hue" else so.appearance
         print(
-            f"  {o.instance_id:2d} {o.label:10s} hue {o.hue:5.1f}  visib {o.visib_fract:.2f}  "
+            f"  {o.instance_id:2d} {o.label:10s} {look}  visib {o.visib_fract:.2f}  "
             f"t_cam = ({t[0]:+.3f}, {t[1]:+.3f}, {t[2]:.3f}) m"
         )
     return 0

@@ -9,7 +9,8 @@ A scene is drawn from a ``Preset`` (``tablesim.presets``, ``scenes/presets/*.yam
    some dropped tilted, so they touch, lean and occlude; the boundary-detection paper's harsh cases);
 3. compose and compile the model, put the arms in random joint poses clear of furniture and objects;
 4. let physics settle (bounded time) and redraw the whole sample when an object fell off its board, left
-   the camera's view, ended on the robot or did not come to rest.
+   the camera's view, ended on the robot or did not come to rest;
+5. with ``appearance: random_texture``, paint each object's texture (``tablesim.appearance``): the last draws.
 
 Frames: world z up; ``T_world_obj`` maps model points (metres, model frame at the bounding-box centre)
 into the world. Each object is one body with a free joint and one mesh geom at the body origin, so the
@@ -540,9 +541,6 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
     if randomized is not None:
         scene.set_view(randomized.view, forward=False)
     pose_arms(scene, rng if preset.random_arms else None)
-    if preset.appearance == "random_texture":  # the last draws of the stream: every other draw is hue mode's
-        scene.object_textures = tuple(appearance.paint_random_textures(model, [o.instance_id for o in scene.objects],
-                                                                       rng))
     return scene
 
 
@@ -570,6 +568,10 @@ def sample_scene(preset: Preset | str, rng: np.random.Generator, catalog: Catalo
         reasons = scene.problems() + ([] if rested else ["objects did not come to rest"])
         if not reasons:
             scene.timings = {"compose": t_compose, "settle": t_settle}
+            if preset.appearance == "random_texture":  # the stream's last draws, after the valid draw: every
+                # earlier one (and so the scene) is that of hue mode, redraws included
+                ids = [o.instance_id for o in scene.objects]
+                scene.object_textures = tuple(appearance.paint_random_textures(scene.model, ids, rng))
             return scene
     raise LayoutError(
         f"could not draw a valid {preset.name!r} scene in {preset.max_redraws} draws; last: {'; '.join(reasons)}"
