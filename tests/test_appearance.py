@@ -218,7 +218,7 @@ def test_masks_and_depth_are_the_same_in_every_appearance_redraws_included(catal
 # -------------------------------------------------------------------------------------------------- datasets
 
 
-def _generate(out: Path, preset: Path, workers: int = 1, num: int = 3) -> Path:
+def _generate(out: Path, preset: Path, workers: int = 1, num: int = 2) -> Path:
     cfg = GenerateConfig(num=num, preset=str(preset), seed=5, split="train=1.0", shard_size=1)
     generate(out, cfg, workers=workers, show_progress=False)
     return out

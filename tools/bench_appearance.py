@@ -83,8 +83,9 @@ def main() -> None:
                     "(DIR/catalog), e.g. for `tablesim show`, and stop")
     args = ap.parse_args()
     if args.make_catalog:
-        Path(args.make_catalog).mkdir(parents=True, exist_ok=True)
-        print(f"wrote {Path(args.make_catalog) / 'catalog'}: {', '.join(make_catalog(Path(args.make_catalog), args.texture_px))}")
+        folder = Path(args.make_catalog)
+        folder.mkdir(parents=True, exist_ok=True)
+        print(f"wrote {folder / 'catalog'}: {', '.join(make_catalog(folder, args.texture_px))}")
         return
     folder = Path(tempfile.mkdtemp())
     names = make_catalog(folder, args.texture_px)

@@ -311,8 +311,9 @@ def _texture(record, root: Path, n_faces: int, path: Path, where: str) -> dict:
     AppearanceWarning naming it (the class is then drawn in its hue); a broken one an AssetError."""
     if record is None:
         return {}
-    if not isinstance(record, dict) or not isinstance(record.get("image"), str) or not isinstance(record.get("uv"), str):
-        raise AssetError(f"{path}: expected 'texture' of {where} to be {{\"image\": PNG, \"uv\": .npy}}, found {record!r}")
+    if not (isinstance(record, dict) and isinstance(record.get("image"), str) and isinstance(record.get("uv"), str)):
+        raise AssetError(f"{path}: expected 'texture' of {where} to name its 'image' (PNG) and 'uv' (.npy) files, "
+                         f"found {record!r}")
     image, uv_file = root / record["image"], root / record["uv"]
     for f in (image, uv_file):
         if not f.is_file():

@@ -26,7 +26,8 @@ an exception. What it checks:
 - **Content**: under each visible mask the stored depth agrees with the posed model's depth (a point-splat
   z-buffer of the model's surface with cam_K and the pose; the median of stored - model within 30 mm plus the
   config's noise std), and, in hue mode (annotations with ``hue``, on images not marked with another
-  ``tablesim_appearance``), the rgb's mean hue is the annotation's (within 20 deg, most pixels coloured): a black, grey or swapped rgb and a constant, shifted or swapped depth are found.
+  ``tablesim_appearance``), the rgb's mean hue is the annotation's (within 20 deg, most pixels coloured): a black,
+  grey or swapped rgb and a constant, shifted or swapped depth are found.
 
 Each PNG is decoded once (masks are shared between the COCO and BOP checks of an image). Every check appends to
 one :class:`~tablesim.dataset.check.report.Problems` collector; the modules, by topic: ``manifest`` (dataset.json),
