@@ -11,8 +11,9 @@
   ``tablesim.scene.sample_scene`` paints them last), so the scene of a seed is the same in every mode and only
   the look differs. The UVs are a box projection of the model (``box_uv``: each face in the two
   coordinates, metres, across its normal's largest axis), scaled by the material's ``texrepeat``; each instance
-  has its own texture and material slot (``objtex_NN``, ``objmat_NN``), written into the compiled model
-  (``paint_random_textures``).
+  has its own texture and material slot (``dynamic_obj_NN``, ``objmat_NN``), written into the compiled model
+  (``paint_random_textures``); the renderer uploads a dynamic texture's pixels anew for each model, so one render
+  context serves a whole random_texture dataset.
 
 The hues are drawn in every mode (the streams stay those of hue mode) and recorded; in the other modes they are
 not what the image shows, and the records say which appearance each object has. Appearance changes no geometry:
@@ -30,6 +31,7 @@ import numpy as np
 from tablesim.catalog import ObjectClass
 from tablesim.presets import APPEARANCES
 from tablesim.randomize import draw_object_texture, texture_pixels
+from tablesim.render import DYNAMIC_TEXTURE_PREFIX
 
 OBJECT_TEXTURE_PX = 64  # side of a random object texture
 WHITE = (1.0, 1.0, 1.0, 1.0)  # the rgba of a textured geom: the texture's colours as they are
@@ -80,10 +82,16 @@ def add_class_texture(spec: mujoco.MjSpec, cls: ObjectClass) -> str:
 def add_instance_slot(spec: mujoco.MjSpec, instance: int) -> str:
     """Add the random texture slot of object ``instance`` (a flat texture, painted after compiling) and its
     material; returns the material's name."""
-    name = f"objtex_{instance:02d}"
+    name = slot_name(instance)
     spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT,
                      width=OBJECT_TEXTURE_PX, height=OBJECT_TEXTURE_PX, rgb1=[0.5, 0.5, 0.5], rgb2=[0.5, 0.5, 0.5])
     return _material(spec, f"objmat_{instance:02d}", name)
+
+
+def slot_name(instance: int) -> str:
+    """The random texture slot of object ``instance``: a dynamic texture (``tablesim.render``), whose pixels a
+    render context uploads anew for each model instead of building a new context."""
+    return f"{DYNAMIC_TEXTURE_PREFIX}obj_{instance:02d}"
 
 
 def _material(spec: mujoco.MjSpec, name: str, texture: str) -> str:
@@ -99,7 +107,7 @@ def paint_random_textures(model: mujoco.MjModel, instances, rng: np.random.Gener
     for i in instances:
         tex = draw_object_texture(rng)
         pixels = texture_pixels(tex, OBJECT_TEXTURE_PX, rng)
-        t = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXTURE, f"objtex_{i:02d}")
+        t = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXTURE, slot_name(i))
         m = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL, f"objmat_{i:02d}")
         adr, size = int(model.tex_adr[t]), pixels.size
         model.tex_data[adr:adr + size] = pixels.ravel()

@@ -67,10 +67,38 @@ def _gl_context(width: int, height: int):
     return ctx
 
 
+#: Textures named with this prefix may change between the models one render context serves (the random object
+#: textures of ``tablesim.appearance``): their pixels are left out of the asset key and uploaded again
+#: (``mjr_uploadTexture``) when a new model is bound, instead of building a new context for every sample.
+DYNAMIC_TEXTURE_PREFIX = "dynamic_"
+
+
+def dynamic_textures(model: mujoco.MjModel) -> list[int]:
+    """Ids of the model's textures named with :data:`DYNAMIC_TEXTURE_PREFIX`."""
+    names = (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TEXTURE, t) or "" for t in range(model.ntex))
+    return [t for t, name in enumerate(names) if name.startswith(DYNAMIC_TEXTURE_PREFIX)]
+
+
+def _texture_bytes(model: mujoco.MjModel):
+    """The texture pixels of the asset key: all of ``tex_data`` but the dynamic textures' (their sizes stay)."""
+    dynamic = dynamic_textures(model)
+    if not dynamic:
+        yield model.tex_data
+        return
+    start = 0
+    for t in sorted(dynamic, key=lambda t: model.tex_adr[t]):
+        adr = int(model.tex_adr[t])
+        yield model.tex_data[start:adr]
+        start = adr + int(model.tex_height[t] * model.tex_width[t] * model.tex_nchannel[t])
+    yield model.tex_data[start:]
+    yield np.array([model.tex_width, model.tex_height, model.tex_nchannel, model.tex_adr])
+
+
 def _asset_key(model: mujoco.MjModel) -> str:
-    """Digest of everything a render context uploads: meshes, textures, materials, buffer sizes."""
+    """Digest of everything a render context uploads: meshes, textures (but the dynamic ones' pixels), materials,
+    buffer sizes."""
     h = hashlib.sha1()
-    for arr in (model.mesh_vert, model.mesh_face, model.mesh_vertadr, model.tex_data, model.mat_rgba):
+    for arr in (model.mesh_vert, model.mesh_face, model.mesh_vertadr, *_texture_bytes(model), model.mat_rgba):
         h.update(np.ascontiguousarray(arr).tobytes())
     g = model.vis.global_
     h.update(
@@ -132,6 +160,16 @@ class Renderer:
             self._scene = mujoco.MjvScene(model, maxgeom=self._max_geom)
             self._key = key
             self._warm = bool(np.any(model.tex_type == mujoco.mjtTexture.mjTEXTURE_2D))
+        else:
+            self._refresh(model)
+
+    def _refresh(self, model) -> None:
+        """A new model whose assets the context holds but for the dynamic textures: upload those, and take the
+        model's material texture repeats (the context keeps a copy of them)."""
+        for t in dynamic_textures(model):
+            mujoco.mjr_uploadTexture(model, self._ctx, t)
+        if model.nmat:
+            self._ctx.mat_texrepeat[: 2 * model.nmat] = model.mat_texrepeat.ravel()
 
     def _warm_up(self, model, data, camera_id: int) -> None:
         """The first colour draw of a new context with 2D textures (randomized materials) differs from every
