@@ -126,9 +126,10 @@ def main() -> None:
     lines += [f"| {m} | {per_r[m]:.3f} | {per_r[m] / per_r['hue']:.2f} | {per_t[m]:.3f} | "
               f"{per_t[m] / per_t['hue']:.2f} |" for m in MODES]
     lines += ["", "Render = `Renderer.render` (rgb, ids + depth, amodal masks). `texture` uploads the classes' "
-              "textures once per render context (one context serves the dataset) and its first colour draw is "
-              "thrown away (`Renderer._warm_up`); `random_texture` paints new textures into the model per sample, so "
-              "each sample builds a new render context (and its throw-away draw) — that is most of its extra time."]
+              "textures once per render context (one context serves the dataset; its first colour draw is thrown "
+              "away, `Renderer._warm_up`); `random_texture` paints new textures into each sample's model, and the "
+              "renderer uploads just those (dynamic textures, `tablesim.render.DYNAMIC_TEXTURE_PREFIX`) into the "
+              "context it has: before that, a new context per sample (and its throw-away draw) made it 2.5x hue."]
     path = write_section("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wrote {path}")
