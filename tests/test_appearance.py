@@ -1,7 +1,8 @@
 """Appearance modes: an imported object's own texture (OBJ+MTL+PNG, GLB, PLY vertex colours), random textures per
 sample, and hue, the thesis' default; masks never change with the look; the records say which look was drawn.
 
-Every input file is made here with trimesh: a box whose texture has four quadrants (red top-left, blue
+Every input file is made here with trimesh (OBJ+MTL+PNG, GLB, PLY with a ``TextureFile``, PLY with vertex colours,
+STL): a box whose texture has four quadrants (red top-left, blue
 bottom-right, green elsewhere) and whose UVs put its +z face in the red quadrant and every other face in the blue
 one, so a texture drawn upside down or mirrored shows green.
 """
@@ -78,6 +79,13 @@ def files(tmp_path_factory) -> dict[str, Path]:
         out[k].parent.mkdir()
         textured_box().export(out[k])
     textured_box().export(out["glb"])
+    for name, texture in (("pbox", "pbox.png"), ("uvonly", None)):  # a PLY naming its texture; one with UVs only
+        out[name] = d / f"{name}.ply"
+        textured_box().export(out[name])
+        if texture:
+            out[name].write_bytes(out[name].read_bytes().replace(b"element vertex", f"comment TextureFile {texture}\n"
+                                                                 "element vertex".encode(), 1))
+            Image.fromarray(quadrant_texture()).save(d / texture)
     (out["gone"].parent / "material_0.png").unlink()  # the MTL names it; it is not there
     box = trimesh.creation.box(extents=EXTENTS)
     box.visual.vertex_colors = np.where((box.vertices[:, 2] > 0)[:, None], [*RED, 255], [*BLUE, 255]).astype(np.uint8)
@@ -89,7 +97,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
 @pytest.fixture(scope="module")
 def catalog_dir(files, tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("cat") / "catalog"
-    add_objects([files["obj"], files["glb"], files["ply"], files["plain"]], root)
+    add_objects([files["obj"], files["glb"], files["ply"], files["plain"], files["pbox"], files["uvonly"]], root)
     return root
 
 
@@ -115,7 +123,9 @@ def test_import_keeps_texture_uvs_and_bakes_vertex_colours(catalog_dir):
     entry = {c["name"]: c for c in json.loads((catalog_dir / "catalog.json").read_text())["classes"]}
     assert entry["tbox"]["texture"]["from"] == "texture material_0.png"
     assert entry["gbox"]["texture"]["from"] == "embedded texture" and "texture" not in entry["plain"]
-    for name in ("tbox", "gbox"):
+    assert entry["pbox"]["texture"]["from"] == "texture pbox.png"
+    assert "texture" not in entry["uvonly"], "UVs without an image named are no look (trimesh invents a placeholder)"
+    for name in ("tbox", "gbox", "pbox"):
         cls = cat.get(name)
         assert np.array_equal(cls.texture_image, quadrant_texture()), "the image is stored as given"
         up = cls.mesh.face_normals[:, 2] > 0.9

@@ -93,10 +93,11 @@ def read_look(path: str | Path, scale: float, centre: np.ndarray, target: trimes
     if not isinstance(source, trimesh.Trimesh) or len(source.faces) == 0:
         return None
     corners = (np.asarray(source.vertices, np.float64) * scale - centre)[np.asarray(source.faces)]
-    found = _texture(source)
+    images = [f.name for f in named_texture_files(path) if f.suffix.lower() != ".mtl"]
+    # an OBJ or PLY with UVs but no image named gets a placeholder image from trimesh: not the object's look
+    found = _texture(source) if images or path.suffix.lower() not in (".obj", ".ply") else None
     if found is not None:
         image, uv = found
-        images = [f.name for f in named_texture_files(path) if f.suffix.lower() != ".mtl"]
         what = f"texture {images[0]}" if images else "embedded texture"
         return Look(_bounded(image), carry_uv(corners, uv[np.asarray(source.faces)], target), what)
     colours = _face_colours(source)
