@@ -3,8 +3,9 @@
 A preset names the base scene, the robot (``robot:``, one of ``ROBOTS``), the object classes and how many, the
 layout (``spread`` or ``clutter``) and its parameters, the arm and light randomisation, the settling budget, the
 object catalog (``catalog:``, a folder made by ``tablesim objects add``, relative to the YAML file; default the
-built-in one) and the head camera (a ``tablesim.camera.CameraConfig`` parsed from the YAML's ``camera:`` block).
-Loading a preset imports no MuJoCo.
+built-in one), the head camera (a ``tablesim.camera.CameraConfig`` parsed from the YAML's ``camera:`` block) and
+how objects look (``appearance:`` ``hue``, the default and the thesis', ``texture`` or ``random_texture``;
+``tablesim.appearance``). Loading a preset imports no MuJoCo.
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ LAYOUTS = ("spread", "clutter")
 #: Robots a scene can hold (``tablesim.robots``): the primitive Baxter-like robot (default) and the same robot
 #: dressed in Rethink's meshes from robosuite's package files (the optional ``baxter`` extra).
 ROBOTS = ("baxter", "baxter_mesh")
+
+#: How objects look (``tablesim.appearance``): unique hues (the thesis), their own textures, random textures.
+APPEARANCES = ("hue", "texture", "random_texture")
 #: The camera block of a preset file without one.
 DEFAULT_CAMERA_BLOCK = {"width": DEFAULT_CAMERA.width, "height": DEFAULT_CAMERA.height, "fy": DEFAULT_CAMERA.fy}
 
@@ -58,6 +62,7 @@ class Preset:
     views: int = 1  # images per settled layout, each from its own camera view (needs randomize.camera)
     catalog: str | None = None  # an object catalog folder (tablesim objects add); None: the built-in one
     robot: str = "baxter"  # ROBOTS: "baxter" (primitives) | "baxter_mesh" (Rethink's meshes, needs robosuite's files)
+    appearance: str = "hue"  # hue, texture or random_texture (tablesim.appearance)
 
     def __post_init__(self):
         if self.scene not in SURFACE_SITES:
@@ -66,6 +71,8 @@ class Preset:
             raise unknown("layout", self.layout, LAYOUTS)
         if self.robot not in ROBOTS:
             raise unknown("robot", self.robot, ROBOTS)
+        if self.appearance not in APPEARANCES:
+            raise unknown("appearance", self.appearance, APPEARANCES)
         if not isinstance(self.num_objects, int) or self.num_objects < 1:
             raise ConfigError(f"expected num_objects >= 1, found {self.num_objects!r}")
         if not self.classes:

@@ -9,7 +9,8 @@ A scene is drawn from a ``Preset`` (``tablesim.presets``, ``scenes/presets/*.yam
    some dropped tilted, so they touch, lean and occlude; the boundary-detection paper's harsh cases);
 3. compose and compile the model, put the arms in random joint poses clear of furniture and objects;
 4. let physics settle (bounded time) and redraw the whole sample when an object fell off its board, left
-   the camera's view, ended on the robot or did not come to rest.
+   the camera's view, ended on the robot or did not come to rest;
+5. with ``appearance: random_texture``, paint each object's texture (``tablesim.appearance``): the last draws.
 
 Frames: world z up; ``T_world_obj`` maps model points (metres, model frame at the bounding-box centre)
 into the world. Each object is one body with a free joint and one mesh geom at the body origin, so the
@@ -28,7 +29,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from tablesim import lens, paths, randomize
+from tablesim import appearance, lens, paths, randomize
 from tablesim.catalog import Catalog, ObjectClass, load_catalog
 from tablesim.errors import AssetError, LayoutError
 from tablesim.geometry import (
@@ -158,6 +159,7 @@ class SceneObject:
     geom_id: int
     qpos_adr: int
     dof_adr: int
+    appearance: str = "hue"  # how it looks: hue, texture (its own) or random_texture (tablesim.appearance)
 
 
 class Scene:
@@ -188,6 +190,7 @@ class Scene:
         self.randomized: randomize.Randomized | None = None  # what the preset's randomize block drew
         self.view = randomize.CameraView()  # where the camera looks now (set_view)
         self.distractor_bodies: tuple[int, ...] = ()  # unlabelled extras (randomize.distractors), never annotated
+        self.object_textures: tuple[randomize.Texture, ...] = ()  # per object, appearance: random_texture
         cam = self.camera_id
         self._mount = (quat_to_mat(model.cam_quat[cam].copy()), model.cam_pos[cam].copy())
 
@@ -304,6 +307,7 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
         _apply_lights(spec, lights)
     if randomized is not None:
         randomize.apply(spec, randomized)
+    looks = {}  # class name -> material of its own texture (appearance: texture)
     for cls in (catalog.get(name) for name in sorted(set(preset.classes))):
         spec.add_mesh(
             name=f"mesh_{cls.name}",
@@ -311,7 +315,10 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
             userface=render_faces(cls).ravel(),
             inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT  # hollow shapes: the default overweighs them
             if cls.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,  # an open scan: a shell of mass
+            **_texcoords(cls, preset.appearance),
         )
+        if appearance.look_of(cls, preset.appearance) == "texture":
+            looks[cls.name] = appearance.add_class_texture(spec, cls)
     finish = _object_finish(preset)
     for i in range(1, preset.num_objects + 1 if finish else 1):  # always all of them: one asset set per preset
         spec.add_material(name=randomize.object_material(i), rgba=[1.0, 1.0, 1.0, 1.0])
@@ -324,12 +331,11 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
             name=f"obj_{i:02d}_{p.cls.name}",
             type=mujoco.mjtGeom.mjGEOM_MESH,
             meshname=f"mesh_{p.cls.name}",
-            rgba=list(rgba),
             condim=6,
             friction=list(OBJECT_FRICTION),
             density=400.0,
             group=2,
-            **({"material": randomize.object_material(i)} if finish else {}),  # its rgba still wins: the hue
+            **_look(spec, preset.appearance, i, looks.get(p.cls.name), rgba, finish),
         )
     for k, (d, T) in enumerate(extras, start=1):
         _add_distractor(spec, k, d, T)
@@ -346,6 +352,28 @@ def _object_finish(preset: Preset) -> bool:
     ``object_shininess``)."""
     r = preset.randomize
     return r is not None and r.materials is not None and r.materials.object_finish
+
+
+def _texcoords(cls: ObjectClass, mode: str) -> dict:
+    """``add_mesh`` keywords of a class's texture coordinates under the appearance ``mode`` (none in hue mode);
+    an open mesh's turned-over faces (``render_faces``) take their face's UVs in their corner order."""
+    uv = appearance.mesh_uv(cls, mode)
+    if uv is None:
+        return {}
+    if not cls.watertight:
+        uv = np.concatenate([uv, uv[:, ::-1]])
+    return {"usertexcoord": uv.ravel(), "userfacetexcoord": np.arange(uv.shape[0] * 3)}
+
+
+def _look(spec: mujoco.MjSpec, mode: str, instance: int, own: str | None, rgba, finish: bool = False) -> dict:
+    """``add_geom`` keywords of object ``instance``'s look: its class's material (``own``, texture mode) or a
+    random texture slot of its own (random_texture), in white; else its hue colour ``rgba``, with its drawn
+    material finish (``finish``: specular/shininess, ``_object_finish``) whose rgba the geom's overrides."""
+    if mode == "random_texture":
+        own = appearance.add_instance_slot(spec, instance)
+    if own is not None:
+        return {"material": own, "rgba": list(appearance.WHITE)}
+    return {"rgba": list(rgba), **({"material": randomize.object_material(instance)} if finish else {})}
 
 
 #: MuJoCo geom types of the distractor shapes (``tablesim.randomize.DISTRACTOR_SHAPES``).
@@ -497,7 +525,7 @@ def _place_objects_qpos(scene: Scene, qpos: np.ndarray) -> None:
         qpos[adr + 3 : adr + 7] = m.body_quat[b]
 
 
-def _scene_objects(model, placements, colours, hues) -> list[SceneObject]:
+def _scene_objects(model, placements, colours, hues, mode: str = "hue") -> list[SceneObject]:
     objs = []
     for i, (p, rgba, hue) in enumerate(zip(placements, colours, hues), start=1):
         b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj_{i:02d}")
@@ -514,6 +542,7 @@ def _scene_objects(model, placements, colours, hues) -> list[SceneObject]:
                 int(model.body_geomadr[b]),
                 int(model.jnt_qposadr[j]),
                 int(model.jnt_dofadr[j]),
+                appearance.look_of(p.cls, mode),
             )
         )
     return objs
@@ -541,7 +570,7 @@ def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None
     extras = _distractor_poses(randomized.distractors, surfaces, placements, rng) if randomized else []
     model = compose(preset, placements, colours, lights, catalog, randomized, extras)
     data = mujoco.MjData(model)
-    scene = Scene(model, data, _scene_objects(model, placements, colours, hues), preset, surfaces)
+    scene = Scene(model, data, _scene_objects(model, placements, colours, hues, preset.appearance), preset, surfaces)
     scene.randomized = randomized
     scene.distractor_bodies = tuple(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"distractor_{k:02d}")
                                     for k in range(1, len(extras) + 1))
@@ -579,6 +608,10 @@ def sample_scene(preset: Preset | str, rng: np.random.Generator, catalog: Catalo
         reasons = scene.problems() + ([] if rested else ["objects did not come to rest"])
         if not reasons:
             scene.timings = {"compose": t_compose, "settle": t_settle}
+            if preset.appearance == "random_texture":  # the stream's last draws, after the valid draw: every
+                # earlier one (and so the scene) is that of hue mode, redraws included
+                ids = [o.instance_id for o in scene.objects]
+                scene.object_textures = tuple(appearance.paint_random_textures(scene.model, ids, rng))
             return scene
     raise LayoutError(
         f"could not draw a valid {preset.name!r} scene in {preset.max_redraws} draws; last: {'; '.join(reasons)}"
