@@ -248,8 +248,8 @@ STEPS: dict[str, Step] = {
     # thesis evaluations on the 200 thesis test scenes
     "t43": evaluate("data/repro/t43", THESIS_TEST, *LEARNED, "--pose", "mask,mesh", "--tracker", "particle,gaussian",
                     "--limit", "100", minutes=8),
-    "t44": evaluate("data/repro/t44", THESIS_TEST, *LEARNED, "--pose", "mask,mesh", "--offset",
-                    "-0.01,-0.005,0,0.015,0.02,0.03", minutes=3),
+    "t44": evaluate("data/repro/t44", THESIS_TEST, *LEARNED, "--pose", "mask,mesh",
+                    "--offset=-0.01,-0.005,0,0.015,0.02,0.03", minutes=3),  # "=": the value starts with "-"
     "shipped": evaluate("data/lowdata/eval_init", THESIS_TEST, *LEARNED, "--checkpoint", SHIPPED, "--pose",
                         "mask,mesh", minutes=3),
     "e30ep": evaluate("data/repro/t45_30ep", THESIS_TEST, *LEARNED, "--checkpoint", "data/repro/seg_30ep.pt",
@@ -516,6 +516,7 @@ class Table:
     notes: tuple[str, ...] = ()
     figure: Callable[[Path], Path | None] | None = None  # writes a PNG from our outputs (repository root given)
     extra_steps: tuple[str, ...] = ()  # steps a figure reads besides the rows'
+    misses: tuple[str, ...] = ()  # evaluate steps whose misses and wrong classes are summed up under the table
 
 
 def _cells(values: list[float | None], digits: int = 1) -> str:
@@ -595,7 +596,7 @@ def table_43() -> Table:
                      "`t_auc` / `r_auc` of report.json, the same definition.",
                      "The thesis' sphere R is 97 where it should be 100 (its sampled point clouds); ours scores the "
                      "sphere's rotation as fully symmetric.",
-                     "Objects do not move in the first 3 s in both (the static protocol)."))
+                     "Objects do not move in the first 3 s in both (the static protocol)."), misses=("t43",))
 
 
 def table_44() -> Table:
@@ -647,7 +648,8 @@ def table_45() -> Table:
                      "Noise: the thesis added depth noise (0-7 mm) and RGB noise and blur; `--noise thesis` is the "
                      "depth part only (a test-time RGB `--augment` switches pose scoring off), and it reaches the "
                      "segmenter too, which reads depth.",
-                     "Only objects the segmenter found are scored, in both."))
+                     "Only objects the segmenter found are scored, in both."),
+                 misses=tuple(step for _, step, _ in T45_NETWORKS))
 
 
 def table_46() -> Table:
@@ -742,6 +744,9 @@ PAPER_NOTES = (
     "here: that needs the paper's images with instance labels (not published) or another real RGB-D set with masks "
     "(`--segmenter results` scores any detector's COCO masks on tablesim data; `--bop` takes real BOP datasets "
     "with ground-truth or degraded masks).",
+    "The shipped segmenter never saw `grasp4` scenes: it was trained on clutter scenes of all ten classes and on "
+    "thesis scenes (README), where few boxes and cylinders stand upright; here most objects stand, and it names "
+    "ten classes where the paper's network knew four (the misses and wrong classes are listed under Table 1).",
     "`degraded` (ground truth eroded 3 px with a wandering border) stands in for a network whose masks miss the "
     "object edges, the paper's finding about Mask R-CNN; `don` is `--refine don` (RANSAC plane, DoN, Euclidean "
     "clusters), the paper's method.",
@@ -763,7 +768,8 @@ def table_t1() -> Table:
                      *PAPER_NOTES,
                      "DoN and Euclidean rows are unlabelled segmentations (no classes), matched to the objects one "
                      "to one by IoU (Hungarian), 0 for an object left unmatched; the paper's 0.2-0.36 suggests it "
-                     "scored them against whole scenes' objects without such matching.",))
+                     "scored them against whole scenes' objects without such matching.",),
+                 misses=("p_learned_none", "p_learned_don", "p_learned_grabcut"))
 
 
 def table_t2() -> Table:
@@ -790,28 +796,45 @@ def table_timing() -> Table:
                         "bounds.",))
 
 
-def montage(root: Path, panels: list[tuple[str, str]], name: str, width: int = 320) -> Path | None:
-    """A row of overlay pictures (``(step, caption)`` each: the first overlay of that evaluation), each scaled to
-    ``width`` px, captioned, as a palette PNG under docs/."""
+def object_box(root: Path, data: str, split: str, image_id: int, pad: int = 30) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) px around every annotated object of one image of a dataset (its COCO file), padded."""
+    coco = json.loads((root / data / "coco" / f"{split}.json").read_text())
+    boxes = [a["bbox"] for a in coco["annotations"] if a["image_id"] == image_id]
+    img = next(i for i in coco["images"] if i["id"] == image_id)
+    x0, y0 = min(b[0] for b in boxes) - pad, min(b[1] for b in boxes) - pad
+    x1, y1 = max(b[0] + b[2] for b in boxes) + pad, max(b[1] + b[3] for b in boxes) + pad
+    return max(0, int(x0)), max(0, int(y0)), min(img["width"], int(x1)), min(img["height"], int(y1))
+
+
+def montage(root: Path, panels: list[tuple[str, str]], name: str, data: str = GRASP4_TEST, height: int = 260,
+            images: int = 2) -> Path | None:
+    """Overlay pictures side by side: per ``(step, caption)`` a column, per image (the first ``images`` overlays
+    of each step) a row, each cropped to the image's objects and scaled to ``height`` px, as a palette PNG under
+    docs/ (a few hundred kB at most)."""
     from PIL import Image, ImageDraw
 
-    images = []
+    columns = []
     for step, caption in panels:
-        files = sorted((root / STEPS[step].out / "overlays").glob("*.png"))
-        if not files:
+        files = sorted((root / STEPS[step].out / "overlays").glob("*.png"))[:images]
+        if len(files) < images:
             return None
-        im = Image.open(files[0]).convert("RGB")
-        im = im.resize((width, round(im.height * width / im.width)))
-        ImageDraw.Draw(im).rectangle((0, 0, width, 14), fill=(0, 0, 0))
-        ImageDraw.Draw(im).text((3, 1), caption, fill=(255, 255, 255))
-        images.append(im)
-    out = Image.new("RGB", (sum(i.width for i in images), max(i.height for i in images)))
+        column = []
+        for k, f in enumerate(files):
+            im = Image.open(f).convert("RGB").crop(object_box(root, data, "test", int(f.stem)))
+            im = im.resize((round(im.width * height / im.height), height))
+            if k == 0:
+                ImageDraw.Draw(im).rectangle((0, 0, im.width, 13), fill=(0, 0, 0))
+                ImageDraw.Draw(im).text((3, 1), caption, fill=(255, 255, 255))
+            column.append(im)
+        columns.append(column)
+    out = Image.new("RGB", (sum(max(im.width for im in col) for col in columns), height * images), "white")
     x = 0
-    for im in images:
-        out.paste(im, (x, 0))
-        x += im.width
+    for col in columns:
+        for k, im in enumerate(col):
+            out.paste(im, (x, k * height))
+        x += max(im.width for im in col)
     path = root / "docs" / name
-    out.quantize(colors=128).save(path, optimize=True)
+    out.quantize(colors=192).save(path, optimize=True)
     return path
 
 
@@ -828,7 +851,8 @@ def table_fig3() -> Table:
                      "the picture shows the first scene (learned masks, GrabCut, DoN).",),
                  figure=lambda root: montage(root, [("p_learned_none", "learned"),
                                                     ("p_learned_grabcut", "learned + grabcut"),
-                                                    ("p_learned_don", "learned + don")], "repro_fig3.png"))
+                                                    ("p_learned_don", "learned + don")], "repro_fig3.png",
+                                            images=1, height=300))
 
 
 def overlay_count(folder: Path) -> str:
@@ -930,6 +954,12 @@ def render_table(t: Table, root: Path) -> list[str]:
         else:
             lines += ["", f"![{t.title}]({path.relative_to(root / 'docs')})"]
     lines += ["", "Differences that matter:", ""] + [f"- {n}" for n in t.notes]
+    done = [n for n in t.misses if (root / STEPS[n].out / "instances.csv").is_file()]
+    if done:
+        from report_segmenter import errors_summary
+
+        lines += ["", "Misses and wrong classes (instances.csv):", ""]
+        lines += [f"- `{n}`: {errors_summary(str(root / STEPS[n].out))}" for n in done]
     lines += ["", "Commands:", ""]
     for name in table_steps(t):
         s = STEPS[name]
