@@ -767,8 +767,9 @@ def table_t1() -> Table:
                  "mask IoU: cup / blue box (our box) / cylinder / white box (our box_small)", rows, notes=(
                      *PAPER_NOTES,
                      "DoN and Euclidean rows are unlabelled segmentations (no classes), matched to the objects one "
-                     "to one by IoU (Hungarian), 0 for an object left unmatched; the paper's 0.2-0.36 suggests it "
-                     "scored them against whole scenes' objects without such matching.",),
+                     "to one by IoU (Hungarian), 0 for an object left unmatched: the best any assignment of segments "
+                     "to objects can score. The paper does not say how it matched its unlabelled segments (its "
+                     "0.2-0.36 are far lower).",),
                  misses=("p_learned_none", "p_learned_don", "p_learned_grabcut"))
 
 
@@ -796,14 +797,20 @@ def table_timing() -> Table:
                         "bounds.",))
 
 
-def object_box(root: Path, data: str, split: str, image_id: int, pad: int = 30) -> tuple[int, int, int, int]:
-    """(x0, y0, x1, y1) px around every annotated object of one image of a dataset (its COCO file), padded."""
+def object_box(root: Path, data: str, split: str, image_id: int, pad: int = 30,
+               aspect: float = 4 / 3) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) px around every annotated object of one image of a dataset (its COCO file), padded and
+    widened to width / height = ``aspect`` (within the image)."""
     coco = json.loads((root / data / "coco" / f"{split}.json").read_text())
     boxes = [a["bbox"] for a in coco["annotations"] if a["image_id"] == image_id]
     img = next(i for i in coco["images"] if i["id"] == image_id)
     x0, y0 = min(b[0] for b in boxes) - pad, min(b[1] for b in boxes) - pad
     x1, y1 = max(b[0] + b[2] for b in boxes) + pad, max(b[1] + b[3] for b in boxes) + pad
-    return max(0, int(x0)), max(0, int(y0)), min(img["width"], int(x1)), min(img["height"], int(y1))
+    w, h = max(x1 - x0, aspect * (y1 - y0)), max(y1 - y0, (x1 - x0) / aspect)  # widened to the aspect ratio
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    x0 = min(max(0, cx - w / 2), img["width"] - w)
+    y0 = min(max(0, cy - h / 2), img["height"] - h)
+    return max(0, int(x0)), max(0, int(y0)), min(img["width"], int(x0 + w)), min(img["height"], int(y0 + h))
 
 
 def montage(root: Path, panels: list[tuple[str, str]], name: str, data: str = GRASP4_TEST, height: int = 260,
