@@ -192,8 +192,8 @@ def seed_rates() -> list[tuple[str, str]]:
 @dataclass(frozen=True)
 class Step:
     """One command: ``argv`` (starting with ``tablesim`` or ``python``), the folder or file it writes (``out``),
-    the path whose existence marks it done (``done``), and its rough run time here (``minutes``, on the
-    benchmarks' 2-core CPU when nothing else runs)."""
+    the path whose existence marks it done (``done``), and a rough guess of its run time on the benchmarks'
+    2-core CPU (``minutes``: trainings from the README's times, evaluations from runs on that CPU under load)."""
 
     argv: tuple[str, ...]
     out: str
@@ -242,33 +242,33 @@ STEPS: dict[str, Step] = {
     "seg_30ep": train("data/repro/seg_30ep.pt", SEG_DATA, "--epochs", "30", "--augment", "medium", "--seed", "0",
                       "--classifier-epochs", "24", minutes=125),
     "seg_ld20": train("data/lowdata/seg_finetune.pt", (LOWDATA_TRAIN,), "--epochs", "20", "--augment", "medium",
-                      "--classifier-epochs", "12", "--seed", "0", "--init", SHIPPED, "--lr", "0.001", minutes=10),
+                      "--classifier-epochs", "12", "--seed", "0", "--init", SHIPPED, "--lr", "0.001", minutes=15),
     "seg_ld40": train("data/repro/seg_ld40.pt", (LOWDATA_TRAIN,), "--epochs", "40", "--augment", "medium",
-                      "--classifier-epochs", "12", "--seed", "0", "--init", SHIPPED, "--lr", "0.001", minutes=18),
+                      "--classifier-epochs", "12", "--seed", "0", "--init", SHIPPED, "--lr", "0.001", minutes=25),
     # thesis evaluations on the 200 thesis test scenes
     "t43": evaluate("data/repro/t43", THESIS_TEST, *LEARNED, "--pose", "mask,mesh", "--tracker", "particle,gaussian",
-                    "--limit", "100", minutes=8),
+                    "--limit", "100", minutes=15),
     "t44": evaluate("data/repro/t44", THESIS_TEST, *LEARNED, "--pose", "mask,mesh",
-                    "--offset=-0.01,-0.005,0,0.015,0.02,0.03", minutes=3),  # "=": the value starts with "-"
+                    "--offset=-0.01,-0.005,0,0.015,0.02,0.03", minutes=15),  # "=": the value starts with "-"
     "shipped": evaluate("data/lowdata/eval_init", THESIS_TEST, *LEARNED, "--checkpoint", SHIPPED, "--pose",
-                        "mask,mesh", minutes=3),
+                        "mask,mesh", minutes=8),
     "e30ep": evaluate("data/repro/t45_30ep", THESIS_TEST, *LEARNED, "--checkpoint", "data/repro/seg_30ep.pt",
-                      "--pose", "mask,mesh", minutes=3),
+                      "--pose", "mask,mesh", minutes=8),
     "ld20": evaluate("data/lowdata/eval_finetune", THESIS_TEST, *LEARNED, "--checkpoint",
-                     "data/lowdata/seg_finetune.pt", "--pose", "mask,mesh", minutes=3),
+                     "data/lowdata/seg_finetune.pt", "--pose", "mask,mesh", minutes=8),
     "ld40": evaluate("data/repro/t45_ld40", THESIS_TEST, *LEARNED, "--checkpoint", "data/repro/seg_ld40.pt",
-                     "--pose", "mask,mesh", minutes=3),
+                     "--pose", "mask,mesh", minutes=8),
     "noise": evaluate("data/repro/t45_noise", THESIS_TEST, *LEARNED, "--pose", "mask,mesh", "--noise", "thesis",
-                      minutes=3),
+                      minutes=8),
     "noise_heavy": evaluate("data/repro/t45_noise_heavy", THESIS_TEST, *LEARNED, "--pose", "mask,mesh", "--noise",
-                            "heavy", minutes=3),
+                            "heavy", minutes=8),
     **{f"t42_{tr}_{te}": evaluate(f"data/repro/t42_{tr}_{te}", THESIS_TEST, *LEARNED, "--checkpoint", ckpt,
-                                  "--augment", te, minutes=1)
+                                  "--augment", te, minutes=3)
        for tr, ckpt in (("flip", "data/repro/seg_flip.pt"), ("medium", SHIPPED), ("heavy", "data/repro/seg_heavy.pt"))
        for te in ("none", "medium", "heavy") if (tr, te) != ("medium", "none")},  # that one is "shipped"
     # paper evaluations on 50 scenes of its four classes, close together (Kinect-like depth noise)
     **{f"p_{seg}_{ref}": evaluate(f"data/repro/p_{seg}_{ref}", GRASP4_TEST, "--segmenter", seg, "--refine", ref,
-                                  "--pose", "mask", "--overlays", "4", minutes=1 if ref != "grabcut" else 1.5)
+                                  "--pose", "mask", "--overlays", "4", minutes=2 if seg == "learned" else 1)
        for seg in ("learned", "degraded") for ref in ("none", "don", "grabcut")},
     "p_unlabelled": Step(("python", "tools/reproduce.py", "--unlabelled", GRASP4_TEST, "--out",
                           "data/repro/p_unlabelled"), "data/repro/p_unlabelled", "data/repro/p_unlabelled/report.json",
@@ -592,6 +592,9 @@ def table_43() -> Table:
                      "DBOT's trackers; ours: the first 100 of 200 thesis test scenes (seed 202), the shipped learned "
                      "segmenter, `mesh_pose`'s search over initial rotations, our particle / Gaussian trackers "
                      "(depth only, 10 Hz, re-initialisation on).",
+                     "The thesis' standard pipeline adds its 2 cm bias offset to both poses (Table 4.4's 0.02 m row "
+                     "equals this table's mask and mesh t means); ours runs without one (the mesh pose needs none); "
+                     "Table 4.4 below gives ours at +0.02 m.",
                      "The thesis' t and R are ADD-S AUCs with the rotation or the translation ignored; ours are "
                      "`t_auc` / `r_auc` of report.json, the same definition.",
                      "The thesis' sphere R is 97 where it should be 100 (its sampled point clouds); ours scores the "
@@ -658,7 +661,8 @@ def table_46() -> Table:
     return Table("4.6", "Occurrences per class in the small (low-data) dataset", "thesis Table 4.6 (Section 4.3.3)",
                  "val / train object count (ours: COCO annotations, visible objects)", rows, notes=(
                      "Thesis: 91 training and 15 validation images (Section 4.3.3; 107 samples in Table 4.5's "
-                     "caption); ours: 107 thesis scenes split 85 / 15 %, seed 103 (tools/lowdata_finetune.py).",))
+                     "caption); ours: 107 thesis scenes, 91 train and 16 val (`--split train=0.85,val=0.15`, seed 103, "
+                     "tools/lowdata_finetune.py's set).",))
 
 
 def table_47() -> Table:
