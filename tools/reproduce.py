@@ -797,8 +797,9 @@ def table_timing() -> Table:
             Row("(tablesim only) GrabCut refinement per image", "", "p_learned_grabcut", timing("refine"))]
     return Table("timing", "Time per image", "paper Section 5 (Discussion)", "mean time per 640x480 image", rows,
                  notes=("Paper: Intel i5 9th gen + GTX 1650 GPU; ours: the CPU named at the top (no GPU), torch with "
-                        "2 threads; report.json `timing` (`mean_s`). On a shared machine our times are upper "
-                        "bounds.",))
+                        "2 threads; report.json `timing` (`mean_s`, the first image's model loading included). A "
+                        "run that shared the CPU (the first filling of this file did: load average 10-16 on 2 "
+                        "cores) gives upper bounds; docs/benchmarks.md times the same stages on a quieter machine.",))
 
 
 def object_box(root: Path, data: str, split: str, image_id: int, pad: int = 30,
