@@ -343,6 +343,23 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 1 if bad else 0
 
 
+def _cmd_teleop(args: argparse.Namespace) -> int:
+    from tablesim.envs.teleop import run_teleop
+
+    result = run_teleop(args.preset, arm=args.arm, record=args.record, image=args.image, keys=args.keys,
+                        seed=args.seed, width=args.width, height=args.height, ui=args.ui)
+    if result["ui"] == "keys":
+        from tablesim.envs.teleop import status_line
+
+        print(status_line(result["last"]))
+    print(f"teleop ({result['ui']}): {result['steps']} steps in {result['episodes']} episodes")
+    if result["image"] is not None:
+        print(f"wrote {result['image']}")
+    if result["record"] is not None:
+        print(f"wrote {result['record']} (replay: tablesim replay {result['record']})")
+    return 0
+
+
 def _cmd_ros2(args: argparse.Namespace) -> int:
     from tablesim.ros import node
 
@@ -582,6 +599,23 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--allow-other-versions", action="store_true", help="replay a file recorded with another "
                      "tablesim or mujoco version (states may then differ)")
     rep.set_defaults(func=_cmd_replay)
+
+    tele = sub.add_parser("teleop", help="drive an arm with the keyboard (ee_delta control): a MuJoCo viewer "
+                          "window, or with no display a terminal UI beside a live PNG; --keys runs a script headless")
+    tele.add_argument("--preset", default="thesis")
+    tele.add_argument("--arm", default="left", help="the arm the keys drive first: left or right (tab switches)")
+    tele.add_argument("--record", default=None, metavar="FILE.h5", help="record the session to HDF5 (the layout of "
+                      "tablesim collect, one demo per reset; tablesim replay replays it; needs tablesim[record])")
+    tele.add_argument("--image", default=None, metavar="PATH.png", help="write the head camera's image here after "
+                      "every step (atomically)")
+    tele.add_argument("--keys", default=None, help="a scripted key sequence, one step per key, run headless: e.g. "
+                      "'wwww....<tab>ee<space>' (named keys: <tab>, <space>, <esc>; '.' holds)")
+    tele.add_argument("--ui", default="auto", help="auto (the viewer with a display, else the terminal), viewer "
+                      "or terminal")
+    tele.add_argument("--seed", type=int, default=0, help="the first scene's seed (n: next seed)")
+    tele.add_argument("--width", type=int, default=320)
+    tele.add_argument("--height", type=int, default=240)
+    tele.set_defaults(func=_cmd_teleop)
 
     td = sub.add_parser("track-demo", help="track a scene's objects and draw the tracked model outlines (GIF or MP4)")
     td.add_argument("--out", default="track.gif", help=".gif or .mp4 (MP4: tablesim[video])")
