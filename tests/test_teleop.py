@@ -9,6 +9,7 @@ import io
 import os
 import pty
 import termios
+import threading
 
 import numpy as np
 import pytest
@@ -25,6 +26,7 @@ from tablesim.envs.teleop import (
     grip_yaw,
     make_teleop_env,
     parse_keys,
+    run_terminal,
     status_line,
     terminal_ticks,
     viewer_key,
@@ -87,7 +89,7 @@ def test_gripper_keys_close_and_open_the_chosen_arms_fingers_only(env):
     closed = _run(teleop, "<space>.....")
     assert closed.obs["joints"][-2] < 0.1 * GRIPPER_OPEN  # left fingers closed (nothing between them)
     assert closed.obs["joints"][-1] == pytest.approx(GRIPPER_OPEN, abs=1e-4)  # right still open
-    assert "closed" in status_line(closed)
+    assert "grip closed" in status_line(closed)
     opened = _run(teleop, "o.....")
     assert opened.obs["joints"][-2] > 0.9 * GRIPPER_OPEN
 
@@ -159,7 +161,7 @@ def test_cli_keys_writes_the_image_and_the_h5_file(tmp_path, capsys):
     with EpisodeFile(h5) as f:
         ep = f.episode("demo_0")
         assert len(ep) == 10 and ep.seed == 3
-    assert "right arm" in out  # the last state line names the arm tab switched to
+    assert out.startswith("right x ")  # the last state line names the arm tab switched to
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -212,6 +214,33 @@ def test_terminal_reader_hands_over_keys_per_tick_and_restores_the_terminal():
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_terminal_ui_steps_until_esc_writes_the_live_image_and_restores_the_terminal(env, tmp_path):
+    image, out = tmp_path / "live.png", io.StringIO()
+    master, slave = pty.openpty()
+    done = threading.Event()
+
+    def typist():  # 'w', a character that is no key, esc; again until the UI has quit
+        while not done.wait(0.3):
+            os.write(master, b"w<\x1b")
+
+    thread = threading.Thread(target=typist, daemon=True)
+    try:
+        with os.fdopen(slave, "r", closefd=False) as stream:
+            before = termios.tcgetattr(slave)
+            thread.start()
+            summary = run_terminal(Teleop(env, seed=0), image, out=out, stream=stream)
+            assert termios.tcgetattr(slave) == before
+    finally:
+        done.set()
+        thread.join()
+        os.close(master)
+        os.close(slave)
+    assert summary["quit"]  # esc ended it (on the first tick its keys reached, maybe the first of all)
+    assert read_png(image, "rgb").shape == (H, W, 3)
+    lines = out.getvalue().split("\r\x1b[K")
+    assert lines[0].startswith("keys: w grip site +x") and lines[-1].startswith("left  x +0.5")
 
 
 def test_terminal_reader_refuses_a_stream_that_is_not_a_terminal():

@@ -28,6 +28,7 @@ from __future__ import annotations
 import os
 import queue
 import select
+import shutil
 import sys
 import termios
 import time
@@ -37,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tablesim.envs.controllers import EE_POS_STEP, EE_YAW_STEP, GRIPPER_OPEN, SIDES
+from tablesim.envs.controllers import EE_POS_STEP, SIDES
 from tablesim.envs.tabletop import TableTopEnv
 from tablesim.errors import ConfigError, unknown
 from tablesim.io import write_png
@@ -249,17 +250,17 @@ def grip_yaw(T_world_grip: np.ndarray) -> float:
 
 
 def status_line(state: TeleopState) -> str:
-    """One line: arm, grip-site position (m) and yaw (deg), gripper command and opening, step size, reward."""
+    """One line: arm, grip-site position (m) and yaw (deg), gripper command and finger opening (mm), step size,
+    seed, steps, reward."""
     k = SIDES.index(state.arm)
     T = state.info["T_world_grip"][k]
     x, y, z = T[:3, 3]
     opening = float(state.obs["joints"][-2 + k])
     grip = "open" if state.gripper[k] > 0 else "closed"
     event = f"  [{state.event}]" if state.event else ""
-    return (f"{state.arm:5s} arm  x {x:+.3f} y {y:+.3f} z {z:.3f} m  yaw {np.degrees(grip_yaw(T)):+6.1f} deg  "
-            f"gripper {grip} ({1000 * opening:4.1f} of {1000 * GRIPPER_OPEN:.0f} mm)  "
-            f"step {100 * state.scale * EE_POS_STEP:.2f} cm / {np.degrees(state.scale * EE_YAW_STEP):.1f} deg  "
-            f"seed {state.seed} t {state.steps}  reward {state.reward:+.3f}{event}")
+    return (f"{state.arm:5s} x {x:+.3f} y {y:+.3f} z {z:.3f} m yaw {np.degrees(grip_yaw(T)):+6.1f} deg | "
+            f"grip {grip} {1000 * opening:4.1f} mm | step {100 * state.scale * EE_POS_STEP:.2f} cm | "
+            f"seed {state.seed} t {state.steps} r {state.reward:+.3f}{event}")
 
 
 def image_writer(path: str | Path | None):
@@ -320,13 +321,13 @@ def terminal_ticks(period: float, stream=None, out=None):
     fd = stream.fileno()
     saved = termios.tcgetattr(fd)
     try:
-        tty.setcbreak(fd)
+        tty.setcbreak(fd, termios.TCSANOW)  # keeps keys typed while the scene was loading
         deadline = time.monotonic()
         while True:
             deadline += period
             keys = []
-            while (wait := deadline - time.monotonic()) > 0:
-                ready, _, _ = select.select([fd], [], [], wait)
+            while True:  # poll at least once, even when the last step overran the period
+                ready, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
                 if not ready:
                     break
                 keys += decode_terminal(os.read(fd, 64).decode(errors="ignore"))
@@ -345,7 +346,8 @@ def run_terminal(teleop: Teleop, image: str | Path | None = None, out=None, stre
     out = sys.stdout if out is None else out
 
     def show(state):
-        out.write("\r\x1b[K" + status_line(state))
+        width = shutil.get_terminal_size().columns
+        out.write("\r\x1b[K" + status_line(state)[: width - 1])  # one line, rewritten in place
         out.flush()
 
     out.write(help_text() + "\n")
