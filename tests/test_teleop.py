@@ -5,6 +5,7 @@ hands keys over and restores the terminal."""
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import pty
@@ -27,6 +28,7 @@ from tablesim.envs.teleop import (
     make_teleop_env,
     parse_keys,
     run_terminal,
+    run_viewer,
     status_line,
     terminal_ticks,
     viewer_key,
@@ -241,6 +243,55 @@ def test_terminal_ui_steps_until_esc_writes_the_live_image_and_restores_the_term
     assert read_png(image, "rgb").shape == (H, W, 3)
     lines = out.getvalue().split("\r\x1b[K")
     assert lines[0].startswith("keys: w grip site +x") and lines[-1].startswith("left  x +0.5")
+
+
+class FakeViewer:
+    """``mujoco.viewer.launch_passive`` without a window: each ``sync`` presses the next scripted GLFW key codes
+    through the key callback; the window "closes" when the script runs out."""
+
+    def __init__(self, script, opened):
+        self.script, self.opened = script, opened
+
+    def __call__(self, model, data, *, key_callback, show_left_ui=True):
+        self.opened.append(model)
+        self.key_callback, self.running = key_callback, True
+        return self
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def is_running(self):
+        return self.running
+
+    def lock(self):
+        return contextlib.nullcontext()
+
+    def sync(self):
+        if not self.script:
+            self.running = False
+            return
+        for code in self.script.pop(0):
+            self.key_callback(code)
+
+
+def test_viewer_ui_reads_its_key_callback_and_reopens_the_window_on_a_new_scene(env, monkeypatch):
+    import mujoco.viewer
+
+    opened, out = [], io.StringIO()
+    w, r, tab, esc = 87, 82, 258, 256
+    monkeypatch.setattr(mujoco.viewer, "launch_passive", FakeViewer([[w, w], [r], [tab], [esc]], opened))
+    teleop = Teleop(env, seed=0)
+    p0 = _grip(teleop.reset(), 0)[:3, 3]
+    summary = run_viewer(teleop, out=out)
+    assert summary["quit"] and teleop.arm == "right"
+    assert len(opened) == 2 and opened[1] is env.scene.model and opened[0] is not opened[1]  # reopened after r
+    assert summary["steps"] == 4  # hold, w+w (one tick); after the reset: hold, tab; esc steps no more
+    assert summary["episodes"] == 2
+    assert "left  x +0.5" in out.getvalue() and "right x +0.5" in out.getvalue()
+    assert np.allclose(_grip(summary["last"], 0)[:3, 3], p0, atol=STILL)  # reset undid the w step
 
 
 def test_terminal_reader_refuses_a_stream_that_is_not_a_terminal():
