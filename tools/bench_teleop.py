@@ -1,15 +1,15 @@
 """Keyboard teleoperation loop rate (``tablesim.envs.teleop.Teleop``) against a bare env step, in one run.
 
-    python tools/bench_teleop.py [--steps 40] [--rounds 3] [--sizes 320x240,160x120] [--no-write]
+    python tools/bench_teleop.py [--steps 40] [--rounds 4] [--sizes 320x240,160x120] [--no-write]
 
-For each image size one env (``make_teleop_env``: preset ``thesis``, ``ee_delta`` control, ``pick`` task, rgbd,
-no visibility passes) runs, in ``--rounds`` interleaved rounds of ``--steps`` steps each (resets untimed):
-``bare`` = ``env.step`` with the actions the key script gives; ``teleop`` = ``Teleop.run`` on the same key
-script (keys -> action -> step -> state); ``teleop + image`` = also the live head-camera PNG written atomically
-every tick (what the terminal UI does); ``teleop + image + record`` = also ``RecordEpisodes`` (HDF5, gzip).
-The ratio is the loop's time per step over the bare step's; steps/s above the control rate (10 Hz) means
-the interactive loop keeps real time. Writes the results with the command and machine to docs/benchmarks.md
-(section "Keyboard teleoperation loop").
+For each image size one env (``make_teleop_env``: preset ``thesis``, ``ee_delta`` control, ``pick`` task, rgbd, no
+visibility passes) runs, in ``--rounds`` interleaved rounds of ``--steps`` steps each (the loops' order rotated from
+round to round, resets untimed): ``bare`` = ``env.step`` with the actions the key script gives; ``teleop`` =
+``Teleop.tick`` per key of the same script and its ``status_line`` (keys -> action -> step -> state); ``teleop +
+image`` = also the live head-camera PNG written atomically every tick (what the terminal UI does); ``teleop + image
++ record`` = also ``RecordEpisodes`` (HDF5, gzip). The ratio is the loop's time per step over the bare step's;
+steps/s above the control rate (10 Hz) means the interactive loop keeps real time. Writes the results with the
+command and machine to docs/benchmarks.md (section "Keyboard teleoperation loop").
 """
 
 from __future__ import annotations
@@ -75,32 +75,52 @@ class KeepOpen(gym.Wrapper):
         pass
 
 
-def measure(width: int, height: int, steps: int, rounds: int) -> dict[str, float]:
+def parts(env, tmp: Path, n: int = 200) -> dict[str, float]:
+    """Seconds per call of the loop's own parts, timed alone: the key table + action + state line, and the PNG."""
+    teleop = Teleop(env, seed=0)
+    state = teleop.reset()
+    t0 = time.perf_counter()
+    for k in keys(n):
+        teleop.action([k])
+        status_line(state)
+    book = (time.perf_counter() - t0) / n
+    write = image_writer(tmp / "live.png")
+    t0 = time.perf_counter()
+    for _ in range(n // 4):
+        write(state)
+    return {"bookkeeping": book, "png": (time.perf_counter() - t0) / (n // 4)}
+
+
+def measure(width: int, height: int, steps: int, rounds: int) -> tuple[dict[str, float], dict[str, float]]:
     env = make_teleop_env(width=width, height=height)
     seconds = {m: 0.0 for m in MODES}
     with tempfile.TemporaryDirectory() as tmp:
         timed_block("teleop + image", env, 3, Path(tmp), 99)  # warm-up: GL context, PNG encoder
         for r in range(rounds):
-            for m in MODES:
+            for m in MODES[r % len(MODES):] + MODES[:r % len(MODES)]:  # each loop takes each place in turn
                 seconds[m] += timed_block(m, env, steps, Path(tmp), r)
+        alone = parts(env, Path(tmp))
     env.close()
-    return {m: s / (steps * rounds) for m, s in seconds.items()}
+    return {m: s / (steps * rounds) for m, s in seconds.items()}, alone
 
 
 def table(sizes, steps: int, rounds: int) -> str:
     rows = ["| size | loop | ms / step | steps / s | time per step / bare step |", "|---|---|---:|---:|---:|"]
+    alone = []
     for w, h in sizes:
-        r = measure(w, h, steps, rounds)
+        r, a = measure(w, h, steps, rounds)
         for m in MODES:
             rows.append(f"| {w}x{h} | {m} | {1e3 * r[m]:.1f} | {1 / r[m]:.1f} | {r[m] / r['bare']:.3f} |")
             print(rows[-1], flush=True)
-    return "\n".join(rows)
+        alone.append(f"{w}x{h}: key table + action + state line {1e6 * a['bookkeeping']:.0f} us, PNG write "
+                     f"{1e3 * a['png']:.1f} ms ({a['png'] / r['bare']:.3f} of a bare step)")
+    return "\n".join(rows) + "\n\nTimed alone in the same run, per tick: " + "; ".join(alone) + "."
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=40, help="steps per mode and round")
-    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (bare, teleop, ... , bare, ...)")
+    ap.add_argument("--rounds", type=int, default=4, help="interleaved rounds, the loops' order rotated each round")
     ap.add_argument("--sizes", default="320x240,160x120")
     ap.add_argument("--no-write", action="store_true", help="print only, do not update docs/benchmarks.md")
     args = ap.parse_args(argv)
@@ -112,13 +132,14 @@ def main(argv=None) -> int:
     text = "\n".join([
         f"{SECTION}\n\n`{cmd.strip()}` — `Teleop` (tablesim teleop's loop) on `make_teleop_env` (preset `thesis`, "
         f"`ee_delta`, `pick`, rgbd, no visibility passes), key script `{SCRIPT}` repeated, {args.rounds} interleaved "
-        f"rounds of {args.steps} steps per loop after a warm-up, resets untimed, on {machine()} ({load}: a "
-        "shared machine, so compare within a size).\n",
+        f"rounds (the loops' order rotated) of {args.steps} steps per loop after a warm-up, resets untimed, on "
+        f"{machine()} ({load}: a shared machine, so compare within a size).\n",
         rows,
         "\n`bare` = `env.step` with the script's actions; `teleop` adds the key table, the action and the state "
         "line; `+ image` writes the head camera's rgb as PNG (temporary file + rename) every tick, as the "
         "terminal UI does; `+ record` adds `RecordEpisodes` (HDF5, gzip). The interactive loop runs at the "
-        "control rate (10 Hz): it keeps real time while steps / s stays above 10.\n",
+        "control rate (10 Hz): it keeps real time while steps / s stays above 10; below that (rendering on llvmpipe "
+        "here) it runs as fast as the env steps, without catching up in bursts.\n",
     ])
     return publish(text, not args.no_write)
 

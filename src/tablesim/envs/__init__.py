@@ -12,7 +12,7 @@ that already holds a GL context).
 
 ``PerceptionWrapper`` (``tablesim.envs.perception_wrapper``: perceived poses in every observation) and
 ``RecordEpisodes`` (``tablesim.envs.record``: episodes to HDF5, needs h5py) are imported on first use, like the
-env module.
+env module. Keyboard teleoperation on ``ee_delta`` (``tablesim teleop``) lives in ``tablesim.envs.teleop``.
 """
 
 from __future__ import annotations

@@ -12,8 +12,10 @@ z up; yaw about world z, counter-clockwise seen from above):
 ``Teleop`` turns keys into env steps. One *tick* is one ``env.step``: the motion keys of the tick add up (per
 axis, clipped to one full controller step, ``EE_POS_STEP`` m / ``EE_YAW_STEP`` rad) on the chosen arm; the other
 arm holds still; each arm's gripper action is its latched open/closed state (the ``ee_delta`` gripper entry is
-absolute). A tick with no key (or ``.``) holds, so physics settles; ``r`` / ``n`` reset instead of stepping, and
-``esc`` ends the run. Keys come from any iterable (``Teleop.run``): a scripted string (``parse_keys``), the
+absolute). Step size: ``DEFAULT_SCALE`` (half a controller step: 1 cm, 4.3 deg per key), changed by ``+`` / ``-``
+among ``STEP_SCALES``. A tick with no key (or ``.``) holds, so physics settles; ``r`` / ``n`` reset instead of
+stepping (keeping arm and step size), ``esc`` ends the run; an episode the task ends (``pick``: success) goes on
+in the next scene. Keys come from any iterable (``Teleop.run``): a scripted string (``parse_keys``), the
 terminal (``terminal_ticks``) or the MuJoCo viewer's key callback (``run_viewer``). With ``RecordEpisodes``
 around the env, every reset starts a new ``demo_K`` in the HDF5 file (the layout of ``tablesim collect``, so
 ``tablesim replay`` replays a session bit for bit).
@@ -386,9 +388,10 @@ def display_available() -> bool:
 
 
 def run_viewer(teleop: Teleop, image: str | Path | None = None, out=None) -> dict:
-    """The MuJoCo passive viewer: keys from its key callback (note: the viewer keeps its own shortcuts too,
-    e.g. ``tab`` also hides its left panel), one tick per control period, the state line on ``out``. A reset
-    composes a new scene (a new model), so the window is reopened on it."""
+    """The MuJoCo passive viewer: keys from its key callback, one tick per control period, the state line on
+    ``out``, the head camera to ``image`` when given. The viewer keeps its own shortcuts, which may act too
+    (``tab`` hides its left panel, some letters toggle render flags; tested with a stand-in viewer only, no
+    display here). A reset composes a new scene (a new model), so the window is reopened on it."""
     import mujoco.viewer
 
     out = sys.stdout if out is None else out
