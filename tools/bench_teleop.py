@@ -139,7 +139,9 @@ def main(argv=None) -> int:
         "line; `+ image` writes the head camera's rgb as PNG (temporary file + rename) every tick, as the "
         "terminal UI does; `+ record` adds `RecordEpisodes` (HDF5, gzip). The interactive loop runs at the "
         "control rate (10 Hz): it keeps real time while steps / s stays above 10; below that (rendering on llvmpipe "
-        "here) it runs as fast as the env steps, without catching up in bursts.\n",
+        "here) it runs as fast as the env steps, without catching up in bursts. On a shared machine the rows of one "
+        "size differ by up to about 10 % from noise alone (`teleop` adds only the tens of microseconds timed alone "
+        "above): read the overheads from the parts timed alone.\n",
     ])
     return publish(text, not args.no_write)
 
