@@ -64,7 +64,8 @@ def test_the_import_graph_has_no_cycle():
 #: Packages whose import is slow or optional: only these (and tablesim modules that load them at import) may be
 #: imported inside a function, so that ``import tablesim.X`` stays cheap where X does not need them.
 HEAVY = ("mujoco", "torch", "albumentations", "ray", "gymnasium", "OpenGL", "matplotlib", "rerun", "mcap", "mcap_ros2",
-         "rclpy", "rosidl_runtime_py", "message_filters", "h5py", "imageio_ffmpeg", "stable_baselines3")
+         "rclpy", "rosidl_runtime_py", "message_filters", "h5py", "imageio_ffmpeg", "stable_baselines3", "coacd",
+         "fast_simplification")
 #: Files whose function-level imports are their point: the console scripts load only the chosen command's
 #: modules; the env registration waits for Gymnasium; package files resolve attributes on first use (PEP 562).
 LAZY_BY_DESIGN = ("tablesim/cli.py", "tablesim/learn/cli.py", "tablesim/_gym.py", "tablesim/perception/__init__.py",

@@ -5,9 +5,14 @@ Files (under ``assets/``, made by ``tools/make_meshes.py``):
 - ``catalog.json``: ``{"classes": [{"name", "category_id", "mesh", "sets", "stable_poses", "stable_probs"}]}``
   (``mesh`` relative to ``assets/``; poses flattened row-major); an imported class (``tablesim objects add``,
   ``tablesim.objects``) also has ``"file_origin"`` (see below), ``"watertight"`` (false: an open scan, accepted
-  as given) and ``"source"`` (the file it came from, its units and sha256);
+  as given) and ``"source"`` (the file it came from, its units and sha256), and may have ``"collision":
+  "decomposed"`` with ``"collision_parts"`` (a parts file, see below; default ``"hull"``: MuJoCo's convex hull of
+  the mesh) and ``"render_mesh"`` (a simplified copy of a dense mesh, drawn and simulated in its place);
 - ``models_info.json``: BOP models info, millimetres, keyed by category id as a string, in the model frame;
 - ``meshes/<name>.obj``: triangle meshes in metres (watertight unless the entry says otherwise).
+- ``collision/<name>.obj`` (imported, ``collision: decomposed``): the convex parts (``tablesim.objects.collision``),
+  model frame, metres, one OBJ object (``o part_NN``) per part; ``meshes/<name>.simplified.obj`` (a dense import):
+  the mesh decimated for rendering and physics, in the same format (one object). Read by :func:`load_parts`.
 
 A user catalog (``tablesim objects add|import-bop --catalog DIR``) is a folder with the same three parts.
 
@@ -94,7 +99,11 @@ class ObjectClass:
     sets : tuple of str, e.g. ("thesis", "grasp")
     T_obj_file : (4, 4) float64, maps points of the mesh file as given (m) into the model frame (a translation;
         the identity for the built-in classes)
-    watertight : bool, False for an imported open mesh (rendered as given; collision is MuJoCo's convex hull)
+    watertight : bool, False for an imported open mesh (rendered as given; simulated by its collision shape)
+    collision : ``"hull"`` (MuJoCo's convex hull of the drawn mesh) or ``"decomposed"`` (``collision_parts``)
+    collision_parts : tuple of (vertices (n, 3) float64 m, faces (m, 3) int64), convex, model frame
+    visual : (vertices, faces) of the mesh drawn and simulated when it is not the model itself (a dense mesh
+        simplified at import), else None; the model (``vertices``, ``faces``) stays what metrics and BOP use
     """
 
     name: str
@@ -113,6 +122,21 @@ class ObjectClass:
     sets: tuple[str, ...] = ()
     T_obj_file: np.ndarray = field(default_factory=lambda: _frozen(np.eye(4)), repr=False)
     watertight: bool = True
+    collision: str = "hull"
+    collision_parts: tuple[tuple[np.ndarray, np.ndarray], ...] = field(default=(), repr=False)
+    visual: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+    @property
+    def visual_mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """(vertices (n, 3) m, faces (m, 3)) that the scene draws and, with ``collision: hull``, simulates."""
+        return self.visual if self.visual is not None else (self.vertices, self.faces)
+
+    @functools.cached_property
+    def visual_watertight(self) -> bool:
+        """True when :attr:`visual_mesh` is a closed solid (then it gives the object's inertia)."""
+        if self.visual is None:
+            return self.watertight
+        return bool(trimesh.Trimesh(*self.visual, process=False).is_watertight)
 
     @property
     def has_file_offset(self) -> bool:
@@ -270,6 +294,7 @@ def _load_class(entry, index: int, root: Path, catalog_path: Path, info, info_pa
     sym_discrete, sym_continuous = _symmetries(record, info_path, name)
     poses, probs = _stable_poses(entry, catalog_path, where)
     _check_rest_heights(poses, vertices, catalog_path, where)
+    collision, parts, visual = _physics_shapes(entry, root, catalog_path, where)
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     points, normals = sample_model_points(mesh, MODEL_POINTS, MODEL_POINT_SEED + category_id)
     return ObjectClass(
@@ -289,7 +314,79 @@ def _load_class(entry, index: int, root: Path, catalog_path: Path, info, info_pa
         sets=_sets(_field(entry, "sets", catalog_path, where), catalog_path, where),
         T_obj_file=_frozen(_translation(origin)),
         watertight=watertight,
+        collision=collision,
+        collision_parts=parts,
+        visual=visual,
     )
+
+
+COLLISION_SHAPES = ("hull", "decomposed")
+
+
+def _physics_shapes(entry: dict, root: Path, path: Path, where: str):
+    """(collision, parts, visual) of a catalog entry: see :class:`ObjectClass`."""
+    collision = entry.get("collision", "hull")
+    if collision not in COLLISION_SHAPES:
+        raise AssetError(f"{path}: expected 'collision' of {where} to be one of {', '.join(COLLISION_SHAPES)}, "
+                         f"found {collision!r}")
+    parts = ()
+    if collision == "decomposed":
+        parts = tuple((_frozen(v), _frozen(f)) for v, f in load_parts(root / str(_field(entry, "collision_parts",
+                                                                                          path, where))))
+    visual = None
+    if "render_mesh" in entry:
+        meshes = load_parts(root / str(entry["render_mesh"]), convex=False)
+        if len(meshes) != 1:
+            raise AssetError(f"{path}: expected the render_mesh of {where} to hold one mesh, found {len(meshes)}")
+        visual = (_frozen(meshes[0][0]), _frozen(meshes[0][1]))
+    return collision, parts, visual
+
+
+PARTS_DIGITS = 9  # decimals of the parts files (metres): 1 nm
+
+
+def parts_obj_text(parts) -> str:
+    """OBJ text of meshes [(vertices (n, 3) m, faces (m, 3))], one object ``part_NN`` each, global 1-based indices."""
+    lines, base = [], 1
+    for k, (vertices, faces) in enumerate(parts):
+        lines.append(f"o part_{k:02d}")
+        lines += ["v " + " ".join(f"{x:.{PARTS_DIGITS}f}" for x in row)
+                  for row in np.round(np.asarray(vertices, np.float64), PARTS_DIGITS) + 0.0]
+        lines += [f"f {a} {b} {c}" for a, b, c in np.asarray(faces, np.int64) + base]
+        base += len(vertices)
+    return "\n".join(lines) + "\n"
+
+
+def load_parts(path: Path, convex: bool = True) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The meshes of a parts file (:func:`parts_obj_text`): [(vertices (n, 3) float64 m, faces (m, 3) int64)].
+
+    Raises AssetError unless the file exists and every object has >= 4 finite vertices and faces indexing its own
+    vertices, and (``convex``) encloses a volume (a collision part)."""
+    path = Path(path)
+    if not path.is_file():
+        raise AssetError(f"expected a collision parts file at {path}, found none")
+    objects: list[tuple[list, list]] = []
+    try:
+        for line in path.read_text().splitlines():
+            key, _, rest = line.partition(" ")
+            if key == "o":
+                objects.append(([], []))
+            elif key in ("v", "f") and objects:
+                objects[-1][0 if key == "v" else 1].append([float(x) if key == "v" else int(x) for x in rest.split()])
+        offset, out = 0, []
+        for vertices, faces in objects:
+            v, f = np.array(vertices, np.float64).reshape(-1, 3), np.array(faces, np.int64).reshape(-1, 3) - 1 - offset
+            offset += len(v)
+            if len(v) < 4 or not len(f) or f.min() < 0 or f.max() >= len(v) or not np.isfinite(v).all():
+                raise ValueError(f"part {len(out)} has {len(v)} vertices and faces {f.min(initial=0)}..{f.max(initial=0)}")
+            if convex and trimesh.Trimesh(v, f, process=False).volume <= 0:
+                raise ValueError(f"part {len(out)} encloses no volume")
+            out.append((v, f))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise AssetError(f"expected a parts file of OBJ objects (o, v, f lines) at {path}, found: {exc}") from exc
+    if not out:
+        raise AssetError(f"expected at least one object (an 'o' line) in the parts file {path}, found none")
+    return out
 
 
 def _translation(offset: np.ndarray) -> np.ndarray:

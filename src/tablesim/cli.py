@@ -374,7 +374,8 @@ def _cmd_objects_add(args: argparse.Namespace) -> int:
     from tablesim.objects.importer import add_objects
 
     t0 = time.perf_counter()
-    names = add_objects(args.paths, args.catalog, names=args.name, units=args.units, symmetry=args.symmetry)
+    names = add_objects(args.paths, args.catalog, names=args.name, units=args.units, symmetry=args.symmetry,
+                        collision=_collision_config(args))
     print(f"imported {', '.join(names)} into {args.catalog} ({time.perf_counter() - t0:.2f} s)")
     return _print_catalog(args.catalog, names)
 
@@ -383,9 +384,30 @@ def _cmd_objects_import_bop(args: argparse.Namespace) -> int:
     from tablesim.objects.importer import import_bop
 
     t0 = time.perf_counter()
-    names = import_bop(args.models_dir, args.catalog)
+    names = import_bop(args.models_dir, args.catalog, collision=_collision_config(args))
     print(f"imported {len(names)} BOP models into {args.catalog} ({time.perf_counter() - t0:.2f} s)")
     return _print_catalog(args.catalog, names)
+
+
+def _collision_config(args: argparse.Namespace):
+    from tablesim.objects.collision import CollisionConfig
+
+    return CollisionConfig(mode=args.collision, concavity=args.concavity, max_faces=args.max_faces)
+
+
+def _add_collision_options(parser) -> None:
+    from tablesim.objects.collision import COLLISION_MODES, CollisionConfig
+
+    default = CollisionConfig()
+    parser.add_argument("--collision", choices=list(COLLISION_MODES), default=default.mode,
+                        help="physics shape: hull (MuJoCo's convex hull: a bowl is solid), decomposed (convex parts "
+                        "by CoACD: hollow to physics), auto (decomposed when the hull lies farther than --concavity "
+                        "from the mesh; default)")
+    parser.add_argument("--concavity", type=float, default=default.concavity, help="auto's threshold, a fraction of "
+                        f"the bounding-box diagonal (default {default.concavity:g})")
+    parser.add_argument("--max-faces", type=int, default=default.max_faces, help="a mesh with more faces is "
+                        "simplified to this many for rendering and physics; the original is kept for models/ and "
+                        f"metrics (default {default.max_faces})")
 
 
 def _cmd_objects_list(args: argparse.Namespace) -> int:
@@ -403,7 +425,8 @@ def _print_catalog(folder, only=None) -> int:
         size = "x".join(f"{v:.0f}" for v in np.asarray(c.extents) * 1000)
         sym = f"{len(c.symmetries_discrete) - 1}d{len(c.symmetries_continuous)}c"
         origin = ", ".join(f"{v:+.1f}" for v in np.asarray(c.T_obj_file)[:3, 3] * 1000)
-        open_ = "" if c.watertight else " (open mesh)"
+        open_ = ("" if c.watertight else " (open mesh)") + (f" ({len(c.collision_parts)} convex parts)"
+                                                              if c.collision == "decomposed" else "")
         print(f"{c.category_id:3d} {c.name:16s} {size:>20s} {sym:>9s} {len(c.stable_poses):5d}  ({origin})  "
               f"{','.join(c.sets)}{open_}")
     return 0
@@ -433,11 +456,13 @@ def _add_objects_parser(sub) -> None:
     add.add_argument("--symmetry", choices=list(SYMMETRY_MODES), default="auto",
                      help="auto: detect rotations that map the mesh onto itself and a z axis of revolution")
     add.add_argument("--catalog", default="catalog", help=f"{where}; default ./catalog")
+    _add_collision_options(add)
     add.set_defaults(func=_cmd_objects_add)
     bop = osub.add_parser("import-bop", help="import a BOP models/ or models_eval/ folder (mm, models_info.json), "
                           "keeping its obj ids")
     bop.add_argument("models_dir", metavar="MODELS_DIR")
     bop.add_argument("--catalog", default="catalog", help=f"{where}; default ./catalog")
+    _add_collision_options(bop)
     bop.set_defaults(func=_cmd_objects_import_bop)
     for name, func, helptext in (("list", _cmd_objects_list, "list the classes of a catalog"),
                                  ("show", _cmd_objects_show, "write a PNG of one class: 4 views, its stable poses")):

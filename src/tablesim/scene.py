@@ -14,6 +14,11 @@ A scene is drawn from a ``Preset`` (``tablesim.presets``, ``scenes/presets/*.yam
 Frames: world z up; ``T_world_obj`` maps model points (metres, model frame at the bounding-box centre)
 into the world. Each object is one body with a free joint and one mesh geom at the body origin, so the
 body pose is the model pose (MuJoCo re-centres mesh vertices but moves the geom frame to compensate).
+That geom is drawn and segmented; with ``collision: hull`` it also collides (through MuJoCo's convex hull of the
+mesh). A class with ``collision: decomposed`` (``tablesim.objects.collision``) gets one more mesh geom per convex
+part instead (``add_object_geoms``): they collide, in ``COLLISION_GROUP`` with alpha 0, so neither the colour nor
+the segmentation renders see them, while the drawn geom does not collide. Inertia comes from the drawn mesh when
+it is watertight (exact, uniform density), else from the parts (an open scan: simulated as the parts' solid).
 The head camera is the preset's ``CameraConfig`` (``tablesim.camera``), mounted as the MJCF camera it names.
 """
 
@@ -139,6 +144,7 @@ class SceneObject:
     geom_id: int
     qpos_adr: int
     dof_adr: int
+    collision_geoms: tuple[int, ...] = ()  # the geoms that collide: (geom_id,) or the convex parts'
 
 
 class Scene:
@@ -257,9 +263,45 @@ def _light_params(rng: np.random.Generator) -> dict:
 
 
 def render_faces(cls: ObjectClass) -> np.ndarray:
-    """(m, 3) faces MuJoCo draws for a class: its own, and for an open (non-watertight) mesh also each face turned
-    over, so its inside is drawn (MuJoCo culls back faces) and a view into an open cup sees the cup."""
-    return cls.faces if cls.watertight else np.vstack([cls.faces, cls.faces[:, ::-1]])
+    """(m, 3) faces MuJoCo draws for a class (of its ``visual_mesh``): its own, and for an open (non-watertight)
+    mesh also each face turned over, so its inside is drawn (MuJoCo culls back faces) and a view into an open cup
+    sees the cup."""
+    faces = cls.visual_mesh[1]
+    return faces if cls.visual_watertight else np.vstack([faces, faces[:, ::-1]])
+
+
+#: Geom group of the convex collision parts: MuJoCo's renderer draws groups 0-2 only (``MjvOption.geomgroup``).
+COLLISION_GROUP = 3
+OBJECT_DENSITY = 400.0  # kg/m^3
+
+
+def add_class_meshes(spec: mujoco.MjSpec, cls: ObjectClass) -> None:
+    """The mesh assets of a class: ``mesh_{name}`` (drawn) and ``mesh_{name}_part{k:02d}`` per convex part."""
+    spec.add_mesh(
+        name=f"mesh_{cls.name}",
+        uservert=cls.visual_mesh[0].ravel(),
+        userface=render_faces(cls).ravel(),
+        inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT  # hollow shapes: the default overweighs them
+        if cls.visual_watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,  # an open scan: a shell of mass
+    )
+    for k, (vertices, faces) in enumerate(cls.collision_parts):
+        spec.add_mesh(name=f"mesh_{cls.name}_part{k:02d}", uservert=vertices.ravel(), userface=faces.ravel())
+
+
+def add_object_geoms(body, name: str, cls: ObjectClass, rgba) -> None:
+    """The geoms of one object on its ``body``: the drawn mesh geom ``name`` first, then, for a decomposed
+    class, one collision geom ``{name}_part{k:02d}`` per part (see the module docstring)."""
+    decomposed = cls.collision == "decomposed"
+    mass_in_parts = decomposed and not cls.visual_watertight
+    drawn = dict(contype=0, conaffinity=0) if decomposed else {}
+    body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"mesh_{cls.name}", rgba=list(rgba),
+                  condim=6, friction=list(OBJECT_FRICTION), density=0.0 if mass_in_parts else OBJECT_DENSITY,
+                  group=2, **drawn)
+    for k in range(len(cls.collision_parts) if decomposed else 0):
+        body.add_geom(name=f"{name}_part{k:02d}", type=mujoco.mjtGeom.mjGEOM_MESH,
+                      meshname=f"mesh_{cls.name}_part{k:02d}", rgba=[0.0, 0.0, 0.0, 0.0], condim=6,
+                      friction=list(OBJECT_FRICTION), density=OBJECT_DENSITY if mass_in_parts else 0.0,
+                      group=COLLISION_GROUP)
 
 
 def compose(preset: Preset, placements, colours, lights: dict | None, catalog: Catalog,
@@ -282,28 +324,13 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
     if randomized is not None:
         randomize.apply(spec, randomized)
     for cls in (catalog.get(name) for name in sorted(set(preset.classes))):
-        spec.add_mesh(
-            name=f"mesh_{cls.name}",
-            uservert=cls.vertices.ravel(),
-            userface=render_faces(cls).ravel(),
-            inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT  # hollow shapes: the default overweighs them
-            if cls.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,  # an open scan: a shell of mass
-        )
+        add_class_meshes(spec, cls)
     for i, (p, rgba) in enumerate(zip(placements, colours), start=1):
         body = spec.worldbody.add_body(
             name=f"obj_{i:02d}", pos=p.T_world_obj[:3, 3], quat=mat_to_quat(p.T_world_obj[:3, :3])
         )
         body.add_freejoint(name=f"obj_{i:02d}_free")
-        body.add_geom(
-            name=f"obj_{i:02d}_{p.cls.name}",
-            type=mujoco.mjtGeom.mjGEOM_MESH,
-            meshname=f"mesh_{p.cls.name}",
-            rgba=list(rgba),
-            condim=6,
-            friction=list(OBJECT_FRICTION),
-            density=400.0,
-            group=2,
-        )
+        add_object_geoms(body, f"obj_{i:02d}_{p.cls.name}", p.cls, rgba)
     for k, (d, T) in enumerate(extras, start=1):
         _add_distractor(spec, k, d, T)
     try:
@@ -480,9 +507,16 @@ def _scene_objects(model, placements, colours, hues) -> list[SceneObject]:
                 int(model.body_geomadr[b]),
                 int(model.jnt_qposadr[j]),
                 int(model.jnt_dofadr[j]),
+                _collision_geoms(model, b),
             )
         )
     return objs
+
+
+def _collision_geoms(model, body: int) -> tuple[int, ...]:
+    """The ids of the geoms of ``body`` that collide."""
+    geoms = range(model.body_geomadr[body], model.body_geomadr[body] + model.body_geomnum[body])
+    return tuple(int(g) for g in geoms if model.geom_contype[g] or model.geom_conaffinity[g])
 
 
 def draw_scene(preset: Preset, rng: np.random.Generator, catalog: Catalog | None = None) -> Scene:

@@ -57,11 +57,13 @@ def finger_geoms(model, side: str) -> tuple[np.ndarray, np.ndarray]:
     return out[0], out[1]
 
 
-def touching(data, geoms_a: np.ndarray, geom_b: int) -> bool:
-    """True when any geom in ``geoms_a`` is in contact with ``geom_b``."""
+def touching(data, geoms_a: np.ndarray, geom_b) -> bool:
+    """True when any geom in ``geoms_a`` is in contact with ``geom_b`` (one geom id, or several: an object's
+    convex collision parts)."""
+    geoms_b = np.atleast_1d(geom_b)
     for con in data.contact[: data.ncon]:
         g1, g2 = int(con.geom[0]), int(con.geom[1])
-        if (g1 == geom_b and g2 in geoms_a) or (g2 == geom_b and g1 in geoms_a):
+        if (g1 in geoms_b and g2 in geoms_a) or (g2 in geoms_b and g1 in geoms_a):
             return True
     return False
 
@@ -148,7 +150,7 @@ class PickTask:
 
     def is_grasped(self, scene) -> bool:
         """Both fingers of one gripper touch the target."""
-        geom = self.target_object(scene).geom_id
+        geom = self.target_object(scene).collision_geoms
         d = scene.data
         return any(touching(d, fl, geom) and touching(d, fr, geom) for fl, fr in self._fingers.values())
 

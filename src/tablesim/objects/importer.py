@@ -11,7 +11,11 @@ Import computes, per mesh:
 - stable resting poses and their probabilities (``tablesim.objects.stable``, on the convex hull);
 - symmetries: detected (``auto``, ``tablesim.objects.symmetry``), none, a declared continuous z axis, or those a
   BOP ``models_info.json`` gives (converted from the file frame to the model frame);
-- ``models_info`` (diameter, box, symmetries in mm); model points are sampled when the catalog loads.
+- ``models_info`` (diameter, box, symmetries in mm); model points are sampled when the catalog loads;
+- the physics shape (``tablesim.objects.collision``, ``CollisionConfig``): ``collision: hull`` (MuJoCo's convex
+  hull) or ``decomposed`` (CoACD convex parts in ``collision/<name>.obj``; ``auto`` picks it for a clearly
+  non-convex mesh), and, for a mesh above ``max_faces`` faces, ``meshes/<name>.simplified.obj``, drawn and
+  simulated in place of the original (which stays ``meshes/<name>.obj``, for ``models/``, model points, metrics).
 
 Open (non-watertight) meshes are accepted and marked ``"watertight": false``. Writing is atomic: the new catalog
 is built and loaded (validated) in a temporary folder beside the target, then swapped in, so a failed import
@@ -40,9 +44,11 @@ from tablesim.catalog import (
     clear_catalog_cache,
     load_catalog,
     mesh_diameter,
+    parts_obj_text,
 )
 from tablesim.errors import AssetError, ConfigError
 from tablesim.io import atomic_write_bytes, current_umask
+from tablesim.objects.collision import CollisionConfig, choose_mode, decompose, simplify
 from tablesim.objects.stable import shell_center_mass, stable_poses
 from tablesim.objects.symmetry import AXES, detect_symmetries
 from tablesim.paths import assets_dir
@@ -67,6 +73,7 @@ class Prepared:
     obj_text: str = field(repr=False)
     entry: dict = field(repr=False)  # catalog.json entry
     info: dict = field(repr=False)  # models_info.json entry (mm, model frame)
+    files: dict = field(default_factory=dict, repr=False)  # more files: path in the catalog -> text
 
 
 # ---------------------------------------------------------------------------------------------- reading
@@ -135,11 +142,13 @@ def clean_name(text: str) -> str:
 
 
 def prepare(path: str | Path, name: str, category_id: int, units: str = "m", symmetry: str = "auto",
-            sets: Sequence[str] = ("imported",), declared: tuple[list, list] | None = None) -> Prepared:
+            sets: Sequence[str] = ("imported",), declared: tuple[list, list] | None = None,
+            collision: CollisionConfig | None = None) -> Prepared:
     """Read, scale, centre and analyse one mesh file (nothing is written).
 
     ``symmetry``: ``auto`` (detected), ``none`` or ``z-continuous``; ``declared`` = (discrete (k, 4, 4) in the
     file frame, m; continuous [(axis (3,), offset (3,) m in the file frame)]) overrides it (BOP-given).
+    ``collision``: the physics shape (default ``CollisionConfig()``: ``auto``, 20k faces).
     """
     path = Path(path)
     if not NAME_PATTERN.match(name):
@@ -164,7 +173,24 @@ def prepare(path: str | Path, name: str, category_id: int, units: str = "m", sym
         "file_origin": _numbers(origin), "watertight": bool(mesh.is_watertight),
         "source": {"file": path.name, "units": units, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()},
     }
-    return Prepared(name, int(category_id), text, entry, _info(mesh, discrete, continuous))
+    physics, files = _physics(mesh, name, collision or CollisionConfig(), path)
+    return Prepared(name, int(category_id), text, {**entry, **physics}, _info(mesh, discrete, continuous), files)
+
+
+def _physics(mesh: trimesh.Trimesh, name: str, config: CollisionConfig, path: Path) -> tuple[dict, dict]:
+    """The catalog entry's physics keys and the files they name: a simplified mesh above ``config.max_faces``
+    faces, the convex parts when decomposed (computed on the simplified mesh)."""
+    entry, files = {}, {}
+    simple = simplify(mesh, config.max_faces)
+    if simple is not None:
+        entry["render_mesh"] = f"meshes/{name}.simplified.obj"
+        files[entry["render_mesh"]] = parts_obj_text([(simple.vertices, simple.faces)])
+    drawn = simple if simple is not None else mesh
+    entry["collision"] = choose_mode(drawn, config)
+    if entry["collision"] == "decomposed":
+        entry["collision_parts"] = f"collision/{name}.obj"
+        files[entry["collision_parts"]] = parts_obj_text(decompose(drawn, config, str(path)))
+    return entry, files
 
 
 def _obj_text(mesh: trimesh.Trimesh) -> str:
@@ -223,7 +249,8 @@ def _numbers(a) -> list[float]:
 
 
 def add_objects(paths: Sequence[str | Path], catalog_dir: str | Path, names: Sequence[str] | None = None,
-                units: str = "m", symmetry: str = "auto", sets: Sequence[str] = ("imported",)) -> list[str]:
+                units: str = "m", symmetry: str = "auto", sets: Sequence[str] = ("imported",),
+                collision: CollisionConfig | None = None) -> list[str]:
     """Import mesh files into the catalog folder ``catalog_dir`` (made when missing); returns the new names.
 
     Category ids continue after the catalog's largest. ``names`` (one per path) default to the file stems.
@@ -236,13 +263,14 @@ def add_objects(paths: Sequence[str | Path], catalog_dir: str | Path, names: Seq
         raise ConfigError(f"expected one --name per file ({len(paths)} files), found {len(names)} names")
     classes, infos = read_catalog_files(catalog_dir)
     next_id = max((int(c["category_id"]) for c in classes), default=0) + 1
-    prepared = [prepare(p, names[i] if names else clean_name(p.stem), next_id + i, units, symmetry, sets)
-                for i, p in enumerate(paths)]
+    prepared = [prepare(p, names[i] if names else clean_name(p.stem), next_id + i, units, symmetry, sets,
+                        collision=collision) for i, p in enumerate(paths)]
     write_catalog(catalog_dir, prepared, [str(p) for p in paths])
     return [p.name for p in prepared]
 
 
-def import_bop(models_dir: str | Path, catalog_dir: str | Path, sets: Sequence[str] = ("bop",)) -> list[str]:
+def import_bop(models_dir: str | Path, catalog_dir: str | Path, sets: Sequence[str] = ("bop",),
+               collision: CollisionConfig | None = None) -> list[str]:
     """Import a BOP ``models/`` (or ``models_eval/``) folder: ``obj_{id:06d}.ply`` (mm) per ``models_info.json``
     entry, keeping the BOP obj ids as category ids (names ``obj_{id:06d}``) and the given symmetries."""
     models_dir = Path(models_dir)
@@ -260,7 +288,7 @@ def import_bop(models_dir: str | Path, catalog_dir: str | Path, sets: Sequence[s
     for obj_id in ids:
         ply = models_dir / f"obj_{obj_id:06d}.ply"
         declared = _bop_symmetries(info[str(obj_id)], info_path, obj_id)
-        prepared.append(prepare(ply, f"obj_{obj_id:06d}", obj_id, "mm", "none", sets, declared))
+        prepared.append(prepare(ply, f"obj_{obj_id:06d}", obj_id, "mm", "none", sets, declared, collision))
         sources.append(str(ply))
     write_catalog(catalog_dir, prepared, sources)
     return [p.name for p in prepared]
@@ -325,6 +353,8 @@ def write_catalog(catalog_dir: str | Path, prepared: Sequence[Prepared], sources
             shutil.copytree(root, tmp, dirs_exist_ok=True)
         for p in prepared:
             atomic_write_bytes(tmp / p.entry["mesh"], p.obj_text.encode())
+            for relative, text in p.files.items():
+                atomic_write_bytes(tmp / relative, text.encode())
         atomic_write_bytes(tmp / MODELS_INFO_FILE, catalog_json(info).encode())
         atomic_write_bytes(tmp / CATALOG_FILE, catalog_json({"classes": classes}).encode())
         load_catalog(tmp)  # the full check of what will be the catalog

@@ -53,7 +53,8 @@ def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = (),
             home.append(i)
     mass = np.array([probs[c].sum() for c in clusters])
     ranked = np.argsort(-np.round(mass, 6), kind="stable")
-    keep = [k for k in ranked if mass[k] >= MIN_STABLE_PROB][:MAX_STABLE_POSES]
+    keep = [k for k in ranked if mass[k] >= MIN_STABLE_PROB][:MAX_STABLE_POSES] or [ranked[0]]  # (a finely
+    # faceted ball without its declared symmetry: every facet is rare)
     poses = np.stack([rest_pose(mesh, downs[_representative(clusters[k], downs, axis)]) for k in keep])
     return poses, mass[keep] / mass[keep].sum()
 
