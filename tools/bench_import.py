@@ -2,6 +2,7 @@
 
     .venv/bin/python tools/bench_import.py --examples data/objects_example   # write the README's example meshes
     .venv/bin/python tools/bench_import.py --repeat 5                         # time imports, print a markdown table
+    .venv/bin/python tools/bench_import.py --collision --seeds 10 --write     # decomposition and settle times
 
 The example meshes are made with trimesh: ``crate_mm.ply`` (a 120 x 80 x 60 mm box in millimetres whose origin is
 a corner, 10 cm off its centre), ``open_cup.stl`` (an 80 x 90 mm cup without a lid: not watertight, metres),
@@ -9,11 +10,18 @@ a corner, 10 cm off its centre), ``open_cup.stl`` (an 80 x 90 mm cup without a l
 to show how import time grows with the face count. Each import goes into a fresh catalog folder; the time is the
 whole ``add_objects`` call (read, scale, centre, stable poses, symmetry detection, write, load-and-check), the
 median of ``--repeat`` runs after one untimed warm-up import.
+
+``--collision``: per non-convex example (and a bowl) the CoACD decomposition time (``objects.collision.decompose``
+alone, default ``CollisionConfig``) and the whole import with ``--collision decomposed``; then the settle time of
+``--seeds`` thesis scenes (3 objects of those classes, ``sample_scene``'s ``settle`` timing) drawn from a catalog
+imported with ``hull`` and from one with ``decomposed``, the same seeds, side by side in one run: the ratio is the
+cost of the convex parts in physics. ``--write`` puts that section into docs/benchmarks.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import tempfile
@@ -25,7 +33,14 @@ import trimesh
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+os.environ.setdefault("MUJOCO_GL", "egl")
 from tablesim.objects import add_objects  # noqa: E402
+from tablesim.objects.collision import CollisionConfig, decompose  # noqa: E402
+
+from bench_render import machine, publish  # noqa: E402
+
+COLLISION_SECTION = "## Collision by convex decomposition"
 
 
 def write_examples(folder: Path) -> dict[str, tuple[Path, str]]:
@@ -69,15 +84,86 @@ def time_imports(meshes: dict[str, tuple[Path, str]], repeat: int) -> list[tuple
     return rows
 
 
+def _bowl(folder: Path) -> tuple[Path, str]:
+    """A watertight bowl, 140 mm across and 50 mm high with a 6 mm wall (the one tests/test_collision.py uses)."""
+    profile = np.array([[0, 0], [0.03, 0], [0.07, 0.05], [0.064, 0.05], [0.026, 0.006], [0, 0.006]])
+    path = folder / "bowl.stl"
+    trimesh.creation.revolve(profile, sections=48).export(path)
+    return path, "m"
+
+
+def time_collision(meshes: dict[str, tuple[Path, str]], seeds: int) -> str:
+    """The benchmark section: decomposition time per mesh, then settle time decomposed vs hull."""
+    from tablesim.catalog import load_catalog
+    from tablesim.objects.importer import read_mesh
+    from tablesim.presets import load_preset
+    from tablesim.scene import sample_scene
+    from tablesim.seeding import sample_rng
+
+    config = CollisionConfig()
+    rows, catalogs = [], {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for mode in ("hull", "decomposed"):
+            folder = Path(tmp) / mode
+            t_import = {}
+            for name, (path, units) in meshes.items():
+                t0 = time.perf_counter()
+                add_objects([path], folder, units=units, collision=CollisionConfig(mode=mode))
+                t_import[name] = time.perf_counter() - t0
+            catalogs[mode] = (folder, t_import)
+        cat = load_catalog(catalogs["decomposed"][0])
+        for name, (path, units) in meshes.items():
+            mesh = read_mesh(path, units)
+            t0 = time.perf_counter()
+            decompose(mesh, config, str(path))
+            seconds = time.perf_counter() - t0
+            rows.append(f"| {name} | {len(mesh.faces)} | {len(cat.get(name).collision_parts)} | {seconds:.2f} | "
+                        f"{catalogs['decomposed'][1][name]:.2f} | {catalogs['hull'][1][name]:.2f} |")
+        settle = {}
+        for mode, (folder, _) in catalogs.items():
+            preset = load_preset("thesis", catalog=str(folder), classes=tuple(meshes), num_objects=3, exact=True,
+                                 repeats=True)
+            settle[mode] = [sample_scene(preset, sample_rng(seed, 0)).timings["settle"] for seed in range(seeds)]
+    total = {mode: sum(v) for mode, v in settle.items()}
+    return "\n".join([
+        COLLISION_SECTION, "",
+        f"`python tools/bench_import.py --collision --seeds {seeds} --write` on {machine()} (load average "
+        f"{os.getloadavg()[0]:.1f} at the end; the machine is shared). CoACD {_version('coacd')}, default "
+        f"`CollisionConfig` (threshold {config.coacd_threshold}, {config.mcts_iterations} MCTS iterations, "
+        f"{config.part_vertices} vertices a part).", "",
+        "| mesh | faces | parts | decompose (s) | import, decomposed (s) | import, hull (s) |", "|---|---:|---:|---:|---:|---:|",
+        *rows, "",
+        f"Settle time of {seeds} thesis scenes (3 of these objects each, the same seeds; the layouts differ once the "
+        "shapes do): hull {:.2f} s, decomposed {:.2f} s in all, ratio decomposed / hull **{:.2f}x** in this run "
+        "(per scene, median: {:.3f} s vs {:.3f} s).".format(total["hull"], total["decomposed"],
+                                                            total["decomposed"] / total["hull"],
+                                                            np.median(settle["hull"]), np.median(settle["decomposed"])),
+        ""])
+
+
+def _version(dist: str) -> str:
+    from importlib.metadata import version
+
+    return version(dist)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--examples", default=None, help="only write the example meshes into this folder")
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--collision", action="store_true", help="time decomposition and settling decomposed vs hull")
+    parser.add_argument("--seeds", type=int, default=10, help="--collision: scenes settled per collision mode")
+    parser.add_argument("--write", action="store_true", help="--collision: put the section into docs/benchmarks.md")
     args = parser.parse_args(argv)
     if args.examples:
         for name, (path, units) in write_examples(Path(args.examples)).items():
             print(f"wrote {path} ({name}, {units})")
         return 0
+    if args.collision:
+        with tempfile.TemporaryDirectory() as tmp:
+            examples = write_examples(Path(tmp))
+            meshes = {"open_cup": examples["open_cup"], "ring": examples["ring"], "bowl": _bowl(Path(tmp))}
+            return publish(time_collision(meshes, args.seeds), args.write)
     with tempfile.TemporaryDirectory() as tmp:
         meshes = {**write_examples(Path(tmp)), **_dense(Path(tmp))}
         rows = time_imports(meshes, args.repeat)

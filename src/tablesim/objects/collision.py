@@ -27,7 +27,7 @@ import trimesh
 from tablesim.errors import AssetError, ConfigError
 
 COLLISION_MODES = ("auto", "hull", "decomposed")
-CONCAVITY_SAMPLES = 1024  # points on the hull surface whose distance to the mesh measures concavity
+CONCAVITY_SAMPLES = 2048  # points on the hull surface whose distance to the mesh measures concavity
 CONCAVITY_SEED = 17
 INSTALL = "pip install 'tablesim[objects]' (or: pip install coacd fast-simplification)"
 
@@ -52,13 +52,13 @@ class CollisionConfig:
     max_faces: int = 20_000
     part_vertices: int = 48
     max_parts: int = 32
-    coacd_threshold: float = 0.08
+    coacd_threshold: float = 0.1
     shell_wall: float = 0.03
     min_wall: float = 0.002
     seed: int = 0
-    resolution: int = 1000  # CoACD's surface samples per concavity evaluation
-    mcts_iterations: int = 60
-    mcts_nodes: int = 10
+    resolution: int = 800  # CoACD's surface samples per concavity evaluation
+    mcts_iterations: int = 30  # CoACD's tree search (its defaults 150, 20, 3 take several times longer)
+    mcts_nodes: int = 8
     mcts_max_depth: int = 2
 
     def __post_init__(self):
@@ -78,7 +78,6 @@ def concavity(mesh: trimesh.Trimesh) -> float:
     lid is far from its walls)."""
     hull = mesh.convex_hull
     points, _ = trimesh.sample.sample_surface(hull, CONCAVITY_SAMPLES, seed=CONCAVITY_SEED)
-    points = np.vstack([points, hull.triangles_center])
     _, distance, _ = trimesh.proximity.closest_point(mesh, points)
     return float(distance.max() / np.linalg.norm(mesh.extents))
 
