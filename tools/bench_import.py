@@ -131,7 +131,8 @@ def time_collision(meshes: dict[str, tuple[Path, str]], seeds: int) -> str:
         f"{os.getloadavg()[0]:.1f} at the end; the machine is shared). CoACD {_version('coacd')}, default "
         f"`CollisionConfig` (threshold {config.coacd_threshold}, {config.mcts_iterations} MCTS iterations, "
         f"{config.part_vertices} vertices a part).", "",
-        "| mesh | faces | parts | decompose (s) | import, decomposed (s) | import, hull (s) |", "|---|---:|---:|---:|---:|---:|",
+        "| mesh | faces | parts | decompose (s) | import, decomposed (s) | import, hull (s) |",
+        "|---|---:|---:|---:|---:|---:|",
         *rows, "",
         f"Settle time of {seeds} thesis scenes (3 of these objects each, the same seeds; the layouts differ once the "
         "shapes do): hull {:.2f} s, decomposed {:.2f} s in all, ratio decomposed / hull **{:.2f}x** in this run "

@@ -378,7 +378,8 @@ def load_parts(path: Path, convex: bool = True) -> list[tuple[np.ndarray, np.nda
             v, f = np.array(vertices, np.float64).reshape(-1, 3), np.array(faces, np.int64).reshape(-1, 3) - 1 - offset
             offset += len(v)
             if len(v) < 4 or not len(f) or f.min() < 0 or f.max() >= len(v) or not np.isfinite(v).all():
-                raise ValueError(f"part {len(out)} has {len(v)} vertices and faces {f.min(initial=0)}..{f.max(initial=0)}")
+                raise ValueError(f"part {len(out)} with {len(v)} vertices and {len(f)} faces indexing "
+                                 f"{f.min(initial=0)}..{f.max(initial=0)}")
             if convex and trimesh.Trimesh(v, f, process=False).volume <= 0:
                 raise ValueError(f"part {len(out)} encloses no volume")
             out.append((v, f))

@@ -97,7 +97,8 @@ def simplify(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh | None:
     try:
         import fast_simplification
     except ImportError as exc:
-        raise ConfigError(f"simplifying a mesh of {len(mesh.faces)} faces needs fast-simplification: {INSTALL}") from exc
+        raise ConfigError(f"simplifying a mesh of {len(mesh.faces)} faces needs fast-simplification: "
+                          f"{INSTALL}") from exc
     vertices, faces = fast_simplification.simplify(np.asarray(mesh.vertices, np.float64),
                                                    np.asarray(mesh.faces, np.int64),
                                                    target_reduction=1.0 - (max_faces - 2) / len(mesh.faces))
