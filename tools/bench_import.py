@@ -41,6 +41,14 @@ from tablesim.objects.collision import CollisionConfig, decompose  # noqa: E402
 from bench_render import machine, publish  # noqa: E402
 
 COLLISION_SECTION = "## Collision by convex decomposition"
+COLLISION_NOTES = """Two things make decomposed scenes settle slower: each step collides every part pair in contact
+(convex-convex, about 10-15 parts an object here) instead of one hull pair, and objects placed in a pose that is
+stable on the hull can rock off it on the parts (a bowl laid on its side sits on the hull's flat facet across its
+rim, but on the curved parts of the rim it tips over: speeds of 0.1 m/s about 0.5 s after the drop, seen in seed
+2), so they take longer to come to rest. Decomposition runs once, at import. CoACD's own defaults (150 MCTS
+iterations, 20 nodes, depth 3, threshold 0.05, 2000 samples) took 12.3 s on this bowl in an earlier, not side by
+side run on this machine under heavier load (load average about 12), 22 parts; ours give 15 parts, and the sphere
+of tests/test_collision.py rests inside the bowl and the open cup with them (and with the tests' cheaper search)."""
 
 
 def write_examples(folder: Path) -> dict[str, tuple[Path, str]]:
@@ -119,11 +127,14 @@ def time_collision(meshes: dict[str, tuple[Path, str]], seeds: int) -> str:
             seconds = time.perf_counter() - t0
             rows.append(f"| {name} | {len(mesh.faces)} | {len(cat.get(name).collision_parts)} | {seconds:.2f} | "
                         f"{catalogs['decomposed'][1][name]:.2f} | {catalogs['hull'][1][name]:.2f} |")
-        settle = {}
+        settle, simulated, steps = {}, {}, {}
         for mode, (folder, _) in catalogs.items():
             preset = load_preset("thesis", catalog=str(folder), classes=tuple(meshes), num_objects=3, exact=True,
                                  repeats=True)
-            settle[mode] = [sample_scene(preset, sample_rng(seed, 0)).timings["settle"] for seed in range(seeds)]
+            scenes = [sample_scene(preset, sample_rng(seed, 0)) for seed in range(seeds)]
+            settle[mode] = [s.timings["settle"] for s in scenes]
+            simulated[mode] = float(np.median([s.data.time for s in scenes]))
+            steps[mode] = _step_time(scenes[0])
     total = {mode: sum(v) for mode, v in settle.items()}
     return "\n".join([
         COLLISION_SECTION, "",
@@ -139,7 +150,20 @@ def time_collision(meshes: dict[str, tuple[Path, str]], seeds: int) -> str:
         "(per scene, median: {:.3f} s vs {:.3f} s).".format(total["hull"], total["decomposed"],
                                                             total["decomposed"] / total["hull"],
                                                             np.median(settle["hull"]), np.median(settle["decomposed"])),
-        ""])
+        f"Simulated time until at rest, median: {simulated['hull']:.2f} s vs {simulated['decomposed']:.2f} s; one "
+        f"physics step of the first scene: {steps['hull'] * 1e3:.2f} ms vs {steps['decomposed'] * 1e3:.2f} ms.",
+        "", COLLISION_NOTES])
+
+
+def _step_time(scene, n: int = 200) -> float:
+    """Seconds per ``mj_step`` of a copy of the scene's state (objects at rest, their contacts active)."""
+    import mujoco
+
+    data = mujoco.MjData(scene.model)
+    data.qpos[:], data.qvel[:], data.ctrl[:] = scene.data.qpos, scene.data.qvel, scene.data.ctrl
+    t0 = time.perf_counter()
+    mujoco.mj_step(scene.model, data, nstep=n)
+    return (time.perf_counter() - t0) / n
 
 
 def _version(dist: str) -> str:
