@@ -206,3 +206,14 @@ def test_a_failed_decomposition_leaves_the_catalog_as_it_was(catalog_dir, files,
     (root / "collision" / "bowl.obj").write_text("o part_00\nv 0 0 0\nf 1 1 1\n")  # a broken parts file
     with pytest.raises(AssetError, match=r"parts file .*collision/bowl.obj"):
         load_catalog(root)
+
+
+def test_objects_show_pictures_the_collision_parts_of_a_decomposed_class(catalog_dir):
+    from tablesim.objects.preview import TILE, render_class
+
+    cat = load_catalog(catalog_dir)
+    decomposed, hull = render_class(cat.get("bowl")), render_class(cat.get("bowl_hull"))
+    assert decomposed.shape[0] == hull.shape[0] + TILE  # one more row: the parts from four sides
+    parts_row = decomposed[-TILE:].reshape(-1, 3)
+    hues = {tuple(c) for c in (parts_row[parts_row.max(1) > 60] // 32)}
+    assert len(hues) >= 5  # the parts in different colours

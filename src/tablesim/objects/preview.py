@@ -2,7 +2,8 @@
 
 Row 1: the model from azimuths 0, 90, 180 and 270 degrees (20 degrees above), its model-frame axes drawn as
 short red (x), green (y) and blue (z) bars at the model origin. Next rows: each stable pose ``T_rest_obj`` on
-a grey floor, labelled with its probability. Rendered with MuJoCo offscreen (the renderer tablesim uses).
+a grey floor, labelled with its probability. A class with ``collision: decomposed`` gets a last row: its convex
+collision parts from the four sides, one hue each. Rendered with MuJoCo offscreen (the renderer tablesim uses).
 """
 
 from __future__ import annotations
@@ -24,9 +25,9 @@ POSES_PER_ROW = 4
 AXIS_COLOURS = ((0.9, 0.1, 0.1, 1.0), (0.1, 0.8, 0.1, 1.0), (0.1, 0.3, 0.95, 1.0))
 
 
-def _model(cls: ObjectClass, T_rest_obj: np.ndarray | None) -> mujoco.MjModel:
+def _model(cls: ObjectClass, T_rest_obj: np.ndarray | None, parts: bool = False) -> mujoco.MjModel:
     """The class alone: at the origin with its axes drawn (``T_rest_obj`` None), or resting in a stable pose on a
-    floor."""
+    floor; its convex collision parts instead of its mesh with ``parts``."""
     d = float(cls.diameter)
     spec = mujoco.MjSpec()
     spec.visual.global_.offwidth = spec.visual.global_.offheight = TILE
@@ -36,7 +37,14 @@ def _model(cls: ObjectClass, T_rest_obj: np.ndarray | None) -> mujoco.MjModel:
                              type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     T = np.eye(4) if T_rest_obj is None else T_rest_obj
     body = spec.worldbody.add_body(name="object", pos=T[:3, 3], quat=mat_to_quat(T[:3, :3]))
-    body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="model", rgba=[*colorsys.hsv_to_rgb(0.08, 0.55, 0.85), 1])
+    if not parts:
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="model",
+                      rgba=[*colorsys.hsv_to_rgb(0.08, 0.55, 0.85), 1])
+    for k, (vertices, faces) in enumerate(cls.collision_parts if parts else ()):
+        spec.add_mesh(name=f"part{k}", uservert=vertices.ravel(), userface=faces.ravel())
+        hue = (k * 0.618034) % 1.0  # golden-ratio steps: neighbouring parts differ
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"part{k}",
+                      rgba=[*colorsys.hsv_to_rgb(hue, 0.6, 0.9), 1])
     if T_rest_obj is None:
         for axis, colour in enumerate(AXIS_COLOURS):
             end = np.zeros(3)
@@ -49,9 +57,9 @@ def _model(cls: ObjectClass, T_rest_obj: np.ndarray | None) -> mujoco.MjModel:
     return spec.compile()
 
 
-def _render(cls: ObjectClass, T_rest_obj: np.ndarray | None, views) -> list[np.ndarray]:
+def _render(cls: ObjectClass, T_rest_obj: np.ndarray | None, views, parts: bool = False) -> list[np.ndarray]:
     """One (TILE, TILE, 3) image per (azimuth, elevation) in ``views``, looking at the object's origin."""
-    model = _model(cls, T_rest_obj)
+    model = _model(cls, T_rest_obj, parts)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     camera = mujoco.MjvCamera()
@@ -84,4 +92,7 @@ def render_class(cls: ObjectClass) -> np.ndarray:
     for start in range(0, len(poses), POSES_PER_ROW):
         row = poses[start:start + POSES_PER_ROW]
         rows.append(np.hstack(row + [blank] * (POSES_PER_ROW - len(row))))
+    if cls.collision == "decomposed":
+        views = _render(cls, None, [(a, ELEVATION) for a in VIEWS], parts=True)
+        rows.append(np.hstack([_label(views[0], f"collision: {len(cls.collision_parts)} convex parts"), *views[1:]]))
     return np.vstack(rows)
