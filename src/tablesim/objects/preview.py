@@ -32,7 +32,7 @@ def _model(cls: ObjectClass, T_rest_obj: np.ndarray | None, parts: bool = False)
     spec = mujoco.MjSpec()
     spec.visual.global_.offwidth = spec.visual.global_.offheight = TILE
     spec.stat.extent = d
-    spec.add_mesh(name="model", uservert=cls.vertices.ravel(), userface=render_faces(cls).ravel())
+    spec.add_mesh(name="model", uservert=cls.visual_mesh[0].ravel(), userface=render_faces(cls).ravel())
     spec.worldbody.add_light(pos=[0, 0, 10 * d], dir=[0.3, 0.4, -1.0], diffuse=[0.6] * 3,
                              type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     T = np.eye(4) if T_rest_obj is None else T_rest_obj
