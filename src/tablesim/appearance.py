@@ -41,8 +41,9 @@ __all__ = ["APPEARANCES", "OBJECT_TEXTURE_PX", "box_uv", "look_of", "mesh_uv", "
 
 def look_of(cls: ObjectClass, appearance: str) -> str:
     """The appearance an object of ``cls`` gets under a preset's ``appearance``: ``texture`` falls back to ``hue``
-    for a class without a texture of its own."""
-    if appearance == "texture" and cls.texture is None:
+    for a class without a texture of its own, or whose drawn mesh was simplified at import (``cls.visual``: the
+    simplification keeps no texture coordinates)."""
+    if appearance == "texture" and (cls.texture is None or cls.visual is not None):
         return "hue"
     return appearance
 
@@ -58,14 +59,15 @@ def box_uv(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def mesh_uv(cls: ObjectClass, appearance: str) -> np.ndarray | None:
-    """(m, 3, 2) MuJoCo texture coordinates of ``cls.faces``' corners under ``appearance``, or None (no UVs)."""
+    """(m, 3, 2) MuJoCo texture coordinates of the corners of the faces drawn (``cls.visual_mesh``) under
+    ``appearance``, or None (no UVs)."""
     look = look_of(cls, appearance)
     if look == "texture":
         uv = np.array(cls.face_uv, np.float64)
         uv[..., 1] = 1.0 - uv[..., 1]
         return uv
     if look == "random_texture":
-        return box_uv(cls.vertices, cls.faces)
+        return box_uv(*cls.visual_mesh)
     return None
 
 
