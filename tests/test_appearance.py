@@ -275,3 +275,16 @@ def test_a_texture_dataset_records_its_appearance_and_passes_the_checker(catalog
     assert check_dataset(root) == []
     with pytest.raises(ConfigError, match=r"color segmenter finds objects by their unique hues.*appearance: texture"):
         evaluate(EvalConfig(data=str(root), split="train", segmenter="color"), tmp_path / "eval", show_progress=False)
+
+
+def test_a_simplified_drawn_mesh_falls_back_to_hue_and_random_uvs_follow_the_drawn_faces(catalog_dir):
+    from dataclasses import replace
+
+    from tablesim.appearance import look_of, mesh_uv
+
+    cls = load_catalog(catalog_dir).get("tbox")
+    assert look_of(cls, "texture") == "texture"
+    drawn = (cls.vertices.copy(), cls.faces[:-2].copy())  # as if simplified at import: its UVs are gone
+    simplified = replace(cls, visual=drawn)
+    assert look_of(simplified, "texture") == "hue" and mesh_uv(simplified, "texture") is None
+    assert mesh_uv(simplified, "random_texture").shape == (len(drawn[1]), 3, 2)
