@@ -65,7 +65,7 @@ def main() -> None:
         if extra is not None:
             run([TABLESIM, "train", "--data", str(out / "train"), "--out", str(ckpt), "--epochs", str(args.epochs),
                  "--augment", "medium", "--classifier-epochs", str(args.classifier_epochs), "--seed", "0", *extra,
-                 "--resume"], ckpt.with_name(ckpt.stem + "_classifier.csv"), log)  # done once the classifier is
+                 "--resume"], ckpt.with_name(ckpt.stem + "_classifier.csv"), log)  # done: its classifier written
         report = out / f"eval_{tag}"
         run([TABLESIM, "evaluate", "--data", str(out / "test"), "--split", "test", "--segmenter", "learned",
              "--checkpoint", str(ckpt), "--pose", "mask,mesh", "--quiet", "--out", str(report)],
