@@ -4,7 +4,9 @@ Run from the repository root::
 
     .venv/bin/python tools/make_meshes.py [--no-preview]
 
-Writes, deterministically (the same bytes on every run):
+Builds the ten meshes here and hands them to the importer (``tablesim.objects.importer.prepare`` and
+``write_catalog``, the code ``tablesim objects add`` runs: one way in), which computes the stable poses,
+models_info and stored OBJ text. Writes, deterministically (the same bytes on every run):
 
 - ``assets/meshes/<name>.obj``: watertight triangle meshes in metres, model frame at the centre of the
   axis-aligned bounding box, z up (the natural upright resting direction is +z, the base at -z);
@@ -23,7 +25,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import math
+import os
 import sys
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,8 +39,9 @@ from scipy.spatial.transform import Rotation
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
-from tablesim.objects import stable as _stable  # noqa: E402
-from tablesim.objects.importer import catalog_json  # noqa: E402
+from tablesim.catalog import clear_catalog_cache  # noqa: E402
+from tablesim.objects.collision import CollisionConfig  # noqa: E402
+from tablesim.objects.importer import Prepared, prepare, write_catalog  # noqa: E402
 from tablesim.objects.symmetry import cube_rotations  # noqa: E402
 
 ASSETS = REPO / "assets"
@@ -44,7 +49,7 @@ PREVIEW = REPO / "data" / "meshes_preview.png"
 
 VESSEL_SECTIONS = 48  # revolve sections for cup, jug, teapot, bowl (bowl's continuous-symmetry error 0.14 mm)
 TUBE_RING = 14  # vertices around a swept tube (spouts, handles)
-OBJ_DIGITS = 9  # decimals in the OBJ files (metres): 1 nm
+HULL = CollisionConfig(mode="hull")  # the built-ins are simulated by MuJoCo's convex hull of the mesh
 
 
 # ----------------------------------------------------------------------------------------------- geometry
@@ -348,15 +353,6 @@ SPECS = [
 ]
 
 
-# ---------------------------------------------------------------------------------------- stable poses
-
-
-def stable_poses(mesh: trimesh.Trimesh, spec: Spec) -> tuple[np.ndarray, np.ndarray]:
-    """Distinct stable resting poses ``T_rest_obj`` (k, 4, 4) and their probabilities (k,): the importer's
-    ``tablesim.objects.stable.stable_poses`` with the class's declared continuous axes."""
-    return _stable.stable_poses(mesh, spec.continuous)
-
-
 # ------------------------------------------------------------------------------------------------ output
 
 
@@ -368,74 +364,41 @@ def build_all() -> list[tuple[Spec, trimesh.Trimesh]]:
     return built
 
 
-def _models_info_entry(mesh: trimesh.Trimesh, spec: Spec) -> dict:
-    from scipy.spatial.distance import pdist
-
-    lo, hi = mesh.bounds * 1000.0
-    entry = {
-        "diameter": float(pdist(mesh.convex_hull.vertices).max() * 1000.0),
-        "min_x": float(lo[0]),
-        "min_y": float(lo[1]),
-        "min_z": float(lo[2]),
-        "size_x": float(hi[0] - lo[0]),
-        "size_y": float(hi[1] - lo[1]),
-        "size_z": float(hi[2] - lo[2]),
-    }
-    if spec.discrete:
-        entry["symmetries_discrete"] = [_flat_pose(r) for r in spec.discrete]
-    if spec.continuous:
-        entry["symmetries_continuous"] = [
-            {"axis": list(map(float, a)), "offset": [0.0, 0.0, 0.0]} for a in spec.continuous
-        ]
-    return entry
+def prepared_classes(built: list[tuple[Spec, trimesh.Trimesh]]) -> list[Prepared]:
+    """The built-in classes as the importer prepares them (``tablesim.objects.importer.prepare``): category ids
+    1..10 in ``SPECS`` order, the declared symmetries and sets, metres, the centred meshes' own origin, hull
+    collision. Stable poses, models_info and the stored OBJ text all come from the importer."""
+    return [prepare(mesh, spec.name, cid, units="m", sets=spec.sets, declared=_declared(spec), collision=HULL,
+                    origin="keep") for cid, (spec, mesh) in enumerate(built, start=1)]
 
 
-def _flat_pose(rotation: np.ndarray) -> list[float]:
-    """Row-major 4x4 of a rotation about an axis through the origin (translation 0 mm), exact zeros/ones."""
-    pose = np.eye(4)
-    pose[:3, :3] = np.round(rotation, 12) + 0.0  # + 0.0 turns -0.0 into 0.0
-    return [float(x) for x in pose.ravel()]
-
-
-def _catalog_entry(cid: int, mesh: trimesh.Trimesh, spec: Spec) -> dict:
-    poses, probs = stable_poses(mesh, spec)
-    return {
-        "name": spec.name,
-        "category_id": cid,
-        "mesh": f"meshes/{spec.name}.obj",
-        "sets": list(spec.sets),
-        "stable_poses": [[float(x) for x in (np.round(p, 12) + 0.0).ravel()] for p in poses],
-        "stable_probs": [float(p) for p in np.round(probs, 12)],
-    }
+def _declared(spec: Spec) -> tuple[list, list]:
+    """The spec's symmetries as the importer takes declared ones: (4, 4) rotations, (axis, offset) pairs (m)."""
+    discrete = []
+    for rotation in spec.discrete:
+        pose = np.eye(4)
+        pose[:3, :3] = rotation
+        discrete.append(pose)
+    return discrete, [(np.asarray(axis, dtype=np.float64), np.zeros(3)) for axis in spec.continuous]
 
 
 def write_assets(built: list[tuple[Spec, trimesh.Trimesh]], assets: Path = ASSETS) -> None:
-    (assets / "meshes").mkdir(parents=True, exist_ok=True)
-    info, classes = {}, []
-    for cid, (spec, mesh) in enumerate(built, start=1):
-        text = trimesh.exchange.obj.export_obj(
-            mesh,
-            include_normals=False,
-            include_texture=False,
-            include_color=False,
-            digits=OBJ_DIGITS,
-            header=None,
-        )
-        (assets / "meshes" / f"{spec.name}.obj").write_text(text)
-        info[str(cid)] = _models_info_entry(mesh, spec)
-        classes.append(_catalog_entry(cid, mesh, spec))
-    (assets / "models_info.json").write_text(_dumps(info))
-    (assets / "catalog.json").write_text(_dumps({"classes": classes}))
+    """Build the catalog with the importer in a fresh folder beside ``assets`` and move its files in:
+    ``catalog.json``, ``models_info.json`` and ``meshes/<name>.obj`` (nothing else under ``assets`` changes)."""
+    assets.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".catalog.", dir=assets.parent) as tmp:
+        catalog = write_catalog(Path(tmp) / "catalog", prepared_classes(built), [s.name for s, _ in built])
+        (assets / "meshes").mkdir(exist_ok=True)
+        for spec, _ in built:
+            os.replace(catalog / "meshes" / f"{spec.name}.obj", assets / "meshes" / f"{spec.name}.obj")
+        for name in ("models_info.json", "catalog.json"):
+            os.replace(catalog / name, assets / name)
+    clear_catalog_cache()
 
 
-def _dumps(obj) -> str:
-    """JSON with two-space indents but every list of numbers on one line (the importer's layout)."""
-    return catalog_json(obj)
-
-
-def report(built: list[tuple[Spec, trimesh.Trimesh]]) -> None:
-    for cid, (spec, mesh) in enumerate(built, start=1):
-        poses, probs = stable_poses(mesh, spec)
+def report(built: list[tuple[Spec, trimesh.Trimesh]], prepared: list[Prepared]) -> None:
+    for cid, ((spec, mesh), p) in enumerate(zip(built, prepared), start=1):
+        probs = np.asarray(p.entry["stable_probs"])
         size = mesh.extents * 1000
         print(
             f"{cid:2d} {spec.name:10s} faces {len(mesh.faces):5d}  size {size[0]:5.1f} x {size[1]:5.1f} x "
@@ -500,7 +463,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-preview", action="store_true", help="do not render data/meshes_preview.png")
     args = parser.parse_args(argv)
     built = build_all()
-    report(built)
+    report(built, prepared_classes(built))
     write_assets(built)
     if not args.no_preview:
         render_preview()

@@ -44,6 +44,7 @@ from tablesim.catalog import (
     CATALOG_FILE,
     MM,
     MODELS_INFO_FILE,
+    ORIGIN_TOL,
     clear_catalog_cache,
     load_catalog,
     mesh_diameter,
@@ -58,6 +59,7 @@ from tablesim.objects.symmetry import AXES, detect_symmetries
 from tablesim.paths import assets_dir
 
 UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}  # metres per file unit
+MM_PER_M = 1000.0
 SYMMETRY_MODES = ("auto", "none", "z-continuous")
 MIN_SIZE = 0.005  # m, the largest extent of a model must be at least this ...
 MAX_SIZE = 2.0  # ... and at most this
@@ -145,28 +147,50 @@ def clean_name(text: str) -> str:
 # ------------------------------------------------------------------------------------------------ preparing
 
 
-def prepare(path: str | Path, name: str, category_id: int, units: str = "m", symmetry: str = "auto",
-            sets: Sequence[str] = ("imported",), declared: tuple[list, list] | None = None,
-            collision: CollisionConfig | None = None) -> Prepared:
-    """Read, scale, centre and analyse one mesh file (nothing is written).
+ORIGINS = ("centre", "keep")
 
-    ``symmetry``: ``auto`` (detected), ``none`` or ``z-continuous``; ``declared`` = (discrete (k, 4, 4) in the
-    file frame, m; continuous [(axis (3,), offset (3,) m in the file frame)]) overrides it (BOP-given).
-    ``collision``: the physics shape (default ``CollisionConfig()``: ``auto``, 20k faces).
+
+def prepare(source: str | Path | trimesh.Trimesh, name: str, category_id: int, units: str = "m",
+            symmetry: str = "auto", sets: Sequence[str] = ("imported",), declared: tuple[list, list] | None = None,
+            collision: CollisionConfig | None = None, origin: str = "centre") -> Prepared:
+    """Read, scale, centre and analyse one mesh (nothing is written).
+
+    ``source``: a mesh file, or a ``trimesh.Trimesh`` in metres (``tools/make_meshes.py`` hands over the built-in
+    classes so): a file is analysed as the catalog will load it (its stored OBJ text read back), an in-memory
+    mesh as given, at full precision. ``symmetry``: ``auto`` (detected), ``none`` or ``z-continuous``;
+    ``declared`` = (discrete (k, 4, 4) in the file frame, m; continuous [(axis (3,), offset (3,) m in the file
+    frame)]) overrides it (BOP-given, or the built-ins' construction). ``collision``: the physics shape (default
+    ``CollisionConfig()``: ``auto``, 20k faces). ``origin``: ``centre`` (re-centre on the bounding box, recording
+    ``file_origin``) or ``keep`` (a mesh already centred within ``ORIGIN_TOL``, stored with its own coordinates;
+    ``file_origin`` is zero).
     """
-    path = Path(path)
+    where = "the mesh given in memory" if isinstance(source, trimesh.Trimesh) else str(source)
     if not NAME_PATTERN.match(name):
         raise ConfigError(f"expected a class name of lower-case letters, digits and '_' (starting with a letter) for "
-                          f"{path}, found {name!r}")
+                          f"{where}, found {name!r}")
     if symmetry not in SYMMETRY_MODES:
         raise ConfigError(f"expected --symmetry one of {', '.join(SYMMETRY_MODES)}, found {symmetry!r}")
-    raw = read_mesh(path, units)
+    if origin not in ORIGINS:
+        raise ConfigError(f"expected origin one of {', '.join(ORIGINS)}, found {origin!r}")
+    raw = _given_mesh(source, units) if isinstance(source, trimesh.Trimesh) else read_mesh(source, units)
     centre = (raw.vertices.min(0) + raw.vertices.max(0)) / 2
-    text = _obj_text(trimesh.Trimesh(raw.vertices - centre, raw.faces, process=False))
-    mesh = trimesh.load(trimesh.util.wrap_as_stream(text), file_type="obj", process=True)  # what the catalog loads
-    origin = np.round(-centre, JSON_DIGITS) + 0.0
+    if origin == "keep":
+        if np.abs(centre).max() > ORIGIN_TOL:
+            raise ConfigError(f"expected {where} centred on its bounding box to keep its origin, found the centre "
+                              f"at {np.round(centre, 9).tolist()} m (import it with origin='centre')")
+        centre = np.zeros(3)
+        text = _obj_text(raw)
+    else:
+        text = _obj_text(trimesh.Trimesh(raw.vertices - centre, raw.faces, process=False))
+    if isinstance(source, trimesh.Trimesh):
+        mesh = raw if origin == "keep" else trimesh.Trimesh(raw.vertices - centre, raw.faces, process=False)
+        digest, file_name = hashlib.sha256(text.encode()).hexdigest(), f"meshes/{name}.obj"
+    else:
+        mesh = trimesh.load(trimesh.util.wrap_as_stream(text), file_type="obj", process=True)  # what the catalog loads
+        digest, file_name = hashlib.sha256(Path(source).read_bytes()).hexdigest(), Path(source).name
+    file_origin = np.round(-centre, JSON_DIGITS) + 0.0
     if declared is not None:
-        discrete, continuous = _to_model_frame(declared, origin)
+        discrete, continuous = _to_model_frame(declared, file_origin)
     else:
         discrete, continuous = _symmetries(mesh, symmetry)
     centre_mass = None if mesh.is_watertight else shell_center_mass(mesh)
@@ -174,19 +198,32 @@ def prepare(path: str | Path, name: str, category_id: int, units: str = "m", sym
     entry = {
         "name": name, "category_id": int(category_id), "mesh": f"meshes/{name}.obj", "sets": list(sets),
         "stable_poses": [_numbers(p) for p in poses], "stable_probs": _numbers(probs),
-        "file_origin": _numbers(origin), "watertight": bool(mesh.is_watertight),
-        "source": {"file": path.name, "units": units, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()},
+        "file_origin": _numbers(file_origin), "watertight": bool(mesh.is_watertight),
+        "source": {"file": file_name, "units": units, "sha256": digest},
     }
-    look = read_look(path, UNITS[units], centre, mesh)  # its texture or vertex colours (tablesim.objects.appearance)
-    if look is not None:
+    look = None if isinstance(source, trimesh.Trimesh) else read_look(source, UNITS[units], centre, mesh)
+    if look is not None:  # its texture or vertex colours (tablesim.objects.appearance)
         entry["texture"] = look.entry(name)
     files = look.files(name) if look is not None else {}
-    physics, shapes = _physics(mesh, name, collision or CollisionConfig(), path)
+    physics, shapes = _physics(mesh, name, collision or CollisionConfig(), where)
     files.update({rel: obj.encode() for rel, obj in shapes.items()})  # OBJ text of the physics meshes
     return Prepared(name, int(category_id), text, {**entry, **physics}, _info(mesh, discrete, continuous), files)
 
 
-def _physics(mesh: trimesh.Trimesh, name: str, config: CollisionConfig, path: Path) -> tuple[dict, dict]:
+def _given_mesh(mesh: trimesh.Trimesh, units: str) -> trimesh.Trimesh:
+    """An in-memory mesh scaled to metres, checked like a file (size, volume); as given when in metres."""
+    if units not in UNITS:
+        raise ConfigError(f"expected --units one of {', '.join(UNITS)}, found {units!r}")
+    if len(mesh.faces) == 0 or not np.isfinite(mesh.vertices).all():
+        raise AssetError("expected a triangle mesh with faces and finite vertices in memory, found none or NaN")
+    if units != "m":
+        mesh = trimesh.Trimesh(np.asarray(mesh.vertices, np.float64) * UNITS[units], mesh.faces, process=True)
+    _check_size(mesh, Path("<in memory>"), units)
+    _check_volume(mesh, Path("<in memory>"))
+    return mesh
+
+
+def _physics(mesh: trimesh.Trimesh, name: str, config: CollisionConfig, where: str) -> tuple[dict, dict]:
     """The catalog entry's physics keys and the files they name: a simplified mesh above ``config.max_faces``
     faces, the convex parts when decomposed (computed on the simplified mesh)."""
     entry, files = {}, {}
@@ -198,7 +235,7 @@ def _physics(mesh: trimesh.Trimesh, name: str, config: CollisionConfig, path: Pa
     entry["collision"] = choose_mode(drawn, config)
     if entry["collision"] == "decomposed":
         entry["collision_parts"] = f"collision/{name}.obj"
-        files[entry["collision_parts"]] = parts_obj_text(decompose(drawn, config, str(path)))
+        files[entry["collision_parts"]] = parts_obj_text(decompose(drawn, config, where))
     return entry, files
 
 
@@ -238,10 +275,11 @@ def _to_model_frame(declared: tuple[list, list], origin: np.ndarray) -> tuple[li
 
 def _info(mesh: trimesh.Trimesh, discrete: list[np.ndarray], continuous: list[tuple]) -> dict:
     """The models_info entry (mm, model frame) computed as ``tablesim.dataset.bop`` recomputes it to check it."""
-    lo, size = mesh.vertices.min(0) / MM, mesh.extents / MM
-    info = {"diameter": mesh_diameter(mesh.vertices) / MM, "min_x": lo[0], "min_y": lo[1], "min_z": lo[2],
+    lo, hi = mesh.bounds * MM_PER_M
+    size = hi - lo
+    info = {"diameter": mesh_diameter(mesh.vertices) * MM_PER_M, "min_x": lo[0], "min_y": lo[1], "min_z": lo[2],
             "size_x": size[0], "size_y": size[1], "size_z": size[2]}
-    info = {k: float(np.round(v, JSON_DIGITS)) for k, v in info.items()}
+    info = {k: float(v) for k, v in info.items()}  # unrounded: the built-ins' values since their first version
     if discrete:
         info["symmetries_discrete"] = [_numbers(_pose(S[:3, :3], S[:3, 3] / MM)) for S in discrete]
     if continuous:
