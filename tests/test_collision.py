@@ -126,6 +126,38 @@ def test_an_open_cup_imports_settles_upright_and_holds_a_ball(catalog_dir):
     assert np.abs(data.qvel).max() < 0.05 and R[2, 2] > 0.999 and abs(lowest) < 0.004, (data.qvel, R[2], lowest)
 
 
+def _rest_in(cls, pose: np.ndarray, seconds: float = 1.5) -> tuple[float, float]:
+    """(tilt in degrees, speed m/s) of ``cls`` set 2 mm above the table in its stable pose ``pose`` (4, 4) and
+    simulated for ``seconds``: the angle between the object-frame up direction at the start and at the end."""
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1])
+    add_class_meshes(spec, cls)
+    sunk = max(0.0, -min(float((v @ pose[2, :3]).min()) + pose[2, 3] for v, _ in cls.collision_parts))
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(pose[:3, :3]).ravel())
+    body = spec.worldbody.add_body(name="object", pos=[0, 0, pose[2, 3] + sunk + 0.002], quat=quat)
+    body.add_freejoint()
+    add_object_geoms(body, "object_geom", cls, (0.8, 0.2, 0.2, 1.0))
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_step(model, data, nstep=round(seconds / model.opt.timestep))
+    up_end = data.xmat[model.body("object").id].reshape(3, 3)[2]  # world z in the object frame
+    tilt = np.degrees(np.arccos(np.clip(up_end @ pose[2, :3], -1.0, 1.0)))
+    return float(tilt), float(np.abs(data.qvel[:3]).max())
+
+
+@pytest.mark.parametrize("name", ["bowl", "open_cup"])
+def test_a_decomposed_objects_stable_poses_are_ones_it_really_rests_in(catalog_dir, name):
+    """Computed on the convex parts (their hull on the table, the scene's centre of mass): dropped in each pose
+    from 2 mm, the object stays in it within a few degrees; a bowl rests on its foot and on its rim."""
+    cls = load_catalog(catalog_dir).get(name)
+    downs = -cls.stable_poses[:, 2, :3]
+    assert len(cls.stable_poses) >= 2 and downs[:, 2].min() < -0.99 and downs[:, 2].max() > 0.99, downs
+    for pose in cls.stable_poses:
+        tilt, speed = _rest_in(cls, pose)
+        assert tilt < 4.0 and speed < 0.02, (name, np.round(pose[2, :3], 3), tilt, speed)
+
+
 def test_masks_of_decomposed_objects_are_those_of_the_drawn_mesh(catalog_dir):
     """The parts collide but are never drawn: amodal and visible masks equal the visual mesh's projection."""
     from tablesim.presets import load_preset

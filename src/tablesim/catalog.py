@@ -405,9 +405,18 @@ def load_parts(path: Path, convex: bool = True) -> list[tuple[np.ndarray, np.nda
     path = Path(path)
     if not path.is_file():
         raise AssetError(f"expected a collision parts file at {path}, found none")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as exc:
+        raise AssetError(f"expected a parts file of OBJ objects (o, v, f lines) at {path}, found: {exc}") from exc
+    return parse_parts(text, path, convex)
+
+
+def parse_parts(text: str, path: Path | str, convex: bool = True) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The meshes of parts-file ``text`` (:func:`load_parts`, ``path`` naming it in errors)."""
     objects: list[tuple[list, list]] = []
     try:
-        for line in path.read_text().splitlines():
+        for line in text.splitlines():
             key, _, rest = line.partition(" ")
             if key == "o":
                 objects.append(([], []))

@@ -8,7 +8,8 @@ Import computes, per mesh:
   ``MIN_SIZE`` across is refused with the ``--units`` that would make it fit (a millimetre file read as metres);
 - the model frame: the mesh is re-centred on its bounding box; ``file_origin`` (m) records where the file's
   own origin lies in that frame, so poses written to COCO/BOP are those of the file as given;
-- stable resting poses and their probabilities (``tablesim.objects.stable``, on the convex hull);
+- stable resting poses and their probabilities (``tablesim.objects.stable``) on the collision shape: the
+  mesh's convex hull, or for a decomposed class the hull of its convex parts and their centre of mass;
 - symmetries: detected (``auto``, ``tablesim.objects.symmetry``), none, a declared continuous z axis, or those a
   BOP ``models_info.json`` gives (converted from the file frame to the model frame);
 - ``models_info`` (diameter, box, symmetries in mm); model points are sampled when the catalog loads;
@@ -47,6 +48,7 @@ from tablesim.catalog import (
     ORIGIN_TOL,
     clear_catalog_cache,
     load_catalog,
+    parse_parts,
     mesh_diameter,
     parts_obj_text,
 )
@@ -54,7 +56,7 @@ from tablesim.errors import AssetError, ConfigError
 from tablesim.io import atomic_write_bytes, current_umask
 from tablesim.objects.appearance import read_look
 from tablesim.objects.collision import CollisionConfig, choose_mode, decompose, simplify
-from tablesim.objects.stable import shell_center_mass, stable_poses
+from tablesim.objects.stable import merged_parts, parts_center_mass, shell_center_mass, stable_poses
 from tablesim.objects.symmetry import AXES, detect_symmetries
 from tablesim.paths import assets_dir
 
@@ -193,8 +195,8 @@ def prepare(source: str | Path | trimesh.Trimesh, name: str, category_id: int, u
         discrete, continuous = _to_model_frame(declared, file_origin)
     else:
         discrete, continuous = _symmetries(mesh, symmetry)
-    centre_mass = None if mesh.is_watertight else shell_center_mass(mesh)
-    poses, probs = stable_poses(mesh, [axis for axis, _ in continuous], centre_mass)
+    physics, shapes, parts, drawn = _physics(mesh, name, collision or CollisionConfig(), where)
+    poses, probs = _resting(mesh, drawn, parts, [axis for axis, _ in continuous])
     entry = {
         "name": name, "category_id": int(category_id), "mesh": f"meshes/{name}.obj", "sets": list(sets),
         "stable_poses": [_numbers(p) for p in poses], "stable_probs": _numbers(probs),
@@ -205,7 +207,6 @@ def prepare(source: str | Path | trimesh.Trimesh, name: str, category_id: int, u
     if look is not None:  # its texture or vertex colours (tablesim.objects.appearance)
         entry["texture"] = look.entry(name)
     files = look.files(name) if look is not None else {}
-    physics, shapes = _physics(mesh, name, collision or CollisionConfig(), where)
     files.update({rel: obj.encode() for rel, obj in shapes.items()})  # OBJ text of the physics meshes
     return Prepared(name, int(category_id), text, {**entry, **physics}, _info(mesh, discrete, continuous), files)
 
@@ -223,10 +224,11 @@ def _given_mesh(mesh: trimesh.Trimesh, units: str) -> trimesh.Trimesh:
     return mesh
 
 
-def _physics(mesh: trimesh.Trimesh, name: str, config: CollisionConfig, where: str) -> tuple[dict, dict]:
-    """The catalog entry's physics keys and the files they name: a simplified mesh above ``config.max_faces``
-    faces, the convex parts when decomposed (computed on the simplified mesh)."""
-    entry, files = {}, {}
+def _physics(mesh: trimesh.Trimesh, name: str, config: CollisionConfig, where: str):
+    """(the catalog entry's physics keys, the files they name, the convex parts or None, the drawn mesh): a
+    simplified mesh above ``config.max_faces`` faces, the convex parts when decomposed (computed on the
+    simplified mesh)."""
+    entry, files, parts = {}, {}, None
     simple = simplify(mesh, config.max_faces)
     if simple is not None:
         entry["render_mesh"] = f"meshes/{name}.simplified.obj"
@@ -235,8 +237,20 @@ def _physics(mesh: trimesh.Trimesh, name: str, config: CollisionConfig, where: s
     entry["collision"] = choose_mode(drawn, config)
     if entry["collision"] == "decomposed":
         entry["collision_parts"] = f"collision/{name}.obj"
-        files[entry["collision_parts"]] = parts_obj_text(decompose(drawn, config, where))
-    return entry, files
+        text = parts_obj_text(decompose(drawn, config, where))
+        files[entry["collision_parts"]] = text
+        parts = parse_parts(text, entry["collision_parts"])  # as the catalog will load them
+    return entry, files, parts, drawn
+
+
+def _resting(mesh: trimesh.Trimesh, drawn: trimesh.Trimesh, parts, continuous) -> tuple[np.ndarray, np.ndarray]:
+    """Stable poses on the shape the scene simulates (``tablesim.scene.add_object_geoms``): with hull collision
+    the mesh (an open one's mass a shell); decomposed, the convex parts touch the table and the mass lies in the
+    drawn solid, or, for an open drawn mesh, in the parts."""
+    if parts is None:
+        return stable_poses(mesh, continuous, None if mesh.is_watertight else shell_center_mass(mesh))
+    centre_mass = drawn.center_mass if drawn.is_watertight else parts_center_mass(parts)
+    return stable_poses(mesh, continuous, centre_mass, support=merged_parts(parts))
 
 
 def _obj_text(mesh: trimesh.Trimesh) -> str:

@@ -1,8 +1,9 @@
 """Stable resting poses of a mesh and their probabilities (``T_rest_obj``; see ``tablesim.catalog``).
 
-trimesh's quasi-static drop probabilities (``trimesh.poses.compute_stable_poses``, computed on the convex hull,
-uniform density) per hull face; resting directions that a continuous symmetry makes equivalent, or that lie
-within ``MERGE_ANGLE`` of a likelier one, are merged into it; rare poses are dropped and the rest renormalised.
+trimesh's quasi-static drop probabilities (``trimesh.poses.compute_stable_poses``, uniform density) per face of
+the convex hull of what touches the table: the mesh, or a decomposed class's convex parts (with the centre of
+mass the scene gives it); resting directions that a continuous symmetry makes equivalent, or that lie within
+``MERGE_ANGLE`` of a likelier one, are merged into it; rare poses are dropped and the rest renormalised.
 Copies related by a discrete symmetry (the faces of a cube) stay separate poses. The built-in classes
 (``tools/make_meshes.py``) and imported ones (``tablesim.objects.importer``) use this one function.
 """
@@ -25,18 +26,20 @@ DOWN = np.array([0.0, 0.0, -1.0])
 MAX_HULL_FACES = 2000
 
 
-def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = (),
-                 center_mass: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = (), center_mass: np.ndarray | None = None,
+                 support: trimesh.Trimesh | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Distinct stable resting poses ``T_rest_obj`` (k, 4, 4), metres, and their probabilities (k,), summing to 1.
 
     ``mesh``: vertices in the model frame (m); need not be watertight (the hull is what rests on the table).
     ``continuous``: the mesh's continuous symmetry axes (3,) through the origin; two or more (a sphere) mean
     every orientation is the same resting state, so one pose is returned. ``center_mass`` (3,) m: default the
-    solid's (trimesh's, uniform density); an open mesh should pass :func:`shell_center_mass`.
+    solid's (trimesh's, uniform density); an open mesh should pass :func:`shell_center_mass`. ``support``: the
+    shape that touches the table when it is not ``mesh`` (a decomposed class's :func:`merged_parts`): its hull
+    gives the resting directions and probabilities; the heights still put the lowest ``mesh`` vertex on z = 0.
     """
     if len(continuous) >= 2:
         return rest_pose(mesh, DOWN)[None], np.ones(1)
-    resting = resting_hull(mesh)
+    resting = resting_hull(mesh if support is None else support)
     if resting is not mesh and center_mass is None:
         center_mass = mesh.center_mass
     with np.errstate(invalid="ignore"):  # trimesh takes square roots of tiny negative numbers on flat hull faces
@@ -73,6 +76,19 @@ def resting_hull(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
         if len(coarse.faces) <= MAX_HULL_FACES:
             return coarse
         cell *= 1.4
+
+
+def merged_parts(parts) -> trimesh.Trimesh:
+    """One mesh of convex parts [(vertices (n, 3) m, faces (m, 3))] (not a solid; its hull is the parts' hull)."""
+    return trimesh.util.concatenate([trimesh.Trimesh(v, f, process=False) for v, f in parts])
+
+
+def parts_center_mass(parts) -> np.ndarray:
+    """(3,) m: the centre of mass of convex parts of uniform density, each counted whole (as MuJoCo sums the
+    masses of a body's geoms, overlaps twice)."""
+    solids = [trimesh.Trimesh(v, f, process=False) for v, f in parts]
+    volumes = np.array([s.volume for s in solids])
+    return (np.stack([s.center_mass for s in solids]) * volumes[:, None]).sum(0) / volumes.sum()
 
 
 def shell_center_mass(mesh: trimesh.Trimesh) -> np.ndarray:
