@@ -312,23 +312,58 @@ def test_models_info_matches_the_loaded_classes_in_mm(catalog):
             np.testing.assert_allclose(sym["offset"], offset * 1000)
 
 
-def test_committed_assets_match_the_generator(tmp_path, monkeypatch):
-    """tools/make_meshes.py regenerates the committed files (compared by value, not by bytes)."""
+def _make_meshes(monkeypatch):
     spec = importlib.util.spec_from_file_location("make_meshes", root() / "tools" / "make_meshes.py")
     make_meshes = importlib.util.module_from_spec(spec)
     monkeypatch.setitem(sys.modules, "make_meshes", make_meshes)
     spec.loader.exec_module(make_meshes)
+    return make_meshes
+
+
+def test_committed_assets_match_the_generator(tmp_path, monkeypatch):
+    """tools/make_meshes.py regenerates the committed files (compared by value, not by bytes)."""
+    make_meshes = _make_meshes(monkeypatch)
     make_meshes.write_assets(make_meshes.build_all(), tmp_path)
     for name in ("models_info.json", "catalog.json"):
         fresh, committed = (json.loads((d / name).read_text()) for d in (tmp_path, assets_dir()))
         if name == "catalog.json":
             _equate_poses_up_to_symmetry(fresh, committed)
+            for c in fresh["classes"] + committed["classes"]:  # the digest of the OBJ bytes: compared by value
+                c["source"].pop("sha256")
         _assert_json_close(fresh, committed, name)
     for path in sorted((assets_dir() / "meshes").glob("*.obj")):
         fresh, committed = (trimesh.load_mesh(p) for p in (tmp_path / "meshes" / path.name, path))
         assert len(fresh.faces) == len(committed.faces), path.name
         np.testing.assert_allclose(fresh.bounds, committed.bounds, atol=1e-8)
         np.testing.assert_allclose(fresh.volume, committed.volume, rtol=1e-7)
+
+
+def test_the_builtin_classes_come_through_the_importer_byte_for_byte(tmp_path, monkeypatch):
+    """make_meshes hands its meshes to the importer (prepare + write_catalog: the code of ``tablesim objects
+    add``): on the recorded stack the files are the committed bytes, and the loaded classes equal the committed
+    ones exactly (names, ids, symmetries, stable poses, model points)."""
+    from golden import GOLDEN_FILE, stack
+
+    if stack() != json.loads(GOLDEN_FILE.read_text())["stack"]:
+        pytest.skip("the committed assets were made on the golden record's stack (install with -c constraints.txt)")
+    make_meshes = _make_meshes(monkeypatch)
+    built = make_meshes.build_all()
+    prepared = make_meshes.prepared_classes(built)
+    assert [p.entry["collision"] for p in prepared] == ["hull"] * 10 and all(p.files == {} for p in prepared)
+    make_meshes.write_assets(built, tmp_path)
+    committed = assets_dir()
+    names = ["catalog.json", "models_info.json", *(f"meshes/{c.name}.obj" for c in load_catalog())]
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file()) == sorted(names)
+    for name in names:
+        assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
+    fresh, old = load_catalog(tmp_path), load_catalog(committed)
+    assert fresh.names == old.names and fresh.category_ids == old.category_ids
+    for a, b in zip(fresh, old, strict=True):
+        assert a.sets == b.sets and not a.has_file_offset and a.collision == "hull" and a.watertight
+        for key in ("vertices", "faces", "symmetries_discrete", "stable_poses", "stable_probs", "model_points"):
+            assert np.array_equal(getattr(a, key), getattr(b, key)), (a.name, key)
+        assert [tuple(map(tuple, s)) for s in a.symmetries_continuous] == \
+            [tuple(map(tuple, s)) for s in b.symmetries_continuous]
 
 
 def _equate_poses_up_to_symmetry(fresh: dict, committed: dict) -> None:

@@ -183,6 +183,11 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _num(x, digits: int) -> str:
+    """A report number (None where it is undefined, e.g. the error rate with nothing detected) for the console."""
+    return "n/a" if x is None else f"{x:.{digits}f}"
+
+
 def _floats(text: str) -> tuple[float, ...]:
     try:
         return tuple(float(x) for x in text.split(",") if x.strip())
@@ -238,12 +243,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     log = _rerun_log(args, "tablesim evaluate")
     report = evaluate(cfg, args.out, workers=args.workers, show_progress=not args.quiet, overlays=args.overlays)
     seg = report["segmentation"]
-    print(f"detection rate {seg['detection_rate']:.2f} %, error rate {seg['error_rate']:.2f} %, "
-          f"mask mAP {seg['mask_ap']['mAP']:.3f}, mean IoU {seg['iou']['mean']:.3f}")
+    print(f"detection rate {_num(seg['detection_rate'], 2)} %, error rate {_num(seg['error_rate'], 2)} %, "
+          f"mask mAP {_num(seg['mask_ap']['mAP'], 3)}, mean IoU {_num(seg['iou']['mean'], 3)}")
     for stage, sc in report["pose"].items():
         m = sc["mean"]
-        print(f"{stage}: t {m['t_auc']:.1f}" + (f", ADD-S AUC {m['adds_auc']:.1f}, <2cm {m['lt_2cm']:.1f}"
-                                                  if m["adds_auc"] is not None else ""))
+        print(f"{stage}: t {_num(m['t_auc'], 1)}" + (f", ADD-S AUC {_num(m['adds_auc'], 1)}, <2cm "
+                                                      f"{_num(m['lt_2cm'], 1)}" if m["adds_auc"] is not None else ""))
     bop_files = "".join(f", {results_filename(stage, args.split, bop_dataset_name(cfg))}" for stage in report["pose"])
     drawn = f", overlays/ ({min(args.overlays, report['images'])} images)" if args.overlays else ""
     print(f"wrote {args.out}/report.md, report.json, curves.png, instances.csv{bop_files}{drawn}")
