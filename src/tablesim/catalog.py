@@ -1,11 +1,12 @@
 """The object catalog: classes, their meshes, model points, diameters, symmetries and resting poses.
 
-Files (under ``assets/``, made by ``tools/make_meshes.py``):
+Files (under ``assets/``, made by ``tools/make_meshes.py`` through the importer, ``tablesim.objects``):
 
 - ``catalog.json``: ``{"classes": [{"name", "category_id", "mesh", "sets", "stable_poses", "stable_probs"}]}``
-  (``mesh`` relative to ``assets/``; poses flattened row-major); an imported class (``tablesim objects add``,
-  ``tablesim.objects``) also has ``"file_origin"`` (see below), ``"watertight"`` (false: an open scan, accepted
-  as given), ``"source"`` (the file it came from, its units and sha256), where the file had a texture or vertex
+  (``mesh`` relative to ``assets/``; poses flattened row-major); every class written by the importer (the
+  built-ins too: ``tablesim objects add``, ``tablesim.objects``) also has ``"file_origin"`` (see below),
+  ``"watertight"`` (false: an open scan, accepted as given), ``"source"`` (the file it came from, or the stored
+  mesh for one handed over in memory, its units and sha256), ``"collision"``, where the file had a texture or vertex
   colours ``"texture"``: ``{"image": "textures/<name>.png", "uv": "textures/<name>.uv.npy", "from": ...}``
   (``tablesim.objects.appearance``; drawn with a preset's ``appearance: texture``; a missing file is a warning
   and the class is drawn in its hue), and may have ``"collision": "decomposed"`` with ``"collision_parts"``

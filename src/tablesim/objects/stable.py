@@ -20,6 +20,7 @@ MIN_STABLE_PROB = 0.02  # stable poses less likely than this are dropped
 MAX_STABLE_POSES = 8
 MERGE_ANGLE = np.deg2rad(12.0)  # resting directions closer than this are one pose (faceted round bodies)
 DOWN = np.array([0.0, 0.0, -1.0])
+SNAP_ANGLE = np.deg2rad(3.0)  # a convex parts' resting direction this close to a face of the mesh's hull is that face
 #: trimesh's drop probabilities take minutes beyond a few thousand hull faces (87 s at 20k); a denser hull is
 #: thinned (its vertices snapped to a grid, the hull of those) to at most this many faces first. The resting
 #: heights still come from the full mesh. No built-in class comes near it, so their poses are unchanged.
@@ -35,7 +36,8 @@ def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = (), center_mass: 
     every orientation is the same resting state, so one pose is returned. ``center_mass`` (3,) m: default the
     solid's (trimesh's, uniform density); an open mesh should pass :func:`shell_center_mass`. ``support``: the
     shape that touches the table when it is not ``mesh`` (a decomposed class's :func:`merged_parts`): its hull
-    gives the resting directions and probabilities; the heights still put the lowest ``mesh`` vertex on z = 0.
+    gives the resting directions and probabilities (each snapped onto a face of the mesh's hull within
+    SNAP_ANGLE); the heights still put the lowest ``mesh`` vertex on z = 0.
     """
     if len(continuous) >= 2:
         return rest_pose(mesh, DOWN)[None], np.ones(1)
@@ -58,8 +60,20 @@ def stable_poses(mesh: trimesh.Trimesh, continuous: Sequence = (), center_mass: 
     ranked = np.argsort(-np.round(mass, 6), kind="stable")
     keep = [k for k in ranked if mass[k] >= MIN_STABLE_PROB][:MAX_STABLE_POSES] or [ranked[0]]  # (a finely
     # faceted ball without its declared symmetry: every facet is rare)
-    poses = np.stack([rest_pose(mesh, downs[_representative(clusters[k], downs, axis)]) for k in keep])
+    chosen = [downs[_representative(clusters[k], downs, axis)] for k in keep]
+    if support is not None:
+        chosen = [_snapped(d, mesh) for d in chosen]
+    poses = np.stack([rest_pose(mesh, d) for d in chosen])
     return poses, mass[keep] / mass[keep].sum()
+
+
+def _snapped(down: np.ndarray, mesh: trimesh.Trimesh) -> np.ndarray:
+    """``down`` (3,), a resting direction on the support's hull, turned onto the nearest outward face normal of the
+    mesh's own hull when that lies within SNAP_ANGLE: convex parts approximate the mesh, and a flat base that
+    they tilt by a degree is the mesh's base."""
+    normals = mesh.convex_hull.face_normals
+    nearest = normals[int(np.argmax(normals @ down))]
+    return nearest if np.arccos(np.clip(nearest @ down, -1.0, 1.0)) < SNAP_ANGLE else down
 
 
 def resting_hull(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
