@@ -120,6 +120,32 @@ def test_declared_symmetry_modes(files, tmp_path):
     assert len(cat.get("round").symmetries_continuous) == 1 and len(cat.get("round").symmetries_discrete) == 1
 
 
+def test_an_in_memory_mesh_with_its_own_origin_is_analysed_as_given_and_an_off_centre_one_refused(files, tmp_path):
+    """``prepare`` takes a trimesh mesh (how tools/make_meshes.py hands over the built-ins) and ``origin='keep'``
+    stores a centred mesh's own coordinates with a zero file origin; the catalog loads what it wrote."""
+    from tablesim.objects.collision import CollisionConfig
+    from tablesim.objects.importer import prepare, write_catalog
+
+    hull = CollisionConfig(mode="hull")
+    can = trimesh.creation.cylinder(radius=0.03, height=0.1, sections=64)
+    kept = prepare(can, "can", 7, symmetry="z-continuous", sets=("mine",), collision=hull, origin="keep")
+    assert kept.entry["file_origin"] == [0.0, 0.0, 0.0] and kept.entry["source"]["file"] == "meshes/can.obj"
+    assert kept.entry["collision"] == "hull" and kept.files == {}
+    write_catalog(tmp_path / "c", [kept], ["can"])
+    loaded = load_catalog(tmp_path / "c").get("can")
+    assert loaded.category_id == 7 and loaded.sets == ("mine",) and not loaded.has_file_offset
+    assert np.abs(loaded.vertices - can.vertices).max() < 1e-9  # its own coordinates, to the stored 1 nm
+    from_file = prepare(files["can"], "can", 7, symmetry="z-continuous", collision=hull, origin="keep")
+    assert from_file.entry["file_origin"] == [0.0, 0.0, 0.0]
+    assert np.allclose(from_file.entry["stable_poses"], kept.entry["stable_poses"], atol=1e-6)
+    off = can.copy()
+    off.apply_translation([0.01, 0.0, 0.0])
+    with pytest.raises(ConfigError, match=r"centred on its bounding box to keep its origin.*origin='centre'"):
+        prepare(off, "off", 8, collision=hull, origin="keep")
+    centred = prepare(off, "off", 8, collision=hull)  # the default re-centres and records where the origin was
+    assert np.allclose(centred.entry["file_origin"], [-0.01, 0.0, 0.0])
+
+
 def _bop_models(folder: Path) -> Path:
     """A BOP models folder: obj 5 (the off-centre box, mm, with its half turns about its own centre) and obj 12
     (a cylinder with a continuous z axis), as a BOP data set gives them."""
