@@ -7,7 +7,8 @@ Import computes, per mesh:
 - units: the file's coordinates times ``UNITS[units]``; a model larger than ``MAX_SIZE`` or smaller than
   ``MIN_SIZE`` across is refused with the ``--units`` that would make it fit (a millimetre file read as metres);
 - the model frame: the mesh is re-centred on its bounding box; ``file_origin`` (m) records where the file's
-  own origin lies in that frame, so poses written to COCO/BOP are those of the file as given;
+  own origin lies in that frame, so poses written to COCO/BOP are those of the file as given (``origin='keep'``:
+  a mesh already centred keeps its coordinates; ``tools/make_meshes.py`` hands the built-ins over so, in memory);
 - stable resting poses and their probabilities (``tablesim.objects.stable``) on the collision shape: the
   mesh's convex hull, or for a decomposed class the hull of its convex parts and their centre of mass;
 - symmetries: detected (``auto``, ``tablesim.objects.symmetry``), none, a declared continuous z axis, or those a
@@ -48,8 +49,8 @@ from tablesim.catalog import (
     ORIGIN_TOL,
     clear_catalog_cache,
     load_catalog,
-    parse_parts,
     mesh_diameter,
+    parse_parts,
     parts_obj_text,
 )
 from tablesim.errors import AssetError, ConfigError
