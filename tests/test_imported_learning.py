@@ -66,6 +66,7 @@ def test_training_on_imported_classes_takes_class_count_and_names_from_the_catal
 
     data = load_checkpoint(checkpoint, catalog=load_catalog(catalog_dir))  # checks the classes equal the catalog's
     assert data["class_names"] == NAMES and [int(i) for i in data["category_ids"]] == [1, 2, 3]
+    assert data["model_config"]["num_classes"] == 3
     with pytest.raises(Exception, match="retrain"):  # not the built-in ten
         load_checkpoint(checkpoint)
 
