@@ -1,11 +1,12 @@
 """The object catalog: classes, their meshes, model points, diameters, symmetries and resting poses.
 
-Files (under ``assets/``, made by ``tools/make_meshes.py``):
+Files (under ``assets/``, made by ``tools/make_meshes.py`` through the importer, ``tablesim.objects``):
 
 - ``catalog.json``: ``{"classes": [{"name", "category_id", "mesh", "sets", "stable_poses", "stable_probs"}]}``
-  (``mesh`` relative to ``assets/``; poses flattened row-major); an imported class (``tablesim objects add``,
-  ``tablesim.objects``) also has ``"file_origin"`` (see below), ``"watertight"`` (false: an open scan, accepted
-  as given), ``"source"`` (the file it came from, its units and sha256), where the file had a texture or vertex
+  (``mesh`` relative to ``assets/``; poses flattened row-major); every class written by the importer (the
+  built-ins too: ``tablesim objects add``, ``tablesim.objects``) also has ``"file_origin"`` (see below),
+  ``"watertight"`` (false: an open scan, accepted as given), ``"source"`` (the file it came from, or the stored
+  mesh for one handed over in memory, its units and sha256), ``"collision"``, where the file had a texture or vertex
   colours ``"texture"``: ``{"image": "textures/<name>.png", "uv": "textures/<name>.uv.npy", "from": ...}``
   (``tablesim.objects.appearance``; drawn with a preset's ``appearance: texture``; a missing file is a warning
   and the class is drawn in its hue), and may have ``"collision": "decomposed"`` with ``"collision_parts"``
@@ -405,9 +406,18 @@ def load_parts(path: Path, convex: bool = True) -> list[tuple[np.ndarray, np.nda
     path = Path(path)
     if not path.is_file():
         raise AssetError(f"expected a collision parts file at {path}, found none")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as exc:
+        raise AssetError(f"expected a parts file of OBJ objects (o, v, f lines) at {path}, found: {exc}") from exc
+    return parse_parts(text, path, convex)
+
+
+def parse_parts(text: str, path: Path | str, convex: bool = True) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The meshes of parts-file ``text`` (:func:`load_parts`, ``path`` naming it in errors)."""
     objects: list[tuple[list, list]] = []
     try:
-        for line in path.read_text().splitlines():
+        for line in text.splitlines():
             key, _, rest = line.partition(" ")
             if key == "o":
                 objects.append(([], []))
