@@ -484,19 +484,31 @@ class ParticleTracker(_Tracker):
     """Per object ``particles`` pose-and-velocity hypotheses (see the module docstring).
 
     Per step the perturbation is, for a share ``1 - wide_share`` of the particles, ``pos_noise`` m and
-    ``rot_noise`` rad (accuracy), for the rest ``wide_scale`` times larger (fast motion, recovery)."""
+    ``rot_noise`` rad (accuracy), for the rest ``wide_scale`` times larger (fast motion, recovery).
+
+    With ``refine_iterations`` > 0 the weighted mean is then refined by that many robust Gauss-Newton steps on
+    the point-to-plane residuals of its projected points (:func:`refine_pose`, a prior of ``refine_prior``
+    (m, rad) about the mean), which is the estimate, and the whole cloud is moved by the correction: the
+    particles find the basin, the refinement its bottom. (Measured on the moving protocol and dropped: feeding
+    the correction into the particles' velocities as well, an alpha-beta filter, let slow drifts run away;
+    keeping the mean when the observation model finds it more likely than the refined pose, and a prior as
+    narrow as the cloud's spread, both lost accuracy.)"""
 
     name = "particle"
 
     def __init__(self, config: TrackerConfig | None = None, catalog=None, seed: int = 0, particles: int = 150,
                  pos_noise: float = 0.001, rot_noise: float = 0.01, vel_noise: float = 0.01,
-                 wide_share: float = 0.2, wide_scale: float = 5.0, resample_ess: float = 0.5):
+                 wide_share: float = 0.2, wide_scale: float = 5.0, resample_ess: float = 0.5,
+                 refine_iterations: int = 2, refine_prior: tuple[float, float] = (0.01, 0.1)):
         super().__init__(config, catalog, seed)
         if particles < 2:
             raise ConfigError(f"expected at least 2 particles, found {particles}")
+        if refine_iterations < 0:
+            raise ConfigError(f"expected refine_iterations >= 0, found {refine_iterations}")
         self.n = int(particles)
         self.pos_noise, self.rot_noise, self.vel_noise = pos_noise, rot_noise, vel_noise
         self.wide_share, self.wide_scale, self.resample_ess = wide_share, wide_scale, resample_ess
+        self.refine_iterations, self.refine_prior = int(refine_iterations), tuple(refine_prior)
 
     def _init_state(self, T_world):
         n = self.n
@@ -533,12 +545,22 @@ class ParticleTracker(_Tracker):
         w /= w.sum()
         s = _Particles(s.R, s.t, s.v, s.w, w, s.mean)
         T = self._mean_pose(s)
-        vel = np.concatenate([w @ s.v, w @ s.w])
+        if self.refine_iterations:
+            T_ref = refine_pose(view, pts, T, cfg, others, self.refine_iterations, self.refine_prior)
+            s, T = self._moved(s, T, T_ref), T_ref
         score = float(_score(_project(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others), cfg)[0])
+        vel = np.concatenate([w @ s.v, w @ s.w])
         if 1.0 / np.sum(w * w) < self.resample_ess * self.n:
             s = self._resample(s)
         s.mean = T
         return s, T, vel, score
+
+    @staticmethod
+    def _moved(s: _Particles, T_from: np.ndarray, T_to: np.ndarray) -> _Particles:
+        """The cloud moved by the correction ``T_from -> T_to`` (translation, and rotation about each
+        particle's origin)."""
+        d_R = T_to[:3, :3] @ T_from[:3, :3].T
+        return _Particles(d_R @ s.R, s.t + (T_to[:3, 3] - T_from[:3, 3]), s.v, s.w, s.weights, s.mean)
 
     def _resample(self, s: _Particles) -> _Particles:
         """Systematic resampling (one uniform draw)."""
@@ -546,6 +568,40 @@ class ParticleTracker(_Tracker):
         positions = (self.rng.random() + np.arange(n)) / n
         idx = np.minimum(np.searchsorted(np.cumsum(s.weights), positions), n - 1)
         return _Particles(s.R[idx], s.t[idx], s.v[idx], s.w[idx], np.full(n, 1.0 / n), s.mean)
+
+
+def refine_pose(view: _View, pts: _Points, T: np.ndarray, cfg: TrackerConfig, others: np.ndarray | None,
+                iterations: int = 2, prior: tuple[float, float] = (0.01, 0.1)) -> np.ndarray:
+    """``T`` (4, 4) world pose refined by ``iterations`` robust Gauss-Newton steps on the point-to-plane
+    residuals between its projected points ``pts`` (already those it may show, :func:`_seen_subset`) and the
+    back-projected observed depth at their pixels, each weighted by its posterior probability of being an
+    inlier and tempered to ``effective_points``, with a Gaussian prior of ``prior`` = (m, rad) standard
+    deviations about ``T`` (it keeps directions the data do not fix, a sphere's rotation, where they were).
+    Too few measured points (< 6) leave the pose as it is."""
+    P_inv = np.diag([prior[0] ** -2] * 3 + [prior[1] ** -2] * 3)
+    Kinv = np.linalg.inv(view.K)
+    x = np.zeros(6)
+    for _ in range(iterations):
+        Tx = _apply(T, x)
+        pr = _project(view, pts, Tx[None, :3, :3], Tx[None, :3, 3], cfg, others)
+        m = pr.measured[0]
+        if m.sum() < 6:
+            break
+        p, n = pr.p_cam[0][m], pr.n_cam[0][m]
+        z_pred = pr.z_pred[0][m]
+        q = np.stack([pr.u[0][m], pr.v[0][m], np.ones(len(p))], 1) @ Kinv.T * pr.z_obs[0][m][:, None]
+        r = np.einsum("pi,pi->p", n, q - p)  # point-to-plane residual (m)
+        sig = cfg.sigma(z_pred, pr.f)
+        g = (1 - cfg.p_occluded - cfg.p_outlier) * np.exp(-0.5 * (r / sig) ** 2) / (np.sqrt(2 * np.pi) * sig)
+        wt = g / (g + cfg.p_outlier / cfg.depth_range + cfg.p_occluded / np.maximum(z_pred, 0.1))
+        W = wt * (cfg.effective_points / max(len(r), cfg.effective_points)) / sig**2
+        c = Tx[:3, 3] @ view.R_cw.T + view.t_cw  # object origin, camera frame
+        J = -np.concatenate([n, np.cross(p - c, n)], 1) @ np.kron(np.eye(2), view.R_cw)  # world-frame perturbation
+        dx = np.linalg.solve(P_inv + J.T @ (J * W[:, None]), -J.T @ (W * r) - P_inv @ x)
+        x = x + dx
+        if np.linalg.norm(dx[:3]) < 1e-5 and np.linalg.norm(dx[3:]) < 1e-4:
+            break
+    return _apply(T, x)
 
 
 @dataclass
