@@ -8,7 +8,7 @@ from tablesim import metrics
 from tablesim.catalog import load_catalog
 from tablesim.errors import ConfigError
 from tablesim.perception import stages
-from tablesim.perception.track import GaussianTracker, exp_so3, log_so3, mean_rotation
+from tablesim.perception.track import GaussianTracker, ParticleTracker, exp_so3, log_so3, mean_rotation
 from tablesim.perception.types import PoseEstimate
 
 CATALOG = load_catalog()
@@ -105,28 +105,49 @@ def test_a_known_shift_is_recovered(name, thesis_scene, renderer):
         assert np.mean(errs[-5:]) < 0.004, (label, errs)
 
 
-@pytest.mark.parametrize("name", stages.names("tracker"))
-def test_moving_objects_are_followed_or_flagged(name, renderer):
-    """Objects slide and turn while an arm sweeps through the view: most are followed, and a track that is off
-    by more than 3 cm never claims a good score (it is flagged, for the pipeline to re-detect)."""
+@pytest.fixture(scope="module")
+def moving(renderer):
+    """21 frames (2 s at 10 Hz) of 4 objects sliding and turning (up to 0.1 m/s, 0.5 rad/s)."""
     from tablesim.eval.replay import moving_frames
 
     scene = _scene(5, num_objects=4, exact=True, random_arms=False, arm_in_view=0.0)
-    tr = stages.build("tracker", name, seed=0)
+    return [f for _, f in moving_frames(scene, renderer, np.random.default_rng(0), hz=10, seconds=2.0,
+                                        max_speed=0.1, max_rate=0.5)]
+
+
+def _follow(tracker, frames):
+    """(frames - 1, objects) ADD-S (m) and scores (0 once lost) of ``tracker`` started near the first frame's
+    truth and updated on the rest."""
+    ests = _perturbed(frames[0], np.random.default_rng(1), 0.002, 0.02)
+    tracker.initialize(ests, frames[0].camera, frames[0].depth)
     errors, scores = [], []
-    for k, (_, frame) in enumerate(moving_frames(scene, renderer, np.random.default_rng(0), hz=10, seconds=2.0,
-                                                 max_speed=0.1, max_rate=0.5)):
-        if k == 0:
-            ests = _perturbed(frame, np.random.default_rng(1), 0.002, 0.02)
-            tracks = tr.initialize(ests, frame.camera, frame.depth)
-            continue
-        tracks = tr.update(frame.depth, frame.camera, 0.1)
+    for frame in frames[1:]:
+        tracks = tracker.update(frame.depth, frame.camera, 0.1)
         errors.append([_adds(t.T_cam_obj, o) for o, t in _by_instance(frame, ests, tracks)])
         scores.append([t.score if t.status == "tracking" else 0.0 for t in tracks])
-    errors, scores = np.array(errors), np.array(scores)
+    return np.array(errors), np.array(scores)
+
+
+@pytest.mark.parametrize("name", stages.names("tracker"))
+def test_moving_objects_are_followed_or_flagged(name, moving):
+    """Objects slide and turn while an arm sweeps through the view: most are followed, and a track that is off
+    by more than 3 cm never claims a good score (it is flagged, for the pipeline to re-detect)."""
+    errors, scores = _follow(stages.build("tracker", name, seed=0), moving)
     assert errors.shape[1] >= 3
     assert np.median(errors) < 0.01
     assert (scores[errors > 0.03] < 0.5).all(), (errors[-1], scores[-1])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_per_frame_refinement_follows_moving_objects_closer_than_the_particles_alone(seed, moving):
+    """The particle tracker's Gauss-Newton refinement of its mean (on by default) against the same filter
+    without it, same seed and frames: the typical error (median over frames and objects) drops by more than
+    15 % (measured: 24 % and 39 %), and the refined tracker still flags what it loses."""
+    plain, _ = _follow(ParticleTracker(seed=seed, refine_iterations=0), moving)
+    refined, scores = _follow(ParticleTracker(seed=seed), moving)
+    assert np.median(refined) < 0.85 * np.median(plain), (np.median(refined), np.median(plain))
+    assert np.median(refined) < 0.0025
+    assert (scores[refined > 0.03] < 0.5).all()
 
 
 def test_no_depth_and_objects_out_of_view_are_lost_not_raised(thesis_scene, renderer):
@@ -161,6 +182,8 @@ def test_same_seed_same_tracks_and_bad_input(thesis_scene, renderer):
         stages.build("tracker", "kalman")
     with pytest.raises(ConfigError, match="depth image of the camera's shape"):
         GaussianTracker().update(np.zeros((3, 3), np.float32), frame.camera)
+    with pytest.raises(ConfigError, match="expected refine_iterations >= 0, found -1"):
+        ParticleTracker(refine_iterations=-1)
     with pytest.raises(ConfigError, match="dt"):
         GaussianTracker().update(frame.depth, frame.camera, dt=0.0)
     with pytest.raises(ConfigError, match="class"):

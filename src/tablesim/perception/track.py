@@ -487,7 +487,7 @@ class ParticleTracker(_Tracker):
     ``rot_noise`` rad (accuracy), for the rest ``wide_scale`` times larger (fast motion, recovery).
 
     With ``refine_iterations`` > 0 the weighted mean is then refined by that many robust Gauss-Newton steps on
-    the point-to-plane residuals of its projected points (:func:`refine_pose`, a prior of ``refine_prior``
+    the point-to-plane residuals of its projected points (:func:`_refine_pose`, a prior of ``refine_prior``
     (m, rad) about the mean), which is the estimate, and the whole cloud is moved by the correction: the
     particles find the basin, the refinement its bottom. (Measured on the moving protocol and dropped: feeding
     the correction into the particles' velocities as well, an alpha-beta filter, let slow drifts run away;
@@ -546,7 +546,7 @@ class ParticleTracker(_Tracker):
         s = _Particles(s.R, s.t, s.v, s.w, w, s.mean)
         T = self._mean_pose(s)
         if self.refine_iterations:
-            T_ref = refine_pose(view, pts, T, cfg, others, self.refine_iterations, self.refine_prior)
+            T_ref = _refine_pose(view, pts, T, cfg, others, self.refine_iterations, self.refine_prior)
             s, T = self._moved(s, T, T_ref), T_ref
         score = float(_score(_project(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others), cfg)[0])
         vel = np.concatenate([w @ s.v, w @ s.w])
@@ -570,7 +570,7 @@ class ParticleTracker(_Tracker):
         return _Particles(s.R[idx], s.t[idx], s.v[idx], s.w[idx], np.full(n, 1.0 / n), s.mean)
 
 
-def refine_pose(view: _View, pts: _Points, T: np.ndarray, cfg: TrackerConfig, others: np.ndarray | None,
+def _refine_pose(view: _View, pts: _Points, T: np.ndarray, cfg: TrackerConfig, others: np.ndarray | None,
                 iterations: int = 2, prior: tuple[float, float] = (0.01, 0.1)) -> np.ndarray:
     """``T`` (4, 4) world pose refined by ``iterations`` robust Gauss-Newton steps on the point-to-plane
     residuals between its projected points ``pts`` (already those it may show, :func:`_seen_subset`) and the
