@@ -209,10 +209,10 @@ class _Projection:
 
 
 def _project(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: TrackerConfig,
-             others: np.ndarray | None, visible: np.ndarray | None = None) -> _Projection:
-    """Project the points of B world poses (R_w (B, 3, 3), t_w (B, 3)); ``others`` (h, w) is the nearest
-    surface of the other tracks (coarse z-buffer, inf where none); ``visible`` (p,) bool drops points the
-    object hides itself (:func:`_self_visible`)."""
+             others, visible: np.ndarray | None = None) -> _Projection:
+    """Project the points of B world poses (R_w (B, 3, 3), t_w (B, 3)); ``others`` (h, w), an array or an
+    :class:`_OtherTracks`, is the nearest surface of the other tracks (coarse z-buffer, inf where none);
+    ``visible`` (p,) bool drops points the object hides itself (:func:`_self_visible`)."""
     R_c = view.R_cw @ R_w  # (B, 3, 3)
     t_c = t_w @ view.R_cw.T + view.t_cw  # (B, 3)
     Rt = R_c.transpose(0, 2, 1)
@@ -289,15 +289,16 @@ def _seen_subset(view: _View, pts: _Points, T_world: np.ndarray, cfg: TrackerCon
 
 class _Occluders:
     """Per-frame z-buffers of the tracks reduced to the nearest surface, its owner and the second nearest,
-    so "every track but i" costs one ``where``. ``maps`` are (z-buffer (h, w), (y0, y1, x0, x1) box of its
-    finite cells) pairs; only the boxes are visited."""
+    so "every track but i" at a pixel is one lookup (:class:`_OtherTracks`). ``maps`` are (z-buffer over its
+    box, (y0, y1, x0, x1) box of its finite cells) pairs on the (h, w) = ``shape`` coarse image; only the boxes
+    are visited."""
 
-    def __init__(self, maps):
-        h, w = maps[0][0].shape
+    def __init__(self, maps, shape: tuple[int, int]):
+        h, w = shape
         self.nearest, self.second = np.full((h, w), np.inf), np.full((h, w), np.inf)
         self.owner = np.full((h, w), -1)
-        for i, (zb, (y0, y1, x0, x1)) in enumerate(maps):
-            m, near = zb[y0:y1, x0:x1], self.nearest[y0:y1, x0:x1]
+        for i, (m, (y0, y1, x0, x1)) in enumerate(maps):
+            near = self.nearest[y0:y1, x0:x1]
             sec, own = self.second[y0:y1, x0:x1], self.owner[y0:y1, x0:x1]
             closer = m < near
             sec[...] = np.where(closer, near, np.minimum(sec, m))
@@ -305,10 +306,24 @@ class _Occluders:
             near[closer] = m[closer]
 
 
-def _zbuffer(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
-    """(h, w) nearest predicted surface (m) of one pose at 1/``zbuffer_stride`` resolution, inf where none
-    (all the class's model points splatted: dense enough to fill the silhouette at these strides), and the
-    (y0, y1, x0, x1) box of its finite cells."""
+class _OtherTracks:
+    """The nearest surface of every track but track ``i`` as an (h, w) map that is only ever indexed: each
+    lookup picks the nearest or, where track ``i`` owns it, the second nearest (no full map per track)."""
+
+    def __init__(self, occluders: _Occluders, i: int):
+        self.occluders, self.i = occluders, i
+        self.shape = occluders.nearest.shape
+
+    def __getitem__(self, index):
+        occ = self.occluders
+        return np.where(occ.owner[index] == self.i, occ.second[index], occ.nearest[index])
+
+
+def _zbuffer(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray,
+             cfg: TrackerConfig) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """The nearest predicted surface (m) of one pose at 1/``zbuffer_stride`` resolution, inf where none (all
+    the class's model points splatted: dense enough to fill the silhouette at these strides), over the
+    (y0, y1, x0, x1) box of its finite cells (of the (h, w) coarse image): (box-sized map, box)."""
     R_c = view.R_cw @ R_w
     P = pts.dense @ R_c.T + (view.R_cw @ t_w + view.t_cw)
     z = P[:, 2]
@@ -317,12 +332,13 @@ def _zbuffer(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: T
     u = np.rint(K[0, 0] * P[ok, 0] / z[ok] + K[0, 2]).astype(np.int64)
     v = np.rint(K[1, 1] * P[ok, 1] / z[ok] + K[1, 2]).astype(np.int64)
     inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-    zb = np.full(((H + s - 1) // s, (W + s - 1) // s), np.inf)
     if not inside.any():
-        return zb, (0, 0, 0, 0)
+        return np.full((0, 0), np.inf), (0, 0, 0, 0)
     rows, cols = v[inside] // s, u[inside] // s
-    np.minimum.at(zb, (rows, cols), z[ok][inside])
-    return zb, (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1)
+    y0, x0 = int(rows.min()), int(cols.min())
+    zb = np.full((int(rows.max()) + 1 - y0, int(cols.max()) + 1 - x0), np.inf)
+    np.minimum.at(zb, (rows - y0, cols - x0), z[ok][inside])
+    return zb, (y0, y0 + zb.shape[0], x0, x0 + zb.shape[1])
 
 
 # ------------------------------------------------------------------------------------------------ trackers
@@ -442,16 +458,17 @@ class _Tracker:
             return None
         maps = []
         for t in active:
-            T = self._mean_pose(predicted[t.track_id])
+            T = self._predicted_pose(predicted[t.track_id])
             maps.append(_zbuffer(view, self.points(t.label), T[:3, :3], T[:3, 3], self.config))
-        return _Occluders(maps)
+        s, (H, W) = self.config.zbuffer_stride, view.depth.shape
+        return _Occluders(maps, ((H + s - 1) // s, (W + s - 1) // s))
 
     @staticmethod
-    def _others(occluders: _Occluders | None, i: int) -> np.ndarray | None:
+    def _others(occluders: _Occluders | None, i: int) -> _OtherTracks | None:
         """Nearest surface of every track but track ``i`` (from the per-frame nearest / second nearest)."""
         if occluders is None:
             return None
-        return np.where(occluders.owner == i, occluders.second, occluders.nearest)
+        return _OtherTracks(occluders, i)
 
     def _damping(self, dt: float) -> float:
         return self.config.damping ** (dt / 0.1)
@@ -466,6 +483,10 @@ class _Tracker:
     def _mean_pose(self, state) -> np.ndarray:
         raise NotImplementedError
 
+    def _predicted_pose(self, state) -> np.ndarray:
+        """The mean pose of a state ``_predict`` returned."""
+        return self._mean_pose(state)
+
     def _correct(self, state, view: _View, pts: _Points, others):
         raise NotImplementedError
 
@@ -478,6 +499,7 @@ class _Particles:
     w: np.ndarray  # (N, 3) rad/s
     weights: np.ndarray  # (N,)
     mean: np.ndarray  # (4, 4) the last estimate
+    prior: np.ndarray | None = None  # (4, 4) the mean of the predicted cloud, set by ``_predict``
 
 
 class ParticleTracker(_Tracker):
@@ -525,7 +547,12 @@ class ParticleTracker(_Tracker):
         t = s.t + v * dt + rng.normal(0, self.pos_noise, (n, 3)) * scale
         dR = exp_so3(w * dt + rng.normal(0, self.rot_noise, (n, 3)) * scale)
         # rotate about the object's origin: R' = dR R (world-frame increment)
-        return _Particles(dR @ s.R, t, v, w, s.weights, s.mean)
+        out = _Particles(dR @ s.R, t, v, w, s.weights, s.mean)
+        out.prior = self._mean_pose(out)
+        return out
+
+    def _predicted_pose(self, s: _Particles) -> np.ndarray:
+        return s.prior
 
     def _mean_pose(self, s: _Particles) -> np.ndarray:
         T = np.eye(4)
@@ -535,7 +562,7 @@ class ParticleTracker(_Tracker):
 
     def _correct(self, s: _Particles, view: _View, pts: _Points, others):
         cfg = self.config
-        pts = _seen_subset(view, pts, self._mean_pose(s), cfg)  # the hypotheses are close to their mean
+        pts = _seen_subset(view, pts, s.prior, cfg)  # the hypotheses are close to their mean
         pr = _project(view, pts, s.R, s.t, cfg, others)
         # tempered: the mean over a hypothesis' facing points, counted as ``effective_points`` independent ones
         total = _point_loglik(pr, cfg).sum(1) * cfg.effective_points / np.maximum(pr.facing.sum(1), 1)
@@ -570,7 +597,7 @@ class ParticleTracker(_Tracker):
         return _Particles(s.R[idx], s.t[idx], s.v[idx], s.w[idx], np.full(n, 1.0 / n), s.mean)
 
 
-def _refine_pose(view: _View, pts: _Points, T: np.ndarray, cfg: TrackerConfig, others: np.ndarray | None,
+def _refine_pose(view: _View, pts: _Points, T: np.ndarray, cfg: TrackerConfig, others,
                 iterations: int = 2, prior: tuple[float, float] = (0.01, 0.1)) -> np.ndarray:
     """``T`` (4, 4) world pose refined by ``iterations`` robust Gauss-Newton steps on the point-to-plane
     residuals between its projected points ``pts`` (already those it may show, :func:`_seen_subset`) and the
@@ -596,7 +623,8 @@ def _refine_pose(view: _View, pts: _Points, T: np.ndarray, cfg: TrackerConfig, o
         wt = g / (g + cfg.p_outlier / cfg.depth_range + cfg.p_occluded / np.maximum(z_pred, 0.1))
         W = wt * (cfg.effective_points / max(len(r), cfg.effective_points)) / sig**2
         c = Tx[:3, 3] @ view.R_cw.T + view.t_cw  # object origin, camera frame
-        J = -np.concatenate([n, np.cross(p - c, n)], 1) @ np.kron(np.eye(2), view.R_cw)  # world-frame perturbation
+        J_c = -np.stack([n, np.cross(p - c, n)], 1)  # (m, 2, 3): d r / d(translation, rotation), camera frame
+        J = (J_c @ view.R_cw).reshape(-1, 6)  # world-frame perturbation
         dx = np.linalg.solve(P_inv + J.T @ (J * W[:, None]), -J.T @ (W * r) - P_inv @ x)
         x = x + dx
         if np.linalg.norm(dx[:3]) < 1e-5 and np.linalg.norm(dx[3:]) < 1e-4:
