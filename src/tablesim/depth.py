@@ -59,11 +59,8 @@ def _check_range(depth: np.ndarray, far: float | None, what: str) -> None:
     """Refuse ``depth`` (finite, m) whose measured pixels lie mostly beyond the far plane ``far`` (m)."""
     if far is None or not np.isfinite(far) or far <= 0:
         return
-    beyond = np.count_nonzero(depth > far)  # counted first: no copy of the measured pixels in the usual case
-    if not beyond or beyond <= BEYOND_FAR * np.count_nonzero(depth > 0):
-        return
     measured = depth[depth > 0]
-    if np.mean(measured > far) > BEYOND_FAR:
+    if measured.size and np.mean(measured > far) > BEYOND_FAR:
         raise DepthUnitsError(f"expected {what} in metres within the camera's far plane ({far:g} m), found "
                               f"{np.mean(measured > far):.0%} of the measured pixels beyond it (median "
                               f"{float(np.median(measured)):g}): it looks like millimetres (convert with "
