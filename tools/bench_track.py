@@ -4,7 +4,10 @@
 
 Per scene (thesis preset, 7 objects, seeded): the moving protocol's frames (objects sliding and turning, an arm
 sweeping through the view) are rendered first, the trackers are initialised from the ground-truth poses of the
-first frame, then only ``tracker.update`` is timed, frame by frame, on the depth images. In the same run the
+first frame, then only ``tracker.update`` is timed, frame by frame, on the depth images, the trackers taking
+turns on each frame (so a busy machine's drift hits them alike). Beside the registered trackers, the particle
+tracker without its per-frame refinement (``refine_iterations=0``, the tracker before issue 22) and with 100
+particles are timed too. In the same run the
 bare ``mujoco.Renderer`` depth pass of the same scene is timed, so the ratio (tracking time / depth render time)
 is comparable across machines. The pipeline's other stages are timed by ``tablesim evaluate`` (its report).
 Writes "## Tracking rate" into docs/benchmarks.md with ``--write``.
@@ -26,6 +29,7 @@ import numpy as np  # noqa: E402
 from tablesim.camera import DEFAULT_CAMERA  # noqa: E402
 from tablesim.eval.replay import moving_frames  # noqa: E402
 from tablesim.perception import stages  # noqa: E402
+from tablesim.perception.track import ParticleTracker  # noqa: E402
 from tablesim.perception.types import PoseEstimate  # noqa: E402
 from tablesim.presets import load_preset  # noqa: E402
 from tablesim.render import Renderer  # noqa: E402
@@ -67,7 +71,11 @@ def main(argv=None) -> int:
     camera = {"width": args.width, "height": args.height, "fy": DEFAULT_CAMERA.scaled(args.width, args.height).fy}
     preset = load_preset("thesis", camera=camera, num_objects=args.objects, exact=True)
     renderer = Renderer(args.width, args.height)
-    per_frame = {t: [] for t in stages.names("tracker")}
+    trackers = {name: (lambda seed, name=name: stages.build("tracker", name, seed=seed))
+                for name in stages.names("tracker")}
+    trackers["particle, refine_iterations=0"] = lambda seed: ParticleTracker(seed=seed, refine_iterations=0)
+    trackers["particle, particles=100"] = lambda seed: ParticleTracker(seed=seed, particles=100)
+    per_frame = {t: [] for t in trackers}
     depth_ms = []
     for s in range(args.scenes):
         scene = sample_scene(preset, sample_rng(args.seed, s))
@@ -75,20 +83,23 @@ def main(argv=None) -> int:
         frames = [f for _, f in moving_frames(scene, renderer, np.random.default_rng(s), 10.0, args.seconds)]
         first = frames[0]
         ests = [PoseEstimate(o.label, o.category_id, o.T_cam_obj, 1.0, o.instance_id) for o in first.objects]
-        for name in stages.names("tracker"):
-            tr = stages.build("tracker", name, seed=s)
+        built = {name: make(s) for name, make in trackers.items()}
+        for tr in built.values():
             tr.initialize(ests, first.camera, first.depth)
             tr.update(frames[1].depth, frames[1].camera)  # warm-up (first-use caches)
-            for f in frames[2:]:
+        names = list(built)
+        for k, f in enumerate(frames[2:]):
+            for name in names[k % len(names):] + names[: k % len(names)]:  # each takes its turn first
                 t0 = time.perf_counter()
-                tr.update(f.depth, f.camera, 0.1)
+                built[name].update(f.depth, f.camera, 0.1)
                 per_frame[name].append(time.perf_counter() - t0)
     renderer.close()
     bare = float(np.median(depth_ms))
     lines = [SECTION, "",
              f"`python tools/bench_track.py --scenes {args.scenes} --seconds {args.seconds:g} --objects "
              f"{args.objects}` on {machine()}: {args.objects} objects, {args.width}x{args.height} depth, moving "
-             "protocol frames, `tracker.update` alone timed per frame (initialised from the true poses).", "",
+             "protocol frames, `tracker.update` alone timed per frame (initialised from the true poses), the trackers "
+             "taking turns on each frame.", "",
              "| tracker | ms / frame (median) | p90 ms | rate (Hz) | ms / object | x bare depth render |",
              "|---|---:|---:|---:|---:|---:|"]
     for name, secs in per_frame.items():
