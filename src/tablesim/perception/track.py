@@ -21,8 +21,9 @@ of rendered images:
 
 ``ParticleTracker`` (DBOT's particle filter, simplified): per object ``particles`` hypotheses over pose and
 velocity; each frame predicts with the damped constant-velocity model plus a mixture of small and large
-random perturbations, weighs, estimates the weighted mean pose, and resamples systematically when the
-effective sample size drops under ``resample_ess`` x N.
+random perturbations, weighs, estimates the weighted mean pose, refines it by a few robust Gauss-Newton steps
+on point-to-plane residuals (as the Gaussian tracker's update) and moves the cloud by that correction, and
+resamples systematically when the effective sample size drops under ``resample_ess`` x N.
 
 ``GaussianTracker`` (DBOT's robust Gaussian filter, as an iterated extended Kalman filter): a 12-D state
 (pose error, velocity) with a covariance; each frame predicts, then iterates Gauss-Newton updates on
