@@ -272,9 +272,10 @@ def nearest_visible(bk: Backend, X, Q, vis):
     as the problem with the most visible ones has more) take part."""
     idx = bk.visible_first(vis)
     Qv, vis_v = bk.gather_rows(Q, idx), bk.take(vis, idx)
-    E = X @ Qv.swapaxes(1, 2)
-    E *= -2.0
-    E += (rowdot(bk, Qv, Qv) + (1.0 - vis_v) * 1e6)[:, None, :]
+    # |q|^2 - 2 x . q (+ a penalty on the invisible padding) as one product of augmented coordinates
+    # [x, 1] and [-2 q, |q|^2 + penalty]: the (B, N, M) array is written once
+    lead = rowdot(bk, Qv, Qv) + (1.0 - vis_v) * 1e6
+    E = bk.concat([X, X[:, :, :1] * 0 + 1], 2) @ bk.concat([Qv * -2.0, lead[:, :, None]], 2).swapaxes(1, 2)
     j = bk.take(idx, E.argmin(axis=2))
     q = bk.gather_rows(Q, j)
     dx = X - q
