@@ -120,8 +120,7 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
     _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse, points)
+    sums = np.stack([np.bincount(inverse, points[:, c], len(counts)) for c in range(3)], axis=1)  # add.at is slow
     return sums / counts[:, None]
 
 

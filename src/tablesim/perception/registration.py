@@ -161,8 +161,47 @@ def front_facing(bk: Backend, Q, Yn, R, yw, eye):
     return f * yw
 
 
+#: entries of the flattened 3x3 matrix whose products give its cofactors: C = X[_C1] X[_C2] - X[_C3] X[_C4]
+_C1, _C2 = np.array([4, 5, 3, 2, 0, 1, 1, 2, 0]), np.array([8, 6, 7, 7, 8, 6, 5, 3, 4])
+_C3, _C4 = np.array([5, 3, 4, 1, 2, 0, 2, 0, 1]), np.array([7, 8, 6, 8, 6, 7, 4, 5, 3])
+#: from this batch size on, numpy's rotations come from the polar iteration (numpy's batched SVD costs ~5-10 us
+#: per 3x3 matrix; the iteration's cost is mostly per call)
+POLAR_MIN_BATCH = 48
+
+
+def _polar_rotations(A: np.ndarray, iters: int = 8):
+    """(B, 3, 3) float64 orthogonal polar factors of A by Newton's iteration with Higham's scaling,
+    ``X <- (g X + X^{-T} / g) / 2``, ``g = (|X^{-1}| / |X|)^(1/2)``, in the flat (9, B) layout (the inverse
+    from cofactors), and (B,) bool: the rows where it is the Kabsch rotation (det A clearly positive, converged);
+    the polar factor of a matrix with det > 0 is U V^T of its SVD, the Kabsch rotation."""
+    X = np.ascontiguousarray(A.reshape(-1, 9).T, dtype=np.float64)
+    scale = np.sqrt(np.einsum("ib,ib->b", X, X))
+    X = X / np.maximum(scale, 1e-300)
+    ok = (X[:3] * (X[_C1[:3]] * X[_C2[:3]] - X[_C3[:3]] * X[_C4[:3]])).sum(axis=0) > 1e-9
+    X[:, ~ok] = np.eye(3).reshape(9, 1)
+    for _ in range(iters):
+        C = X[_C1] * X[_C2] - X[_C3] * X[_C4]  # det(X) X^{-T}
+        C /= (X[:3] * C[:3]).sum(axis=0)
+        g = np.sqrt(np.sqrt(np.einsum("ib,ib->b", C, C) / np.einsum("ib,ib->b", X, X)))
+        X = 0.5 * (g * X + C / g)
+    R = X.T.reshape(-1, 3, 3)
+    err = np.abs(R @ R.swapaxes(1, 2) - np.eye(3)).max(axis=(1, 2))
+    return R, ok & (err < 1e-9)
+
+
 def proper_rotation(bk: Backend, A):
-    """Closest rotations U diag(1, 1, det(U V^T)) V^T to the (B, 3, 3) matrices A (Kabsch/Umeyama)."""
+    """Closest rotations U diag(1, 1, det(U V^T)) V^T to the (B, 3, 3) matrices A (Kabsch/Umeyama).
+
+    numpy, large batches: from :func:`_polar_rotations` where det A > 0, the SVD for the other rows."""
+    if bk.lib == "numpy" and len(A) >= POLAR_MIN_BATCH:
+        R, ok = _polar_rotations(A)
+        if not ok.all():
+            R[~ok] = _svd_rotation(bk, A[~ok])
+        return R.astype(A.dtype)
+    return _svd_rotation(bk, A)
+
+
+def _svd_rotation(bk: Backend, A):
     U, _, Vh = bk.xp.linalg.svd(A)
     d = bk.xp.linalg.det(U @ Vh)
     ones = d * 0 + 1
