@@ -154,10 +154,13 @@ def sq_dists(bk: Backend, X, Q):
     return bk.clip_min(d, 0.0)
 
 
-def front_facing(bk: Backend, Q, Yn, R, yw, eye):
-    """(B, M) 0/1: the posed model points whose normal faces the camera centre ``eye`` (B, 3), times ``yw``."""
-    n = Yn @ R.swapaxes(1, 2)
-    f = rowdot(bk, n, Q - eye[:, None, :]) < 0
+def front_facing(bk: Backend, Yn, yny, R, t, yw, eye):
+    """(B, M) 0/1: the posed model points whose normal faces the camera centre ``eye`` (B, 3), times ``yw``.
+    ``yny`` (B, M): ``rowdot(Yn, Y)`` of the model points, which stays the same over the iterations: the posed
+    normal's dot product with the ray from the eye, ``R n . (R y + t - eye) = n . y + n . R^T (t - eye)``, is
+    then a (B, M, 3) x (B, 3, 1) product."""
+    v = R.swapaxes(1, 2) @ (t - eye)[:, :, None]
+    f = (yny + (Yn @ v)[:, :, 0]) < 0
     return f * yw
 
 
@@ -269,9 +272,10 @@ def cpd_rigid(bk: Backend, X, xw, Y, Yn, yw, R, t, w: float = 0.1, iters: int = 
     eye = _zeros_eye(bk, X, eye)
     Nn = bk.clip_min(xw.sum(axis=1), 1.0)
     XX = rowdot(bk, X, X)
+    yny = rowdot(bk, Yn, Y)
     for _ in range(iters):
         Q = posed(bk, Y, R, t)
-        vis = front_facing(bk, Q, Yn, R, yw, eye) if visibility else yw
+        vis = front_facing(bk, Yn, yny, R, t, yw, eye) if visibility else yw
         vis = bk.where((vis.sum(axis=1) > 3)[:, None], vis, yw)  # never let the model vanish
         pi = vis / bk.clip_min(vis.sum(axis=1), 1.0)[:, None]
         if s2 is None:
@@ -330,12 +334,13 @@ def icp_point_to_plane(bk: Backend, X, xw, Y, Yn, yw, R, t, iters: int = 10, max
     (rotation vector in rad and translation in m)."""
     eye = _zeros_eye(bk, X, eye)
     step = None
+    yny = rowdot(bk, Yn, Y)
     for it in range(iters):
         tau = max_dist * (min_dist / max_dist) ** (it / max(1, iters - 1))
         Q = posed(bk, Y, R, t)
-        vis = front_facing(bk, Q, Yn, R, yw, eye) if visibility else yw
+        vis = front_facing(bk, Yn, yny, R, t, yw, eye) if visibility else yw
         j, q, d = nearest_visible(bk, X, Q, vis)
-        n = bk.gather_rows(Yn @ R.swapaxes(1, 2), j)
+        n = bk.gather_rows(Yn, j) @ R.swapaxes(1, 2)
         wgt = xw * (d < 3.0 * tau) / (1.0 + (d / tau) ** 2)
         r = rowdot(bk, X - q, n)  # (B, N)
         J = bk.concat([bk.cross(q, n), n], 2)
@@ -365,9 +370,9 @@ def fit_scores(bk: Backend, X, xw, Y, Yn, yw, R, t, depth, K, tau: float = 0.005
     camera centre in the coordinates of X and Y (default the origin: X in the camera frame)."""
     eye = _zeros_eye(bk, X, eye)
     Q = posed(bk, Y, R, t)
-    vis = front_facing(bk, Q, Yn, R, yw, eye)
+    vis = front_facing(bk, Yn, rowdot(bk, Yn, Y), R, t, yw, eye)
     j, q, d = nearest_visible(bk, X, Q, vis)
-    n = bk.gather_rows(Yn @ R.swapaxes(1, 2), j)
+    n = bk.gather_rows(Yn, j) @ R.swapaxes(1, 2)
     d_plane = abs(rowdot(bk, X - q, n))
     Nn = bk.clip_min(xw.sum(axis=1), 1.0)
     inl = (xw * ((d_plane < tau) & (d < lateral))).sum(axis=1) / Nn
