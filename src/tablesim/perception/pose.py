@@ -210,6 +210,11 @@ def _class_model(cls, n_coarse: int, n_fine: int, yaws: int, generic: bool) -> _
     return _ClassModel(cls, Yc, Nc, Yf, Nf, np.array(keep))
 
 
+def _evenly(a: np.ndarray, n: int) -> np.ndarray:
+    """At most ``n`` rows of ``a`` at even strides."""
+    return a if len(a) <= n else a[np.linspace(0, len(a) - 1, n).round().astype(int)]
+
+
 def _best_per_owner(cost: np.ndarray, owner: np.ndarray, n: int, keep: int) -> np.ndarray:
     """Indices of the ``keep`` lowest-cost hypotheses of each of the ``n`` owners (ties: the earlier first)."""
     sel = []
@@ -261,9 +266,10 @@ class MeshPose:
     def __init__(self, catalog=None, backend: str = "numpy", device: str | None = None, dtype: str = "float32",
                  w: float = 0.1, yaws: int = 6, generic: bool = True,
                  schedule: tuple[tuple[int, int], ...] = ((4, 8), (8, 2)), n_coarse: int = 80,
-                 n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 4,
+                 n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 3,
                  icp_iters: int = 10, min_points: int = 30, outlier_k: int = 8, outlier_ratio: float = 2.0,
-                 denoise_above: float = 0.004, denoise_target: float = 0.004, denoise_max_radius: int = 6):
+                 denoise_above: float = 0.004, denoise_target: float = 0.004, denoise_max_radius: int = 6,
+                 n_first: int = 48, m_first: int = 128):
         if catalog is None:
 
             catalog = load_catalog()
@@ -279,6 +285,7 @@ class MeshPose:
         self.denoise_above, self.denoise_target = float(denoise_above), float(denoise_target)
         self.denoise_max_radius = int(denoise_max_radius)
         self._models: dict[str, _ClassModel] = {}
+        self.n_first, self.m_first = int(n_first), int(m_first)
         #: after each call, per input: the camera-frame initial rotation the returned pose's hypothesis started
         #: from (None where too few points), e.g. to start a reference registration from the same place
         self.last_initial_rotations: list[np.ndarray | None] = []
@@ -409,9 +416,14 @@ class MeshPose:
         R, t = bk.asarray(R0), bk.asarray(np.concatenate(t0))
         s2 = None
         # ---- coarse CPD with successive halving: all hypotheses a few iterations, then the best ones on
-        for iters, keep in self.schedule:
-            X, xw, Y, Yn, yw = self._pack([insts[i].coarse - centre[i] for i in owner],
-                                          [(insts[i].model.Yc, insts[i].model.Nc) for i in owner])
+        for stage, (iters, keep) in enumerate(self.schedule):
+            if stage == 0 and self.n_first:  # the first round on even subsets of the coarse points
+                X, xw, Y, Yn, yw = self._pack([_evenly(insts[i].coarse, self.n_first) - centre[i] for i in owner],
+                                              [(_evenly(insts[i].model.Yc, self.m_first),
+                                                _evenly(insts[i].model.Nc, self.m_first)) for i in owner])
+            else:
+                X, xw, Y, Yn, yw = self._pack([insts[i].coarse - centre[i] for i in owner],
+                                              [(insts[i].model.Yc, insts[i].model.Nc) for i in owner])
             eye = bk.asarray(-centre[owner])
             R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, iters, s2=s2, eye=eye)
             inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.006, eye=eye)
