@@ -337,17 +337,18 @@ class MeshPose:
         d = model.cls.diameter
         return _Instance(k, det, model, downsample_to(pts, self.n_coarse, d), downsample_to(pts, self.n_fine, d))
 
-    def _pack(self, clouds: list[np.ndarray], models: list[tuple[np.ndarray, np.ndarray]]):
-        B = len(clouds)
+    def _pack(self, clouds: list[np.ndarray], models: list[tuple[np.ndarray, np.ndarray]], owner: np.ndarray):
+        """The padded batch arrays of the hypotheses ``owner`` (indices into the per-instance ``clouds`` and
+        ``models``): each instance's arrays are padded once, then repeated by indexing."""
         N = max(len(c) for c in clouds)
         M = max(len(y) for y, _ in models)
-        X, xw = np.zeros((B, N, 3)), np.zeros((B, N))
-        Y, Yn, yw = np.zeros((B, M, 3)), np.zeros((B, M, 3)), np.zeros((B, M))
+        X, xw = np.zeros((len(clouds), N, 3)), np.zeros((len(clouds), N))
+        Y, Yn, yw = np.zeros((len(clouds), M, 3)), np.zeros((len(clouds), M, 3)), np.zeros((len(clouds), M))
         for b, (c, (y, n)) in enumerate(zip(clouds, models)):
             X[b, : len(c)], xw[b, : len(c)] = c, 1.0
             X[b, len(c):] = c[0]
             Y[b, : len(y)], Yn[b, : len(y)], yw[b, : len(y)] = y, n, 1.0
-        return tuple(self.bk.asarray(a) for a in (X, xw, Y, Yn, yw))
+        return tuple(self.bk.asarray(a[owner]) for a in (X, xw, Y, Yn, yw))
 
     def __call__(self, detections: list[Detection], depth: np.ndarray, camera) -> list[PoseEstimate]:
         """One ``PoseEstimate`` per detection (status "too_few_points" when its mask has too little depth)."""
@@ -403,8 +404,7 @@ class MeshPose:
             Rs = R_cam_world[None] @ inst.model.R_world
             c = inst.coarse.mean(axis=0)
             # translation: the centroid of the model points facing the camera onto the observed centroid
-            n = np.einsum("hij,mj->hmi", Rs, inst.model.Nc)
-            front = (n @ c) < 0
+            front = (Rs.swapaxes(1, 2) @ c) @ inst.model.Nc.T < 0  # (R n) . c = n . (R^T c)
             mu = np.einsum("hm,mj->hj", front, inst.model.Yc) / np.maximum(front.sum(1), 1)[:, None]
             R0.append(Rs)
             t0.append(-np.einsum("hij,hj->hi", Rs, mu))  # centred: c is subtracted
@@ -418,12 +418,12 @@ class MeshPose:
         # ---- coarse CPD with successive halving: all hypotheses a few iterations, then the best ones on
         for stage, (iters, keep) in enumerate(self.schedule):
             if stage == 0 and self.n_first:  # the first round on even subsets of the coarse points
-                X, xw, Y, Yn, yw = self._pack([_evenly(insts[i].coarse, self.n_first) - centre[i] for i in owner],
-                                              [(_evenly(insts[i].model.Yc, self.m_first),
-                                                _evenly(insts[i].model.Nc, self.m_first)) for i in owner])
+                first = [_evenly(inst.coarse, self.n_first) - c for inst, c in zip(insts, centre)]
+                X, xw, Y, Yn, yw = self._pack(first, [(_evenly(inst.model.Yc, self.m_first),
+                                                       _evenly(inst.model.Nc, self.m_first)) for inst in insts], owner)
             else:
-                X, xw, Y, Yn, yw = self._pack([insts[i].coarse - centre[i] for i in owner],
-                                              [(insts[i].model.Yc, insts[i].model.Nc) for i in owner])
+                X, xw, Y, Yn, yw = self._pack([inst.coarse - c for inst, c in zip(insts, centre)],
+                                              [(inst.model.Yc, inst.model.Nc) for inst in insts], owner)
             eye = bk.asarray(-centre[owner])
             R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, iters, s2=s2, eye=eye)
             inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.006, eye=eye)
@@ -432,8 +432,8 @@ class MeshPose:
             sel_t = bk.asindex(sel)
             R, t, s2 = R[sel_t], t[sel_t], s2[sel_t]
         # ---- fine: CPD on more points, point-to-plane ICP, final score
-        X, xw, Y, Yn, yw = self._pack([insts[i].fine - centre[i] for i in owner],
-                                      [(insts[i].model.Yf, insts[i].model.Nf) for i in owner])
+        X, xw, Y, Yn, yw = self._pack([inst.fine - c for inst, c in zip(insts, centre)],
+                                      [(inst.model.Yf, inst.model.Nf) for inst in insts], owner)
         eye = bk.asarray(-centre[owner])
         if self.fine_cpd_iters:
             R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, self.fine_cpd_iters, s2=s2, eye=eye)
