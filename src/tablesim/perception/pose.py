@@ -245,13 +245,18 @@ class MeshPose:
     ``icp_iters`` of the fine stage, ``min_points`` below which the status is "too_few_points", and the
     statistical outlier removal's ``outlier_k`` neighbours and ``outlier_ratio`` (std multiples; over each
     point's pixel window for depth images, :func:`~tablesim.perception.pointcloud.mask_points_without_outliers`,
-    with a KD-tree for point clouds).
+    with a KD-tree for point clouds). ``n_first``/``m_first``: the first halving round's point budgets (even
+    subsets of the coarse observed and model points; 0: the coarse sets), for ranking all initial rotations.
 
     Speed (issue 22 item 8, ``tools/bench_pose.py``): the registration keeps float32 out of subnormal numbers,
-    lets only the visible model points into the CPD E-step and the nearest-point search, and forms each (B, M, N)
-    array once. The search itself (points, initial rotations, schedule, iterations) is as before: cutting it
-    (fewer coarse points, a shorter schedule, fewer fine CPD or ICP iterations) cost the jug's AUC, BOP AR_MSSD /
-    AR_MSPD or a synthetic case with 20 % outliers, depending on the cut.
+    lets only the visible model points into the CPD E-step and the nearest-point search, forms each (B, M, N)
+    array once (the nearest-point scores too, as one augmented product), finds the visible points from ``n . y``
+    and one small product per iteration, and rotates large numpy batches by a polar iteration instead of batched
+    SVDs. Of the search, only the first round's points (48 observed, 128 model instead of 80 / 192) and the fine
+    CPD (3 iterations instead of 4) were cut: both left the ADD-S AUC of thesis scenes, clean and heavy noise, and
+    the demo set's BOP AR as they were; fewer coarse points in the later round, a shorter schedule or fewer ICP
+    iterations cost the jug's AUC, BOP AR_MSSD / AR_MSPD or a synthetic case with 20 % outliers, depending on the
+    cut.
 
     Noisy depth (``__call__`` only): when the estimated noise std inside a mask (:func:`depth_noise_level`) is
     above ``denoise_above`` (m; 0 switches this off), the masked depth is smoothed first by a local linear fit
