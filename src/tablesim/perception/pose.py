@@ -246,14 +246,15 @@ class MeshPose:
     statistical outlier removal's ``outlier_k`` neighbours and ``outlier_ratio`` (std multiples; over each
     point's pixel window for depth images, :func:`~tablesim.perception.pointcloud.mask_points_without_outliers`,
     with a KD-tree for point clouds). ``n_first``/``m_first``: the first halving round's point budgets (even
-    subsets of the coarse observed and model points; 0: the coarse sets), for ranking all initial rotations.
+    subsets of the coarse observed and model points; 0: the coarse sets), for ranking all initial rotations;
+    ``icp_half``: the first ICP iterations (of ``icp_iters``) run on every other fine observed point.
 
     Speed (issue 22 item 8, ``tools/bench_pose.py``): the registration keeps float32 out of subnormal numbers,
     lets only the visible model points into the CPD E-step and the nearest-point search, forms each (B, M, N)
     array once (the nearest-point scores too, as one augmented product), finds the visible points from ``n . y``
     and one small product per iteration, and rotates large numpy batches by a polar iteration instead of batched
-    SVDs. Of the search, only the first round's points (48 observed, 128 model instead of 80 / 192) and the fine
-    CPD (3 iterations instead of 4) were cut: both left the ADD-S AUC of thesis scenes, clean and heavy noise, and
+    SVDs. Of the search, only the first round's points (48 observed, 128 model instead of 80 / 192), the fine
+    CPD (3 iterations instead of 4) and the first 5 ICP iterations' points (half) were cut: these left the ADD-S AUC of thesis scenes, clean and heavy noise, and
     the demo set's BOP AR as they were; fewer coarse points in the later round, a shorter schedule or fewer ICP
     iterations cost the jug's AUC, BOP AR_MSSD / AR_MSPD or a synthetic case with 20 % outliers, depending on the
     cut.
@@ -274,7 +275,7 @@ class MeshPose:
                  n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 3,
                  icp_iters: int = 10, min_points: int = 30, outlier_k: int = 8, outlier_ratio: float = 2.0,
                  denoise_above: float = 0.004, denoise_target: float = 0.004, denoise_max_radius: int = 6,
-                 n_first: int = 48, m_first: int = 128):
+                 n_first: int = 48, m_first: int = 128, icp_half: int = 5):
         if catalog is None:
 
             catalog = load_catalog()
@@ -291,6 +292,7 @@ class MeshPose:
         self.denoise_max_radius = int(denoise_max_radius)
         self._models: dict[str, _ClassModel] = {}
         self.n_first, self.m_first = int(n_first), int(m_first)
+        self.icp_half = int(icp_half)
         #: after each call, per input: the camera-frame initial rotation the returned pose's hypothesis started
         #: from (None where too few points), e.g. to start a reference registration from the same place
         self.last_initial_rotations: list[np.ndarray | None] = []
@@ -442,7 +444,12 @@ class MeshPose:
         eye = bk.asarray(-centre[owner])
         if self.fine_cpd_iters:
             R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, self.fine_cpd_iters, s2=s2, eye=eye)
-        R, t, step = reg.icp_point_to_plane(bk, X, xw, Y, Yn, yw, R, t, self.icp_iters, eye=eye)
+        h = min(self.icp_half, self.icp_iters)
+        if h:  # the first iterations on every other observed point
+            R, t, _ = reg.icp_point_to_plane(bk, X[:, ::2], xw[:, ::2], Y, Yn, yw, R, t, h, eye=eye,
+                                             total=self.icp_iters)
+        R, t, step = reg.icp_point_to_plane(bk, X, xw, Y, Yn, yw, R, t, self.icp_iters - h, eye=eye, first=h,
+                                            total=self.icp_iters)
         inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.004, eye=eye)
         inl, viol, step = bk.numpy(inl), bk.numpy(viol), bk.numpy(step)
         cost = 1.0 - inl + viol

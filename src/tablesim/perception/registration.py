@@ -327,16 +327,19 @@ def nearest_visible(bk: Backend, X, Q, vis):
 
 
 def icp_point_to_plane(bk: Backend, X, xw, Y, Yn, yw, R, t, iters: int = 10, max_dist: float = 0.01,
-                       min_dist: float = 0.003, visibility: bool = True, eye=None):
+                       min_dist: float = 0.003, visibility: bool = True, eye=None, first: int = 0,
+                       total: int | None = None):
     """Batched point-to-plane ICP: each observation to its nearest visible posed model point, residual along
     that point's normal, weights ``1 / (1 + (d / tau)^2)`` cut at ``3 tau``, ``tau`` shrinking from
     ``max_dist`` to ``min_dist``. Returns ``(R, t, step)``, ``step`` (B,) the norm of the last update
-    (rotation vector in rad and translation in m)."""
+    (rotation vector in rad and translation in m). ``first`` and ``total``: these are iterations ``first ..
+    first + iters - 1`` of a schedule of ``total`` (default ``iters``), so one run can go on from another."""
     eye = _zeros_eye(bk, X, eye)
     step = None
     yny = rowdot(bk, Yn, Y)
-    for it in range(iters):
-        tau = max_dist * (min_dist / max_dist) ** (it / max(1, iters - 1))
+    total = iters if total is None else total
+    for it in range(first, first + iters):
+        tau = max_dist * (min_dist / max_dist) ** (it / max(1, total - 1))
         Q = posed(bk, Y, R, t)
         vis = front_facing(bk, Yn, yny, R, t, yw, eye) if visibility else yw
         j, q, d = nearest_visible(bk, X, Q, vis)
