@@ -254,10 +254,10 @@ class MeshPose:
     array once (the nearest-point scores too, as one augmented product), finds the visible points from ``n . y``
     and one small product per iteration, and rotates large numpy batches by a polar iteration instead of batched
     SVDs. Of the search, only the first round's points (48 observed, 128 model instead of 80 / 192), the fine
-    CPD (3 iterations instead of 4) and the first 5 ICP iterations' points (half) were cut: these left the ADD-S AUC of thesis scenes, clean and heavy noise, and
-    the demo set's BOP AR as they were; fewer coarse points in the later round, a shorter schedule or fewer ICP
-    iterations cost the jug's AUC, BOP AR_MSSD / AR_MSPD or a synthetic case with 20 % outliers, depending on the
-    cut.
+    CPD (3 iterations instead of 4) and the first 5 ICP iterations' points (half) were cut: these kept the ADD-S
+    AUC of thesis scenes, clean and heavy noise, within 0.05 and the demo set's BOP AR (it rose); fewer coarse
+    points in the later round, a shorter schedule or fewer ICP iterations cost the jug's AUC, BOP AR_MSSD /
+    AR_MSPD or a synthetic case with 20 % outliers, depending on the cut.
 
     Noisy depth (``__call__`` only): when the estimated noise std inside a mask (:func:`depth_noise_level`) is
     above ``denoise_above`` (m; 0 switches this off), the masked depth is smoothed first by a local linear fit
