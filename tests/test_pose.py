@@ -121,6 +121,39 @@ def test_cpd_fixed_scale_recovers_rotation_and_torch_equals_numpy():
     assert np.all(np.sqrt(s2) < 0.003)  # the fixed-scale variance update shrinks to the noise level
 
 
+def test_polar_rotations_of_large_batches_equal_the_svd_kabsch_rotations():
+    """Batches from POLAR_MIN_BATCH on take the polar iteration; reflections, rank-deficient and zero matrices
+    fall back to the SVD: every row is the Kabsch rotation U diag(1, 1, det(U V^T)) V^T."""
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(reg.POLAR_MIN_BATCH + 12, 3, 3))
+    A[1] = 0.0
+    A[2, :, 2] = 0.0
+    A[3] = np.diag([1.0, 0.5, 1e-9])
+    A[4] = A[5] * np.array([1.0, 1.0, -1.0])
+    U, _, Vh = np.linalg.svd(A)
+    d = np.linalg.det(U @ Vh)
+    want = (U * np.stack([np.ones_like(d), np.ones_like(d), d], 1)[:, None, :]) @ Vh
+    keep = np.ones(len(A), bool)
+    keep[1] = False  # any rotation is closest to the zero matrix
+    for dtype, tol in (("float64", 1e-9), ("float32", 2e-6)):
+        bk = reg.Backend("numpy", dtype=dtype)
+        got = reg.proper_rotation(bk, bk.asarray(A))
+        assert got.dtype == bk.dtype
+        np.testing.assert_allclose(got[keep], want[keep], atol=tol)
+        np.testing.assert_allclose(np.linalg.det(got.astype(np.float64)), 1.0, atol=tol)
+
+
+def test_icp_goes_on_from_another_run_of_the_same_schedule():
+    X, xw, Y, Yn, yw, R0, t0, _ = _toy_problem()
+    bk = reg.Backend("numpy", dtype="float64")
+    R, t, step = reg.icp_point_to_plane(bk, X, xw, Y, Yn, yw, R0, t0, 6, visibility=False)
+    Ra, ta, _ = reg.icp_point_to_plane(bk, X, xw, Y, Yn, yw, R0, t0, 2, visibility=False, total=6)
+    Rb, tb, step_b = reg.icp_point_to_plane(bk, X, xw, Y, Yn, yw, Ra, ta, 4, visibility=False, first=2, total=6)
+    np.testing.assert_allclose(Rb, R, atol=1e-12)
+    np.testing.assert_allclose(tb, t, atol=1e-12)
+    np.testing.assert_allclose(step_b, step, atol=1e-12)
+
+
 def test_fixed_scale_variance_update_is_the_expected_residual():
     """s2 after one M-step equals sum P |x - R y - t|^2 / (3 N_P) for the R, t of that step."""
     X, xw, Y, Yn, yw, R0, t0, _ = _toy_problem(B=1)
