@@ -210,6 +210,11 @@ def _class_model(cls, n_coarse: int, n_fine: int, yaws: int, generic: bool) -> _
     return _ClassModel(cls, Yc, Nc, Yf, Nf, np.array(keep))
 
 
+def _evenly(a: np.ndarray, n: int) -> np.ndarray:
+    """At most ``n`` rows of ``a`` at even strides."""
+    return a if len(a) <= n else a[np.linspace(0, len(a) - 1, n).round().astype(int)]
+
+
 def _best_per_owner(cost: np.ndarray, owner: np.ndarray, n: int, keep: int) -> np.ndarray:
     """Indices of the ``keep`` lowest-cost hypotheses of each of the ``n`` owners (ties: the earlier first)."""
     sel = []
@@ -240,12 +245,18 @@ class MeshPose:
     ``icp_iters`` of the fine stage, ``min_points`` below which the status is "too_few_points", and the
     statistical outlier removal's ``outlier_k`` neighbours and ``outlier_ratio`` (std multiples; over each
     point's pixel window for depth images, :func:`~tablesim.perception.pointcloud.mask_points_without_outliers`,
-    with a KD-tree for point clouds).
+    with a KD-tree for point clouds). ``n_first``/``m_first``: the first halving round's point budgets (even
+    subsets of the coarse observed and model points; 0: the coarse sets), for ranking all initial rotations;
+    ``icp_half``: the first ICP iterations (of ``icp_iters``) run on every other fine observed point.
 
     Speed (issue 22 item 8, ``tools/bench_pose.py``): the registration keeps float32 out of subnormal numbers,
-    lets only the visible model points into the CPD E-step and the nearest-point search, and forms each (B, M, N)
-    array once. The search itself (points, initial rotations, schedule, iterations) is as before: cutting it
-    (fewer coarse points, a shorter schedule, fewer fine CPD or ICP iterations) cost the jug's AUC, BOP AR_MSSD /
+    lets only the visible model points into the CPD E-step and the nearest-point search, forms each (B, M, N)
+    array once (the nearest-point scores too, as one augmented product), finds the visible points from ``n . y``
+    and one small product per iteration, and rotates large numpy batches by a polar iteration instead of batched
+    SVDs. Of the search, only the first round's points (48 observed, 128 model instead of 80 / 192), the fine
+    CPD (3 iterations instead of 4) and the first 5 ICP iterations' points (half) were cut: these kept the ADD-S
+    AUC of thesis scenes, clean and heavy noise, within 0.05 and the demo set's BOP AR (it rose); fewer coarse
+    points in the later round, a shorter schedule or fewer ICP iterations cost the jug's AUC, BOP AR_MSSD /
     AR_MSPD or a synthetic case with 20 % outliers, depending on the cut.
 
     Noisy depth (``__call__`` only): when the estimated noise std inside a mask (:func:`depth_noise_level`) is
@@ -261,9 +272,10 @@ class MeshPose:
     def __init__(self, catalog=None, backend: str = "numpy", device: str | None = None, dtype: str = "float32",
                  w: float = 0.1, yaws: int = 6, generic: bool = True,
                  schedule: tuple[tuple[int, int], ...] = ((4, 8), (8, 2)), n_coarse: int = 80,
-                 n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 4,
+                 n_fine: int = 250, m_coarse: int = 192, m_fine: int = 600, fine_cpd_iters: int = 3,
                  icp_iters: int = 10, min_points: int = 30, outlier_k: int = 8, outlier_ratio: float = 2.0,
-                 denoise_above: float = 0.004, denoise_target: float = 0.004, denoise_max_radius: int = 6):
+                 denoise_above: float = 0.004, denoise_target: float = 0.004, denoise_max_radius: int = 6,
+                 n_first: int = 48, m_first: int = 128, icp_half: int = 5):
         if catalog is None:
 
             catalog = load_catalog()
@@ -279,6 +291,8 @@ class MeshPose:
         self.denoise_above, self.denoise_target = float(denoise_above), float(denoise_target)
         self.denoise_max_radius = int(denoise_max_radius)
         self._models: dict[str, _ClassModel] = {}
+        self.n_first, self.m_first = int(n_first), int(m_first)
+        self.icp_half = int(icp_half)
         #: after each call, per input: the camera-frame initial rotation the returned pose's hypothesis started
         #: from (None where too few points), e.g. to start a reference registration from the same place
         self.last_initial_rotations: list[np.ndarray | None] = []
@@ -330,17 +344,18 @@ class MeshPose:
         d = model.cls.diameter
         return _Instance(k, det, model, downsample_to(pts, self.n_coarse, d), downsample_to(pts, self.n_fine, d))
 
-    def _pack(self, clouds: list[np.ndarray], models: list[tuple[np.ndarray, np.ndarray]]):
-        B = len(clouds)
+    def _pack(self, clouds: list[np.ndarray], models: list[tuple[np.ndarray, np.ndarray]], owner: np.ndarray):
+        """The padded batch arrays of the hypotheses ``owner`` (indices into the per-instance ``clouds`` and
+        ``models``): each instance's arrays are padded once, then repeated by indexing."""
         N = max(len(c) for c in clouds)
         M = max(len(y) for y, _ in models)
-        X, xw = np.zeros((B, N, 3)), np.zeros((B, N))
-        Y, Yn, yw = np.zeros((B, M, 3)), np.zeros((B, M, 3)), np.zeros((B, M))
+        X, xw = np.zeros((len(clouds), N, 3)), np.zeros((len(clouds), N))
+        Y, Yn, yw = np.zeros((len(clouds), M, 3)), np.zeros((len(clouds), M, 3)), np.zeros((len(clouds), M))
         for b, (c, (y, n)) in enumerate(zip(clouds, models)):
             X[b, : len(c)], xw[b, : len(c)] = c, 1.0
             X[b, len(c):] = c[0]
             Y[b, : len(y)], Yn[b, : len(y)], yw[b, : len(y)] = y, n, 1.0
-        return tuple(self.bk.asarray(a) for a in (X, xw, Y, Yn, yw))
+        return tuple(self.bk.asarray(a[owner]) for a in (X, xw, Y, Yn, yw))
 
     def __call__(self, detections: list[Detection], depth: np.ndarray, camera) -> list[PoseEstimate]:
         """One ``PoseEstimate`` per detection (status "too_few_points" when its mask has too little depth)."""
@@ -396,8 +411,7 @@ class MeshPose:
             Rs = R_cam_world[None] @ inst.model.R_world
             c = inst.coarse.mean(axis=0)
             # translation: the centroid of the model points facing the camera onto the observed centroid
-            n = np.einsum("hij,mj->hmi", Rs, inst.model.Nc)
-            front = (n @ c) < 0
+            front = (Rs.swapaxes(1, 2) @ c) @ inst.model.Nc.T < 0  # (R n) . c = n . (R^T c)
             mu = np.einsum("hm,mj->hj", front, inst.model.Yc) / np.maximum(front.sum(1), 1)[:, None]
             R0.append(Rs)
             t0.append(-np.einsum("hij,hj->hi", Rs, mu))  # centred: c is subtracted
@@ -409,9 +423,14 @@ class MeshPose:
         R, t = bk.asarray(R0), bk.asarray(np.concatenate(t0))
         s2 = None
         # ---- coarse CPD with successive halving: all hypotheses a few iterations, then the best ones on
-        for iters, keep in self.schedule:
-            X, xw, Y, Yn, yw = self._pack([insts[i].coarse - centre[i] for i in owner],
-                                          [(insts[i].model.Yc, insts[i].model.Nc) for i in owner])
+        for stage, (iters, keep) in enumerate(self.schedule):
+            if stage == 0 and self.n_first:  # the first round on even subsets of the coarse points
+                first = [_evenly(inst.coarse, self.n_first) - c for inst, c in zip(insts, centre)]
+                X, xw, Y, Yn, yw = self._pack(first, [(_evenly(inst.model.Yc, self.m_first),
+                                                       _evenly(inst.model.Nc, self.m_first)) for inst in insts], owner)
+            else:
+                X, xw, Y, Yn, yw = self._pack([inst.coarse - c for inst, c in zip(insts, centre)],
+                                              [(inst.model.Yc, inst.model.Nc) for inst in insts], owner)
             eye = bk.asarray(-centre[owner])
             R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, iters, s2=s2, eye=eye)
             inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.006, eye=eye)
@@ -420,12 +439,17 @@ class MeshPose:
             sel_t = bk.asindex(sel)
             R, t, s2 = R[sel_t], t[sel_t], s2[sel_t]
         # ---- fine: CPD on more points, point-to-plane ICP, final score
-        X, xw, Y, Yn, yw = self._pack([insts[i].fine - centre[i] for i in owner],
-                                      [(insts[i].model.Yf, insts[i].model.Nf) for i in owner])
+        X, xw, Y, Yn, yw = self._pack([inst.fine - c for inst, c in zip(insts, centre)],
+                                      [(inst.model.Yf, inst.model.Nf) for inst in insts], owner)
         eye = bk.asarray(-centre[owner])
         if self.fine_cpd_iters:
             R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, self.fine_cpd_iters, s2=s2, eye=eye)
-        R, t, step = reg.icp_point_to_plane(bk, X, xw, Y, Yn, yw, R, t, self.icp_iters, eye=eye)
+        h = min(self.icp_half, self.icp_iters)
+        if h:  # the first iterations on every other observed point
+            R, t, _ = reg.icp_point_to_plane(bk, X[:, ::2], xw[:, ::2], Y, Yn, yw, R, t, h, eye=eye,
+                                             total=self.icp_iters)
+        R, t, step = reg.icp_point_to_plane(bk, X, xw, Y, Yn, yw, R, t, self.icp_iters - h, eye=eye, first=h,
+                                            total=self.icp_iters)
         inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.004, eye=eye)
         inl, viol, step = bk.numpy(inl), bk.numpy(viol), bk.numpy(step)
         cost = 1.0 - inl + viol

@@ -154,15 +154,57 @@ def sq_dists(bk: Backend, X, Q):
     return bk.clip_min(d, 0.0)
 
 
-def front_facing(bk: Backend, Q, Yn, R, yw, eye):
-    """(B, M) 0/1: the posed model points whose normal faces the camera centre ``eye`` (B, 3), times ``yw``."""
-    n = Yn @ R.swapaxes(1, 2)
-    f = rowdot(bk, n, Q - eye[:, None, :]) < 0
+def front_facing(bk: Backend, Yn, yny, R, t, yw, eye):
+    """(B, M) 0/1: the posed model points whose normal faces the camera centre ``eye`` (B, 3), times ``yw``.
+    ``yny`` (B, M): ``rowdot(Yn, Y)`` of the model points, which stays the same over the iterations: the posed
+    normal's dot product with the ray from the eye, ``R n . (R y + t - eye) = n . y + n . R^T (t - eye)``, is
+    then a (B, M, 3) x (B, 3, 1) product."""
+    v = R.swapaxes(1, 2) @ (t - eye)[:, :, None]
+    f = (yny + (Yn @ v)[:, :, 0]) < 0
     return f * yw
 
 
+#: entries of the flattened 3x3 matrix whose products give its cofactors: C = X[_C1] X[_C2] - X[_C3] X[_C4]
+_C1, _C2 = np.array([4, 5, 3, 2, 0, 1, 1, 2, 0]), np.array([8, 6, 7, 7, 8, 6, 5, 3, 4])
+_C3, _C4 = np.array([5, 3, 4, 1, 2, 0, 2, 0, 1]), np.array([7, 8, 6, 8, 6, 7, 4, 5, 3])
+#: from this batch size on, numpy's rotations come from the polar iteration (numpy's batched SVD costs ~5-10 us
+#: per 3x3 matrix; the iteration's cost is mostly per call)
+POLAR_MIN_BATCH = 48
+
+
+def _polar_rotations(A: np.ndarray, iters: int = 8):
+    """(B, 3, 3) float64 orthogonal polar factors of A by Newton's iteration with Higham's scaling,
+    ``X <- (g X + X^{-T} / g) / 2``, ``g = (|X^{-1}| / |X|)^(1/2)``, in the flat (9, B) layout (the inverse
+    from cofactors), and (B,) bool: the rows where it is the Kabsch rotation (det A clearly positive, converged);
+    the polar factor of a matrix with det > 0 is U V^T of its SVD, the Kabsch rotation."""
+    X = np.ascontiguousarray(A.reshape(-1, 9).T, dtype=np.float64)
+    scale = np.sqrt(np.einsum("ib,ib->b", X, X))
+    X = X / np.maximum(scale, 1e-300)
+    ok = (X[:3] * (X[_C1[:3]] * X[_C2[:3]] - X[_C3[:3]] * X[_C4[:3]])).sum(axis=0) > 1e-9
+    X[:, ~ok] = np.eye(3).reshape(9, 1)
+    for _ in range(iters):
+        C = X[_C1] * X[_C2] - X[_C3] * X[_C4]  # det(X) X^{-T}
+        C /= (X[:3] * C[:3]).sum(axis=0)
+        g = np.sqrt(np.sqrt(np.einsum("ib,ib->b", C, C) / np.einsum("ib,ib->b", X, X)))
+        X = 0.5 * (g * X + C / g)
+    R = X.T.reshape(-1, 3, 3)
+    err = np.abs(R @ R.swapaxes(1, 2) - np.eye(3)).max(axis=(1, 2))
+    return R, ok & (err < 1e-9)
+
+
 def proper_rotation(bk: Backend, A):
-    """Closest rotations U diag(1, 1, det(U V^T)) V^T to the (B, 3, 3) matrices A (Kabsch/Umeyama)."""
+    """Closest rotations U diag(1, 1, det(U V^T)) V^T to the (B, 3, 3) matrices A (Kabsch/Umeyama).
+
+    numpy, large batches: from :func:`_polar_rotations` where det A > 0, the SVD for the other rows."""
+    if bk.lib == "numpy" and len(A) >= POLAR_MIN_BATCH:
+        R, ok = _polar_rotations(A)
+        if not ok.all():
+            R[~ok] = _svd_rotation(bk, A[~ok])
+        return R.astype(A.dtype)
+    return _svd_rotation(bk, A)
+
+
+def _svd_rotation(bk: Backend, A):
     U, _, Vh = bk.xp.linalg.svd(A)
     d = bk.xp.linalg.det(U @ Vh)
     ones = d * 0 + 1
@@ -230,9 +272,10 @@ def cpd_rigid(bk: Backend, X, xw, Y, Yn, yw, R, t, w: float = 0.1, iters: int = 
     eye = _zeros_eye(bk, X, eye)
     Nn = bk.clip_min(xw.sum(axis=1), 1.0)
     XX = rowdot(bk, X, X)
+    yny = rowdot(bk, Yn, Y)
     for _ in range(iters):
         Q = posed(bk, Y, R, t)
-        vis = front_facing(bk, Q, Yn, R, yw, eye) if visibility else yw
+        vis = front_facing(bk, Yn, yny, R, t, yw, eye) if visibility else yw
         vis = bk.where((vis.sum(axis=1) > 3)[:, None], vis, yw)  # never let the model vanish
         pi = vis / bk.clip_min(vis.sum(axis=1), 1.0)[:, None]
         if s2 is None:
@@ -272,9 +315,10 @@ def nearest_visible(bk: Backend, X, Q, vis):
     as the problem with the most visible ones has more) take part."""
     idx = bk.visible_first(vis)
     Qv, vis_v = bk.gather_rows(Q, idx), bk.take(vis, idx)
-    E = X @ Qv.swapaxes(1, 2)
-    E *= -2.0
-    E += (rowdot(bk, Qv, Qv) + (1.0 - vis_v) * 1e6)[:, None, :]
+    # |q|^2 - 2 x . q (+ a penalty on the invisible padding) as one product of augmented coordinates
+    # [x, 1] and [-2 q, |q|^2 + penalty]: the (B, N, M) array is written once
+    lead = rowdot(bk, Qv, Qv) + (1.0 - vis_v) * 1e6
+    E = bk.concat([X, X[:, :, :1] * 0 + 1], 2) @ bk.concat([Qv * -2.0, lead[:, :, None]], 2).swapaxes(1, 2)
     j = bk.take(idx, E.argmin(axis=2))
     q = bk.gather_rows(Q, j)
     dx = X - q
@@ -283,19 +327,23 @@ def nearest_visible(bk: Backend, X, Q, vis):
 
 
 def icp_point_to_plane(bk: Backend, X, xw, Y, Yn, yw, R, t, iters: int = 10, max_dist: float = 0.01,
-                       min_dist: float = 0.003, visibility: bool = True, eye=None):
+                       min_dist: float = 0.003, visibility: bool = True, eye=None, first: int = 0,
+                       total: int | None = None):
     """Batched point-to-plane ICP: each observation to its nearest visible posed model point, residual along
     that point's normal, weights ``1 / (1 + (d / tau)^2)`` cut at ``3 tau``, ``tau`` shrinking from
     ``max_dist`` to ``min_dist``. Returns ``(R, t, step)``, ``step`` (B,) the norm of the last update
-    (rotation vector in rad and translation in m)."""
+    (rotation vector in rad and translation in m). ``first`` and ``total``: these are iterations ``first ..
+    first + iters - 1`` of a schedule of ``total`` (default ``iters``), so one run can go on from another."""
     eye = _zeros_eye(bk, X, eye)
     step = None
-    for it in range(iters):
-        tau = max_dist * (min_dist / max_dist) ** (it / max(1, iters - 1))
+    yny = rowdot(bk, Yn, Y)
+    total = iters if total is None else total
+    for it in range(first, first + iters):
+        tau = max_dist * (min_dist / max_dist) ** (it / max(1, total - 1))
         Q = posed(bk, Y, R, t)
-        vis = front_facing(bk, Q, Yn, R, yw, eye) if visibility else yw
+        vis = front_facing(bk, Yn, yny, R, t, yw, eye) if visibility else yw
         j, q, d = nearest_visible(bk, X, Q, vis)
-        n = bk.gather_rows(Yn @ R.swapaxes(1, 2), j)
+        n = bk.gather_rows(Yn, j) @ R.swapaxes(1, 2)
         wgt = xw * (d < 3.0 * tau) / (1.0 + (d / tau) ** 2)
         r = rowdot(bk, X - q, n)  # (B, N)
         J = bk.concat([bk.cross(q, n), n], 2)
@@ -325,9 +373,9 @@ def fit_scores(bk: Backend, X, xw, Y, Yn, yw, R, t, depth, K, tau: float = 0.005
     camera centre in the coordinates of X and Y (default the origin: X in the camera frame)."""
     eye = _zeros_eye(bk, X, eye)
     Q = posed(bk, Y, R, t)
-    vis = front_facing(bk, Q, Yn, R, yw, eye)
+    vis = front_facing(bk, Yn, rowdot(bk, Yn, Y), R, t, yw, eye)
     j, q, d = nearest_visible(bk, X, Q, vis)
-    n = bk.gather_rows(Yn @ R.swapaxes(1, 2), j)
+    n = bk.gather_rows(Yn, j) @ R.swapaxes(1, 2)
     d_plane = abs(rowdot(bk, X - q, n))
     Nn = bk.clip_min(xw.sum(axis=1), 1.0)
     inl = (xw * ((d_plane < tau) & (d < lateral))).sum(axis=1) / Nn
