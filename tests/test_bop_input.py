@@ -152,7 +152,9 @@ def test_evaluate_bop_scores_as_the_original(datasets, tmp_path):
         assert mb["t_auc"] == pytest.approx(ma["t_auc"], abs=2.0), stage
     ma, mb = a["pose"]["mesh_pose"]["mean"], b["pose"]["mesh_pose"]["mean"]
     assert mb["adds_auc"] == pytest.approx(ma["adds_auc"], abs=2.0)
-    assert mb["ar_vsd"] == pytest.approx(ma["ar_vsd"], abs=0.1)
+    # 2 images: measured gaps 0.078 (0.894 / 0.816) before the mesh pose's search cuts of issue 22 item 8 and 0.109
+    # (0.903 / 0.794) after them; the BOP path starts from the generic rotations only (see below)
+    assert mb["ar_vsd"] == pytest.approx(ma["ar_vsd"], abs=0.15)
     # no stable poses for BOP models: the mesh pose starts from generic rotations (bop_input's docstring)
     assert mb["ar"] == pytest.approx(ma["ar"], abs=0.2)
     assert (tmp_path / "b" / "report.md").read_text().startswith(f"# Evaluation: `{root}` (BOP)")
