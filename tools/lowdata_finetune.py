@@ -32,8 +32,8 @@ def cells(report: Path) -> dict:
     seg, pose = r["segmentation"], r["pose"]
     row = {"det": seg["detection_rate"], "err": seg["error_rate"], "map": seg["mask_ap"]["mAP"],
            "iou": seg["iou"]["mean"]}
-    for name in ("mask_pose", "mesh_pose"):
-        row[name] = (pose[name]["all"]["adds_auc"], pose[name]["all"]["lt_2cm"])
+    for name, key in (("mask_pose", "t_auc"), ("mesh_pose", "adds_auc")):  # mask pose: a position only
+        row[name] = (pose[name]["all"][key], pose[name]["all"]["lt_2cm"])
     return row
 
 
@@ -77,9 +77,10 @@ def main() -> None:
              f"protocol: 107 thesis scenes (91 train, 16 val, seed 103), {args.epochs} network epochs (augment "
              f"medium) and {args.classifier_epochs} classifier epochs; tested on {args.test} new thesis scenes (seed "
              "202). Segmentation in % (detected, wrong class among the detected), COCO mask mAP, mean IoU of the "
-             "matched masks; pose from the predicted masks (thesis Table 4.5): ADD-S AUC and share < 2 cm.", "",
-             "| network | detected % | wrong class % | mask mAP | IoU | mask pose ADD-S AUC / <2cm | mesh pose ADD-S "
-             "AUC / <2cm |", "|---|---:|---:|---:|---:|---:|---:|"]
+             "matched masks; pose from the predicted masks (thesis Table 4.5): the mask pose's position AUC (it has "
+             "no rotation) and the mesh pose's ADD-S AUC, each with its share < 2 cm.", "",
+             "| network | detected % | wrong class % | mask mAP | IoU | mask pose position AUC / <2cm | mesh pose "
+             "ADD-S AUC / <2cm |", "|---|---:|---:|---:|---:|---:|---:|"]
     for name, c in rows.items():
         lines.append(f"| {name} | {c['det']:.1f} | {c['err']:.2f} | {c['map']:.3f} | {c['iou']:.3f} | "
                      f"{c['mask_pose'][0]:.1f} / {c['mask_pose'][1]:.1f} | {c['mesh_pose'][0]:.1f} / "
