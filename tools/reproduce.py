@@ -241,7 +241,7 @@ STEPS: dict[str, Step] = {
                        "--classifier-epochs", "24", minutes=70),
     "seg_30ep": train("data/repro/seg_30ep.pt", SEG_DATA, "--epochs", "30", "--augment", "medium", "--seed", "0",
                       "--classifier-epochs", "24", minutes=125),
-    "seg_ld20": train("data/lowdata/seg_finetune.pt", (LOWDATA_TRAIN,), "--epochs", "20", "--augment", "medium",
+    "seg_ld20": train("data/lowdata/seg_finetune.pt", (LOWDATA_TRAIN,), "--epochs", "8", "--augment", "medium",
                       "--classifier-epochs", "12", "--seed", "0", "--init", SHIPPED, "--lr", "0.001", minutes=15),
     "seg_ld40": train("data/repro/seg_ld40.pt", (LOWDATA_TRAIN,), "--epochs", "40", "--augment", "medium",
                       "--classifier-epochs", "12", "--seed", "0", "--init", SHIPPED, "--lr", "0.001", minutes=25),
@@ -623,7 +623,7 @@ def table_44() -> Table:
 T45_NETWORKS = (("40 epochs", "shipped", "ours: shipped segmenter (15 epochs, 1890 images)"),
                 ("80 epochs", "e30ep", "ours: 30 epochs, same data"),
                 ("40 epochs (ld)", "ld40", "ours: fine-tuned 40 epochs on 91 images"),
-                ("20 epochs (ld)", "ld20", "ours: fine-tuned 20 epochs on 91 images"),
+                ("20 epochs (ld)", "ld20", "ours: fine-tuned 8 epochs on 91 images (tools/lowdata_finetune.py)"),
                 ("40 epochs (noise)", "noise", "ours: shipped, `--noise thesis`"))
 
 
