@@ -352,6 +352,12 @@ def test_cli_objects_add_list_show(files, tmp_path, capsys):
     assert image.shape == (256 * 3, 1024, 3) and image.std() > 10  # 4 views, then 6 stable poses in 2 rows
     assert main(["objects", "add", str(files["box"]), "--catalog", str(root)]) == 2  # mm read as m: refused
     assert "--units mm" in capsys.readouterr().err
+    assert main(["objects", "add", str(files["box"]), "--units", "mm", "--name", "crate2", "--origin", "keep",
+                 "--catalog", str(root)]) == 2  # its origin is a corner: it cannot keep it
+    assert "keep its origin" in capsys.readouterr().err
+    assert main(["objects", "add", str(files["can"]), "--origin", "keep", "--catalog", str(root)]) == 0
+    entry = {c["name"]: c for c in json.loads((root / "catalog.json").read_text())["classes"]}
+    assert entry["can"]["file_origin"] == [0.0, 0.0, 0.0] and entry["crate"]["file_origin"] != [0.0, 0.0, 0.0]
 
 
 def test_the_diameter_of_a_dense_scan_is_exact_without_an_all_pairs_matrix():

@@ -398,7 +398,7 @@ def _cmd_objects_add(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     names = add_objects(args.paths, args.catalog, names=args.name, units=args.units, symmetry=args.symmetry,
-                        collision=_collision_config(args))
+                        collision=_collision_config(args), origin=args.origin)
     print(f"imported {', '.join(names)} into {args.catalog} ({time.perf_counter() - t0:.2f} s)")
     return _print_catalog(args.catalog, names)
 
@@ -479,6 +479,9 @@ def _add_objects_parser(sub) -> None:
     add.add_argument("--symmetry", choices=list(SYMMETRY_MODES), default="auto",
                      help="auto: detect rotations that map the mesh onto itself and a z axis of revolution")
     add.add_argument("--catalog", default="catalog", help=f"{where}; default ./catalog")
+    add.add_argument("--origin", choices=["centre", "keep"], default="centre",
+                     help="centre: re-centre on the bounding box, poses stay those of the file (file_origin); keep: "
+                          "a mesh already centred keeps its coordinates (refused when it is not)")
     _add_collision_options(add)
     add.set_defaults(func=_cmd_objects_add)
     bop = osub.add_parser("import-bop", help="import a BOP models/ or models_eval/ folder (mm, models_info.json), "

@@ -312,11 +312,12 @@ def _numbers(a) -> list[float]:
 
 def add_objects(paths: Sequence[str | Path], catalog_dir: str | Path, names: Sequence[str] | None = None,
                 units: str = "m", symmetry: str = "auto", sets: Sequence[str] = ("imported",),
-                collision: CollisionConfig | None = None) -> list[str]:
+                collision: CollisionConfig | None = None, origin: str = "centre") -> list[str]:
     """Import mesh files into the catalog folder ``catalog_dir`` (made when missing); returns the new names.
 
     Category ids continue after the catalog's largest. ``names`` (one per path) default to the file stems.
-    Raises (and leaves the catalog as it was) on any bad file, a name or id already taken, or a bad option.
+    ``origin``: ``centre`` or ``keep`` (:func:`prepare`). Raises (and leaves the catalog as it was) on any bad
+    file, a name or id already taken, or a bad option.
     """
     paths = [Path(p) for p in paths]
     if not paths:
@@ -326,7 +327,7 @@ def add_objects(paths: Sequence[str | Path], catalog_dir: str | Path, names: Seq
     classes, infos = read_catalog_files(catalog_dir)
     next_id = max((int(c["category_id"]) for c in classes), default=0) + 1
     prepared = [prepare(p, names[i] if names else clean_name(p.stem), next_id + i, units, symmetry, sets,
-                        collision=collision) for i, p in enumerate(paths)]
+                        collision=collision, origin=origin) for i, p in enumerate(paths)]
     write_catalog(catalog_dir, prepared, [str(p) for p in paths])
     return [p.name for p in prepared]
 
