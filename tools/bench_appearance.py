@@ -36,7 +36,7 @@ from tablesim.render import Renderer  # noqa: E402
 from tablesim.scene import sample_scene  # noqa: E402
 from tablesim.seeding import sample_rng  # noqa: E402
 
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import machine, publish  # noqa: E402
 
 MODES = ("hue", "texture", "random_texture")
 
@@ -130,9 +130,7 @@ def main() -> None:
               "away, `Renderer._warm_up`); `random_texture` paints new textures into each sample's model, and the "
               "renderer uploads just those (dynamic textures, `tablesim.render.DYNAMIC_TEXTURE_PREFIX`) into the "
               "context it has: before that, a new context per sample (and its throw-away draw) made it 2.5x hue."]
-    path = write_section("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    print(f"wrote {path}")
+    publish("\n".join(lines) + "\n", write=True)
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ from tablesim.presets import load_preset  # noqa: E402
 from tablesim.render import Renderer  # noqa: E402
 from tablesim.scene import sample_view  # noqa: E402
 
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import machine, publish  # noqa: E402
 
 
 def main() -> None:
@@ -63,9 +63,7 @@ def main() -> None:
     lines += ["", "`randomized` adds up to four lights (one casting shadows, as the thesis' key light), two "
               "procedural textures (a new render context per sample, whose first colour draw is thrown away) and "
               "a head pan; with views, one settle serves every view of a layout."]
-    path = write_section("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    print(f"wrote {path}")
+    publish("\n".join(lines) + "\n", write=True)
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 
 import tablesim  # noqa: E402,F401  (registers the env ids)
 
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import machine, publish  # noqa: E402
 
 ENV_ID = "tablesim/TableTop-v0"
 
@@ -79,9 +79,7 @@ def main() -> None:
              f"| 1 env | {single:.1f} | 1.00 |", f"| AsyncVectorEnv, 2 envs | {double:.1f} | {double / single:.2f} |",
              "", "`context=\"spawn\"` is required (a fork after a GL context is refused). The issue's goal is "
              "1.7x on 2 cores."]
-    path = write_section("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    print(f"wrote {path}")
+    publish("\n".join(lines) + "\n", write=True)
     assert np.isfinite(double)
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from randomization_gain import TABLESIM, run  # noqa: E402
 
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import machine, publish  # noqa: E402
 
 SECTION = "## Low data: fine-tuning"
 
@@ -90,9 +90,7 @@ def main() -> None:
               "1890 thesis-style scenes of other seeds, a nearer start than COCO's photographs: this measures what "
               "tablesim's own transfer recipe gives a user with a few images, not the thesis' domain gap.", "",
               "Commands:", "", "```bash", *log, "```"]
-    path = write_section("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    print(f"wrote {path}")
+    publish("\n".join(lines) + "\n", write=True)
 
 
 if __name__ == "__main__":

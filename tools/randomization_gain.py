@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import machine, publish  # noqa: E402
 
 TABLESIM = str(Path(sys.executable).parent / "tablesim")
 
@@ -93,9 +93,7 @@ def main() -> None:
               "that finds little loses little, so the goal counts only where the randomized model is as good as the "
               "plain one on plain scenes.", "", "Commands:", "", "```bash",
               *log, "```"]
-    path = write_section("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    print(f"wrote {path}")
+    publish("\n".join(lines) + "\n", write=True)
 
 
 if __name__ == "__main__":
