@@ -316,11 +316,11 @@ def add_class_meshes(spec: mujoco.MjSpec, cls: ObjectClass, texcoords: dict | No
         spec.add_mesh(name=f"mesh_{cls.name}_part{k:02d}", uservert=vertices.ravel(), userface=faces.ravel())
 
 
-def add_object_geoms(body, name: str, cls: ObjectClass, look) -> None:
-    """The geoms of one object on its ``body``: the drawn mesh geom ``name`` first (``look``: its ``add_geom``
-    keywords of colour and material, ``_look``, or an rgba), then, for a decomposed class, one collision geom
-    ``{name}_part{k:02d}`` per part (see the module docstring)."""
-    look = dict(look) if isinstance(look, dict) else {"rgba": list(look)}
+def add_object_geoms(body, name: str, cls: ObjectClass, rgba, material: str | None = None) -> None:
+    """The geoms of one object on its ``body``: the drawn mesh geom ``name`` first (colour ``rgba``, and its
+    ``material`` if any: ``_look``), then, for a decomposed class, one collision geom ``{name}_part{k:02d}`` per
+    part (see the module docstring)."""
+    look = {"rgba": list(rgba), **({"material": material} if material else {})}
     decomposed = cls.collision == "decomposed"
     mass_in_parts = decomposed and not cls.visual_watertight
     drawn = dict(contype=0, conaffinity=0) if decomposed else {}
@@ -367,7 +367,7 @@ def compose(preset: Preset, placements, colours, lights: dict | None, catalog: C
         )
         body.add_freejoint(name=f"obj_{i:02d}_free")
         add_object_geoms(body, f"obj_{i:02d}_{p.cls.name}", p.cls,
-                         _look(spec, preset.appearance, i, looks.get(p.cls.name), rgba, finish))
+                         **_look(spec, preset.appearance, i, looks.get(p.cls.name), rgba, finish))
     for k, (d, T) in enumerate(extras, start=1):
         _add_distractor(spec, k, d, T)
     try:
@@ -397,14 +397,15 @@ def _texcoords(cls: ObjectClass, mode: str) -> dict:
 
 
 def _look(spec: mujoco.MjSpec, mode: str, instance: int, own: str | None, rgba, finish: bool = False) -> dict:
-    """``add_geom`` keywords of object ``instance``'s look: its class's material (``own``, texture mode) or a
-    random texture slot of its own (random_texture), in white; else its hue colour ``rgba``, with its drawn
-    material finish (``finish``: specular/shininess, ``_object_finish``) whose rgba the geom's overrides."""
+    """``add_object_geoms`` keywords (``rgba``, ``material``) of object ``instance``'s look: its class's material
+    (``own``, texture mode) or a random texture slot of its own (random_texture), in white; else its hue colour
+    ``rgba``, with its drawn material finish (``finish``: specular/shininess, ``_object_finish``) whose rgba the
+    geom's overrides."""
     if mode == "random_texture":
         own = appearance.add_instance_slot(spec, instance)
     if own is not None:
-        return {"material": own, "rgba": list(appearance.WHITE)}
-    return {"rgba": list(rgba), **({"material": randomize.object_material(instance)} if finish else {})}
+        return {"rgba": appearance.WHITE, "material": own}
+    return {"rgba": rgba, "material": randomize.object_material(instance) if finish else None}
 
 
 #: MuJoCo geom types of the distractor shapes (``tablesim.randomize.DISTRACTOR_SHAPES``).
