@@ -684,6 +684,16 @@ def table_47() -> Table:
                      "objects; ours are Table 4.3's run for the same classes. " + why + ".",))
 
 
+def save_figure(fig, path: Path) -> Path:
+    """Lay out, write and close a matplotlib figure; returns ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def figure_44_curves(root: Path) -> Path | None:
     folder = root / STEPS["t43"].out
     if not (folder / "instances.csv").is_file():
@@ -712,11 +722,7 @@ def figure_44_curves(root: Path) -> Path | None:
            title="accuracy-threshold curve, all objects (thesis Fig. 4.4)")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    path = root / "docs" / "repro_fig4_4.png"
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, root / "docs" / "repro_fig4_4.png")
 
 
 def table_fig44() -> Table:
@@ -899,11 +905,7 @@ def figure_8(root: Path) -> Path | None:
         ax.set(title=f"{paper} (our {ours}) IoU", xlabel="sample", ylim=(0, 1.02))
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
-    fig.tight_layout()
-    path = root / "docs" / "repro_fig8.png"
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, root / "docs" / "repro_fig8.png")
 
 
 def table_fig8() -> Table:
