@@ -293,12 +293,11 @@ def init_weights(model: PanopticNet, init: dict, names: list[str], path) -> str:
     return f"initialised {len(taken)} of {len(state)} tensors from {path} ({how})"
 
 
-def init_classifier(path, names: list[str]):
-    """The instance classifier of checkpoint ``path`` (``--init``) to fine-tune, when it has one for the classes
-    ``names``; else None (a fresh one is fit)."""
-    if not path:
+def init_classifier(init: dict | None, names: list[str], path):
+    """The instance classifier of the loaded checkpoint ``init`` (``--init`` ``path``) to fine-tune, when it has
+    one for the classes ``names``; else None (a fresh one is fit)."""
+    if init is None:
         return None
-    init = load_checkpoint(path, check_classes=False)
     return build_classifier(init, path) if list(init["class_names"]) == list(names) else None
 
 
@@ -327,11 +326,11 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
         if (model_cfg.width, model_cfg.height) != (cfg.width, cfg.height):
             raise ConfigError(f"{out} was trained at {model_cfg.width}x{model_cfg.height}, not at "
                               f"{cfg.width}x{cfg.height}; resume with the same --resolution")
-    if ckpt is None and cfg.init:
-        init = load_checkpoint(cfg.init, check_classes=False)
+    init = load_checkpoint(cfg.init, check_classes=False) if cfg.init else None  # read once: network, classifier
+    if ckpt is None and init is not None:
         model_cfg = init_config(init, cfg, len(names))
     model = PanopticNet(model_cfg).to(device)
-    if ckpt is None and cfg.init:
+    if ckpt is None and init is not None:
         log(init_weights(model, init, names, cfg.init))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     start_epoch, step, history = 0, 0, []
@@ -420,7 +419,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     if cfg.classifier_epochs and (ran or regrouped or fitted != cfg.classifier_epochs):
         classifier, classifier_history = train_classifier(train_ds, val_ds, len(names), cfg.classifier_epochs,
                                                           cfg.seed, device, net=model, log=log,
-                                                          start=init_classifier(cfg.init, names))
+                                                          start=init_classifier(init, names, cfg.init))
         write_rows(out.with_name(out.stem + "_classifier.csv"), classifier_history,
                    ("epoch", "train_loss", "train_acc", "val_acc", "instances", "network_instances", "seconds"))
         save(classifier, classifier_history)
