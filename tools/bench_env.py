@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 from tablesim.envs.policies import ScriptedGraspPolicy, run_episode  # noqa: E402
 from tablesim.envs.tabletop import TableTopEnv  # noqa: E402
 
-from bench_render import machine, publish  # noqa: E402
+from bench_render import command_line, machine, parse_sizes, publish  # noqa: E402
 
 SECTION = "## Environment"
 RESETS = 3  # timed resets per row (after one warm-up)
@@ -114,8 +114,8 @@ def main(argv=None) -> int:
     ap.add_argument("--pick-episodes", type=int, default=0, help="also run the scripted grasp over N episodes")
     ap.add_argument("--no-write", action="store_true", help="print only, do not update docs/benchmarks.md")
     args = ap.parse_args(argv)
-    sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",") if s.strip()]
-    cmd = "python tools/bench_env.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    sizes = parse_sizes(args.sizes)
+    cmd = command_line(__file__, argv)
     parts = [
         f"{SECTION}\n\n`{cmd.strip()}` — `TableTopEnv` (preset `thesis`, `joint_delta`, task `observe`, 10 Hz "
         f"control = 50 physics steps of 2 ms), {args.steps} random-action steps per row after one warm-up, "

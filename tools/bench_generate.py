@@ -29,7 +29,7 @@ from tablesim.render import Renderer  # noqa: E402
 from tablesim.scene import sample_scene  # noqa: E402
 from tablesim.seeding import sample_rng  # noqa: E402
 
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import command_line, machine, write_section  # noqa: E402
 
 SECTION = "## Dataset generation"
 NOTES = """
@@ -128,7 +128,7 @@ def main(argv=None) -> int:
             + f". After the first tenth: min {min(after_warmup):.0f} MB, max {max(after_warmup):.0f} MB.\n"
         )
     per_core_50k = 50_000 * two * 2 / 3600
-    cmd = "python tools/bench_generate.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    cmd = command_line(__file__, argv)
     text = (
         f"{SECTION}\n\n`{cmd.strip()}` — preset `{args.preset}`, 640x480, seed {args.seed}, on {machine()}.\n\n"
         + "\n".join(rows)

@@ -29,7 +29,7 @@ from tablesim.envs.tabletop import TableTopEnv  # noqa: E402
 from tablesim.ros.mcap import McapRecorder  # noqa: E402
 from tablesim.ros.sources import frame_of_env  # noqa: E402
 
-from bench_render import machine, publish  # noqa: E402
+from bench_render import command_line, machine, parse_sizes, publish  # noqa: E402
 
 SECTION = "## MCAP recording"
 ROWS = (("zstd", False), ("zstd", True), ("lz4", False), ("none", False))  # (compression, point clouds)
@@ -88,8 +88,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default="640x480,160x120")
     ap.add_argument("--no-write", action="store_true", help="print only, do not update docs/benchmarks.md")
     args = ap.parse_args(argv)
-    sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",") if s.strip()]
-    cmd = "python tools/bench_mcap.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    sizes = parse_sizes(args.sizes)
+    cmd = command_line(__file__, argv)
     text = "\n".join([
         f"{SECTION}\n\n`{cmd.strip()}` — `McapRecorder` on `TableTopEnv` (preset `thesis`, `rgbd` obs without "
         f"visibility passes, random `joint_delta` actions), {args.steps} steps per row after a warm-up, each "

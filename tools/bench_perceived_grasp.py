@@ -35,7 +35,7 @@ from tablesim.envs.policies import ScriptedGraspPolicy  # noqa: E402
 from tablesim.envs.tabletop import TableTopEnv  # noqa: E402
 from tablesim.perception.pipeline import Pipeline  # noqa: E402
 
-from bench_render import machine, publish  # noqa: E402
+from bench_render import command_line, machine, publish  # noqa: E402
 
 SECTION = "## Grasping with perceived poses"
 
@@ -114,7 +114,7 @@ def main(argv=None) -> int:
     truth = run(False, args.episodes, args.width, args.height, args.max_steps)
     seen = run(True, args.episodes, args.width, args.height, args.max_steps)
     same = all(a["target"] == b["target"] for a, b in zip(truth, seen))
-    cmd = "python tools/bench_perceived_grasp.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    cmd = command_line(__file__, argv)
     text = "\n".join([
         f"{SECTION}\n",
         f"`{cmd.strip()}` — `ScriptedGraspPolicy` (`ee_delta`, task `pick`, at most {args.max_steps} steps) on "

@@ -28,7 +28,7 @@ import gymnasium as gym  # noqa: E402
 from tablesim.envs.record import RecordEpisodes  # noqa: E402
 from tablesim.envs.tabletop import TableTopEnv  # noqa: E402
 
-from bench_render import machine, publish  # noqa: E402
+from bench_render import command_line, machine, parse_sizes, publish  # noqa: E402
 
 SECTION = "## HDF5 episode recording"
 ROWS = (("rgbd", "gzip"), ("rgbd", "none"), ("state", "gzip"))
@@ -97,8 +97,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default="640x480,160x120")
     ap.add_argument("--no-write", action="store_true", help="print only, do not update docs/benchmarks.md")
     args = ap.parse_args(argv)
-    sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",") if s.strip()]
-    cmd = "python tools/bench_record.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    sizes = parse_sizes(args.sizes)
+    cmd = command_line(__file__, argv)
     load = os.getloadavg()[0]
     rows = table(sizes, args.steps, args.episodes)
     load = f"load average {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"

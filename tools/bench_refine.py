@@ -44,7 +44,7 @@ from tablesim.perception.refine import (  # noqa: E402
 from tablesim.perception.segment import DegradedSegmenter, GroundTruthSegmenter  # noqa: E402
 from tablesim.seeding import stream  # noqa: E402
 
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import command_line, machine, write_section  # noqa: E402
 
 SECTION = "## Edge refinement"
 ROOT = Path(__file__).resolve().parent.parent
@@ -202,7 +202,7 @@ def main(argv=None) -> int:
             f"Time per image (one process):\n\n{timing(r)}\n\n"
             f"(whole evaluation {time.perf_counter() - t0:.0f} s)\n")
         print(parts[-1], flush=True)
-    cmd = "python tools/bench_refine.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    cmd = command_line(__file__, argv)
     c, t = summary["clutter"], summary["thesis"]
     text = (
         f"{SECTION}\n\n"

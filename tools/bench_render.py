@@ -102,6 +102,17 @@ def table(times: dict[str, list[float]]) -> str:
     return "\n".join(lines)
 
 
+def parse_sizes(text: str) -> list[tuple[int, int]]:
+    """``"640x480,160x120"`` -> [(640, 480), (160, 120)] (a bench's ``--sizes``)."""
+    return [tuple(int(x) for x in s.split("x")) for s in text.split(",") if s.strip()]
+
+
+def command_line(tool: str, argv=None) -> str:
+    """The command that ran ``tool`` (its ``__file__``) with ``argv`` (default: this process's arguments), as the
+    sections quote it: ``python tools/NAME.py ARGS``."""
+    return f"python tools/{Path(tool).name} " + " ".join(sys.argv[1:] if argv is None else argv)
+
+
 def publish(text: str, write: bool) -> int:
     """Print a section and, when asked, put it into docs/benchmarks.md; the tools' exit status (0)."""
     print(text)

@@ -31,7 +31,7 @@ from tablesim.rerun_log import RerunLog, open_stream, rerun  # noqa: E402
 from tablesim.scene import sample_scene  # noqa: E402
 from tablesim.seeding import sample_rng  # noqa: E402
 
-from bench_render import machine, publish  # noqa: E402
+from bench_render import command_line, machine, publish  # noqa: E402
 
 SECTION = "## rerun logging"
 
@@ -101,7 +101,7 @@ def main(argv=None) -> int:
     rendered = frames(args.samples, args.width, args.height)
     objects = statistics.fmean(len(f.objects) for f in rendered)
     text, empty = table(rendered)
-    cmd = "python tools/bench_rerun.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    cmd = command_line(__file__, argv)
     raw = args.width * args.height * (3 + 4 + 1) / 1024
     text = (
         f"{SECTION}\n\n`{cmd.strip()}` — `RerunLog.frame` of {args.samples} rendered `thesis` samples, "

@@ -23,7 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from tablesim.envs.tabletop import TableTopEnv  # noqa: E402
 
-from bench_render import machine, publish  # noqa: E402
+from bench_render import command_line, machine, parse_sizes, publish  # noqa: E402
 
 SECTION = "## Mesh robot (baxter_mesh)"
 ROBOTS = ("baxter", "baxter_mesh")
@@ -75,9 +75,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=2, help="alternating rounds per robot")
     ap.add_argument("--no-write", action="store_true", help="print only, do not update docs/benchmarks.md")
     args = ap.parse_args(argv)
-    sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",") if s.strip()]
+    sizes = parse_sizes(args.sizes)
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
-    cmd = "python tools/bench_robot.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    cmd = command_line(__file__, argv)
     text = "\n".join([
         f"{SECTION}\n\n`{cmd.strip()}` — `TableTopEnv(robot=...)` (preset `thesis`, `joint_delta`, task `observe`, "
         f"image modes with the default amodal visibility passes), {args.steps} random-action steps and {RESETS} "

@@ -30,7 +30,7 @@ import gymnasium as gym  # noqa: E402
 from tablesim.envs.record import RecordEpisodes  # noqa: E402
 from tablesim.envs.teleop import Teleop, image_writer, make_teleop_env, parse_keys, status_line  # noqa: E402
 
-from bench_render import machine, publish  # noqa: E402
+from bench_render import command_line, machine, parse_sizes, publish  # noqa: E402
 
 SECTION = "## Keyboard teleoperation loop"
 SCRIPT = "wwwwaaaaqqqqzzzzsssseeeexxxxdddd"  # moves on every axis, both ways: the arm stays in its workspace
@@ -124,8 +124,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default="320x240,160x120")
     ap.add_argument("--no-write", action="store_true", help="print only, do not update docs/benchmarks.md")
     args = ap.parse_args(argv)
-    sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",") if s.strip()]
-    cmd = "python tools/bench_teleop.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    sizes = parse_sizes(args.sizes)
+    cmd = command_line(__file__, argv)
     load = os.getloadavg()[0]
     rows = table(sizes, args.steps, args.rounds)
     load = f"load average {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
