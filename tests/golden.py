@@ -3,21 +3,34 @@
 A refactoring that must not change behaviour is checked against ``tests/golden/golden.json`` by
 ``tests/test_golden.py``. The bytes depend on the libraries that decide them (mujoco, numpy, opencv, ...) and on
 the GL renderer, so the file records those too and the test only compares on the same stack (the one the
-tested constraints file ``constraints.txt`` installs).
+tested constraints file ``constraints.txt`` installs). They also depend on the CPU's kind: numpy picks its SIMD
+kernels and OpenBLAS its BLAS kernels at run time (AVX-512 or AVX2), which round differently in the last bits of
+poses and model normals, and physics settling carries those bits into layouts and images. So the file holds one
+record per CPU kind (``cpu_signature``): the outputs must equal a record made on this stack, and where none of
+them matches, the record of this CPU kind names the differences; a CPU kind without a record is skipped, named.
 
-Record anew (only when a change of bytes is intended, and say why in the commit):
+Record anew (only when a change of bytes is intended, and say why in the commit); ``--write`` keeps only this
+machine's record (the others may be stale), ``--add`` adds or replaces this CPU kind's record and keeps the others
+(when nothing but the CPU differs):
 
     .venv/bin/python tests/golden.py --write
+    .venv/bin/python tests/golden.py --add
 """
 
 from __future__ import annotations
 
+import ctypes
+import glob
 import hashlib
 import json
 import math
+import os
+import platform
 import sys
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from tablesim import versions
 from tablesim.camera import DEFAULT_CAMERA
@@ -45,6 +58,32 @@ def stack() -> dict:
     """The library versions and the GL backend/renderer that decide the bytes (tablesim's own record of them,
     with torch and matplotlib, which decide the learned stage's numbers and the PNG plots)."""
     return versions.stack(extra=("torch", "matplotlib"))
+
+
+def cpu_signature() -> dict:
+    """What of the CPU decides the last bits: the machine, numpy's dispatched SIMD targets that this CPU runs
+    (e.g. ``X86_V3`` = AVX2, ``X86_V4`` = AVX-512) and the kernel set OpenBLAS chose (e.g. ``Haswell``)."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    return {"machine": platform.machine(), "numpy_simd": [f for f in __cpu_dispatch__ if __cpu_features__.get(f)],
+            "blas_core": _openblas_core()}
+
+
+def _openblas_core() -> str | None:
+    """The core type numpy's bundled OpenBLAS runs with (None when it cannot be asked)."""
+    for path in glob.glob(os.path.join(os.path.dirname(np.__file__) + ".libs", "*openblas*")):
+        lib = ctypes.CDLL(path)
+        for name in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename", "openblas_get_corename"):
+            fn = getattr(lib, name, None)
+            if fn is not None:
+                fn.restype = ctypes.c_char_p
+                return fn().decode()
+    return None
+
+
+def load_records() -> list[dict]:
+    """The golden records (one per CPU kind), each ``{"cpu", "stack", "generate", "evaluate"}``."""
+    return json.loads(GOLDEN_FILE.read_text())["records"]
 
 
 def file_digests(root: Path) -> dict[str, str]:
@@ -83,7 +122,8 @@ def evaluate_case(name: str, data: Path, out: Path) -> dict:
 
 def compute(out: Path, evaluations=tuple(EVALUATIONS)) -> dict:
     roots = {name: generate_case(name, out) for name in GENERATIONS}
-    result = {"stack": stack(), "generate": {n: file_digests(r) for n, r in roots.items()}, "evaluate": {}}
+    result = {"cpu": cpu_signature(), "stack": stack(), "generate": {n: file_digests(r) for n, r in roots.items()},
+              "evaluate": {}}
     for name in evaluations:
         result["evaluate"][name] = evaluate_case(name, roots[EVALUATIONS[name][0]], out)
     return result
@@ -107,13 +147,20 @@ def differences(want, got, path: str = "") -> list[str]:
     return [] if want == got else [f"{path}: {want!r} expected, {got!r} found"]
 
 
-if __name__ == "__main__":
-    if "--write" not in sys.argv:
-        sys.exit("usage: python tests/golden.py --write   (records tests/golden/golden.json)")
+def main(argv: list[str]) -> None:
+    if len(argv) != 1 or argv[0] not in ("--write", "--add"):
+        sys.exit("usage: python tests/golden.py --write | --add   (records tests/golden/golden.json)")
     sys.path.insert(0, str(Path(__file__).parent))
     with tempfile.TemporaryDirectory() as tmp:
         result = compute(Path(tmp))
+    kept = []
+    if argv[0] == "--add" and GOLDEN_FILE.exists():
+        kept = [r for r in load_records() if r["cpu"] != result["cpu"] and r["stack"] == result["stack"]]
     GOLDEN_FILE.parent.mkdir(exist_ok=True)
-    GOLDEN_FILE.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
+    GOLDEN_FILE.write_text(json.dumps({"records": [*kept, result]}, indent=1, sort_keys=True) + "\n")
     print(f"wrote {GOLDEN_FILE}: {sum(len(v) for v in result['generate'].values())} files, "
-          f"{len(result['evaluate'])} evaluations")
+          f"{len(result['evaluate'])} evaluations, CPU {result['cpu']}; {len(kept)} other records kept")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -181,3 +181,43 @@ def test_check_env_passes_on_the_mesh_robot():
     assert env.unwrapped.config["robot"] == "baxter_mesh"
     assert "robosuite" not in sys.modules  # its files are read, the package (and its heavy imports) never loaded
     env.close()
+
+
+def _rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """URDF rpy -> rotation matrix (R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+@pytest.mark.parametrize("robot", [
+    "baxter", pytest.param("baxter_mesh", marks=needs_robosuite)])
+@pytest.mark.parametrize("pan", [0.0, 0.6])
+def test_baxter_s_own_head_camera_sits_at_the_urdf_head_camera_frame(robot, pan):
+    """``baxter_head_camera`` is baxter_description's ``head_camera`` frame (joint head_pan: xyz (0.06, 0, 0.686)
+    about z from the torso; joint head_camera: xyz (0.12839, 0, 0.06368), rpy (1.75057, 0, pi/2) from the head),
+    looking along that frame's z with the image upright; it turns with the head pan."""
+    model = scene.base_model("table", robot)
+    data = mujoco.MjData(model)
+    data.qpos[model.jnt_qposadr[model.joint("head_pan").id]] = pan
+    mujoco.mj_forward(model, data)
+    torso = model.body("robot_torso").id
+    R_torso, p_torso = data.xmat[torso].reshape(3, 3), data.xpos[torso]
+    R_head = R_torso @ _rpy(0, 0, pan)
+    p_head = p_torso + R_torso @ np.array([0.06, 0, 0.686])
+    R_urdf = R_head @ _rpy(1.75057, 0, np.pi / 2)
+    p_urdf = p_head + R_head @ np.array([0.12839, 0, 0.06368])
+    cam = model.camera("baxter_head_camera").id
+    R_cam = data.cam_xmat[cam].reshape(3, 3)
+    np.testing.assert_allclose(data.cam_xpos[cam], p_urdf, atol=1e-6)
+    np.testing.assert_allclose(-R_cam[:, 2], R_urdf[:, 2], atol=1e-5)  # MuJoCo looks along -z: the URDF frame's z
+    np.testing.assert_allclose(R_cam[:, 0], -R_urdf[:, 0], atol=1e-5)  # image right: the robot's right at pan 0
+    assert R_cam[2, 1] > 0.9  # image up is world up, tilted with the display
+    down = np.degrees(np.arcsin(-R_urdf[2, 2]))
+    assert down == pytest.approx(10.30, abs=0.01)  # the display's tilt below horizontal
+    if pan == 0.0:
+        np.testing.assert_allclose(data.cam_xpos[cam], [0.18839, 0, 1.67968], atol=1e-5)  # as the MJCF comment says
+        table, _ = _table_fraction(model, data, camera="baxter_head_camera")
+        assert table == 0.0  # with the thesis lens it looks over the table: why the default mount is pitched 64 deg

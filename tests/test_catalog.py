@@ -340,11 +340,12 @@ def test_committed_assets_match_the_generator(tmp_path, monkeypatch):
 
 def test_the_builtin_classes_come_through_the_importer_byte_for_byte(tmp_path, monkeypatch):
     """make_meshes hands its meshes to the importer (prepare + write_catalog: the code of ``tablesim objects
-    add``): on the recorded stack the files are the committed bytes, and the loaded classes equal the committed
-    ones exactly (names, ids, symmetries, stable poses, model points)."""
-    from golden import GOLDEN_FILE, stack
+    add``): on the recorded stack the files are the committed bytes (the catalog's values exactly, equally likely
+    stable poses in any order), and the loaded classes equal the committed ones exactly (names, ids, symmetries,
+    stable poses, model points)."""
+    from golden import load_records, stack
 
-    if stack() != json.loads(GOLDEN_FILE.read_text())["stack"]:
+    if all(stack() != r["stack"] for r in load_records()):
         pytest.skip("the committed assets were made on the golden record's stack (install with -c constraints.txt)")
     make_meshes = _make_meshes(monkeypatch)
     built = make_meshes.build_all()
@@ -355,7 +356,17 @@ def test_the_builtin_classes_come_through_the_importer_byte_for_byte(tmp_path, m
     names = ["catalog.json", "models_info.json", *(f"meshes/{c.name}.obj" for c in load_catalog())]
     assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file()) == sorted(names)
     for name in names:
-        assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
+        if name != "catalog.json":
+            assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
+    # catalog.json: the same values exactly, but the order among equally likely stable poses (mirror images, whose
+    # probabilities differ in the last bits by the CPU's SIMD/BLAS kernels: an AVX2 machine lists some pairs the
+    # other way round from the AVX-512 one the assets were made on)
+    fresh_json, committed_json = (json.loads((d / "catalog.json").read_text()) for d in (tmp_path, committed))
+    for f, c in zip(fresh_json["classes"], committed_json["classes"], strict=True):
+        assert sorted(f["stable_probs"]) == sorted(c["stable_probs"]), c["name"]
+    _equate_poses_up_to_symmetry(fresh_json, committed_json)
+    assert fresh_json == committed_json
+    (tmp_path / "catalog.json").write_text(json.dumps(fresh_json))
     fresh, old = load_catalog(tmp_path), load_catalog(committed)
     assert fresh.names == old.names and fresh.category_ids == old.category_ids
     for a, b in zip(fresh, old, strict=True):

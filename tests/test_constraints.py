@@ -40,8 +40,10 @@ def test_every_declared_dependency_is_pinned():
 
 def test_the_golden_record_was_made_on_the_pinned_stack():
     pins = _pins()
-    recorded = json.loads((ROOT / "tests" / "golden" / "golden.json").read_text())["stack"]["versions"]
+    records = json.loads((ROOT / "tests" / "golden" / "golden.json").read_text())["records"]
     dist = {key: next((d for d in names if _name(d) in pins), names[0]) for key, names in versions.DECIDING.items()}
-    differ = {k: (v, pins.get(_name(dist.get(k, k)))) for k, v in recorded.items()
-              if k != "python" and v is not None and pins.get(_name(dist.get(k, k))) != v.split("+")[0]}
-    assert differ == {}
+    for record in records:
+        recorded = record["stack"]["versions"]
+        differ = {k: (v, pins.get(_name(dist.get(k, k)))) for k, v in recorded.items()
+                  if k != "python" and v is not None and pins.get(_name(dist.get(k, k))) != v.split("+")[0]}
+        assert differ == {}, record["cpu"]

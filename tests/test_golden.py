@@ -1,29 +1,52 @@
 """No change of behaviour: two fixed generations give the recorded bytes and fixed evaluations the recorded numbers.
 
-The record (``tests/golden/golden.json``, written by ``python tests/golden.py --write``) holds the library
-versions and GL renderer it was made with; on another stack the bytes may legitimately differ, so the comparison
-is skipped there with the differing versions named.
+The record (``tests/golden/golden.json``, written by ``python tests/golden.py --write``) holds one record per CPU
+kind, each with the library versions and GL renderer it was made with; on another stack the bytes may legitimately
+differ, so the comparison is skipped there with the differing versions named, and so it is on a CPU kind that has
+no record when the outputs match no other kind's (numpy's and OpenBLAS's kernels differ in the last bits).
 """
 
 from __future__ import annotations
 
-import json
-
 import pytest
 
-from golden import EVALUATIONS, GENERATIONS, GOLDEN_FILE, differences, evaluate_case, file_digests, generate_case, stack
+from golden import (
+    EVALUATIONS,
+    GENERATIONS,
+    cpu_signature,
+    differences,
+    evaluate_case,
+    file_digests,
+    generate_case,
+    load_records,
+    stack,
+)
 
 
 @pytest.fixture(scope="module")
 def golden():
-    want = json.loads(GOLDEN_FILE.read_text())
-    have = stack()
-    if have != want["stack"]:
-        diff = {k: (want["stack"]["versions"].get(k), v) for k, v in have["versions"].items()
-                if want["stack"]["versions"].get(k) != v}
+    """The records made on this stack (skipped, naming the differences, when there are none)."""
+    records, have = load_records(), stack()
+    same = [r for r in records if r["stack"] == have]
+    if not same:
+        want = records[-1]["stack"]
+        diff = {k: (want["versions"].get(k), v) for k, v in have["versions"].items() if want["versions"].get(k) != v}
         pytest.skip(f"golden record made on another stack (recorded, installed): {diff or have['gl_renderer']}; "
                     "install with -c constraints.txt")
-    return want
+    return same
+
+
+def check(records: list[dict], kind: str, name: str, got) -> None:
+    """``got`` equals the ``kind`` ("generate" / "evaluate") output ``name`` of one of ``records``; else fail with
+    the differences from this CPU kind's record, or skip when this CPU kind has none."""
+    if any(differences(r[kind][name], got) == [] for r in records):
+        return
+    cpu = cpu_signature()
+    mine = [r for r in records if r["cpu"] == cpu]
+    if not mine:
+        pytest.skip(f"no golden record for this CPU kind {cpu} (recorded: {[r['cpu'] for r in records]}), and the "
+                    f"outputs match no other kind's; record one with: python tests/golden.py --add")
+    assert differences(mine[0][kind][name], got) == []
 
 
 @pytest.fixture(scope="module")
@@ -35,11 +58,10 @@ def datasets(tmp_path_factory):
 @pytest.mark.parametrize("name", sorted(GENERATIONS))
 def test_generation_bytes_are_unchanged(golden, datasets, name):
     _, roots = datasets
-    assert differences(golden["generate"][name], file_digests(roots[name])) == []
+    check(golden, "generate", name, file_digests(roots[name]))
 
 
 @pytest.mark.parametrize("name", sorted(EVALUATIONS))
 def test_evaluation_numbers_are_unchanged(golden, datasets, name):
     out, roots = datasets
-    got = evaluate_case(name, roots[EVALUATIONS[name][0]], out)
-    assert differences(golden["evaluate"][name], got) == []
+    check(golden, "evaluate", name, evaluate_case(name, roots[EVALUATIONS[name][0]], out))

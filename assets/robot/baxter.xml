@@ -23,6 +23,7 @@
   Sites (group 5): left/right_grip_site (centre between the fingertip pads, z = approach
   direction), left/right_hand_site (URDF hand frame).
   Camera head_camera: 640x480 RGB-D, fovy 58.38 deg (fy = 429.6 px), looks along -z, y up.
+  Camera baxter_head_camera: Baxter's own head camera (URDF head_camera frame), 10.3 deg below horizontal.
 -->
 <mujoco model="baxter">
   <compiler angle="radian" autolimits="true"/>
@@ -117,6 +118,13 @@
           <camera name="head_camera" pos="0.17 0 0.11" xyaxes="0 -1 0 0.898789 0 0.438381"
                   fovy="58.380623"/>
           <geom name="head_camera_body" type="box" pos="0.145 0 0.115" size="0.014 0.05 0.012" material="baxter_black"/>
+          <!-- Baxter's own head camera (in the display's top edge), at the baxter_description URDF's head_camera
+               frame: xyz (0.12839, 0, 0.06368), rpy (1.75057, 0, pi/2) in the head frame, i.e. looking along the
+               display's normal, 10.3 deg below horizontal. The URDF frame's z is the view direction, its x points
+               left and its y up, so this camera (looking along -z, y up, x right) has z = -z_urdf and x = -x_urdf.
+               At head_pan = 0 it sits at world (0.18839, 0, 1.67968). Mount it with camera: {mount: baxter_head_camera}. -->
+          <camera name="baxter_head_camera" pos="0.12839 0 0.06368" xyaxes="0 -1 0 0.178807 0 0.983884"
+                  fovy="58.380623"/>
         </body>
 
       <!-- ===================== left arm ===================== -->

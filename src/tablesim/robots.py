@@ -15,6 +15,10 @@ its Rethink electric parallel gripper (``grippers/rethink_gripper.xml``) and ped
 (``bases/rethink_minimal_mount.xml``) are added, visual only (contype = conaffinity = 0), to the bodies of the same
 links. Both models follow the ``baxter_description`` URDF, so their link frames agree; the gripper's finger meshes
 sit on the primitive fingers so that their pads are where the colliding pads are.
+
+Both robots also carry ``baxter_head_camera``, Baxter's own head camera at the URDF's ``head_camera`` frame (in the
+display's top edge, 10.3 deg below horizontal; ``camera: {mount: baxter_head_camera}``); with the thesis' lens it
+sees none of the table top, so the default mount stays the thesis' depth camera above the display.
 """
 
 from __future__ import annotations
