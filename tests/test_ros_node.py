@@ -148,8 +148,9 @@ def test_decoders_read_other_encodings_padded_rows_and_millimetre_depth():
     with pytest.raises(ConfigError, match="found step 3"):
         rm.image_rgb({"height": 1, "width": 2, "encoding": "rgb8", "is_bigendian": 0, "step": 3, "data": b"\0" * 6})
     info = rm.camera_info(CameraIntrinsics(160, 120, 107.4, 107.4, 79.5, 59.5), 0)
-    with pytest.raises(ConfigError, match="zero distortion"):
-        rm.camera_of_info({**info, "d": [0.1, 0, 0, 0, 0]})
+    assert rm.camera_of_info({**info, "d": [0.1, 0, 0, 0, 0]}).intrinsics.dist == (0.1, 0.0, 0.0, 0.0, 0.0)
+    with pytest.raises(ConfigError, match="expected distortion_model 'plumb_bob'"):
+        rm.camera_of_info({**info, "distortion_model": "equidistant", "d": [0.1, 0, 0, 0]})
 
 
 def test_the_static_camera_transform_is_sent_once_and_is_REP_103s(thesis_scene):

@@ -21,7 +21,8 @@ Stamps are simulation time: ``stamp`` seconds -> ``t_ns`` integer nanoseconds (r
 
 Topics (``Topics``): rgb ``Image`` (``rgb8``) and depth ``Image`` (``32FC1``, metres, 0 = no measurement as in
 tablesim: depth values equal the frame's; ``nan_depth=True`` writes NaN there instead, REP 118's "invalid"),
-one ``CameraInfo`` beside each (plumb_bob with zero distortion; ``P = [K | 0]``), an optional ``PointCloud2``
+one ``CameraInfo`` beside each (plumb_bob with the camera's ``d = [k1, k2, p1, p2, k3]``, zeros for a pinhole;
+``P = [K | 0]``), an optional ``PointCloud2``
 (x, y, z float32 m in the optical frame and PCL's packed ``rgb``, valid pixels only, row-major), ``/tf``,
 ``/tf_static``, ``JointState`` and a ``MarkerArray`` of the object meshes.
 
@@ -39,8 +40,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tablesim import lens
 from tablesim.errors import ConfigError
-from tablesim.geometry import Camera, CameraIntrinsics, hsv255_to_rgb, invert, make_pose, mat_to_quat, quat_to_mat
+from tablesim.geometry import (
+    Camera,
+    CameraIntrinsics,
+    dist_coefficients,
+    hsv255_to_rgb,
+    invert,
+    make_pose,
+    mat_to_quat,
+    quat_to_mat,
+)
 
 WORLD = "world"
 CAMERA_LINK = "head_camera"
@@ -55,6 +66,7 @@ ESTIMATE_RGBA = (1.0, 0.55, 0.0, 0.6)  # markers of estimated poses: translucent
 LOST_RGBA = (0.5, 0.5, 0.5, 0.3)  # ... of estimates whose track is lost
 MARKER_TRIANGLE_LIST, MARKER_ADD, MARKER_DELETEALL = 11, 0, 3
 POINT_FLOAT32 = 7  # sensor_msgs/PointField.FLOAT32
+PLUMB_BOB = "plumb_bob"  # CameraInfo's distortion model of OpenCV's k1 k2 p1 p2 k3 (camera_calibration_parsers)
 NSEC = 1_000_000_000
 
 #: ROS 2 message types tablesim writes, by topic role.
@@ -199,23 +211,32 @@ def depth_image(depth: np.ndarray, t_ns: int, frame_id: str = OPTICAL_FRAME, nan
 
 
 def camera_info(intrinsics: CameraIntrinsics, t_ns: int, frame_id: str = OPTICAL_FRAME) -> dict:
-    """``sensor_msgs/CameraInfo`` of a pinhole camera without distortion: K, R = I, P = [K | 0], the size."""
+    """``sensor_msgs/CameraInfo`` of a camera: K, R = I, P = [K | 0], the size and ``plumb_bob`` distortion
+    ``d = [k1, k2, p1, p2, k3]`` (OpenCV's model and order, as ``intrinsics.dist``; zeros for a pinhole)."""
     K = intrinsics.K
     P = np.hstack([K, np.zeros((3, 1))])
+    d = list(dist_coefficients(intrinsics.dist) or (0.0,) * 5)
     return {"header": header(t_ns, frame_id), "height": int(intrinsics.height), "width": int(intrinsics.width),
-            "distortion_model": "plumb_bob", "d": [0.0] * 5, "k": K.ravel().tolist(),
+            "distortion_model": PLUMB_BOB, "d": d, "k": K.ravel().tolist(),
             "r": np.eye(3).ravel().tolist(), "p": P.ravel().tolist(), "binning_x": 0, "binning_y": 0,
             "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False}}
 
 
 def point_cloud(depth: np.ndarray, K: np.ndarray, t_ns: int, rgb: np.ndarray | None = None,
-                frame_id: str = OPTICAL_FRAME) -> dict:
+                frame_id: str = OPTICAL_FRAME, dist=()) -> dict:
     """``sensor_msgs/PointCloud2`` of the pixels with depth > 0: x, y, z float32 m (camera frame), plus ``rgb``
-    (PCL's packing: 0x00RRGGBB read as float32) when ``rgb`` is given; unorganised (height 1), row-major."""
+    (PCL's packing: 0x00RRGGBB read as float32) when ``rgb`` is given; unorganised (height 1), row-major.
+    ``dist``: the lens's OpenCV coefficients (each pixel's ray undistorted, ``lens.backproject``); none: K's."""
     depth = np.asarray(depth)
     v, u = np.nonzero(depth > 0)
-    z = depth[v, u].astype(np.float64)
-    xyz = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=1).astype("<f4")
+    if dist_coefficients(dist):
+        K = np.asarray(K, np.float64)
+        H, W = depth.shape
+        intr = CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist)
+        xyz = lens.backproject(depth, intr).astype("<f4")
+    else:
+        z = depth[v, u].astype(np.float64)
+        xyz = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=1).astype("<f4")
     names = ["x", "y", "z"]
     columns = [xyz]
     if rgb is not None:
@@ -367,7 +388,8 @@ class MessageStream:
             out.append(Out(t.depth, TYPES["image"], depth_image(frame.depth, t_ns, nan_depth=self.nan_depth), t_ns))
             out.append(Out(t.depth_info, TYPES["camera_info"], camera_info(intr, t_ns), t_ns))
             if self.points:
-                out.append(Out(t.points, TYPES["points"], point_cloud(frame.depth, intr.K, t_ns, frame.rgb), t_ns))
+                out.append(Out(t.points, TYPES["points"], point_cloud(frame.depth, intr.K, t_ns, frame.rgb,
+                                                                             dist=intr.dist), t_ns))
         return out
 
     def _tf(self, frame: RosFrame, t_ns: int) -> Out:
@@ -440,15 +462,28 @@ def image_depth(msg) -> np.ndarray:
 
 
 def camera_of_info(msg, near: float = 0.4, far: float = 7.0, T_world_cam: np.ndarray | None = None) -> Camera:
-    """The tablesim ``Camera`` of a ``CameraInfo`` (K and size; world = the camera frame unless ``T_world_cam``).
-    A ConfigError for distortion: tablesim's stages assume a pinhole image (rectify it first, image_proc)."""
-    d = np.asarray(_get(msg, "d"), dtype=np.float64)
-    if np.any(np.abs(d) > 1e-12):
-        raise ConfigError(f"expected a rectified image (zero distortion), found d = {d.tolist()}; "
-                          "publish image_rect (image_proc) instead")
+    """The tablesim ``Camera`` of a ``CameraInfo``: K, size and lens (``plumb_bob`` ``d = [k1, k2, p1, p2, k3]``
+    into ``intrinsics.dist``; world = the camera frame unless ``T_world_cam``). A ConfigError for any other
+    distortion model with non-zero ``d`` (rectify such images first, image_proc)."""
     K = np.asarray(_get(msg, "k"), dtype=np.float64).reshape(3, 3)
-    intr = CameraIntrinsics(int(_get(msg, "width")), int(_get(msg, "height")), K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+    intr = CameraIntrinsics(int(_get(msg, "width")), int(_get(msg, "height")), K[0, 0], K[1, 1], K[0, 2], K[1, 2],
+                            info_distortion(msg))
     return Camera(intr, np.eye(4) if T_world_cam is None else np.asarray(T_world_cam, float), near, far)
+
+
+def info_distortion(msg) -> tuple[float, ...]:
+    """OpenCV's ``(k1, k2, p1, p2, k3)`` of a ``CameraInfo``'s ``plumb_bob`` ``d`` (``()`` when all zero, for any
+    model); a ConfigError for another model with non-zero ``d`` or a ``d`` of another length."""
+    d = [float(x) for x in np.asarray(_get(msg, "d"), dtype=np.float64).ravel()]
+    if not any(abs(x) > 1e-12 for x in d):
+        return ()
+    model = _get(msg, "distortion_model")
+    if model != PLUMB_BOB:
+        raise ConfigError(f"expected distortion_model {PLUMB_BOB!r} (OpenCV's k1 k2 p1 p2 k3) or zero d (a "
+                          f"rectified image), found {model!r} with d = {d}; publish image_rect (image_proc) instead")
+    if len(d) != 5:
+        raise ConfigError(f"expected {PLUMB_BOB} d = [k1, k2, p1, p2, k3] (5 numbers), found {len(d)}: {d}")
+    return dist_coefficients(d)
 
 
 def estimate_transforms(estimates, t_ns: int, parent: str, source: str = "pipeline") -> dict:

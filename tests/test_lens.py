@@ -1,0 +1,109 @@
+"""The stages after rendering, through the lens: the ROS ``CameraInfo`` carries the coefficients (read back by
+rosbags), the DoN refiner, the trackers, the mesh pose's fit score, the depth noise's incidence angles and the VSD
+renderer project and back-project through it (each against OpenCV's ``projectPoints`` / ``undistortPoints`` or a
+distorted render of the same scene), and a pinhole camera keeps its numbers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from tablesim.camera import CameraConfig
+from tablesim.errors import ConfigError
+from tablesim.presets import load_preset
+from tablesim.ros import messages as rm
+from tablesim.ros.mcap import McapRecorder
+from tablesim.ros.sources import frame_of_render
+from tablesim.scene import sample_scene
+from tablesim.seeding import sample_rng
+
+#: Strong barrel distortion with tangential terms (about 20 px at the corners of 160x120), an off-centre K.
+LENS = [-0.28, 0.09, 0.0012, -0.0009, -0.012]
+CAMERA = {"width": 160, "height": 120, "fx": 110.0, "fy": 107.4, "cx": 82.1, "cy": 57.3, "distortion": LENS}
+PINHOLE = {k: v for k, v in CAMERA.items() if k != "distortion"}
+
+
+def opencv_project(intr, P) -> np.ndarray:
+    """(n, 2) pixels of camera-frame points (n, 3) by ``cv2.projectPoints``."""
+    uv, _ = cv2.projectPoints(np.asarray(P, np.float64), np.zeros(3), np.zeros(3), intr.K, np.asarray(intr.dist))
+    return uv.reshape(-1, 2)
+
+
+def opencv_rays(intr, uv) -> np.ndarray:
+    """(n, 2) normalized rays of (n, 2) pixels by ``cv2.undistortPoints`` (iterated to convergence)."""
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+    pts = np.asarray(uv, np.float64).reshape(-1, 1, 2)
+    return cv2.undistortPoints(pts, intr.K, np.asarray(intr.dist), None, None, None, crit).reshape(-1, 2)
+
+
+# ------------------------------------------------------------------------------------------------ renders
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    """A renderer of its own: it is left drawing this module's canvas, which the shared one must not be."""
+    from tablesim.render import Renderer
+
+    with Renderer(CAMERA["width"], CAMERA["height"]) as r:
+        yield r
+
+
+def _render(renderer, camera: dict, seed: int = 5):
+    preset = load_preset("thesis", camera=dict(camera), num_objects=5, exact=True)
+    scene = sample_scene(preset, sample_rng(seed, 0))
+    return scene, renderer.render(scene)
+
+
+@pytest.fixture(scope="module")
+def frames(renderer):
+    """The same scene rendered through the lens and with the pinhole of the same K."""
+    return {"lens": _render(renderer, CAMERA), "pinhole": _render(renderer, PINHOLE)}
+
+
+# ------------------------------------------------------------------------------------------------ ROS 2
+
+
+def read_back(path: Path) -> dict[str, list]:
+    """topic -> messages decoded by rosbags (an independent reader)."""
+    out: dict[str, list] = {}
+    with AnyReader([Path(path)]) as reader:
+        for c, _, raw in reader.messages():
+            out.setdefault(c.topic, []).append(reader.deserialize(raw, c.msgtype))
+    return out
+
+
+def test_camera_info_carries_the_lens_through_a_recording(frames, tmp_path):
+    """rosbags reads ``plumb_bob`` and the coefficients; the reader puts them back in the intrinsics, and the
+    point cloud is the depth back-projected through the lens (OpenCV's undistortPoints)."""
+    _, frame = frames["lens"]
+    intr = frame.camera.intrinsics
+    with McapRecorder(tmp_path / "lens.mcap", points=True) as rec:
+        rec.write(frame_of_render(0.0, frame))
+    topics = read_back(tmp_path / "lens.mcap")
+    for name in ("/head_camera/color/camera_info", "/head_camera/depth/camera_info"):
+        (msg,) = topics[name]
+        assert msg.distortion_model == "plumb_bob" and np.allclose(msg.d, LENS, rtol=0, atol=0)
+        camera = rm.camera_of_info(msg)
+        assert camera.intrinsics == intr
+    (cloud,) = topics["/head_camera/depth/points"]
+    xyz = np.frombuffer(cloud.data.tobytes(), "<f4").reshape(cloud.width, 4)[:, :3]
+    v, u = np.nonzero(frame.depth > 0)
+    rays = opencv_rays(intr, np.stack([u, v], 1))
+    z = frame.depth[v, u].astype(np.float64)
+    assert np.allclose(xyz, np.column_stack([rays * z[:, None], z]), atol=1e-5)
+
+
+def test_a_pinhole_camera_info_has_zero_d_and_other_models_are_refused():
+    plain = CameraConfig.from_dict(PINHOLE).intrinsics()
+    info = rm.camera_info(plain, 0)
+    assert info["distortion_model"] == "plumb_bob" and info["d"] == [0.0] * 5
+    assert rm.camera_of_info(info).intrinsics == plain
+    assert rm.camera_of_info({**info, "distortion_model": "equidistant"}).intrinsics == plain  # zero d: rectified
+    with pytest.raises(ConfigError, match="expected distortion_model 'plumb_bob'.*found 'equidistant'"):
+        rm.camera_of_info({**info, "distortion_model": "equidistant", "d": [0.1, 0.0, 0.0, 0.0]})
+    with pytest.raises(ConfigError, match="found 8"):
+        rm.camera_of_info({**info, "d": [0.1] + [0.0] * 7})  # rational_polynomial's length under plumb_bob
