@@ -6,6 +6,7 @@ distorted render of the same scene), and a pinhole camera keeps its numbers."""
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -14,6 +15,11 @@ from rosbags.highlevel import AnyReader
 
 from tablesim.camera import CameraConfig
 from tablesim.errors import ConfigError
+from tablesim.geometry import backproject
+from tablesim.metrics import iou
+from tablesim.perception.cloud_ops import organised_cloud
+from tablesim.perception.refine import DonRefiner
+from tablesim.perception.segment import DegradedSegmenter
 from tablesim.presets import load_preset
 from tablesim.ros import messages as rm
 from tablesim.ros.mcap import McapRecorder
@@ -107,3 +113,46 @@ def test_a_pinhole_camera_info_has_zero_d_and_other_models_are_refused():
         rm.camera_of_info({**info, "distortion_model": "equidistant", "d": [0.1, 0.0, 0.0, 0.0]})
     with pytest.raises(ConfigError, match="found 8"):
         rm.camera_of_info({**info, "d": [0.1] + [0.0] * 7})  # rational_polynomial's length under plumb_bob
+
+
+# ------------------------------------------------------------------------------------------------ DoN refiner
+
+
+def test_the_refiners_organised_cloud_looks_along_the_undistorted_rays(frames):
+    """Each pixel's point is its depth along OpenCV's undistorted ray; a pinhole camera keeps K's rays exactly."""
+    _, frame = frames["lens"]
+    intr = frame.camera.intrinsics
+    P = organised_cloud(frame.depth, intr.K, intr.dist)
+    v, u = np.mgrid[0:intr.height, 0:intr.width]
+    rays = opencv_rays(intr, np.stack([u.ravel(), v.ravel()], 1)).reshape(intr.height, intr.width, 2)
+    assert np.allclose(P[..., :2], rays * frame.depth[..., None], atol=1e-5) and np.array_equal(P[..., 2], frame.depth)
+    plain = frames["pinhole"][1]
+    K = plain.camera.K
+    assert np.array_equal(organised_cloud(plain.depth, K, ()), organised_cloud(plain.depth, K))
+    assert np.allclose(organised_cloud(plain.depth, K)[..., :2].reshape(-1, 2)[plain.depth.ravel() > 0],
+                       backproject(plain.depth, K)[:, :2], atol=1e-6)
+
+
+def _truth(frame):
+    return [SimpleNamespace(label=o.label, category_id=o.category_id, mask_visib=frame.visible_mask(o.instance_id))
+            for o in frame.objects if frame.visible_mask(o.instance_id).sum() >= 20]
+
+
+def _refined(frame):
+    """(mean IoU before, mean IoU after, support plane) of the DoN refiner on degraded true masks."""
+    truth = _truth(frame)
+    dets = DegradedSegmenter()(frame.rgb, frame.depth, frame.camera, truth=truth, rng=np.random.default_rng(0))
+    res = DonRefiner().refine(dets, frame.depth, frame.camera)
+    before = np.mean([max(iou(d.mask, t.mask_visib) for d in dets) for t in truth])
+    after = np.mean([max(iou(d.mask, t.mask_visib) for d in res.detections) for t in truth])
+    return before, after, res.plane
+
+
+def test_don_refinement_through_the_lens_finds_the_table_and_masks_as_on_the_pinhole(frames):
+    """The same scene through the lens and through the pinhole: the same support plane (the table is flat only
+    along the undistorted rays: K's rays bend it by about 0.8 deg and 7 mm here) and masks as good."""
+    b_pin, a_pin, plane_pin = _refined(frames["pinhole"][1])
+    b_lens, a_lens, plane_lens = _refined(frames["lens"][1])
+    angle = np.degrees(np.arccos(np.clip(plane_pin.normal @ plane_lens.normal, -1.0, 1.0)))
+    assert angle < 0.4 and abs(plane_pin.d - plane_lens.d) < 0.004, (angle, plane_pin.d, plane_lens.d)
+    assert a_lens - b_lens >= 0.75 * (a_pin - b_pin) > 0 and a_lens > 0.94, (b_pin, a_pin, b_lens, a_lens)

@@ -13,15 +13,26 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from tablesim import lens
+from tablesim.geometry import CameraIntrinsics, dist_coefficients
+
 #: The four "forward" neighbour offsets (dv, du) of the 8-neighbourhood; each unordered pair once.
 FORWARD_8 = ((0, 1), (1, -1), (1, 0), (1, 1))
 
 
-def organised_cloud(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(H, W, 3) float32 camera-frame points of a planar z-depth image (pixels without depth give z = 0)."""
+def organised_cloud(depth: np.ndarray, K: np.ndarray, dist=()) -> np.ndarray:
+    """(H, W, 3) float32 camera-frame points in metres of a planar z-depth image (H, W) in metres (pixels without
+    depth give z = 0). ``dist``: the lens's OpenCV coefficients ``(k1, k2, p1, p2, k3)``: each pixel's ray is then
+    undistorted (``lens.lens_maps(...).rays``, cached per camera); none: K's pinhole rays."""
     H, W = depth.shape
     out = np.empty((H, W, 3), dtype=np.float32)
     z = depth.astype(np.float32, copy=False)
+    if dist_coefficients(dist):
+        rays = lens.lens_maps(CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist)).rays
+        np.multiply(rays[..., 0].astype(np.float32), z, out=out[..., 0])
+        np.multiply(rays[..., 1].astype(np.float32), z, out=out[..., 1])
+        out[..., 2] = z
+        return out
     u = ((np.arange(W) - K[0, 2]) / K[0, 0]).astype(np.float32)
     v = ((np.arange(H) - K[1, 2]) / K[1, 1]).astype(np.float32)
     np.multiply(u[None, :], z, out=out[..., 0])

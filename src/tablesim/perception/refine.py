@@ -302,7 +302,7 @@ class _DepthCloud:
         far = min(float(getattr(camera, "far", np.inf) or np.inf), cfg.max_depth)
         self.depth = depth
         self.valid = (depth > 0) & (depth >= near) & (depth <= far)
-        self.P = organised_cloud(depth, self.K)
+        self.P = organised_cloud(depth, self.K, getattr(getattr(camera, "intrinsics", None), "dist", ()))
         self.plane = None
         self.work = None
         if not self.valid.any():
