@@ -5,6 +5,7 @@ distorted render of the same scene), and a pinhole camera keeps its numbers."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -20,6 +21,8 @@ from tablesim.metrics import iou
 from tablesim.perception.cloud_ops import organised_cloud
 from tablesim.perception.refine import DonRefiner
 from tablesim.perception.segment import DegradedSegmenter
+from tablesim.perception.track import GaussianTracker, ParticleTracker
+from tablesim.perception.types import PoseEstimate
 from tablesim.presets import load_preset
 from tablesim.ros import messages as rm
 from tablesim.ros.mcap import McapRecorder
@@ -156,3 +159,61 @@ def test_don_refinement_through_the_lens_finds_the_table_and_masks_as_on_the_pin
     angle = np.degrees(np.arccos(np.clip(plane_pin.normal @ plane_lens.normal, -1.0, 1.0)))
     assert angle < 0.4 and abs(plane_pin.d - plane_lens.d) < 0.004, (angle, plane_pin.d, plane_lens.d)
     assert a_lens - b_lens >= 0.75 * (a_pin - b_pin) > 0 and a_lens > 0.94, (b_pin, a_pin, b_lens, a_lens)
+
+
+# ------------------------------------------------------------------------------------------------ trackers
+
+
+@pytest.fixture(scope="module")
+def frames_320():
+    """Two scenes at 320x240 (the trackers' 3 px cells and rounding to pixels need the detail), each through the
+    lens of ``CAMERA`` (scaled) and through the pinhole of the same K: [(lens frame, pinhole frame), ...]."""
+    from tablesim.render import Renderer
+
+    big = {**CAMERA, "width": 320, "height": 240, "fx": 2 * CAMERA["fx"], "fy": 2 * CAMERA["fy"],
+           "cx": 2 * CAMERA["cx"] + 0.5, "cy": 2 * CAMERA["cy"] + 0.5}
+    pin = {k: v for k, v in big.items() if k != "distortion"}
+    with Renderer(320, 240) as r:
+        return [(_render(r, big, seed)[1], _render(r, pin, seed)[1]) for seed in (5, 6)]
+
+
+def _as_pinhole(camera):
+    """The camera with its lens dropped (what a stage that ignores the lens sees)."""
+    return replace(camera, intrinsics=replace(camera.intrinsics, dist=()))
+
+
+def test_the_trackers_score_the_true_pose_through_the_lens_as_on_the_pinhole(frames_320):
+    """Mean over the objects: the true pose scores nearly as high on the distorted frame as on the pinhole one
+    (0.90 against 0.93: the distorted depth is the nearest canvas pixel's, and barrel distortion shrinks the
+    objects near the edges), far higher than when the lens is ignored (0.77) or a pose 1 cm off (0.56)."""
+    tr = ParticleTracker(seed=0)
+    rows = []
+    for fl, fp in frames_320:
+        for o in fl.objects:
+            T = fl.camera.T_world_cam @ o.T_cam_obj
+            off = T.copy()
+            off[:3, 3] += fl.camera.T_world_cam[:3, :3] @ [0.01, 0.0, 0.0]
+            T_pin = fp.camera.T_world_cam @ fp.object(o.instance_id).T_cam_obj
+            rows.append([tr.score(T, o.label, fl.depth, fl.camera), tr.score(T_pin, o.label, fp.depth, fp.camera),
+                         tr.score(T, o.label, fl.depth, _as_pinhole(fl.camera)),
+                         tr.score(off, o.label, fl.depth, fl.camera)])
+    lens_, pin, ignored, shifted = np.mean(rows, axis=0)
+    assert lens_ >= pin - 0.06 and lens_ > ignored + 0.08 and lens_ > shifted + 0.2, np.round(rows, 3)
+
+
+@pytest.mark.parametrize(("tracker", "tol"), [(ParticleTracker, 0.003), (GaussianTracker, 0.0055)])
+def test_the_trackers_pull_a_shifted_pose_back_through_the_lens(frames_320, tracker, tol):
+    """Each object starts 8 mm off along the camera's x axis: after 10 updates on the distorted frame the mean
+    error is within ``tol`` (here 1.6 and 4.1 mm; ignoring the lens leaves 5.1 and 7.2 mm, undistorting the
+    refinement's pixels with K alone 8.9 and 28 mm)."""
+    errors = []
+    for frame, _ in frames_320:
+        for o in frame.objects:
+            T = o.T_cam_obj.copy()
+            T[:3, 3] += frame.camera.T_cam_world[:3, :3] @ [0.008, 0.0, 0.0]
+            tr = tracker(seed=2)
+            tr.initialize([PoseEstimate(o.label, o.category_id, T, 1.0, o.instance_id)], frame.camera)
+            errs = [np.linalg.norm(tr.update(frame.depth, frame.camera, 0.1)[0].T_cam_obj[:3, 3] - o.T_cam_obj[:3, 3])
+                    for _ in range(10)]
+            errors.append(float(np.mean(errs[-4:])))
+    assert np.mean(errors) < tol, np.round(errors, 4)

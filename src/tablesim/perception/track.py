@@ -47,9 +47,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from tablesim import lens
 from tablesim.catalog import load_catalog
 from tablesim.depth import check_depth
 from tablesim.errors import ConfigError
+from tablesim.geometry import CameraIntrinsics
 
 
 @dataclass(frozen=True)
@@ -162,12 +164,13 @@ def _self_visible(view: _View, pts: _Points, T_world: np.ndarray, cfg: TrackerCo
     frame (they are close to one another)."""
     R_c = view.R_cw @ T_world[:3, :3]
     t_c = view.R_cw @ T_world[:3, 3] + view.t_cw
-    K, (H, W), s = view.K, view.depth.shape, 3
+    (H, W), s = view.depth.shape, 3
 
     def cells(P):
         z = np.maximum(P[:, 2], 1e-3)
-        u = np.floor((K[0, 0] * P[:, 0] / z + K[0, 2] + 0.5) / s).astype(np.int64)
-        v = np.floor((K[1, 1] * P[:, 1] / z + K[1, 2] + 0.5) / s).astype(np.int64)
+        uf, vf = _pixels(view, P[:, 0], P[:, 1], z)
+        u = np.floor((uf + 0.5) / s).astype(np.int64)
+        v = np.floor((vf + 0.5) / s).astype(np.int64)
         return u, v, z
 
     h, w = (H + s - 1) // s + 2, (W + s - 1) // s + 2
@@ -191,6 +194,28 @@ class _View:
     t_cw: np.ndarray
     T_cam_world: np.ndarray
     occluders: np.ndarray | None = None  # (n_tracks, h, w) coarse z-buffer of each track's predicted surface
+    lens: CameraIntrinsics | None = None  # the camera when it has lens distortion (None: a pinhole, K alone)
+
+
+def _pixels(view: _View, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel (u, v) (each of the shape of ``x``) of camera-frame points (x, y, z) in metres with z > 0,
+    through the lens of ``view`` (OpenCV's model, ``lens.distort_normalized``) when it has one; a ray outside
+    the lens's ideal canvas (where the model means nothing) lands far outside the image."""
+    K = view.K
+    if view.lens is None:
+        return K[0, 0] * x / z + K[0, 2], K[1, 1] * y / z + K[1, 2]
+    P = np.stack([x, y, z], -1).reshape(-1, 3)
+    xy = lens.distort_normalized(P[:, :2] / P[:, 2:3], view.lens.dist)
+    uv = np.where(lens.in_view(view.lens, P)[:, None], xy * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]], -1e6)
+    return uv[:, 0].reshape(np.shape(x)), uv[:, 1].reshape(np.shape(x))
+
+
+def _rays(view: _View, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(n, 3) rays (x/z, y/z, 1) seen at the (n,) integer pixels (u, v) of ``view``, undistorted through its
+    lens (``lens.lens_maps(...).rays``) when it has one."""
+    if view.lens is None:
+        return np.stack([u, v, np.ones(len(u))], 1) @ np.linalg.inv(view.K).T
+    return np.column_stack([lens.lens_maps(view.lens).rays[v, u], np.ones(len(u))])
 
 
 @dataclass
@@ -225,8 +250,7 @@ def _project(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: T
         facing &= visible[None]
     zs = np.where(z > 1e-3, z, 1.0)
     K = view.K
-    uf = K[0, 0] * p[..., 0] / zs + K[0, 2]
-    vf = K[1, 1] * p[..., 1] / zs + K[1, 2]
+    uf, vf = _pixels(view, p[..., 0], p[..., 1], zs)
     H, W = view.depth.shape
     u, v = np.rint(uf).astype(np.int64), np.rint(vf).astype(np.int64)
     inside = facing & (u >= 0) & (u < W) & (v >= 0) & (v < H)
@@ -329,9 +353,9 @@ def _zbuffer(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray,
     P = pts.dense @ R_c.T + (view.R_cw @ t_w + view.t_cw)
     z = P[:, 2]
     ok = z > 1e-3
-    K, s, (H, W) = view.K, cfg.zbuffer_stride, view.depth.shape
-    u = np.rint(K[0, 0] * P[ok, 0] / z[ok] + K[0, 2]).astype(np.int64)
-    v = np.rint(K[1, 1] * P[ok, 1] / z[ok] + K[1, 2]).astype(np.int64)
+    s, (H, W) = cfg.zbuffer_stride, view.depth.shape
+    uf, vf = _pixels(view, P[ok, 0], P[ok, 1], z[ok])
+    u, v = np.rint(uf).astype(np.int64), np.rint(vf).astype(np.int64)
     inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
     if not inside.any():
         return np.full((0, 0), np.inf), (0, 0, 0, 0)
@@ -356,7 +380,7 @@ def _as_view(depth, camera) -> _View | None:
     if not (depth > 0).any():
         return None
     T = camera.T_cam_world
-    return _View(depth, camera.K, T[:3, :3], T[:3, 3], T)
+    return _View(depth, camera.K, T[:3, :3], T[:3, 3], T, lens=camera.intrinsics if camera.intrinsics.dist else None)
 
 
 class _Tracker:
@@ -607,7 +631,6 @@ def _refine_pose(view: _View, pts: _Points, T: np.ndarray, cfg: TrackerConfig, o
     deviations about ``T`` (it keeps directions the data do not fix, a sphere's rotation, where they were).
     Too few measured points (< 6) leave the pose as it is."""
     P_inv = np.diag([prior[0] ** -2] * 3 + [prior[1] ** -2] * 3)
-    Kinv = np.linalg.inv(view.K)
     x = np.zeros(6)
     for _ in range(iterations):
         Tx = _apply(T, x)
@@ -617,7 +640,7 @@ def _refine_pose(view: _View, pts: _Points, T: np.ndarray, cfg: TrackerConfig, o
             break
         p, n = pr.p_cam[0][m], pr.n_cam[0][m]
         z_pred = pr.z_pred[0][m]
-        q = np.stack([pr.u[0][m], pr.v[0][m], np.ones(len(p))], 1) @ Kinv.T * pr.z_obs[0][m][:, None]
+        q = _rays(view, pr.u[0][m], pr.v[0][m]) * pr.z_obs[0][m][:, None]
         r = np.einsum("pi,pi->p", n, q - p)  # point-to-plane residual (m)
         sig = cfg.sigma(z_pred, pr.f)
         g = (1 - cfg.p_occluded - cfg.p_outlier) * np.exp(-0.5 * (r / sig) ** 2) / (np.sqrt(2 * np.pi) * sig)
@@ -681,7 +704,6 @@ class GaussianTracker(_Tracker):
         P_inv = np.linalg.inv(s.P)
         x = np.zeros(12)  # error state relative to the prediction: (dt, dtheta, dv, dw)
         A = None
-        Kinv = np.linalg.inv(view.K)
         for _ in range(self.iterations):
             T = _apply(T0, x)
             pr = _project(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others, _self_visible(view, pts, T, cfg))
@@ -689,7 +711,7 @@ class GaussianTracker(_Tracker):
             if m.sum() < 6:
                 break
             p, n = pr.p_cam[0][m], pr.n_cam[0][m]
-            rays = np.stack([pr.u[0][m], pr.v[0][m], np.ones(m.sum())], 1) @ Kinv.T
+            rays = _rays(view, pr.u[0][m], pr.v[0][m])
             q = rays * pr.z_obs[0][m][:, None]
             r = np.einsum("pi,pi->p", n, q - p)  # point-to-plane residual (m)
             sig = cfg.sigma(pr.z_pred[0][m], pr.f)
