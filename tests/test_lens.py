@@ -14,15 +14,19 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
+from tablesim import lens
 from tablesim.camera import CameraConfig
+from tablesim.catalog import load_catalog
 from tablesim.errors import ConfigError
 from tablesim.geometry import backproject
 from tablesim.metrics import iou
+from tablesim.perception import registration as reg
 from tablesim.perception.cloud_ops import organised_cloud
+from tablesim.perception.pose import MeshPose
 from tablesim.perception.refine import DonRefiner
 from tablesim.perception.segment import DegradedSegmenter
 from tablesim.perception.track import GaussianTracker, ParticleTracker
-from tablesim.perception.types import PoseEstimate
+from tablesim.perception.types import Detection, PoseEstimate
 from tablesim.presets import load_preset
 from tablesim.ros import messages as rm
 from tablesim.ros.mcap import McapRecorder
@@ -34,6 +38,7 @@ from tablesim.seeding import sample_rng
 LENS = [-0.28, 0.09, 0.0012, -0.0009, -0.012]
 CAMERA = {"width": 160, "height": 120, "fx": 110.0, "fy": 107.4, "cx": 82.1, "cy": 57.3, "distortion": LENS}
 PINHOLE = {k: v for k, v in CAMERA.items() if k != "distortion"}
+CATALOG = load_catalog()
 
 
 def opencv_project(intr, P) -> np.ndarray:
@@ -217,3 +222,49 @@ def test_the_trackers_pull_a_shifted_pose_back_through_the_lens(frames_320, trac
                     for _ in range(10)]
             errors.append(float(np.mean(errs[-4:])))
     assert np.mean(errors) < tol, np.round(errors, 4)
+
+
+# ------------------------------------------------------------------------------------------------ mesh pose
+
+
+def _violations(frame, dist) -> np.ndarray:
+    """(objects,) the mesh pose fit score's free-space violation of each true pose, its depth image seen through
+    the lens ``dist``, the observed cloud back-projected through the frame's own lens."""
+    bk, intr = reg.Backend("numpy"), frame.camera.intrinsics
+    out = []
+    for o in frame.objects:
+        cls = CATALOG.get(o.label)
+        X = lens.backproject(frame.depth, intr, frame.visible_mask(o.instance_id))[None]
+        Y, Yn = cls.model_points[None], cls.model_normals[None]
+        _, viol = reg.fit_scores(bk, X, np.ones(X.shape[:2]), Y, Yn, np.ones(Y.shape[:2]), o.T_cam_obj[None, :3, :3],
+                                 o.T_cam_obj[None, :3, 3], frame.depth, intr.K, tau=0.004, dist=dist)
+        out.append(float(viol[0]))
+    return np.array(out)
+
+
+def test_the_mesh_pose_fit_score_projects_through_the_lens(frames_320):
+    """The true pose's free-space violation (visible model points whose pixel measures a surface behind them) is
+    about as low on the distorted frame as on the pinhole one (0.08 and 0.06 here), not the 0.18 of K's
+    projection on the distorted frame."""
+    lens_, pin, ignored = (np.mean([_violations(f, d) for f, d in fs]) for fs in (
+        [(fl, fl.camera.intrinsics.dist) for fl, _ in frames_320], [(fp, ()) for _, fp in frames_320],
+        [(fl, ()) for fl, _ in frames_320]))
+    assert lens_ <= pin + 0.04 and ignored >= lens_ + 0.05, (lens_, pin, ignored)
+
+
+def test_the_mesh_pose_scores_its_hypotheses_through_the_cameras_lens(frames_320, monkeypatch):
+    """``MeshPose`` hands the camera's coefficients to every fit score, and finds the pose on a distorted frame."""
+    seen = []
+    scores = reg.fit_scores
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("dist", ()))
+        return scores(*args, **kwargs)
+
+    monkeypatch.setattr(reg, "fit_scores", spy)
+    frame = frames_320[0][0]
+    o = max(frame.objects, key=lambda o: o.px_count_visib)
+    det = Detection(o.label, o.category_id, 1.0, frame.visible_mask(o.instance_id))
+    (est,) = MeshPose()([det], frame.depth, frame.camera)
+    assert seen and all(d == tuple(LENS) for d in seen)
+    assert est.status == "ok" and np.linalg.norm(est.T_cam_obj[:3, 3] - o.T_cam_obj[:3, 3]) < 0.01

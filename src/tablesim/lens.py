@@ -42,13 +42,31 @@ ROUND_TRIP_TOL_PX = 1e-3
 def distort_normalized(xy: np.ndarray, dist) -> np.ndarray:
     """(n, 2) distorted normalized coordinates of (n, 2) ideal normalized ones ``xy`` (the model above)."""
     xy = np.asarray(xy, dtype=np.float64)
-    k1, k2, p1, p2, k3 = dist_coefficients(dist) or (0.0,) * 5
-    x, y = xy[:, 0], xy[:, 1]
+    return np.stack(distort_xy(xy[:, 0], xy[:, 1], dist), axis=1)
+
+
+def distort_xy(x, y, dist):
+    """``(x_d, y_d)`` distorted normalized coordinates of ideal ones ``x``, ``y`` (arrays of one shape, any
+    library with elementwise arithmetic: numpy, torch), the model above; ``(x, y)`` themselves for no lens."""
+    d = dist_coefficients(dist)
+    if not d:
+        return x, y
+    k1, k2, p1, p2, k3 = d
     r2 = x * x + y * y
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
     xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
     yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    return np.stack([xd, yd], axis=1)
+    return xd, yd
+
+
+def canvas_bounds(intr: CameraIntrinsics) -> tuple[float, float, float, float]:
+    """``(x_min, x_max, y_min, y_max)``: the ideal normalized coordinates inside the ideal canvas of ``intr``
+    (:func:`ideal_camera`; the rays :func:`in_view` accepts); infinite for a pinhole camera."""
+    if not intr.dist:
+        return (-np.inf, np.inf, -np.inf, np.inf)
+    ideal = ideal_camera(intr)
+    return (-ideal.cx / ideal.fx, (ideal.width - 1 - ideal.cx) / ideal.fx, -ideal.cy / ideal.fy,
+            (ideal.height - 1 - ideal.cy) / ideal.fy)
 
 
 def project(intr: CameraIntrinsics, points_cam: np.ndarray) -> np.ndarray:

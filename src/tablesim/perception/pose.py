@@ -371,7 +371,8 @@ class MeshPose:
             else:
                 insts.append(inst)
         if insts:
-            for inst, (T, score, status) in zip(insts, self._estimate(insts, smoothed, K, camera.T_world_cam)):
+            for inst, (T, score, status) in zip(insts, self._estimate(insts, smoothed, K, camera.T_world_cam,
+                                                                        camera.intrinsics.dist)):
                 det = inst.det
                 out[inst.k] = PoseEstimate(det.label, det.category_id, T, score, inst.k, True, status)
         return out
@@ -400,9 +401,10 @@ class MeshPose:
                 out[inst.k] = PoseEstimate(inst.det.label, inst.det.category_id, T, score, inst.k, True, status)
         return out
 
-    def _estimate(self, insts: list[_Instance], depth, K, T_world_cam: np.ndarray):
+    def _estimate(self, insts: list[_Instance], depth, K, T_world_cam: np.ndarray, dist=()):
         """Every instance's hypotheses in one batch, each problem centred on its observed centroid ``c``
-        (X - c, t - c, camera centre at -c) for well-conditioned distances."""
+        (X - c, t - c, camera centre at -c) for well-conditioned distances; the fit score's free-space test
+        projects through the lens ``dist`` (OpenCV's coefficients, none: K alone)."""
         bk = self.bk
         R_cam_world = np.asarray(T_world_cam)[:3, :3].T
         Dimg = None if depth is None else bk.asarray(depth)
@@ -433,7 +435,7 @@ class MeshPose:
                                               [(inst.model.Yc, inst.model.Nc) for inst in insts], owner)
             eye = bk.asarray(-centre[owner])
             R, t, s2 = reg.cpd_rigid(bk, X, xw, Y, Yn, yw, R, t, self.w, iters, s2=s2, eye=eye)
-            inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.006, eye=eye)
+            inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.006, eye=eye, dist=dist)
             sel = _best_per_owner(bk.numpy(1.0 - inl + viol), owner, len(insts), keep)
             owner, hyp = owner[sel], hyp[sel]
             sel_t = bk.asindex(sel)
@@ -450,7 +452,7 @@ class MeshPose:
                                              total=self.icp_iters)
         R, t, step = reg.icp_point_to_plane(bk, X, xw, Y, Yn, yw, R, t, self.icp_iters - h, eye=eye, first=h,
                                             total=self.icp_iters)
-        inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.004, eye=eye)
+        inl, viol = reg.fit_scores(bk, X, xw, Y, Yn, yw, R, t, Dimg, K, tau=0.004, eye=eye, dist=dist)
         inl, viol, step = bk.numpy(inl), bk.numpy(viol), bk.numpy(step)
         cost = 1.0 - inl + viol
         Rn, tn = bk.numpy(R), bk.numpy(t) + centre[owner]

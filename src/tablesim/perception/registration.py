@@ -32,6 +32,9 @@ import math
 
 import numpy as np
 
+from tablesim import lens
+from tablesim.geometry import CameraIntrinsics, dist_coefficients
+
 S2_FLOOR = 1e-7  # m^2, (0.3 mm)^2: the variance never goes below this
 #: exponents of the CPD's Gaussians are cut at this value: exp(-60) ~ 1e-26 is nothing beside the outlier term, and
 #: it keeps float32 out of subnormal numbers (exp below about -87), which made every later product many times slower
@@ -364,13 +367,15 @@ def icp_point_to_plane(bk: Backend, X, xw, Y, Yn, yw, R, t, iters: int = 10, max
 
 
 def fit_scores(bk: Backend, X, xw, Y, Yn, yw, R, t, depth, K, tau: float = 0.005, free_tol: float = 0.01,
-               eye=None, lateral: float = 0.015):
+               eye=None, lateral: float = 0.015, dist=()):
     """Per problem: ``(inlier fraction of observations within tau of the visible model's surface (point to
     plane of the nearest visible model point, which must lie within ``lateral``), fraction of visible
     model points that violate free space)``. A posed visible model point violates free space when the depth
     image, at the pixel it projects to, measures a surface more than ``free_tol`` behind it (the camera would
     have seen the model there instead). ``depth`` (H, W) backend array, ``K`` 3x3 numpy; ``eye`` (B, 3) the
-    camera centre in the coordinates of X and Y (default the origin: X in the camera frame)."""
+    camera centre in the coordinates of X and Y (default the origin: X in the camera frame). ``dist``: the
+    camera's OpenCV lens coefficients ``(k1, k2, p1, p2, k3)``: model points then project through the lens
+    (``lens.distort_xy``; a ray outside the lens's ideal canvas counts as outside the image)."""
     eye = _zeros_eye(bk, X, eye)
     Q = posed(bk, Y, R, t)
     vis = front_facing(bk, Yn, rowdot(bk, Yn, Y), R, t, yw, eye)
@@ -384,13 +389,21 @@ def fit_scores(bk: Backend, X, xw, Y, Yn, yw, R, t, depth, K, tau: float = 0.005
     H, W = depth.shape
     Q = Q - eye[:, None, :]
     z = bk.clip_min(Q[:, :, 2], 1e-3)
-    u = Q[:, :, 0] / z * float(K[0, 0]) + float(K[0, 2])
-    v = Q[:, :, 1] / z * float(K[1, 1]) + float(K[1, 2])
+    xn, yn = Q[:, :, 0] / z, Q[:, :, 1] / z
+    in_canvas = None
+    if dist_coefficients(dist):
+        x0, x1, y0, y1 = lens.canvas_bounds(CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist))
+        in_canvas = (xn >= x0) & (xn <= x1) & (yn >= y0) & (yn <= y1)
+        xn, yn = lens.distort_xy(xn, yn, dist)
+    u = xn * float(K[0, 0]) + float(K[0, 2])
+    v = yn * float(K[1, 1]) + float(K[1, 2])
     if bk.lib == "torch":
         ui, vi = bk.xp.round(u).long(), bk.xp.round(v).long()
     else:
         ui, vi = np.rint(u).astype(np.int64), np.rint(v).astype(np.int64)
     inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
+    if in_canvas is not None:
+        inside = inside & in_canvas
     ui, vi = bk.where(inside, ui, ui * 0), bk.where(inside, vi, vi * 0)
     zo = depth.reshape(-1)[vi * W + ui]
     viol = inside & (zo > 0) & (zo > z + free_tol)
