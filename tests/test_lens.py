@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-from tablesim import lens
+from tablesim import bop_metrics, lens
 from tablesim.camera import CameraConfig
 from tablesim.catalog import load_catalog
 from tablesim.errors import ConfigError
@@ -268,3 +268,40 @@ def test_the_mesh_pose_scores_its_hypotheses_through_the_cameras_lens(frames_320
     (est,) = MeshPose()([det], frame.depth, frame.camera)
     assert seen and all(d == tuple(LENS) for d in seen)
     assert est.status == "ok" and np.linalg.norm(est.T_cam_obj[:3, 3] - o.T_cam_obj[:3, 3]) < 0.01
+
+
+# ------------------------------------------------------------------------------------------------ VSD
+
+
+def test_vsd_of_the_true_pose_on_a_distorted_render_is_zero(frames):
+    """The model depth renderer draws through the lens: each object's depth alone at its true pose is the
+    render's depth on its visible pixels, VSD's ground-truth visibility is the object's visible mask, and VSD of
+    the true pose is 0."""
+    from tablesim.eval.model_depth import ModelDepthRenderer
+
+    _, frame = frames["lens"]
+    intr = frame.camera.intrinsics
+    errors, overlaps = [], []
+    with ModelDepthRenderer(intr) as mdr:
+        for o in frame.objects:
+            cls = CATALOG.get(o.label)
+            d = mdr.depth(cls, o.T_cam_obj)
+            vis = frame.visible_mask(o.instance_id)
+            assert d.shape == intr.shape and np.all(d[vis] > 0)
+            assert np.abs(d[vis] - frame.depth[vis]).max() < 1e-3, o.label
+            dist_m, dist_t = (bop_metrics.distance_image(x, intr.K, intr.dist) for x in (d, frame.depth))
+            overlaps.append(iou(bop_metrics.vsd_visibility(dist_m, dist_m, dist_t, bop_metrics.VSD_DELTA)[1], vis))
+            errors.append(max(bop_metrics.vsd(d, d, frame.depth, intr.K, diameter=cls.diameter, dist=intr.dist)))
+    assert max(errors) < 1e-9 and min(overlaps) > 0.97, (errors, overlaps)
+
+
+def test_vsd_distances_look_along_the_undistorted_rays(frames):
+    _, frame = frames["lens"]
+    intr = frame.camera.intrinsics
+    v, u = np.mgrid[0:intr.height, 0:intr.width]
+    rays = opencv_rays(intr, np.stack([u.ravel(), v.ravel()], 1)).reshape(intr.height, intr.width, 2)
+    expected = frame.depth * np.sqrt((rays**2).sum(-1) + 1.0)
+    assert np.allclose(bop_metrics.distance_image(frame.depth, intr.K, intr.dist), expected, rtol=1e-9, atol=0)
+    plain = frames["pinhole"][1]
+    assert np.array_equal(bop_metrics.distance_image(plain.depth, plain.camera.K, ()),
+                          bop_metrics.distance_image(plain.depth, plain.camera.K))

@@ -32,7 +32,9 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from tablesim import lens
 from tablesim.errors import ConfigError
+from tablesim.geometry import CameraIntrinsics, dist_coefficients
 from tablesim.metrics import float_array
 
 __all__ = [
@@ -286,12 +288,17 @@ def _depth(value, what: str) -> np.ndarray:
     return d
 
 
-def distance_image(depth, K) -> np.ndarray:
+def distance_image(depth, K, dist=()) -> np.ndarray:
     """Depth (Z along the optical axis, 0 = none) to distance from the camera centre, as the toolkit's
-    ``depth_im_to_dist_im_fast``: pixel ``(u, v)`` (centres at integers) looks along ``((u-cx)/fx, (v-cy)/fy, 1)``."""
+    ``depth_im_to_dist_im_fast``: pixel ``(u, v)`` (centres at integers) looks along ``((u-cx)/fx, (v-cy)/fy, 1)``;
+    with lens coefficients ``dist`` (OpenCV's ``k1, k2, p1, p2, k3``) along its undistorted ray instead
+    (``lens.lens_maps(...).rays``). (H, W) in the unit of ``depth``."""
     d = _depth(depth, "depth")
     K = _finite(K, "K", [(3, 3)])
     h, w = d.shape
+    if dist_coefficients(dist):
+        rays = lens.lens_maps(CameraIntrinsics(w, h, K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist)).rays
+        return d * np.sqrt(rays[..., 0] ** 2 + rays[..., 1] ** 2 + 1.0)
     xs = (np.arange(w) - K[0, 2]) / K[0, 0]
     ys = (np.arange(h) - K[1, 2]) / K[1, 1]
     return d * np.sqrt(xs[None, :] ** 2 + ys[:, None] ** 2 + 1.0)
@@ -324,6 +331,7 @@ def vsd(
     taus: Iterable[float] = VSD_TAUS,
     normalized_by_diameter: bool = True,
     diameter: float | None = None,
+    dist=(),
 ) -> list[float]:
     """Visible Surface Discrepancy, one error in [0, 1] per tau (BOP 19; toolkit ``pose_error.vsd``, ``step`` cost).
 
@@ -336,7 +344,9 @@ def vsd(
             / #(visib_est | visib_gt)
 
     (the distance not divided by the diameter when ``normalized_by_diameter`` is False, then tau is a length).
-    An empty union gives 1 for every tau, as in the toolkit.
+    An empty union gives 1 for every tau, as in the toolkit. ``dist``: the camera's lens coefficients (the
+    distance images along the undistorted rays, :func:`distance_image`; the model depths must be rendered
+    through the lens too, ``eval.model_depth``).
     """
     d_e, d_g, d_t = _depth(depth_est, "depth_est"), _depth(depth_gt, "depth_gt"), _depth(depth_test, "depth_test")
     if not d_e.shape == d_g.shape == d_t.shape:
@@ -346,7 +356,7 @@ def vsd(
         raise ConfigError(f"expected delta as a number >= 0, found {delta!r}")
     taus = [_positive(tau, "tau") for tau in taus]
     scale = _positive(diameter, "diameter") if normalized_by_diameter else 1.0
-    dist_e, dist_g, dist_t = distance_image(d_e, K), distance_image(d_g, K), distance_image(d_t, K)
+    dist_e, dist_g, dist_t = (distance_image(d, K, dist) for d in (d_e, d_g, d_t))
     visib_est, visib_gt = vsd_visibility(dist_e, dist_g, dist_t, delta)
     inter = visib_est & visib_gt
     union_count = int(np.count_nonzero(visib_est | visib_gt))

@@ -184,7 +184,8 @@ def score_image(sample, estimates: list[PoseEstimate], inst_counts: dict[int, in
                 e_px = bop_metrics.mspd(*args, K, cls.vertices, syms)
                 mspd[i, j] = bop_metrics.normalize_mspd(e_px if np.isfinite(e_px) else np.inf, width)
                 if vsd is not None:
-                    vsd[i, j] = bop_metrics.vsd(depth_e, gt_depths[j], sample.depth, K, diameter=cls.diameter)
+                    vsd[i, j] = bop_metrics.vsd(depth_e, gt_depths[j], sample.depth, K, diameter=cls.diameter,
+                                                dist=sample.camera.intrinsics.dist)
         groups.append(Group(obj_id, np.array([e.score for e in kept]), mssd, mspd, vsd))
     return groups
 

@@ -293,7 +293,8 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
                         if g_idx not in gt_depth:
                             gt_depth[g_idx] = model_depth.depth(cls, g.T_cam_obj)
                         row["vsd"] = bop_metrics.vsd(model_depth.depth(cls, est.T_cam_obj), gt_depth[g_idx], depth,
-                                                     sample.camera.K, diameter=cls.diameter)
+                                                     sample.camera.K, diameter=cls.diameter,
+                                                     dist=sample.camera.intrinsics.dist)
             out.rows.append(row)
     for name in cfg.trackers:
 

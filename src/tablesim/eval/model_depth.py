@@ -5,7 +5,10 @@ toolkit renders them with its own renderer). :class:`ModelDepthRenderer` gives t
 per class (its catalog mesh, nothing else in the world), the camera at the world origin in the OpenCV frame, and
 the object body at ``T_cam_obj``; the segmentation pass's depth buffer is linearised to planar z in metres, 0
 where the model is not. Any pinhole K renders exactly (``tablesim.render.set_camera``: MuJoCo's intrinsic camera
-for fx != fy or an off-centre principal point, as BOP datasets' per-image K have them).
+for fx != fy or an off-centre principal point, as BOP datasets' per-image K have them). A camera with lens
+distortion is drawn as ``render.py`` draws it: the ideal pinhole canvas (``lens.ideal_camera``), then ids and
+depth remapped from the nearest canvas pixel (``lens.LensMaps.nearest``), so the model's depth lies where the
+distorted test image shows it.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from tablesim import lens
 from tablesim.errors import ConfigError
 from tablesim.geometry import CameraIntrinsics, mat_to_quat
 from tablesim.render import Renderer, set_camera
@@ -27,13 +31,14 @@ class ModelDepthRenderer:
     """Render ``cls`` (a catalog ``ObjectClass``) alone at ``T_cam_obj`` into an (H, W) float32 depth image (m)."""
 
     def __init__(self, intrinsics: CameraIntrinsics):
-        self.intrinsics = intr = intrinsics
-        self._renderer = Renderer(intr.width, intr.height)
+        self.intrinsics = intrinsics
+        self.drawn = drawn = lens.ideal_camera(intrinsics)  # the canvas MuJoCo draws (the image for a pinhole)
+        self._renderer = Renderer(drawn.width, drawn.height)
         self._models: dict[str, tuple[mujoco.MjModel, mujoco.MjData]] = {}
 
     def _model(self, cls) -> tuple[mujoco.MjModel, mujoco.MjData]:
         if cls.name not in self._models:
-            intr = self.intrinsics
+            intr = self.drawn
             spec = mujoco.MjSpec()
             spec.stat.extent = 1.0
             spec.visual.map.znear, spec.visual.map.zfar = NEAR, FAR
@@ -47,7 +52,8 @@ class ModelDepthRenderer:
         return self._models[cls.name]
 
     def depth(self, cls, T_cam_obj) -> np.ndarray:
-        """Planar depth (m) of the model at ``T_cam_obj`` (4x4, OpenCV camera frame), 0 where it is not."""
+        """(H, W) float32 planar depth (m) of the model at ``T_cam_obj`` (4x4, OpenCV camera frame), 0 where it is
+        not, through the camera's lens when it has one."""
         T = np.asarray(T_cam_obj, dtype=np.float64)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise ConfigError(f"expected T_cam_obj as a finite 4x4 matrix, found shape {T.shape}")
@@ -57,6 +63,9 @@ class ModelDepthRenderer:
         mujoco.mj_forward(model, data)
         g2i = np.ones(model.ngeom, np.int32)
         ids, depth = self._renderer.render_ids_depth(model, data, 0, g2i, NEAR, FAR)
+        if self.intrinsics.dist:
+            maps = lens.lens_maps(self.intrinsics)
+            ids, depth = maps.nearest(ids), maps.nearest(depth)
         return np.where(ids > 0, depth, 0.0).astype(np.float32)
 
     def close(self) -> None:
