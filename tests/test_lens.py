@@ -33,6 +33,7 @@ from tablesim.ros.mcap import McapRecorder
 from tablesim.ros.sources import frame_of_render
 from tablesim.scene import sample_scene
 from tablesim.seeding import sample_rng
+from tablesim.sensors import DepthSensor, viewing_angles
 
 #: Strong barrel distortion with tangential terms (about 20 px at the corners of 160x120), an off-centre K.
 LENS = [-0.28, 0.09, 0.0012, -0.0009, -0.012]
@@ -305,3 +306,37 @@ def test_vsd_distances_look_along_the_undistorted_rays(frames):
     plain = frames["pinhole"][1]
     assert np.array_equal(bop_metrics.distance_image(plain.depth, plain.camera.K, ()),
                           bop_metrics.distance_image(plain.depth, plain.camera.K))
+
+
+# ------------------------------------------------------------------------------------------------ depth noise
+
+
+def _plane_depth(intr, n, d) -> np.ndarray:
+    """(H, W) float32 planar z of the plane ``n . p + d = 0`` (camera frame) along OpenCV's undistorted rays."""
+    v, u = np.mgrid[0:intr.height, 0:intr.width]
+    rays = np.column_stack([opencv_rays(intr, np.stack([u.ravel(), v.ravel()], 1)), np.ones(u.size)])
+    return (-d / (rays @ n)).reshape(intr.shape).astype(np.float32), rays.reshape(intr.shape + (3,))
+
+
+def test_incidence_angles_follow_the_undistorted_rays(frames):
+    """A tilted plane seen through the lens: the noise model's incidence angle at each pixel is the angle
+    between the plane's normal and the pixel's undistorted ray (K's rays bend the plane: up to 12 deg off)."""
+    intr = frames["lens"][1].camera.intrinsics
+    n = np.array([0.0, -0.8, -0.6])
+    depth, rays = _plane_depth(intr, n, 0.9)
+    expected = np.arccos(np.abs(rays @ n) / np.linalg.norm(rays, axis=-1))
+    inner = (slice(1, -1), slice(1, -1))
+    err = np.degrees(np.abs(viewing_angles(depth, intr) - expected))[inner]
+    assert err.max() < 0.01, err.max()
+    assert np.degrees(np.abs(viewing_angles(depth, intr.K) - expected))[inner].max() > 2.0
+    plain = CameraConfig.from_dict(PINHOLE).intrinsics()
+    assert np.array_equal(viewing_angles(depth, plain), viewing_angles(depth, plain.K))
+
+
+def test_the_depth_sensor_reads_a_distorted_frame_through_its_lens(frames):
+    _, frame = frames["lens"]
+    sensor = DepthSensor("kinect", near=0.4, far=7.0)
+    read = sensor.read(frame, np.random.default_rng(3)).depth
+    assert np.array_equal(read, sensor.measure(frame.depth, frame.camera.intrinsics, np.random.default_rng(3),
+                                               frame.rgb))
+    assert not np.array_equal(read, sensor.measure(frame.depth, frame.camera.K, np.random.default_rng(3), frame.rgb))

@@ -35,8 +35,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from tablesim import lens
 from tablesim.depth import check_depth
 from tablesim.errors import ConfigError, unknown
+from tablesim.geometry import CameraIntrinsics
 from tablesim.seeding import check_rng
 
 __all__ = [
@@ -77,6 +79,19 @@ def _check_K(K) -> np.ndarray:
     return K
 
 
+def _pixel_rays(K, H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
+    """float32 normalized ray coordinates ``(x/z, y/z)`` of the pixels of an (H, W) image: (1, W) and (H, 1) for
+    a 3x3 ``K``; (H, W) each, undistorted through the lens, for a ``CameraIntrinsics`` with ``dist``."""
+    dist = getattr(K, "dist", ())
+    K = _check_K(K)
+    if dist:
+        rays = lens.lens_maps(CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist)).rays
+        return rays[..., 0].astype(np.float32), rays[..., 1].astype(np.float32)
+    ru = ((np.arange(W, dtype=np.float32) - np.float32(K[0, 2])) / np.float32(K[0, 0]))[None, :]
+    rv = ((np.arange(H, dtype=np.float32) - np.float32(K[1, 2])) / np.float32(K[1, 1]))[:, None]
+    return ru, rv
+
+
 def depth_discontinuities(depth: np.ndarray, jump: float, holes: bool = True) -> np.ndarray:
     """(H, W) bool: valid pixels whose 8-neighbourhood spans a depth jump.
 
@@ -99,6 +114,8 @@ def depth_discontinuities(depth: np.ndarray, jump: float, holes: bool = True) ->
 
 def viewing_angles(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     """(H, W) float32 radians: angle between the surface normal and the viewing ray at each valid pixel.
+    ``K``: a 3x3 pinhole matrix, or a ``CameraIntrinsics`` whose lens (``dist``), if it has one, gives each
+    pixel's undistorted ray (``lens.lens_maps(...).rays``) for the back-projection.
 
     Normals come from the back-projected depth image: the cross product of the neighbour differences along u and
     v. Each difference is taken one-sided towards the neighbour on the same surface (the smaller depth change),
@@ -106,11 +123,9 @@ def viewing_angles(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     exists in one direction.
     """
     z = np.asarray(depth, np.float32)
-    K = _check_K(K)
     H, W = z.shape
     valid = z > 0
-    ru = ((np.arange(W, dtype=np.float32) - np.float32(K[0, 2])) / np.float32(K[0, 0]))[None, :]
-    rv = ((np.arange(H, dtype=np.float32) - np.float32(K[1, 2])) / np.float32(K[1, 1]))[:, None]
+    ru, rv = _pixel_rays(K, H, W)
     P = (ru * z, rv * z, z)  # camera-frame x, y, z of every pixel
 
     def diff(axis: int) -> tuple[np.ndarray, ...]:
@@ -325,7 +340,7 @@ class KinectNoise:
         """The reading of clean ``depth`` (H, W, m) through ``K``; ``rgb`` (H, W, 3) uint8, for the dark-surface
         loss only (ignored when ``dark_value`` is 0)."""
         depth = check_depth(depth)
-        K = _check_K(K)
+        camera, K = K, _check_K(K)
         rng = check_rng(rng)
         H, W = depth.shape
         valid = depth > 0
@@ -340,7 +355,7 @@ class KinectNoise:
             off = np.rint(rng.normal(0.0, self.lateral_sigma_px, (2, vs.size))).astype(np.int64)
             z = z.copy()
             z[vs, us] = depth[np.clip(vs + off[0], 0, H - 1), np.clip(us + off[1], 0, W - 1)]
-        theta = viewing_angles(depth, K)
+        theta = viewing_angles(depth, camera)  # through the lens of a CameraIntrinsics with one
 
         # 2. axial noise; 3. quantization
         if self.axial:
@@ -565,14 +580,15 @@ class DepthSensor:
         return f"DepthSensor({self.noise!r}, near={self.near}, far={self.far})"
 
     def measure(self, depth, K, rng: np.random.Generator, rgb=None) -> np.ndarray:
-        """(H, W) float32 reading (m, 0 = none) of a clean depth image seen through the 3x3 pinhole ``K``
+        """(H, W) float32 reading (m, 0 = none) of a clean depth image seen through ``K`` (3x3, or intrinsics)
         (``rgb``: the colour image, for models that lose depth on dark surfaces)."""
         return cut_to_range(_apply_noise(self.model, depth, K, rng, rgb), self.near, self.far)
 
     def read(self, frame, rng: np.random.Generator):
         """A copy of ``frame`` (any dataclass with ``depth`` and ``camera.K``, ``rgb`` if it has one) with the
-        sensor's depth reading."""
-        return dataclasses.replace(frame, depth=self.measure(frame.depth, frame.camera.K, rng,
+        sensor's depth reading; incidence angles through the lens of ``camera.intrinsics`` when it has one."""
+        camera = getattr(frame.camera, "intrinsics", None) or frame.camera.K
+        return dataclasses.replace(frame, depth=self.measure(frame.depth, camera, rng,
                                                              getattr(frame, "rgb", None)))
 
 
