@@ -191,6 +191,11 @@ class _View:
     t_cw: np.ndarray
     T_cam_world: np.ndarray
     occluders: np.ndarray | None = None  # (n_tracks, h, w) coarse z-buffer of each track's predicted surface
+    flat: np.ndarray | None = None  # (H * W,) float32 m, ``depth`` row-major (filled in by ``__post_init__``)
+
+    def __post_init__(self):
+        if self.flat is None:
+            self.flat = np.ascontiguousarray(self.depth).reshape(-1)
 
 
 @dataclass
@@ -246,6 +251,59 @@ def _project(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: T
     return _Projection(z, z_obs, facing, expected, measured, u, v, p, n, float(np.sqrt(K[0, 0] * K[1, 1])))
 
 
+def _camera_points(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray):
+    """Camera-frame likelihood points of B world poses (R_w (B, 3, 3), t_w (B, 3)): (B, 3, p) coordinates (m),
+    (B, p) dot products of normal and position (< 0: facing the camera) and the (B, 3, 3) camera rotations.
+    ``n_c . p_c = n . p + n . (R_c^T t_c)`` (model frame), so the normals are never rotated."""
+    R_c = view.R_cw @ R_w
+    t_c = t_w @ view.R_cw.T + view.t_cw
+    B, P = len(R_c), len(pts.points)
+    xyz = (R_c.reshape(3 * B, 3) @ pts.points.T).reshape(B, 3, P) + t_c[:, :, None]
+    t_obj = np.einsum("bji,bj->bi", R_c, t_c)  # camera origin offset in the model frame
+    ndot = t_obj @ pts.normals.T + np.einsum("pi,pi->p", pts.normals, pts.points)
+    return xyz, ndot, R_c
+
+
+def _project_fast(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: TrackerConfig,
+                  others, visible: np.ndarray | None = None, normals: bool = True) -> _Projection:
+    """:func:`_project` with fewer and cheaper array passes (flat lookups, the other tracks' surfaces only
+    tested where they exist); equal to it up to rounding (``tests/test_track.py``). ``p_cam`` is a (B, p, 3)
+    view; ``n_cam`` is None unless ``normals``."""
+    xyz, ndot, R_c = _camera_points(view, pts, R_w, t_w)
+    x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    front = z > 1e-3
+    facing = (ndot < 0) & front
+    if visible is not None:
+        facing &= visible[None]
+    zs = np.where(front, z, 1.0)
+    K, (H, W) = view.K, view.depth.shape
+    u = np.rint(K[0, 0] * x / zs + K[0, 2]).astype(np.int64)
+    v = np.rint(K[1, 1] * y / zs + K[1, 2]).astype(np.int64)
+    inside = facing & (u.view(np.uint64) < W) & (v.view(np.uint64) < H)  # negative -> huge unsigned
+    ui, vi = np.where(inside, u, 0), np.where(inside, v, 0)
+    z_obs = np.where(inside, view.flat.take(vi * W + ui), 0.0)
+    expected = inside if others is None else inside & ~_hidden(others, ui, vi, inside, z, z_obs, cfg)
+    measured = expected & (z_obs > 0)
+    n_cam = pts.normals @ R_c.transpose(0, 2, 1) if normals else None
+    return _Projection(z, z_obs, facing, expected, measured, u, v, xyz.transpose(0, 2, 1), n_cam,
+                       float(np.sqrt(K[0, 0] * K[1, 1])))
+
+
+def _hidden(others, ui: np.ndarray, vi: np.ndarray, inside: np.ndarray, z: np.ndarray, z_obs: np.ndarray,
+            cfg: TrackerConfig) -> np.ndarray:
+    """(B, p) bool: points (pixels ``ui``, ``vi``; depth ``z`` predicted, ``z_obs`` observed, m) whose pixel
+    another track's surface claims (as in :func:`_project`), tested only where that surface exists."""
+    s = cfg.zbuffer_stride
+    occ_z = others.at(np.minimum(vi // s, others.shape[0] - 1), np.minimum(ui // s, others.shape[1] - 1))
+    rows, cols = np.nonzero(inside & (occ_z < np.inf))
+    hidden = np.zeros(inside.shape, bool)
+    if len(rows):
+        oz, zo = occ_z[rows, cols], z_obs[rows, cols]
+        explained = np.abs(zo - oz) < 3 * cfg.sigma(np.minimum(oz, 10.0)) + 0.005
+        hidden[rows, cols] = explained & (oz < z[rows, cols] + cfg.occlusion_margin)
+    return hidden
+
+
 def _point_loglik(pr: _Projection, cfg: TrackerConfig) -> np.ndarray:
     """(B, p) log-likelihood of every facing point relative to a perfect match (so <= 0; 0 for points that
     do not face the camera). A facing point that cannot be checked (outside the image, no depth, behind
@@ -263,6 +321,25 @@ def _point_loglik(pr: _Projection, cfg: TrackerConfig) -> np.ndarray:
     unseen = np.log(occl + tail)
     ll = np.where(pr.measured, seen, unseen) - np.log(p_in * norm + tail)
     return np.where(pr.facing, ll, 0.0)
+
+
+def _hypothesis_loglik(pr: _Projection, cfg: TrackerConfig) -> np.ndarray:
+    """(B,) log-likelihood of each hypothesis: :func:`_point_loglik` summed over its facing points and tempered
+    to ``effective_points`` (the mean over the facing points times ``effective_points``), computed with one
+    log per point instead of three and no ``hypot``; equal to it up to rounding (``tests/test_track.py``)."""
+    z = np.maximum(pr.z_pred, 0.1)
+    noise = cfg.sigma0 + cfg.sigma_k * z * z
+    foot = cfg.pixel_sigma / pr.f * z
+    sig = np.sqrt(noise * noise + foot * foot)
+    r = pr.z_obs - pr.z_pred
+    tail = cfg.p_outlier / cfg.depth_range
+    peak = (1.0 - cfg.p_occluded - cfg.p_outlier) / np.sqrt(2 * np.pi) / sig  # p_in x the Gaussian's peak
+    occl = cfg.p_occluded / z
+    rs = r / sig
+    seen = peak * np.exp(-0.5 * rs * rs) + np.where(r < 0, occl, 0.0)
+    ll = np.log((np.where(pr.measured, seen, occl) + tail) / (peak + tail))
+    total = np.where(pr.facing, ll, 0.0).sum(1)
+    return total * cfg.effective_points / np.maximum(pr.facing.sum(1), 1)
 
 
 def _score(pr: _Projection, cfg: TrackerConfig) -> np.ndarray:
@@ -318,6 +395,12 @@ class _OtherTracks:
     def __getitem__(self, index):
         occ = self.occluders
         return np.where(occ.owner[index] == self.i, occ.second[index], occ.nearest[index])
+
+    def at(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """``self[rows, cols]`` for in-range integer arrays, by flat lookups."""
+        occ, flat = self.occluders, rows * self.shape[1] + cols
+        own = occ.owner.reshape(-1).take(flat)
+        return np.where(own == self.i, occ.second.reshape(-1).take(flat), occ.nearest.reshape(-1).take(flat))
 
 
 def _zbuffer(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray,
@@ -564,9 +647,8 @@ class ParticleTracker(_Tracker):
     def _correct(self, s: _Particles, view: _View, pts: _Points, others):
         cfg = self.config
         pts = _seen_subset(view, pts, s.prior, cfg)  # the hypotheses are close to their mean
-        pr = _project(view, pts, s.R, s.t, cfg, others)
         # tempered: the mean over a hypothesis' facing points, counted as ``effective_points`` independent ones
-        total = _point_loglik(pr, cfg).sum(1) * cfg.effective_points / np.maximum(pr.facing.sum(1), 1)
+        total = _hypothesis_loglik(_project_fast(view, pts, s.R, s.t, cfg, others, normals=False), cfg)
         logw = np.log(np.maximum(s.weights, 1e-300)) + total
         logw -= logw.max()
         w = np.exp(logw)
@@ -576,7 +658,8 @@ class ParticleTracker(_Tracker):
         if self.refine_iterations:
             T_ref = _refine_pose(view, pts, T, cfg, others, self.refine_iterations, self.refine_prior)
             s, T = self._moved(s, T, T_ref), T_ref
-        score = float(_score(_project(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others), cfg)[0])
+        pr = _project_fast(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others, normals=False)
+        score = float(_score(pr, cfg)[0])
         vel = np.concatenate([w @ s.v, w @ s.w])
         if 1.0 / np.sum(w * w) < self.resample_ess * self.n:
             s = self._resample(s)
@@ -607,30 +690,48 @@ def _refine_pose(view: _View, pts: _Points, T: np.ndarray, cfg: TrackerConfig, o
     deviations about ``T`` (it keeps directions the data do not fix, a sphere's rotation, where they were).
     Too few measured points (< 6) leave the pose as it is."""
     P_inv = np.diag([prior[0] ** -2] * 3 + [prior[1] ** -2] * 3)
-    Kinv = np.linalg.inv(view.K)
     x = np.zeros(6)
     for _ in range(iterations):
         Tx = _apply(T, x)
-        pr = _project(view, pts, Tx[None, :3, :3], Tx[None, :3, 3], cfg, others)
-        m = pr.measured[0]
-        if m.sum() < 6:
+        pr = _project_fast(view, pts, Tx[None, :3, :3], Tx[None, :3, 3], cfg, others)
+        terms = _point_to_plane(view, pr, Tx, cfg)
+        if terms is None:
             break
-        p, n = pr.p_cam[0][m], pr.n_cam[0][m]
-        z_pred = pr.z_pred[0][m]
-        q = np.stack([pr.u[0][m], pr.v[0][m], np.ones(len(p))], 1) @ Kinv.T * pr.z_obs[0][m][:, None]
-        r = np.einsum("pi,pi->p", n, q - p)  # point-to-plane residual (m)
-        sig = cfg.sigma(z_pred, pr.f)
-        g = (1 - cfg.p_occluded - cfg.p_outlier) * np.exp(-0.5 * (r / sig) ** 2) / (np.sqrt(2 * np.pi) * sig)
-        wt = g / (g + cfg.p_outlier / cfg.depth_range + cfg.p_occluded / np.maximum(z_pred, 0.1))
-        W = wt * (cfg.effective_points / max(len(r), cfg.effective_points)) / sig**2
-        c = Tx[:3, 3] @ view.R_cw.T + view.t_cw  # object origin, camera frame
-        J_c = -np.stack([n, np.cross(p - c, n)], 1)  # (m, 2, 3): d r / d(translation, rotation), camera frame
-        J = (J_c @ view.R_cw).reshape(-1, 6)  # world-frame perturbation
+        J, r, W = terms
+        W = W * (cfg.effective_points / max(len(r), cfg.effective_points))
         dx = np.linalg.solve(P_inv + J.T @ (J * W[:, None]), -J.T @ (W * r) - P_inv @ x)
         x = x + dx
         if np.linalg.norm(dx[:3]) < 1e-5 and np.linalg.norm(dx[3:]) < 1e-4:
             break
     return _apply(T, x)
+
+
+def _point_to_plane(view: _View, pr: _Projection, T: np.ndarray, cfg: TrackerConfig):
+    """Robust point-to-plane terms of a one-pose projection ``pr`` (with normals) of pose ``T`` (4, 4, world):
+    over its measured points, the residuals ``r`` (m,) m between the model surface and the back-projected
+    observed depth along the normals, their Jacobian ``J`` (m, 6) with respect to a world-frame perturbation
+    (translation m, rotation rad about the object's origin) and weights ``W`` (m,) 1/m^2 (posterior inlier
+    probability / variance, not tempered); None when fewer than 6 points are measured."""
+    m = np.flatnonzero(pr.measured[0])
+    if len(m) < 6:
+        return None
+    p, n = pr.p_cam[0][m], pr.n_cam[0][m]
+    z_pred, z_obs = pr.z_pred[0][m], pr.z_obs[0][m]
+    q = np.stack([pr.u[0][m], pr.v[0][m], np.ones(len(m))], 1) @ np.linalg.inv(view.K).T * z_obs[:, None]
+    r = ((q - p) * n).sum(1)  # point-to-plane residual (m)
+    z = np.maximum(z_pred, 0.1)
+    noise, foot = cfg.sigma0 + cfg.sigma_k * z_pred * z_pred, cfg.pixel_sigma / pr.f * z_pred
+    var = noise * noise + foot * foot
+    rs2 = r * r / var
+    g = (1 - cfg.p_occluded - cfg.p_outlier) * np.exp(-0.5 * rs2) / np.sqrt(2 * np.pi * var)
+    wt = g / (g + cfg.p_outlier / cfg.depth_range + cfg.p_occluded / z)
+    a = p - (view.R_cw @ T[:3, 3] + view.t_cw)  # lever arm from the object's origin, camera frame
+    J_c = np.empty((len(m), 2, 3))
+    J_c[:, 0] = -n
+    J_c[:, 1, 0] = a[:, 2] * n[:, 1] - a[:, 1] * n[:, 2]  # -(a x n): d r / d rotation
+    J_c[:, 1, 1] = a[:, 0] * n[:, 2] - a[:, 2] * n[:, 0]
+    J_c[:, 1, 2] = a[:, 1] * n[:, 0] - a[:, 0] * n[:, 1]
+    return (J_c @ view.R_cw).reshape(-1, 6), r, wt / var
 
 
 @dataclass
@@ -681,27 +782,17 @@ class GaussianTracker(_Tracker):
         P_inv = np.linalg.inv(s.P)
         x = np.zeros(12)  # error state relative to the prediction: (dt, dtheta, dv, dw)
         A = None
-        Kinv = np.linalg.inv(view.K)
         for _ in range(self.iterations):
             T = _apply(T0, x)
-            pr = _project(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others, _self_visible(view, pts, T, cfg))
-            m = pr.measured[0]
-            if m.sum() < 6:
+            pr = _project_fast(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others,
+                               _self_visible(view, pts, T, cfg))
+            terms = _point_to_plane(view, pr, T, cfg)
+            if terms is None:
                 break
-            p, n = pr.p_cam[0][m], pr.n_cam[0][m]
-            rays = np.stack([pr.u[0][m], pr.v[0][m], np.ones(m.sum())], 1) @ Kinv.T
-            q = rays * pr.z_obs[0][m][:, None]
-            r = np.einsum("pi,pi->p", n, q - p)  # point-to-plane residual (m)
-            sig = cfg.sigma(pr.z_pred[0][m], pr.f)
-            g = np.exp(-0.5 * (r / sig) ** 2) / (np.sqrt(2 * np.pi) * sig)
-            wt = (1 - cfg.p_occluded - cfg.p_outlier) * g
-            wt = wt / (wt + cfg.p_outlier / cfg.depth_range + cfg.p_occluded / np.maximum(pr.z_pred[0][m], 0.1))
-            temper = cfg.effective_points / max(len(r), cfg.effective_points)
-            c = T[:3, 3] @ view.R_cw.T + view.t_cw  # object origin, camera frame
-            J_c = -np.concatenate([n, np.cross(p - c, n)], 1)  # d r / d(delta in camera frame)
+            J6, r, W = terms
             J = np.zeros((len(r), 12))
-            J[:, :3], J[:, 3:6] = J_c[:, :3] @ view.R_cw, J_c[:, 3:] @ view.R_cw  # world-frame perturbation
-            W = wt * temper / sig**2
+            J[:, :6] = J6  # world-frame perturbation
+            W = W * (cfg.effective_points / max(len(r), cfg.effective_points))
             # Gauss-Newton on prior + robust measurements; the residual linearised about the current x
             A = P_inv + J.T @ (J * W[:, None])
             dx = np.linalg.solve(A, -J.T @ (W * r) - P_inv @ x)
@@ -710,7 +801,8 @@ class GaussianTracker(_Tracker):
                 break
         T = _apply(T0, x)
         # posterior covariance from the last linearisation (or the prior when nothing was measured)
-        pr = _project(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others, _self_visible(view, pts, T, cfg))
+        pr = _project_fast(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others, _self_visible(view, pts, T, cfg),
+                           normals=False)
         P = s.P if A is None else np.linalg.inv(A)
         vel = vel0 + x[6:]
         score = float(_score(pr, cfg)[0])
