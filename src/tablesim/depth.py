@@ -43,15 +43,18 @@ def check_depth(depth, shape=None, *, what: str = "depth", nonfinite: str = "rai
     if shape is not None and depth.shape != tuple(shape):
         raise ConfigError(f"expected {what} of the camera's shape {tuple(shape)}, found {depth.shape}")
     depth = depth.astype(np.float32, copy=False)
-    finite = np.isfinite(depth)
-    if not finite.all():
+    lo, hi = float(depth.min()), float(depth.max())  # NaN or inf in the image make one of them non-finite
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        finite = np.isfinite(depth)
         if nonfinite == "raise":
             raise ConfigError(f"expected finite {what} (0 = no measurement, never NaN/inf), found "
                               f"{int((~finite).sum())} NaN or infinite pixel(s)")
         depth = np.where(finite, depth, 0.0).astype(np.float32)
-    if (depth < 0).any():
-        raise ConfigError(f"expected {what} >= 0 m, found a minimum of {float(depth.min())}")
-    _check_range(depth, far, what)
+        lo, hi = float(depth.min()), float(depth.max())
+    if lo < 0:
+        raise ConfigError(f"expected {what} >= 0 m, found a minimum of {lo}")
+    if far is not None and hi > far:  # else no measured pixel lies beyond the far plane
+        _check_range(depth, far, what)
     return depth
 
 
@@ -59,8 +62,9 @@ def _check_range(depth: np.ndarray, far: float | None, what: str) -> None:
     """Refuse ``depth`` (finite, m) whose measured pixels lie mostly beyond the far plane ``far`` (m)."""
     if far is None or not np.isfinite(far) or far <= 0:
         return
-    measured = depth[depth > 0]
-    if measured.size and np.mean(measured > far) > BEYOND_FAR:
+    n_measured = np.count_nonzero(depth > 0)
+    if n_measured and np.count_nonzero(depth > far) / n_measured > BEYOND_FAR:
+        measured = depth[depth > 0]
         raise DepthUnitsError(f"expected {what} in metres within the camera's far plane ({far:g} m), found "
                               f"{np.mean(measured > far):.0%} of the measured pixels beyond it (median "
                               f"{float(np.median(measured)):g}): it looks like millimetres (convert with "

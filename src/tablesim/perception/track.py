@@ -43,6 +43,7 @@ linear m/s and angular rad/s about the object's origin.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -130,7 +131,7 @@ def log_so3(R: np.ndarray) -> np.ndarray:
 
 def mean_rotation(R: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Weighted chordal mean of (n, 3, 3) rotations: the rotation nearest (Frobenius) to ``sum w_i R_i``."""
-    M = np.tensordot(w, R, axes=1)
+    M = (w @ R.reshape(len(R), 9)).reshape(3, 3)
     U, _, Vt = np.linalg.svd(M)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return U @ D @ Vt
@@ -181,6 +182,45 @@ def _self_visible(view: _View, pts: _Points, T_world: np.ndarray, cfg: TrackerCo
     return ~inside | near
 
 
+def _dense_pixels(view: _View, pts: _Points, T_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q,) sub-pixel ``u``, ``v`` (px, unrounded) and depth ``z`` (m) of the class's dense model points at world
+    pose ``T_world`` (4, 4), the pixel coordinates taken at ``max(z, 1e-3)``; computed once per frame and pose
+    (the z-buffers of :func:`_zbuffer` and :func:`_self_visible_fast` share them)."""
+    key = (id(pts.dense), T_world.tobytes())
+    if key not in view.dense:
+        R_c = view.R_cw @ T_world[:3, :3]
+        P = pts.dense @ R_c.T + (view.R_cw @ T_world[:3, 3] + view.t_cw)
+        z = P[:, 2]
+        zc, K = np.maximum(z, 1e-3), view.K
+        view.dense[key] = (K[0, 0] * P[:, 0] / zc + K[0, 2], K[1, 1] * P[:, 1] / zc + K[1, 2], z)
+    return view.dense[key]
+
+
+def _self_visible_fast(view: _View, pts: _Points, T_world: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
+    """:func:`_self_visible` from the shared :func:`_dense_pixels`, its z-buffer only over the box of the cells
+    the dense points fill; the same result (``tests/test_track.py``)."""
+    K, (H, W), s = view.K, view.depth.shape, 3
+    h, w = (H + s - 1) // s + 2, (W + s - 1) // s + 2
+    uf, vf, z = _dense_pixels(view, pts, T_world)
+    du, dv = np.floor((uf + 0.5) / s).astype(np.int64), np.floor((vf + 0.5) / s).astype(np.int64)
+    ok = (du >= -1) & (du < w - 1) & (dv >= -1) & (dv < h - 1)
+    if not ok.any():
+        return np.ones(len(pts.points), bool)
+    du, dv, dz = du[ok], dv[ok], np.maximum(z[ok], 1e-3)
+    u0, v0 = du.min(), dv.min()
+    zb = np.full((dv.max() + 1 - v0, du.max() + 1 - u0), np.inf)
+    np.minimum.at(zb, (dv - v0, du - u0), dz)
+    R_c = view.R_cw @ T_world[:3, :3]
+    P = pts.points @ R_c.T + (view.R_cw @ T_world[:3, 3] + view.t_cw)
+    zp = np.maximum(P[:, 2], 1e-3)
+    u = np.floor((K[0, 0] * P[:, 0] / zp + K[0, 2] + 0.5) / s).astype(np.int64) - u0
+    v = np.floor((K[1, 1] * P[:, 1] / zp + K[1, 2] + 0.5) / s).astype(np.int64) - v0
+    in_box = (u.view(np.uint64) < zb.shape[1]) & (v.view(np.uint64) < zb.shape[0])
+    near = np.ones(len(u), bool)
+    near[in_box] = zp[in_box] <= zb[v[in_box], u[in_box]] + cfg.self_margin
+    return near
+
+
 @dataclass
 class _View:
     """One frame as the observation model needs it."""
@@ -192,6 +232,7 @@ class _View:
     T_cam_world: np.ndarray
     occluders: np.ndarray | None = None  # (n_tracks, h, w) coarse z-buffer of each track's predicted surface
     flat: np.ndarray | None = None  # (H * W,) float32 m, ``depth`` row-major (filled in by ``__post_init__``)
+    dense: dict = field(default_factory=dict)  # this frame's :func:`_dense_pixels`, by class points and pose
 
     def __post_init__(self):
         if self.flat is None:
@@ -295,12 +336,13 @@ def _hidden(others, ui: np.ndarray, vi: np.ndarray, inside: np.ndarray, z: np.nd
     another track's surface claims (as in :func:`_project`), tested only where that surface exists."""
     s = cfg.zbuffer_stride
     occ_z = others.at(np.minimum(vi // s, others.shape[0] - 1), np.minimum(ui // s, others.shape[1] - 1))
-    rows, cols = np.nonzero(inside & (occ_z < np.inf))
-    hidden = np.zeros(inside.shape, bool)
-    if len(rows):
-        oz, zo = occ_z[rows, cols], z_obs[rows, cols]
+    idx = np.flatnonzero(inside & (occ_z < np.inf))
+    hidden = np.zeros(inside.size, bool)
+    if len(idx):
+        oz, zo = occ_z.reshape(-1).take(idx), z_obs.reshape(-1).take(idx)
         explained = np.abs(zo - oz) < 3 * cfg.sigma(np.minimum(oz, 10.0)) + 0.005
-        hidden[rows, cols] = explained & (oz < z[rows, cols] + cfg.occlusion_margin)
+        hidden[idx] = explained & (oz < z.reshape(-1).take(idx) + cfg.occlusion_margin)
+    hidden = hidden.reshape(inside.shape)
     return hidden
 
 
@@ -356,7 +398,7 @@ def _seen_subset(view: _View, pts: _Points, T_world: np.ndarray, cfg: TrackerCon
     """The likelihood points that may be seen near pose ``T_world``: not hidden by the object itself and facing
     the camera there, up to ``slack`` (cosine) past grazing, so a hypothesis turned a little still finds its
     front points; each hypothesis then applies its own facing test."""
-    vis = _self_visible(view, pts, T_world, cfg)
+    vis = _self_visible_fast(view, pts, T_world, cfg)
     R_c = view.R_cw @ T_world[:3, :3]
     p = pts.points @ R_c.T + (view.R_cw @ T_world[:3, 3] + view.t_cw)
     n = pts.normals @ R_c.T
@@ -403,18 +445,15 @@ class _OtherTracks:
         return np.where(own == self.i, occ.second.reshape(-1).take(flat), occ.nearest.reshape(-1).take(flat))
 
 
-def _zbuffer(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray,
+def _zbuffer(view: _View, pts: _Points, T_world: np.ndarray,
              cfg: TrackerConfig) -> tuple[np.ndarray, tuple[int, int, int, int]]:
-    """The nearest predicted surface (m) of one pose at 1/``zbuffer_stride`` resolution, inf where none (all
-    the class's model points splatted: dense enough to fill the silhouette at these strides), over the
-    (y0, y1, x0, x1) box of its finite cells (of the (h, w) coarse image): (box-sized map, box)."""
-    R_c = view.R_cw @ R_w
-    P = pts.dense @ R_c.T + (view.R_cw @ t_w + view.t_cw)
-    z = P[:, 2]
+    """The nearest predicted surface (m) of world pose ``T_world`` (4, 4) at 1/``zbuffer_stride`` resolution, inf
+    where none (all the class's model points splatted: dense enough to fill the silhouette at these strides),
+    over the (y0, y1, x0, x1) box of its finite cells (of the (h, w) coarse image): (box-sized map, box)."""
+    uf, vf, z = _dense_pixels(view, pts, T_world)
     ok = z > 1e-3
-    K, s, (H, W) = view.K, cfg.zbuffer_stride, view.depth.shape
-    u = np.rint(K[0, 0] * P[ok, 0] / z[ok] + K[0, 2]).astype(np.int64)
-    v = np.rint(K[1, 1] * P[ok, 1] / z[ok] + K[1, 2]).astype(np.int64)
+    s, (H, W) = cfg.zbuffer_stride, view.depth.shape
+    u, v = np.rint(uf[ok]).astype(np.int64), np.rint(vf[ok]).astype(np.int64)
     inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
     if not inside.any():
         return np.full((0, 0), np.inf), (0, 0, 0, 0)
@@ -436,7 +475,7 @@ def _as_view(depth, camera) -> _View | None:
         return None
     depth = check_depth(depth, camera.intrinsics.shape, what="a depth image", nonfinite="zero",
                         far=getattr(camera, "far", None))
-    if not (depth > 0).any():
+    if not depth.max() > 0:
         return None
     T = camera.T_cam_world
     return _View(depth, camera.K, T[:3, :3], T[:3, 3], T)
@@ -543,7 +582,7 @@ class _Tracker:
         maps = []
         for t in active:
             T = self._predicted_pose(predicted[t.track_id])
-            maps.append(_zbuffer(view, self.points(t.label), T[:3, :3], T[:3, 3], self.config))
+            maps.append(_zbuffer(view, self.points(t.label), T, self.config))
         s, (H, W) = self.config.zbuffer_stride, view.depth.shape
         return _Occluders(maps, ((H + s - 1) // s, (W + s - 1) // s))
 
@@ -785,7 +824,7 @@ class GaussianTracker(_Tracker):
         for _ in range(self.iterations):
             T = _apply(T0, x)
             pr = _project_fast(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others,
-                               _self_visible(view, pts, T, cfg))
+                               _self_visible_fast(view, pts, T, cfg))
             terms = _point_to_plane(view, pr, T, cfg)
             if terms is None:
                 break
@@ -801,8 +840,8 @@ class GaussianTracker(_Tracker):
                 break
         T = _apply(T0, x)
         # posterior covariance from the last linearisation (or the prior when nothing was measured)
-        pr = _project_fast(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others, _self_visible(view, pts, T, cfg),
-                           normals=False)
+        pr = _project_fast(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others,
+                           _self_visible_fast(view, pts, T, cfg), normals=False)
         P = s.P if A is None else np.linalg.inv(A)
         vel = vel0 + x[6:]
         score = float(_score(pr, cfg)[0])
@@ -814,5 +853,18 @@ def _apply(T0: np.ndarray, x: np.ndarray) -> np.ndarray:
     (about the object's origin)."""
     T = T0.copy()
     T[:3, 3] = T0[:3, 3] + x[:3]
-    T[:3, :3] = exp_so3(x[3:6])[0] @ T0[:3, :3]
+    T[:3, :3] = _rotation(*x[3:6]) @ T0[:3, :3]
     return T
+
+
+def _rotation(wx: float, wy: float, wz: float) -> np.ndarray:
+    """(3, 3) rotation of one rotation vector (rad), :func:`exp_so3` in scalar arithmetic (no array overhead)."""
+    th = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if th < 1e-12:
+        return np.eye(3)
+    x, y, z = wx / th, wy / th, wz / th
+    s, c = math.sin(th), math.cos(th)
+    C = 1.0 - c
+    return np.array([[c + C * x * x, C * x * y - s * z, C * x * z + s * y],
+                     [C * x * y + s * z, c + C * y * y, C * y * z - s * x],
+                     [C * x * z - s * y, C * y * z + s * x, c + C * z * z]])
