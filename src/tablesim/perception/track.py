@@ -133,8 +133,12 @@ def mean_rotation(R: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Weighted chordal mean of (n, 3, 3) rotations: the rotation nearest (Frobenius) to ``sum w_i R_i``."""
     M = (w @ R.reshape(len(R), 9)).reshape(3, 3)
     U, _, Vt = np.linalg.svd(M)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    return U @ D @ Vt
+    R_m = U @ Vt
+    (a, b, c), (d, e, f), (g, h, i) = R_m.tolist()
+    if a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) < 0:  # a reflection: flip the last axis
+        U[:, 2] = -U[:, 2]
+        R_m = U @ Vt
+    return R_m
 
 
 # ------------------------------------------------------------------------------------------------ model
@@ -198,7 +202,7 @@ def _dense_pixels(view: _View, pts: _Points, T_world: np.ndarray) -> tuple[np.nd
 
 def _self_visible_fast(view: _View, pts: _Points, T_world: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
     """:func:`_self_visible` from the shared :func:`_dense_pixels`, its z-buffer only over the box of the cells
-    the dense points fill; the same result (``tests/test_track.py``)."""
+    the dense points fill; the same result (``tests/test_track_fast.py``)."""
     K, (H, W), s = view.K, view.depth.shape, 3
     h, w = (H + s - 1) // s + 2, (W + s - 1) // s + 2
     uf, vf, z = _dense_pixels(view, pts, T_world)
@@ -209,7 +213,7 @@ def _self_visible_fast(view: _View, pts: _Points, T_world: np.ndarray, cfg: Trac
     du, dv, dz = du[ok], dv[ok], np.maximum(z[ok], 1e-3)
     u0, v0 = du.min(), dv.min()
     zb = np.full((dv.max() + 1 - v0, du.max() + 1 - u0), np.inf)
-    np.minimum.at(zb, (dv - v0, du - u0), dz)
+    np.minimum.at(zb.reshape(-1), (dv - v0) * zb.shape[1] + (du - u0), dz)  # flat: ufunc.at's fast path
     R_c = view.R_cw @ T_world[:3, :3]
     P = pts.points @ R_c.T + (view.R_cw @ T_world[:3, 3] + view.t_cw)
     zp = np.maximum(P[:, 2], 1e-3)
@@ -232,11 +236,14 @@ class _View:
     T_cam_world: np.ndarray
     occluders: np.ndarray | None = None  # (n_tracks, h, w) coarse z-buffer of each track's predicted surface
     flat: np.ndarray | None = None  # (H * W,) float32 m, ``depth`` row-major (filled in by ``__post_init__``)
+    K_inv: np.ndarray | None = None  # (3, 3) inverse of ``K`` (filled in by ``__post_init__``)
     dense: dict = field(default_factory=dict)  # this frame's :func:`_dense_pixels`, by class points and pose
 
     def __post_init__(self):
         if self.flat is None:
             self.flat = np.ascontiguousarray(self.depth).reshape(-1)
+        if self.K_inv is None:
+            self.K_inv = np.linalg.inv(self.K)
 
 
 @dataclass
@@ -308,7 +315,7 @@ def _camera_points(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray):
 def _project_fast(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, cfg: TrackerConfig,
                   others, visible: np.ndarray | None = None, normals: bool = True) -> _Projection:
     """:func:`_project` with fewer and cheaper array passes (flat lookups, the other tracks' surfaces only
-    tested where they exist); equal to it up to rounding (``tests/test_track.py``). ``p_cam`` is a (B, p, 3)
+    tested where they exist); equal to it up to rounding (``tests/test_track_fast.py``). ``p_cam`` is a (B, p, 3)
     view; ``n_cam`` is None unless ``normals``."""
     xyz, ndot, R_c = _camera_points(view, pts, R_w, t_w)
     x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
@@ -367,20 +374,22 @@ def _point_loglik(pr: _Projection, cfg: TrackerConfig) -> np.ndarray:
 
 def _hypothesis_loglik(pr: _Projection, cfg: TrackerConfig) -> np.ndarray:
     """(B,) log-likelihood of each hypothesis: :func:`_point_loglik` summed over its facing points and tempered
-    to ``effective_points`` (the mean over the facing points times ``effective_points``), computed with one
-    log per point instead of three and no ``hypot``; equal to it up to rounding (``tests/test_track.py``)."""
-    z = np.maximum(pr.z_pred, 0.1)
-    noise = cfg.sigma0 + cfg.sigma_k * z * z
-    foot = cfg.pixel_sigma / pr.f * z
+    to ``effective_points`` (the mean over the facing points times ``effective_points``), computed in float32
+    with one log per point instead of three and no ``hypot``; equal to it within 1e-4 (a hypothesis' weight
+    within 0.01 %; ``tests/test_track_fast.py``)."""
+    f32 = np.float32
+    z = np.maximum(pr.z_pred, 0.1).astype(f32)
+    noise = f32(cfg.sigma0) + f32(cfg.sigma_k) * z * z
+    foot = f32(cfg.pixel_sigma / pr.f) * z
     sig = np.sqrt(noise * noise + foot * foot)
-    r = pr.z_obs - pr.z_pred
-    tail = cfg.p_outlier / cfg.depth_range
-    peak = (1.0 - cfg.p_occluded - cfg.p_outlier) / np.sqrt(2 * np.pi) / sig  # p_in x the Gaussian's peak
-    occl = cfg.p_occluded / z
+    r = (pr.z_obs - pr.z_pred).astype(f32)
+    tail = f32(cfg.p_outlier / cfg.depth_range)
+    peak = f32((1.0 - cfg.p_occluded - cfg.p_outlier) / np.sqrt(2 * np.pi)) / sig  # p_in x the Gaussian's peak
+    occl = f32(cfg.p_occluded) / z
     rs = r / sig
-    seen = peak * np.exp(-0.5 * rs * rs) + np.where(r < 0, occl, 0.0)
+    seen = peak * np.exp(f32(-0.5) * rs * rs) + np.where(r < 0, occl, f32(0.0))
     ll = np.log((np.where(pr.measured, seen, occl) + tail) / (peak + tail))
-    total = np.where(pr.facing, ll, 0.0).sum(1)
+    total = np.where(pr.facing, ll, f32(0.0)).sum(1, dtype=np.float64)
     return total * cfg.effective_points / np.maximum(pr.facing.sum(1), 1)
 
 
@@ -460,7 +469,7 @@ def _zbuffer(view: _View, pts: _Points, T_world: np.ndarray,
     rows, cols = v[inside] // s, u[inside] // s
     y0, x0 = int(rows.min()), int(cols.min())
     zb = np.full((int(rows.max()) + 1 - y0, int(cols.max()) + 1 - x0), np.inf)
-    np.minimum.at(zb, (rows - y0, cols - x0), z[ok][inside])
+    np.minimum.at(zb.reshape(-1), (rows - y0) * zb.shape[1] + (cols - x0), z[ok][inside])  # flat: the fast path
     return zb, (y0, y0 + zb.shape[0], x0, x0 + zb.shape[1])
 
 
@@ -665,10 +674,12 @@ class ParticleTracker(_Tracker):
         n, rng = self.n, self.rng
         scale = np.where(rng.random(n) < self.wide_share, self.wide_scale, 1.0)[:, None]
         damp = self._damping(dt)
-        v = s.v * damp + rng.normal(0, self.vel_noise, (n, 3)) * scale
-        w = s.w * damp + rng.normal(0, self.vel_noise * 5, (n, 3)) * scale
-        t = s.t + v * dt + rng.normal(0, self.pos_noise, (n, 3)) * scale
-        dR = exp_so3(w * dt + rng.normal(0, self.rot_noise, (n, 3)) * scale)
+        sd = np.array([self.vel_noise, self.vel_noise * 5, self.pos_noise, self.rot_noise])
+        noise = sd[:, None, None] * rng.standard_normal((4, n, 3)) * scale  # the draws of four rng.normal calls
+        v = s.v * damp + noise[0]
+        w = s.w * damp + noise[1]
+        t = s.t + v * dt + noise[2]
+        dR = exp_so3(w * dt + noise[3])
         # rotate about the object's origin: R' = dR R (world-frame increment)
         out = _Particles(dR @ s.R, t, v, w, s.weights, s.mean)
         out.prior = self._mean_pose(out)
@@ -737,8 +748,8 @@ def _refine_pose(view: _View, pts: _Points, T: np.ndarray, cfg: TrackerConfig, o
         if terms is None:
             break
         J, r, W = terms
-        W = W * (cfg.effective_points / max(len(r), cfg.effective_points))
-        dx = np.linalg.solve(P_inv + J.T @ (J * W[:, None]), -J.T @ (W * r) - P_inv @ x)
+        JtW = J.T * (W * (cfg.effective_points / max(len(r), cfg.effective_points)))
+        dx = np.linalg.solve(P_inv + JtW @ J, -JtW @ r - P_inv @ x)
         x = x + dx
         if np.linalg.norm(dx[:3]) < 1e-5 and np.linalg.norm(dx[3:]) < 1e-4:
             break
@@ -754,23 +765,21 @@ def _point_to_plane(view: _View, pr: _Projection, T: np.ndarray, cfg: TrackerCon
     m = np.flatnonzero(pr.measured[0])
     if len(m) < 6:
         return None
-    p, n = pr.p_cam[0][m], pr.n_cam[0][m]
+    p, n = pr.p_cam[0].T[:, m], pr.n_cam[0][m].T  # (3, m) camera frame
     z_pred, z_obs = pr.z_pred[0][m], pr.z_obs[0][m]
-    q = np.stack([pr.u[0][m], pr.v[0][m], np.ones(len(m))], 1) @ np.linalg.inv(view.K).T * z_obs[:, None]
-    r = ((q - p) * n).sum(1)  # point-to-plane residual (m)
+    Kinv = view.K_inv
+    q = (Kinv[:, :2] @ np.stack([pr.u[0][m], pr.v[0][m]]) + Kinv[:, 2:]) * z_obs  # observed points (3, m)
+    r = ((q - p) * n).sum(0)  # point-to-plane residual (m)
     z = np.maximum(z_pred, 0.1)
     noise, foot = cfg.sigma0 + cfg.sigma_k * z_pred * z_pred, cfg.pixel_sigma / pr.f * z_pred
     var = noise * noise + foot * foot
-    rs2 = r * r / var
-    g = (1 - cfg.p_occluded - cfg.p_outlier) * np.exp(-0.5 * rs2) / np.sqrt(2 * np.pi * var)
+    g = (1 - cfg.p_occluded - cfg.p_outlier) * np.exp(-0.5 * (r * r / var)) / np.sqrt(2 * np.pi * var)
     wt = g / (g + cfg.p_outlier / cfg.depth_range + cfg.p_occluded / z)
-    a = p - (view.R_cw @ T[:3, 3] + view.t_cw)  # lever arm from the object's origin, camera frame
-    J_c = np.empty((len(m), 2, 3))
-    J_c[:, 0] = -n
-    J_c[:, 1, 0] = a[:, 2] * n[:, 1] - a[:, 1] * n[:, 2]  # -(a x n): d r / d rotation
-    J_c[:, 1, 1] = a[:, 0] * n[:, 2] - a[:, 2] * n[:, 0]
-    J_c[:, 1, 2] = a[:, 1] * n[:, 0] - a[:, 0] * n[:, 1]
-    return (J_c @ view.R_cw).reshape(-1, 6), r, wt / var
+    a = p - (view.R_cw @ T[:3, 3] + view.t_cw)[:, None]  # lever arm from the object's origin, camera frame
+    axn = np.stack([a[1] * n[2] - a[2] * n[1], a[2] * n[0] - a[0] * n[2], a[0] * n[1] - a[1] * n[0]])
+    Jt = np.empty((6, len(m)))
+    Jt[:3], Jt[3:] = view.R_cw.T @ -n, view.R_cw.T @ -axn  # d r / d(translation, rotation), world frame
+    return Jt.T, r, wt / var
 
 
 @dataclass
