@@ -116,3 +116,40 @@ def test_one_vector_rotation_matches_exp_so3():
     rng = np.random.default_rng(0)
     for w in [np.zeros(3), np.array([1e-14, 0, 0]), *rng.normal(0, 0.3, (20, 3)), np.array([np.pi - 1e-9, 0, 0])]:
         assert np.allclose(T._rotation(*w), T.exp_so3(w)[0], rtol=0, atol=1e-14)
+
+
+def _stacked_refinement_inputs(cases):
+    subsets = [T._seen_subset(view, pts, s.prior, cfg) for view, pts, s, _, cfg in cases[: len(cases) // 2]]
+    return T._stack(subsets), subsets
+
+
+def test_stacked_refinement_and_score_match_each_track_alone(cases):
+    """All tracks refined and scored at once give each track's own :func:`_refine_pose` and score."""
+    real = cases[: len(cases) // 2]
+    view, cfg, occluders = real[0][0], real[0][4], real[0][3].occluders
+    st, subsets = _stacked_refinement_inputs(cases)
+    means = np.stack([s.prior for _, _, s, _, _ in real])
+    means[:, :3, 3] += 0.004  # a few mm off, so the refinement has something to do
+    refined = T._refine_poses(view, st, means, cfg, occluders, 2)
+    scores = T._score_stacked(T._project_stacked(view, st, refined, cfg, occluders), st, cfg)
+    for k, (_, _, _, others, _) in enumerate(real):
+        alone = T._refine_pose(view, subsets[k], means[k], cfg, others, 2)
+        assert np.allclose(refined[k], alone, rtol=0, atol=1e-12)
+        pr = T._project_fast(view, subsets[k], alone[None, :3, :3], alone[None, :3, 3], cfg, others)
+        assert scores[k] == pytest.approx(T._score(pr, cfg)[0], abs=1e-12)
+    assert np.abs(refined[:, :3, 3] - means[:, :3, 3]).max() > 1e-3
+
+
+def test_the_particle_tracker_update_matches_its_per_track_reference(frames):
+    """``update`` (stacked refinement) against the same tracker correcting one track at a time."""
+    first = frames[0]
+    ests = [PoseEstimate(o.label, o.category_id, o.T_cam_obj, 1.0, o.instance_id) for o in first.objects]
+    stacked, alone = T.ParticleTracker(seed=3), T.ParticleTracker(seed=3)
+    alone._correct_all = lambda states, view, pts: T._Tracker._correct_all(alone, states, view, pts)
+    for tr in (stacked, alone):
+        tr.initialize(ests, first.camera, first.depth)
+    for f in frames[1:]:
+        a, b = stacked.update(f.depth, f.camera, 0.1), alone.update(f.depth, f.camera, 0.1)
+        for ta, tb in zip(a, b):
+            assert np.allclose(ta.T_world_obj, tb.T_world_obj, rtol=0, atol=1e-9)
+            assert ta.score == pytest.approx(tb.score, abs=1e-9) and ta.status == tb.status

@@ -323,34 +323,38 @@ def _project_fast(view: _View, pts: _Points, R_w: np.ndarray, t_w: np.ndarray, c
     facing = (ndot < 0) & front
     if visible is not None:
         facing &= visible[None]
-    zs = np.where(front, z, 1.0)
+    zs = z if front.all() else np.where(front, z, 1.0)
     K, (H, W) = view.K, view.depth.shape
     u = np.rint(K[0, 0] * x / zs + K[0, 2]).astype(np.int64)
     v = np.rint(K[1, 1] * y / zs + K[1, 2]).astype(np.int64)
     inside = facing & (u.view(np.uint64) < W) & (v.view(np.uint64) < H)  # negative -> huge unsigned
-    ui, vi = np.where(inside, u, 0), np.where(inside, v, 0)
-    z_obs = np.where(inside, view.flat.take(vi * W + ui), 0.0)
-    expected = inside if others is None else inside & ~_hidden(others, ui, vi, inside, z, z_obs, cfg)
+    z_obs = np.where(inside, view.flat.take(np.where(inside, v * W + u, 0)), 0.0)
+    expected = inside if others is None else inside & ~_hidden(others, u, v, inside, z, z_obs, cfg)
     measured = expected & (z_obs > 0)
     n_cam = pts.normals @ R_c.transpose(0, 2, 1) if normals else None
     return _Projection(z, z_obs, facing, expected, measured, u, v, xyz.transpose(0, 2, 1), n_cam,
                        float(np.sqrt(K[0, 0] * K[1, 1])))
 
 
-def _hidden(others, ui: np.ndarray, vi: np.ndarray, inside: np.ndarray, z: np.ndarray, z_obs: np.ndarray,
+def _hidden(others, u: np.ndarray, v: np.ndarray, inside: np.ndarray, z: np.ndarray, z_obs: np.ndarray,
             cfg: TrackerConfig) -> np.ndarray:
-    """(B, p) bool: points (pixels ``ui``, ``vi``; depth ``z`` predicted, ``z_obs`` observed, m) whose pixel
-    another track's surface claims (as in :func:`_project`), tested only where that surface exists."""
+    """(B, p) bool: points (pixels ``u``, ``v``, valid where ``inside``; depth ``z`` predicted, ``z_obs``
+    observed, m) whose pixel another track's surface claims (as in :func:`_project`), tested only where that
+    surface exists (:meth:`_OtherTracks.near`: nothing to test when no other surface lies near)."""
     s = cfg.zbuffer_stride
-    occ_z = others.at(np.minimum(vi // s, others.shape[0] - 1), np.minimum(ui // s, others.shape[1] - 1))
-    idx = np.flatnonzero(inside & (occ_z < np.inf))
     hidden = np.zeros(inside.size, bool)
+    occ_z = others.near(u, v, s)
+    if occ_z is None:  # the points are not all near the track: every lookup in full
+        ui, vi = np.where(inside, u, 0), np.where(inside, v, 0)
+        occ_z = others.at(np.minimum(vi // s, others.shape[0] - 1), np.minimum(ui // s, others.shape[1] - 1))
+    elif occ_z is False:
+        return hidden.reshape(inside.shape)
+    idx = np.flatnonzero(inside & (occ_z < np.inf))
     if len(idx):
         oz, zo = occ_z.reshape(-1).take(idx), z_obs.reshape(-1).take(idx)
         explained = np.abs(zo - oz) < 3 * cfg.sigma(np.minimum(oz, 10.0)) + 0.005
         hidden[idx] = explained & (oz < z.reshape(-1).take(idx) + cfg.occlusion_margin)
-    hidden = hidden.reshape(inside.shape)
-    return hidden
+    return hidden.reshape(inside.shape)
 
 
 def _point_loglik(pr: _Projection, cfg: TrackerConfig) -> np.ndarray:
@@ -426,6 +430,7 @@ class _Occluders:
         h, w = shape
         self.nearest, self.second = np.full((h, w), np.inf), np.full((h, w), np.inf)
         self.owner = np.full((h, w), -1)
+        self.boxes = [box for _, box in maps]
         for i, (m, (y0, y1, x0, x1)) in enumerate(maps):
             near = self.nearest[y0:y1, x0:x1]
             sec, own = self.second[y0:y1, x0:x1], self.owner[y0:y1, x0:x1]
@@ -435,6 +440,9 @@ class _Occluders:
             near[closer] = m[closer]
 
 
+NEAR_CELLS = 8  # coarse cells around a track's own box in which its hypotheses' points are looked up at once
+
+
 class _OtherTracks:
     """The nearest surface of every track but track ``i`` as an (h, w) map that is only ever indexed: each
     lookup picks the nearest or, where track ``i`` owns it, the second nearest (no full map per track)."""
@@ -442,10 +450,36 @@ class _OtherTracks:
     def __init__(self, occluders: _Occluders, i: int):
         self.occluders, self.i = occluders, i
         self.shape = occluders.nearest.shape
+        self._region = None  # (box, its map or False when it holds no surface), see :meth:`near`
 
     def __getitem__(self, index):
         occ = self.occluders
         return np.where(occ.owner[index] == self.i, occ.second[index], occ.nearest[index])
+
+    def near(self, u: np.ndarray, v: np.ndarray, stride: int):
+        """The other tracks' nearest surface (m) at pixels ``u``, ``v`` (int arrays of one shape) when they all
+        lie within ``NEAR_CELLS`` coarse cells (of ``stride`` px) of track ``i``'s own box: an array of their
+        shape, or False when no other surface lies in that region at all; None when some pixel lies outside it
+        (look up with :meth:`at`). The region's map is cut once per frame and track."""
+        if self._region is None:
+            y0, y1, x0, x1 = self.occluders.boxes[self.i] if self.i >= 0 else (0, 0, 0, 0)
+            if y1 <= y0:
+                self._region = (0, 0, 0, 0), None
+            else:
+                h, w = self.shape
+                y0, x0 = max(y0 - NEAR_CELLS, 0), max(x0 - NEAR_CELLS, 0)
+                y1, x1 = min(y1 + NEAR_CELLS, h), min(x1 + NEAR_CELLS, w)
+                crop = self[y0:y1, x0:x1]
+                self._region = (y0, y1, x0, x1), crop if np.isfinite(crop).any() else False
+        (y0, y1, x0, x1), crop = self._region
+        if crop is None:
+            return None
+        r0, r1, c0, c1 = v.min() // stride, v.max() // stride, u.min() // stride, u.max() // stride
+        if u.min() < 0 or v.min() < 0 or r0 < y0 or r1 >= y1 or c0 < x0 or c1 >= x1:
+            return None
+        if crop is False:
+            return False
+        return crop.reshape(-1).take((v // stride - y0) * crop.shape[1] + (u // stride - x0))
 
     def at(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """``self[rows, cols]`` for in-range integer arrays, by flat lookups."""
@@ -557,9 +591,9 @@ class _Tracker:
         predicted = {t.track_id: self._predict(self._state[t.track_id], dt) for t in active}
         view.occluders = self._occluders(view, active, predicted)
         new = {}
-        for i, t in enumerate(active):
-            others = self._others(view.occluders, i)
-            state, T_world, vel, score = self._correct(predicted[t.track_id], view, self.points(t.label), others)
+        states, pts = [predicted[t.track_id] for t in active], [self.points(t.label) for t in active]
+        results = self._correct_all(states, view, pts)
+        for t, (state, T_world, vel, score) in zip(active, results):
             self._state[t.track_id] = state
             low = self._low[t.track_id] + 1 if score < self.config.lost_score else 0
             self._low[t.track_id] = low
@@ -621,6 +655,10 @@ class _Tracker:
 
     def _correct(self, state, view: _View, pts: _Points, others):
         raise NotImplementedError
+
+    def _correct_all(self, states: list, view: _View, pts: list[_Points]) -> list[tuple]:
+        """``_correct`` of every active track (in ``update``'s order; track ``i`` sees the others' surfaces)."""
+        return [self._correct(s, view, p, self._others(view.occluders, i)) for i, (s, p) in enumerate(zip(states, pts))]
 
 
 @dataclass
@@ -695,6 +733,35 @@ class ParticleTracker(_Tracker):
         return T
 
     def _correct(self, s: _Particles, view: _View, pts: _Points, others):
+        """One track on its own (the reference of :meth:`_correct_all`, which refines all tracks at once)."""
+        cfg = self.config
+        s, pts, T = self._weigh(s, view, pts, others)
+        T_ref = T
+        if self.refine_iterations:
+            T_ref = _refine_pose(view, pts, T, cfg, others, self.refine_iterations, self.refine_prior)
+        pr = _project_fast(view, pts, T_ref[None, :3, :3], T_ref[None, :3, 3], cfg, others, normals=False)
+        return self._finish(s, T, T_ref, float(_score(pr, cfg)[0]))
+
+    def _correct_all(self, states: list, view: _View, pts: list[_Points]) -> list[tuple]:
+        """Every track weighed on its own, then all refined and scored in one stacked computation
+        (:func:`_refine_poses`, :func:`_project_stacked`): what :meth:`_correct` does per track, with the array
+        overhead paid once per frame instead of once per track."""
+        cfg = self.config
+        weighed = [self._weigh(s, view, p, self._others(view.occluders, i))
+                   for i, (s, p) in enumerate(zip(states, pts))]
+        if not weighed:
+            return []
+        st = _stack([p for _, p, _ in weighed])
+        T = np.stack([T for _, _, T in weighed])
+        T_ref = T
+        if self.refine_iterations:
+            T_ref = _refine_poses(view, st, T, cfg, view.occluders, self.refine_iterations, self.refine_prior)
+        scores = _score_stacked(_project_stacked(view, st, T_ref, cfg, view.occluders), st, cfg)
+        return [self._finish(s, T_k, T_ref[k] if self.refine_iterations else T_k, float(scores[k]))
+                for k, (s, _, T_k) in enumerate(weighed)]
+
+    def _weigh(self, s: _Particles, view: _View, pts: _Points, others) -> tuple[_Particles, _Points, np.ndarray]:
+        """The cloud with this frame's weights, the points it may show and its weighted mean pose (4, 4)."""
         cfg = self.config
         pts = _seen_subset(view, pts, s.prior, cfg)  # the hypotheses are close to their mean
         # tempered: the mean over a hypothesis' facing points, counted as ``effective_points`` independent ones
@@ -704,17 +771,18 @@ class ParticleTracker(_Tracker):
         w = np.exp(logw)
         w /= w.sum()
         s = _Particles(s.R, s.t, s.v, s.w, w, s.mean)
-        T = self._mean_pose(s)
-        if self.refine_iterations:
-            T_ref = _refine_pose(view, pts, T, cfg, others, self.refine_iterations, self.refine_prior)
-            s, T = self._moved(s, T, T_ref), T_ref
-        pr = _project_fast(view, pts, T[None, :3, :3], T[None, :3, 3], cfg, others, normals=False)
-        score = float(_score(pr, cfg)[0])
+        return s, pts, self._mean_pose(s)
+
+    def _finish(self, s: _Particles, T: np.ndarray, T_ref: np.ndarray, score: float):
+        """The cloud moved by the refinement ``T -> T_ref``, its velocity estimate, resampled when needed."""
+        if T_ref is not T:
+            s = self._moved(s, T, T_ref)
+        w = s.weights
         vel = np.concatenate([w @ s.v, w @ s.w])
         if 1.0 / np.sum(w * w) < self.resample_ess * self.n:
             s = self._resample(s)
-        s.mean = T
-        return s, T, vel, score
+        s.mean = T_ref
+        return s, T_ref, vel, score
 
     @staticmethod
     def _moved(s: _Particles, T_from: np.ndarray, T_to: np.ndarray) -> _Particles:
@@ -780,6 +848,134 @@ def _point_to_plane(view: _View, pr: _Projection, T: np.ndarray, cfg: TrackerCon
     Jt = np.empty((6, len(m)))
     Jt[:3], Jt[3:] = view.R_cw.T @ -n, view.R_cw.T @ -axn  # d r / d(translation, rotation), world frame
     return Jt.T, r, wt / var
+
+
+@dataclass(frozen=True, eq=False)
+class _Stacked:
+    """The likelihood points of n tracks stacked in track order: ``points``, ``normals`` (P, 3) model frame,
+    ``track`` (P,) the index (0..n-1) of each point's track."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    track: np.ndarray
+    n: int
+
+
+def _stack(pts: list[_Points]) -> _Stacked:
+    track = np.repeat(np.arange(len(pts)), [len(p.points) for p in pts])
+    return _Stacked(np.concatenate([p.points for p in pts]), np.concatenate([p.normals for p in pts]), track, len(pts))
+
+
+class _StackedOthers:
+    """"Every track but the point's own" for stacked points (:func:`_hidden`'s interface): ``track`` (P,)."""
+
+    def __init__(self, occluders: _Occluders, track: np.ndarray):
+        self.occluders, self.track, self.shape = occluders, track, occluders.nearest.shape
+
+    def near(self, u, v, stride):
+        return None
+
+    def at(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        occ, flat = self.occluders, rows * self.shape[1] + cols
+        own = occ.owner.reshape(-1).take(flat)
+        return np.where(own == self.track, occ.second.reshape(-1).take(flat), occ.nearest.reshape(-1).take(flat))
+
+
+def _project_stacked(view: _View, st: _Stacked, T_w: np.ndarray, cfg: TrackerConfig,
+                     occluders: _Occluders | None) -> _Projection:
+    """(1, P) projection of stacked points, track k's at world pose ``T_w[k]`` ((n, 4, 4)), each seeing the other
+    tracks' surfaces: :func:`_project_fast` of every track at its pose, concatenated (``tests/test_track_fast.py``)."""
+    R_c = view.R_cw @ T_w[:, :3, :3]
+    t_c = T_w[:, :3, 3] @ view.R_cw.T + view.t_cw
+    Rp = R_c[st.track]
+    p = np.einsum("pij,pj->pi", Rp, st.points) + t_c[st.track]  # (P, 3)
+    n = np.einsum("pij,pj->pi", Rp, st.normals)
+    t_obj = np.einsum("kji,kj->ki", R_c, t_c)[st.track]  # as :func:`_camera_points`
+    ndot = np.einsum("pi,pi->p", st.normals, t_obj) + np.einsum("pi,pi->p", st.normals, st.points)
+    z = p[:, 2]
+    front = z > 1e-3
+    facing = (ndot < 0) & front
+    zs = z if front.all() else np.where(front, z, 1.0)
+    K, (H, W) = view.K, view.depth.shape
+    u = np.rint(K[0, 0] * p[:, 0] / zs + K[0, 2]).astype(np.int64)
+    v = np.rint(K[1, 1] * p[:, 1] / zs + K[1, 2]).astype(np.int64)
+    inside = facing & (u.view(np.uint64) < W) & (v.view(np.uint64) < H)
+    z_obs = np.where(inside, view.flat.take(np.where(inside, v * W + u, 0)), 0.0)
+    expected = inside
+    if occluders is not None:
+        expected = inside & ~_hidden(_StackedOthers(occluders, st.track), u, v, inside, z, z_obs, cfg)
+    measured = expected & (z_obs > 0)
+    return _Projection(z[None], z_obs[None], facing[None], expected[None], measured[None], u[None], v[None], p[None],
+                       n[None], float(np.sqrt(K[0, 0] * K[1, 1])))
+
+
+def _score_stacked(pr: _Projection, st: _Stacked, cfg: TrackerConfig) -> np.ndarray:
+    """(n,) :func:`_score` of each track in a stacked projection."""
+    def count(mask):
+        return np.bincount(st.track[mask[0]], minlength=st.n)
+
+    n_facing, n_exp = count(pr.facing), count(pr.expected)
+    inl = count(pr.measured & (np.abs(pr.z_obs - pr.z_pred) < cfg.inlier_m))
+    support = n_exp / np.maximum(n_facing, 1)
+    score = inl / np.maximum(n_exp, 1) * np.minimum(1.0, support / 0.5)
+    return np.where(support >= cfg.min_support, score, 0.0)
+
+
+def _refine_poses(view: _View, st: _Stacked, T: np.ndarray, cfg: TrackerConfig, occluders: _Occluders | None,
+                  iterations: int = 2, prior: tuple[float, float] = (0.01, 0.1)) -> np.ndarray:
+    """:func:`_refine_pose` of n tracks' poses ``T`` (n, 4, 4) at once on their stacked points: each track's
+    normal equations summed over its own points, each track stopping where it would alone (fewer than 6
+    measured points, or converged); the same poses up to rounding (``tests/test_track_fast.py``)."""
+    P_inv = np.diag([prior[0] ** -2] * 3 + [prior[1] ** -2] * 3)
+    x, live = np.zeros((len(T), 6)), np.ones(len(T), bool)
+    for _ in range(iterations):
+        Tx = _apply_many(T, x)
+        J, r, W, k = _point_to_plane_stacked(view, _project_stacked(view, st, Tx, cfg, occluders), st, Tx, cfg)
+        m_k = np.bincount(k, minlength=len(T))
+        live &= m_k >= 6
+        if not live.any():
+            break
+        W = W * (cfg.effective_points / np.maximum(m_k, cfg.effective_points))[k]
+        own = (k[None, :] == np.arange(len(T))[:, None]) * W  # (n, m): each track's weighted points
+        A = P_inv + (own[:, None, :] * J.T[None]) @ J  # (n, 6, 6)
+        dx = np.linalg.solve(A, (-(own * r) @ J - x @ P_inv)[..., None])[..., 0]
+        dx[~live] = 0.0
+        x = x + dx
+        live &= ~((np.linalg.norm(dx[:, :3], axis=1) < 1e-5) & (np.linalg.norm(dx[:, 3:], axis=1) < 1e-4))
+        if not live.any():
+            break
+    return _apply_many(T, x)
+
+
+def _point_to_plane_stacked(view: _View, pr: _Projection, st: _Stacked, T: np.ndarray, cfg: TrackerConfig):
+    """:func:`_point_to_plane` of a stacked projection (track k at pose ``T[k]``) over all its measured points:
+    (m, 6) ``J``, (m,) ``r`` and ``W`` and (m,) ``k``, each point's track index."""
+    m = np.flatnonzero(pr.measured[0])
+    k = st.track[m]
+    p, n = pr.p_cam[0][m].T, pr.n_cam[0][m].T  # (3, m) camera frame
+    z_pred, z_obs = pr.z_pred[0][m], pr.z_obs[0][m]
+    Kinv = view.K_inv
+    q = (Kinv[:, :2] @ np.stack([pr.u[0][m], pr.v[0][m]]) + Kinv[:, 2:]) * z_obs  # observed points (3, m)
+    r = ((q - p) * n).sum(0)  # point-to-plane residual (m)
+    z = np.maximum(z_pred, 0.1)
+    noise, foot = cfg.sigma0 + cfg.sigma_k * z_pred * z_pred, cfg.pixel_sigma / pr.f * z_pred
+    var = noise * noise + foot * foot
+    g = (1 - cfg.p_occluded - cfg.p_outlier) * np.exp(-0.5 * (r * r / var)) / np.sqrt(2 * np.pi * var)
+    wt = g / (g + cfg.p_outlier / cfg.depth_range + cfg.p_occluded / z)
+    origin = T[:, :3, 3] @ view.R_cw.T + view.t_cw  # (n, 3) object origins, camera frame
+    a = p - origin[k].T  # lever arms (3, m)
+    axn = np.stack([a[1] * n[2] - a[2] * n[1], a[2] * n[0] - a[0] * n[2], a[0] * n[1] - a[1] * n[0]])
+    Jt = np.empty((6, len(m)))
+    Jt[:3], Jt[3:] = view.R_cw.T @ -n, view.R_cw.T @ -axn  # d r / d(translation, rotation), world frame
+    return Jt.T, r, wt / var, k
+
+
+def _apply_many(T0: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """:func:`_apply` of n poses (n, 4, 4) and error states (n, 6)."""
+    T = T0.copy()
+    T[:, :3, 3] += x[:, :3]
+    T[:, :3, :3] = exp_so3(x[:, 3:6]) @ T0[:, :3, :3]
+    return T
 
 
 @dataclass
