@@ -270,6 +270,27 @@ def test_check_depth_is_the_one_validator():
             check_depth(arg, **kw)
 
 
+
+def test_check_depth_far_plane_and_infinities():
+    """The min / max fast path refuses what the full checks refuse and passes the rest unchanged."""
+    from tablesim.depth import check_depth
+    from tablesim.errors import DepthUnitsError
+
+    d = scene_depth()
+    far = float(d.max()) + 0.5
+    assert check_depth(d, far=far) is d
+    some_beyond = d.copy()
+    some_beyond[: H // 4] = far + 1.0  # a quarter of the pixels beyond the far plane: still metres
+    assert check_depth(some_beyond, far=far) is some_beyond
+    with pytest.raises(DepthUnitsError, match="looks like millimetres"):
+        check_depth(d * 1000, far=far)
+    for bad in (np.inf, -np.inf):
+        img = d.copy()
+        img[1, 2] = bad
+        assert check_depth(img, nonfinite="zero")[1, 2] == 0.0
+        with pytest.raises(ConfigError, match="1 NaN or infinite"):
+            check_depth(img)
+
 def test_named_streams_keep_the_former_salts():
     from tablesim import seeding
 

@@ -77,6 +77,7 @@ def main(argv=None) -> int:
     trackers["particle, particles=100"] = lambda seed: ParticleTracker(seed=seed, particles=100)
     per_frame = {t: [] for t in trackers}
     depth_ms = []
+    load_before = os.getloadavg()
     for s in range(args.scenes):
         scene = sample_scene(preset, sample_rng(args.seed, s))
         depth_ms.append(bare_depth_ms(scene, args.width, args.height))
@@ -99,7 +100,9 @@ def main(argv=None) -> int:
              f"`python tools/bench_track.py --scenes {args.scenes} --seconds {args.seconds:g} --objects "
              f"{args.objects}` on {machine()}: {args.objects} objects, {args.width}x{args.height} depth, moving "
              "protocol frames, `tracker.update` alone timed per frame (initialised from the true poses), the trackers "
-             "taking turns on each frame.", "",
+             "taking turns on each frame; machine load average (1, 5, 15 min) "
+             f"{' / '.join(f'{x:.2f}' for x in load_before)} before the run, "
+             f"{' / '.join(f'{x:.2f}' for x in os.getloadavg())} after it.", "",
              "| tracker | ms / frame (median) | p90 ms | rate (Hz) | ms / object | x bare depth render |",
              "|---|---:|---:|---:|---:|---:|"]
     for name, secs in per_frame.items():
