@@ -169,6 +169,29 @@ def test_no_depth_and_objects_out_of_view_are_lost_not_raised(thesis_scene, rend
         assert t.status == "lost" and t.score == 0.0
 
 
+
+@pytest.mark.parametrize("name", stages.names("tracker"))
+def test_an_occluded_object_is_held_then_lost(name, thesis_scene, renderer):
+    """An object whose pixels show no depth (an occluder nearer than the sensor's near plane) is held where it
+    was, "tracking" with score 0, for ``hold_frames`` frames, then lost; the other objects are tracked on."""
+    from tablesim.perception.track import TrackerConfig
+
+    frame = renderer.render(thesis_scene, amodal=True)
+    ests = _perturbed(frame, np.random.default_rng(0), 0.0, 0.0)
+    hidden = frame.amodal_mask(ests[0].detection)
+    rows, cols = np.nonzero(hidden)
+    depth = frame.depth.copy()
+    depth[rows.min() - 3:rows.max() + 4, cols.min() - 3:cols.max() + 4] = 0.0
+    tr = {"particle": ParticleTracker, "gaussian": GaussianTracker}[name](TrackerConfig(hold_frames=4), seed=0)
+    tr.initialize(ests, frame.camera, frame.depth)
+    tr.update(frame.depth, frame.camera)
+    start = tr.tracks[0].T_world_obj.copy()
+    for _ in range(4):
+        first, *rest = tr.update(depth, frame.camera)
+        assert first.status == "tracking" and first.score == 0.0 and np.array_equal(first.T_world_obj, start)
+    assert tr.update(depth, frame.camera)[0].status == "lost"
+    assert sum(t.status == "tracking" for t in tr.tracks[1:]) >= len(ests) - 2
+
 def test_same_seed_same_tracks_and_bad_input(thesis_scene, renderer):
     frame = renderer.render(thesis_scene, amodal=False)
     ests = _perturbed(frame, np.random.default_rng(0))

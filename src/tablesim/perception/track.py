@@ -34,8 +34,18 @@ and far cheaper, but it only sees a local basin, so fast motion loses it more of
 Every track carries a ``score`` in [0, 1]: the share of its expected visible points (facing the camera,
 inside the image, not behind another track) whose depth agrees with the estimate within ``inlier_m``,
 times the share of its facing points that are expected visible at all. A track whose support vanishes
-(left the view, no depth, fully hidden) or whose score stays under ``lost_score`` for ``lost_frames``
-frames is marked ``lost``; it is never an exception. Re-detection is the pipeline's job.
+(left the view, behind other tracks) or whose score stays under ``lost_score`` for ``lost_frames``
+frames is marked ``lost``; it is never an exception. Re-detection is the pipeline's job. A track hidden by
+an unknown occluder (at least ``occluded_share`` of its expected points show no depth, e.g. an arm nearer than
+the sensor's near plane, or depth in front of it) is held instead: it keeps its last pose and state and stays
+"tracking" (score 0, so the pipeline still tries to re-detect it) for up to ``hold_frames`` frames in a row,
+then it is lost.
+
+Speed: the particle tracker weighs each track's hypotheses on its own, then refines and scores all tracks
+in one computation on their stacked points (:func:`_refine_poses`); the projections, the hypothesis
+log-likelihood (float32), the self-visibility and the point-to-plane terms have fast paths that
+``tests/test_track_fast.py`` checks against the reference computations (:func:`_project`,
+:func:`_point_loglik`, :func:`_self_visible`).
 
 Frames: world (m), OpenCV camera; poses 4x4 ``T_world_obj`` / ``T_cam_obj``; velocities in the world frame,
 linear m/s and angular rad/s about the object's origin.
@@ -71,6 +81,8 @@ class TrackerConfig:
     min_support: float = 0.1  # share of facing points expected visible under which a track is lost
     lost_score: float = 0.3
     lost_frames: int = 3
+    occluded_share: float = 0.9  # expected points without depth or seeing depth in front: the track is occluded
+    hold_frames: int = 20  # an occluded track is held (not lost) for at most this many frames in a row
     damping: float = 0.7  # velocity kept per 0.1 s (the rest decays: objects at rest stay at rest)
 
     pixel_sigma: float = 0.7  # pixels of footprint added to the depth noise (see the module docstring)
@@ -407,6 +419,20 @@ def _score(pr: _Projection, cfg: TrackerConfig) -> np.ndarray:
     return np.where(support >= cfg.min_support, score, 0.0)
 
 
+def _occluded(pr: _Projection, cfg: TrackerConfig, track: np.ndarray | None = None, n: int = 0) -> np.ndarray:
+    """(B,) bool (or (n,) per track of a stacked projection, ``track`` (P,) each point's track): hidden by
+    something in front, i.e. enough of the facing points expected visible (``min_support``, and at least 6),
+    and at least ``occluded_share`` of those without depth or seeing depth nearer than predicted by more than
+    ``inlier_m``: an unknown occluder (an arm, a hand; one nearer than the sensor's near plane gives no depth)."""
+    blocked = pr.expected & ~(pr.measured & (pr.z_obs >= pr.z_pred - cfg.inlier_m))
+    if track is None:
+        n_facing, n_exp, n_blocked = (m.sum(1) for m in (pr.facing, pr.expected, blocked))
+    else:
+        n_facing, n_exp, n_blocked = (np.bincount(track[m[0]], minlength=n) for m in (pr.facing, pr.expected, blocked))
+    support = n_exp / np.maximum(n_facing, 1)
+    return (support >= cfg.min_support) & (n_exp >= 6) & (n_blocked >= cfg.occluded_share * n_exp)
+
+
 def _seen_subset(view: _View, pts: _Points, T_world: np.ndarray, cfg: TrackerConfig, slack: float = 0.2) -> _Points:
     """The likelihood points that may be seen near pose ``T_world``: not hidden by the object itself and facing
     the camera there, up to ``slack`` (cosine) past grazing, so a hypothesis turned a little still finds its
@@ -538,6 +564,7 @@ class _Tracker:
         self.tracks: list[Track] = []
         self._state: dict[int, object] = {}
         self._low: dict[int, int] = {}
+        self._held: dict[int, int] = {}  # frames in a row each track has been held while occluded
         self._next_id = 1
 
     def points(self, label: str) -> _Points:
@@ -550,7 +577,7 @@ class _Tracker:
     def initialize(self, estimates, camera, depth=None) -> list[Track]:
         """Start one track per pose estimate (``PoseEstimate``s in the camera frame; estimates without a
         rotation or with ``status == "too_few_points"`` are skipped). Replaces any existing tracks."""
-        self.tracks, self._state, self._low, self._next_id = [], {}, {}, 1
+        self.tracks, self._state, self._low, self._held, self._next_id = [], {}, {}, {}, 1
         for est in estimates:
             self.add(est, camera)
         if depth is not None:
@@ -569,6 +596,7 @@ class _Tracker:
                       np.zeros(6), float(getattr(est, "score", 1.0)))
         self._state[track_id] = self._init_state(T_world)
         self._low[track_id] = 0
+        self._held[track_id] = 0
         self.tracks = [t for t in self.tracks if t.track_id != track_id] + [track]
         self.tracks.sort(key=lambda t: t.track_id)
         return track
@@ -577,6 +605,7 @@ class _Tracker:
         self.tracks = [t for t in self.tracks if t.track_id != track_id]
         self._state.pop(track_id, None)
         self._low.pop(track_id, None)
+        self._held.pop(track_id, None)
 
     def update(self, depth, camera, dt: float = 0.1) -> list[Track]:
         """Advance every tracking track by ``dt`` s and correct it with ``depth`` (H, W) m. A frame without
@@ -593,15 +622,29 @@ class _Tracker:
         new = {}
         states, pts = [predicted[t.track_id] for t in active], [self.points(t.label) for t in active]
         results = self._correct_all(states, view, pts)
-        for t, (state, T_world, vel, score) in zip(active, results):
+        for t, (state, T_world, vel, score, occluded) in zip(active, results):
+            status = self._status(t.track_id, score, occluded)
+            if self._held[t.track_id]:  # occluded: held where it was (the correction saw only the occluder)
+                state, T_world, vel = self._state[t.track_id], t.T_world_obj, t.velocity
             self._state[t.track_id] = state
-            low = self._low[t.track_id] + 1 if score < self.config.lost_score else 0
-            self._low[t.track_id] = low
-            status = "lost" if (score == 0.0 or low >= self.config.lost_frames) else "tracking"
             new[t.track_id] = replace(t, T_world_obj=T_world, T_cam_obj=view.T_cam_world @ T_world, velocity=vel,
                                       score=float(score), status=status, frames=t.frames + 1)
         self.tracks = [new.get(t.track_id, t) for t in self.tracks]
         return list(self.tracks)
+
+    def _status(self, track_id: int, score: float, occluded: bool) -> str:
+        """"tracking" or "lost" after a correction scoring ``score``: lost at 0 or after ``lost_frames`` low
+        scores in a row, except while ``occluded`` (something in front hides the object), for at most
+        ``hold_frames`` frames in a row: then the track is held where it was (``_held`` counts the frames; its
+        low-score count paused)."""
+        cfg = self.config
+        held = self._held.get(track_id, 0) + 1 if occluded else 0
+        self._held[track_id] = held if held <= cfg.hold_frames else 0
+        if occluded and held <= cfg.hold_frames:
+            return "tracking"
+        low = self._low[track_id] + 1 if score < cfg.lost_score else 0
+        self._low[track_id] = low
+        return "lost" if (score == 0.0 or low >= cfg.lost_frames) else "tracking"
 
     def score(self, T_world_obj: np.ndarray, label: str, depth, camera) -> float:
         """Support score of one pose in a frame, others ignored (0 without depth)."""
@@ -740,7 +783,7 @@ class ParticleTracker(_Tracker):
         if self.refine_iterations:
             T_ref = _refine_pose(view, pts, T, cfg, others, self.refine_iterations, self.refine_prior)
         pr = _project_fast(view, pts, T_ref[None, :3, :3], T_ref[None, :3, 3], cfg, others, normals=False)
-        return self._finish(s, T, T_ref, float(_score(pr, cfg)[0]))
+        return (*self._finish(s, T, T_ref, float(_score(pr, cfg)[0])), bool(_occluded(pr, cfg)[0]))
 
     def _correct_all(self, states: list, view: _View, pts: list[_Points]) -> list[tuple]:
         """Every track weighed on its own, then all refined and scored in one stacked computation
@@ -756,9 +799,10 @@ class ParticleTracker(_Tracker):
         T_ref = T
         if self.refine_iterations:
             T_ref = _refine_poses(view, st, T, cfg, view.occluders, self.refine_iterations, self.refine_prior)
-        scores = _score_stacked(_project_stacked(view, st, T_ref, cfg, view.occluders), st, cfg)
-        return [self._finish(s, T_k, T_ref[k] if self.refine_iterations else T_k, float(scores[k]))
-                for k, (s, _, T_k) in enumerate(weighed)]
+        pr = _project_stacked(view, st, T_ref, cfg, view.occluders)
+        scores, occluded = _score_stacked(pr, st, cfg), _occluded(pr, cfg, st.track, st.n)
+        return [(*self._finish(s, T_k, T_ref[k] if self.refine_iterations else T_k, float(scores[k])),
+                 bool(occluded[k])) for k, (s, _, T_k) in enumerate(weighed)]
 
     def _weigh(self, s: _Particles, view: _View, pts: _Points, others) -> tuple[_Particles, _Points, np.ndarray]:
         """The cloud with this frame's weights, the points it may show and its weighted mean pose (4, 4)."""
@@ -1050,7 +1094,7 @@ class GaussianTracker(_Tracker):
         P = s.P if A is None else np.linalg.inv(A)
         vel = vel0 + x[6:]
         score = float(_score(pr, cfg)[0])
-        return _Gaussian(T, vel, 0.5 * (P + P.T)), T, vel, score
+        return _Gaussian(T, vel, 0.5 * (P + P.T)), T, vel, score, bool(_occluded(pr, cfg)[0])
 
 
 def _apply(T0: np.ndarray, x: np.ndarray) -> np.ndarray:
