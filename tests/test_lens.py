@@ -340,3 +340,38 @@ def test_the_depth_sensor_reads_a_distorted_frame_through_its_lens(frames):
     assert np.array_equal(read, sensor.measure(frame.depth, frame.camera.intrinsics, np.random.default_rng(3),
                                                frame.rgb))
     assert not np.array_equal(read, sensor.measure(frame.depth, frame.camera.K, np.random.default_rng(3), frame.rgb))
+
+
+# ------------------------------------------------------------------------------------------------ pictures
+
+
+def test_image_points_are_opencvs_projection_and_the_pinhole_keeps_k(frames):
+    from tablesim.geometry import project
+    from tablesim.viz import image_points
+
+    intr = frames["lens"][1].camera.intrinsics
+    P = np.random.default_rng(0).uniform([-0.3, -0.2, 0.6], [0.3, 0.2, 1.5], (50, 3))
+    np.testing.assert_allclose(image_points(intr.K, P, intr.dist), opencv_project(intr, P), atol=1e-9)
+    np.testing.assert_array_equal(image_points(intr.K, P), project(intr.K, P))
+
+
+def test_overlay_outlines_follow_the_lens(frames_320):
+    """The mesh silhouette through the lens covers the rendered full silhouette of the distorted image about as
+    well as the pinhole one covers the pinhole image's (IoU 0.92-0.98 against 0.93-0.98 here); drawn with K alone
+    on the distorted image it is off (down to 0.66)."""
+    from tablesim.metrics import iou
+    from tablesim.viz import mesh_silhouette
+
+    def cover(frame, o, dist=()):
+        cls = CATALOG.get(o.label)
+        sil = mesh_silhouette(cls.vertices, cls.faces, o.T_cam_obj, frame.camera.K, frame.shape, dist)
+        return iou(sil, frame.amodal[o.instance_id - 1])
+
+    k_only = []
+    for lens_frame, pin_frame in frames_320:
+        dist = lens_frame.camera.intrinsics.dist
+        for o, p in zip(lens_frame.objects, pin_frame.objects, strict=True):
+            through, pinhole = cover(lens_frame, o, dist), cover(pin_frame, p)
+            assert through > pinhole - 0.05, (o.label, through, pinhole)
+            k_only.append(cover(lens_frame, o))
+    assert min(k_only) < 0.8

@@ -245,7 +245,7 @@ def evaluate_image(cfg: EvalConfig, sample, pipeline: Pipeline, catalog, estimat
     detections = found.detections
     if overlay is not None:
         write_overlay(overlay, rgb, detections, found.poses, kinds, gts if cfg.pose_scored else [], sample.camera.K,
-                      catalog)
+                      catalog, sample.camera.intrinsics.dist)
     out.seconds["segment"] = found.times["segment"]
     if pipeline.refiner is not None:
         out.seconds["refine"] = found.times["refine"]

@@ -17,10 +17,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from tablesim.geometry import mask_bbox, project
+from tablesim.geometry import mask_bbox
 from tablesim.io import write_png
 from tablesim.perception import stages
-from tablesim.viz import mesh_silhouette, palette
+from tablesim.viz import image_points, mesh_silhouette, palette
 
 TRUTH_COLOUR = (0, 255, 0)  #: RGB of the ground-truth outlines (pure green)
 ESTIMATE_COLOUR = (255, 0, 255)  #: RGB of the estimated-pose outlines (magenta)
@@ -56,11 +56,12 @@ def _label(img: np.ndarray, text: str, org: tuple[int, int], colour) -> None:
 
 
 def draw_overlay(rgb: np.ndarray, detections, estimates, truths, K: np.ndarray, catalog,
-                 title: str | None = None) -> np.ndarray:
+                 title: str | None = None, dist=()) -> np.ndarray:
     """(H, W, 3) uint8 copy of ``rgb`` with the ``detections`` (``Detection``: mask, label, score), the model
     outlines at the ``estimates`` (``PoseEstimate``, camera frame; failed ones skipped) and at the ``truths``
     (anything with ``label`` and ``T_cam_obj`` 4x4 m) drawn as the module says; ``K`` (3, 3) px; ``catalog``
-    gives each label's mesh; ``title`` is written at the top left."""
+    gives each label's mesh; ``title`` is written at the top left; ``dist``: the camera's lens (OpenCV's
+    coefficients; ``()``: a pinhole camera), through which the outlines are drawn."""
     img = np.ascontiguousarray(np.asarray(rgb, np.uint8).copy())
     H, W = img.shape[:2]
     colours = [tuple(int(x) for x in c) for c in palette(len(detections) + 1)[1:]]
@@ -77,10 +78,10 @@ def draw_overlay(rgb: np.ndarray, detections, estimates, truths, K: np.ndarray, 
             continue
         if e.has_rotation:
             cls = catalog.get(e.label)
-            _outline(img, mesh_silhouette(cls.vertices, cls.faces, e.T_cam_obj, K, (H, W)), ESTIMATE_COLOUR, 2,
-                     cv2.LINE_AA)
+            _outline(img, mesh_silhouette(cls.vertices, cls.faces, e.T_cam_obj, K, (H, W), dist), ESTIMATE_COLOUR,
+                     2, cv2.LINE_AA)
         elif e.T_cam_obj[2, 3] > 1e-3:
-            u, v = project(K, e.T_cam_obj[None, :3, 3])[0]
+            u, v = image_points(K, e.T_cam_obj[None, :3, 3], dist)[0]
             if -1e4 < u < 1e4 and -1e4 < v < 1e4:
                 cv2.drawMarker(img, (int(round(u)), int(round(v))), ESTIMATE_COLOUR, cv2.MARKER_CROSS, 9, 2)
     for d, c in zip(detections, colours):
@@ -93,14 +94,14 @@ def draw_overlay(rgb: np.ndarray, detections, estimates, truths, K: np.ndarray, 
         cv2.putText(img, title, (7, 7 + h), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
     for g in truths:
         cls = catalog.get(g.label)
-        _outline(img, mesh_silhouette(cls.vertices, cls.faces, g.T_cam_obj, K, (H, W)), TRUTH_COLOUR, 1,
+        _outline(img, mesh_silhouette(cls.vertices, cls.faces, g.T_cam_obj, K, (H, W), dist), TRUTH_COLOUR, 1,
                  cv2.LINE_8)
     return img
 
 
-def write_overlay(path: str | Path, rgb, detections, poses: dict, kinds, truths, K, catalog) -> Path:
+def write_overlay(path: str | Path, rgb, detections, poses: dict, kinds, truths, K, catalog, dist=()) -> Path:
     """Draw one image's overlay (``poses``: pose kind -> estimates; the kind drawn is :func:`pick_estimates`'s
     choice among ``kinds``) and write it as a PNG at ``path`` (atomically); returns the path."""
     kind, estimates = pick_estimates(poses, kinds)
     title = f"truth green, {stages.report_name('pose', kind)} magenta" if kind else "truth green"
-    return write_png(path, draw_overlay(rgb, detections, estimates, truths, K, catalog, title))
+    return write_png(path, draw_overlay(rgb, detections, estimates, truths, K, catalog, title, dist))

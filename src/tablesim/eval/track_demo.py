@@ -63,8 +63,8 @@ def run_track_demo(out: str | Path = "track.gif", trackers=("particle", "gaussia
             for name, pipe in pipes.items():
                 est = estimates[name] = pipe.initialize(frame) if k == 0 else pipe.update(frame, 1.0 / hz)
                 reinit[name] += int(pipe.last_info.get("reinitialized", 0)) if k else 0
-                sil = [model_silhouette(catalog.get(e.label).model_points, e.T_cam_obj, frame.camera.K, frame.shape)
-                       for e in est]
+                sil = [model_silhouette(catalog.get(e.label).model_points, e.T_cam_obj, frame.camera.K, frame.shape,
+                                        frame.camera.intrinsics.dist) for e in est]
                 panels.append(draw_outlines(frame.rgb, sil, [f"{e.label} {e.score:.2f}" for e in est],
                                             [colours[e.track_id % len(colours)] for e in est],
                                             [e.status == "lost" for e in est], f"{name}  t = {t:.1f} s"))
