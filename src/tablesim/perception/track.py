@@ -58,6 +58,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from scipy.spatial import ConvexHull, QhullError
+
 from tablesim import lens
 from tablesim.catalog import load_catalog
 from tablesim.depth import check_depth
@@ -88,6 +90,11 @@ class TrackerConfig:
     damping: float = 0.7  # velocity kept per 0.1 s (the rest decays: objects at rest stay at rest)
 
     pixel_sigma: float = 0.7  # pixels of footprint added to the depth noise (see the module docstring)
+    # support (particle tracker): world z is up and objects rest on a horizontal table; a pose whose lowest model
+    # point lies more than ``support_margin`` below the track's lowest point at (re-)initialisation is penalised
+    # (hypotheses: log-weight -0.5 (excess / support_sigma)^2) and the estimate lifted back (None: off)
+    support_margin: float | None = 0.01
+    support_sigma: float = 0.002
 
     def sigma(self, z: np.ndarray, f: float | None = None) -> np.ndarray:
         """Depth residual scale (m) at depth ``z`` (m); with a focal length ``f`` (px) the pixel footprint."""
@@ -161,17 +168,28 @@ def mean_rotation(R: np.ndarray, w: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True, eq=False)
 class _Points:
     """A class's likelihood points (p, 3) and outward normals (p, 3), model frame (m); ``dense`` (q, 3) are
-    all its model points, splatted to find which likelihood points the object hides itself."""
+    all its model points, splatted to find which likelihood points the object hides itself; ``hull`` (h, 3) the
+    vertices of their convex hull (a pose's lowest point is one of them, :func:`_lowest`)."""
 
     points: np.ndarray
     normals: np.ndarray
     dense: np.ndarray
+    hull: np.ndarray | None = None
 
 
 def _class_points(cls, n: int) -> _Points:
     pts, nrm = cls.model_points, cls.model_normals
     idx = np.linspace(0, len(pts) - 1, min(n, len(pts))).round().astype(int)
-    return _Points(pts[idx].copy(), nrm[idx].copy(), pts.copy())
+    try:
+        hull = pts[ConvexHull(pts).vertices].copy()
+    except QhullError:  # flat or degenerate: every point
+        hull = pts.copy()
+    return _Points(pts[idx].copy(), nrm[idx].copy(), pts.copy(), hull)
+
+
+def _lowest(pts: _Points, R_w: np.ndarray, t_w: np.ndarray) -> np.ndarray:
+    """(B,) world height z (m, world z up) of the lowest model point of B world poses (R_w (B, 3, 3), t_w (B, 3))."""
+    return (R_w[:, 2, :] @ pts.hull.T).min(1) + t_w[:, 2]
 
 
 def _self_visible(view: _View, pts: _Points, T_world: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
@@ -466,7 +484,7 @@ def _seen_subset(view: _View, pts: _Points, T_world: np.ndarray, cfg: TrackerCon
     n = pts.normals @ R_c.T
     cos = (n * p).sum(1) / np.maximum(np.linalg.norm(p, axis=1), 1e-9)
     keep = vis & (cos < slack)
-    return _Points(pts.points[keep], pts.normals[keep], pts.dense)
+    return _Points(pts.points[keep], pts.normals[keep], pts.dense, pts.hull)
 
 
 class _Occluders:
@@ -617,12 +635,20 @@ class _Tracker:
             track_id, self._next_id = self._next_id, self._next_id + 1
         track = Track(track_id, est.label, int(est.category_id), T_world, np.asarray(est.T_cam_obj, float),
                       np.zeros(6), float(getattr(est, "score", 1.0)))
-        self._state[track_id] = self._init_state(T_world)
+        self._state[track_id] = self._init_state(T_world, self._floor(est.label, T_world))
         self._low[track_id] = 0
         self._held[track_id] = 0
         self.tracks = [t for t in self.tracks if t.track_id != track_id] + [track]
         self.tracks.sort(key=lambda t: t.track_id)
         return track
+
+    def _floor(self, label: str, T_world: np.ndarray) -> float:
+        """The lowest world height z (m) a track of class ``label`` starting at world pose ``T_world`` (4, 4) is
+        supported down to: its lowest model point there less ``support_margin`` (-inf when that is None)."""
+        margin = self.config.support_margin
+        if margin is None:
+            return -np.inf
+        return float(_lowest(self.points(label), T_world[None, :3, :3], T_world[None, :3, 3])[0]) - margin
 
     def remove(self, track_id: int) -> None:
         self.tracks = [t for t in self.tracks if t.track_id != track_id]
@@ -706,7 +732,8 @@ class _Tracker:
         return self.config.damping ** (dt / 0.1)
 
     # --- per tracker
-    def _init_state(self, T_world: np.ndarray):
+    def _init_state(self, T_world: np.ndarray, floor: float):
+        """The state of a track starting at world pose ``T_world`` (4, 4), supported down to ``floor`` (m)."""
         raise NotImplementedError
 
     def _predict(self, state, dt: float):
@@ -736,6 +763,7 @@ class _Particles:
     weights: np.ndarray  # (N,)
     mean: np.ndarray  # (4, 4) the last estimate
     prior: np.ndarray | None = None  # (4, 4) the mean of the predicted cloud, set by ``_predict``
+    floor: float = -np.inf  # world z (m) the lowest model point may reach (``TrackerConfig.support_margin``)
 
 
 class ParticleTracker(_Tracker):
@@ -768,11 +796,11 @@ class ParticleTracker(_Tracker):
         self.wide_share, self.wide_scale, self.resample_ess = wide_share, wide_scale, resample_ess
         self.refine_iterations, self.refine_prior = int(refine_iterations), tuple(refine_prior)
 
-    def _init_state(self, T_world):
+    def _init_state(self, T_world, floor):
         n = self.n
         R = np.repeat(T_world[None, :3, :3], n, 0)
         t = np.repeat(T_world[None, :3, 3], n, 0)
-        return _Particles(R, t, np.zeros((n, 3)), np.zeros((n, 3)), np.full(n, 1.0 / n), T_world.copy())
+        return _Particles(R, t, np.zeros((n, 3)), np.zeros((n, 3)), np.full(n, 1.0 / n), T_world.copy(), None, floor)
 
     def _predict(self, s: _Particles, dt: float) -> _Particles:
         n, rng = self.n, self.rng
@@ -785,7 +813,7 @@ class ParticleTracker(_Tracker):
         t = s.t + v * dt + noise[2]
         dR = exp_so3(w * dt + noise[3])
         # rotate about the object's origin: R' = dR R (world-frame increment)
-        out = _Particles(dR @ s.R, t, v, w, s.weights, s.mean)
+        out = _Particles(dR @ s.R, t, v, w, s.weights, s.mean, None, s.floor)
         out.prior = self._mean_pose(out)
         return out
 
@@ -805,6 +833,7 @@ class ParticleTracker(_Tracker):
         T_ref = T
         if self.refine_iterations:
             T_ref = _refine_pose(view, pts, T, cfg, others, self.refine_iterations, self.refine_prior)
+        T_ref = _supported(T_ref, pts, s.floor)
         pr = _project_fast(view, pts, T_ref[None, :3, :3], T_ref[None, :3, 3], cfg, others, normals=False)
         return (*self._finish(s, T, T_ref, float(_score(pr, cfg)[0])), bool(_occluded(pr, cfg)[0]))
 
@@ -822,10 +851,12 @@ class ParticleTracker(_Tracker):
         T_ref = T
         if self.refine_iterations:
             T_ref = _refine_poses(view, st, T, cfg, view.occluders, self.refine_iterations, self.refine_prior)
-        pr = _project_stacked(view, st, T_ref, cfg, view.occluders)
+        T_est = [_supported(T_ref[k] if self.refine_iterations else T_k, p, s.floor)
+                 for k, (s, p, T_k) in enumerate(weighed)]
+        pr = _project_stacked(view, st, np.stack(T_est), cfg, view.occluders)
         scores, occluded = _score_stacked(pr, st, cfg), _occluded(pr, cfg, st.track, st.n)
-        return [(*self._finish(s, T_k, T_ref[k] if self.refine_iterations else T_k, float(scores[k])),
-                 bool(occluded[k])) for k, (s, _, T_k) in enumerate(weighed)]
+        return [(*self._finish(s, T_k, T_est[k], float(scores[k])), bool(occluded[k]))
+                for k, (s, _, T_k) in enumerate(weighed)]
 
     def _weigh(self, s: _Particles, view: _View, pts: _Points, others) -> tuple[_Particles, _Points, np.ndarray]:
         """The cloud with this frame's weights, the points it may show and its weighted mean pose (4, 4)."""
@@ -833,12 +864,20 @@ class ParticleTracker(_Tracker):
         pts = _seen_subset(view, pts, s.prior, cfg)  # the hypotheses are close to their mean
         # tempered: the mean over a hypothesis' facing points, counted as ``effective_points`` independent ones
         total = _hypothesis_loglik(_project_fast(view, pts, s.R, s.t, cfg, others, normals=False), cfg)
-        logw = np.log(np.maximum(s.weights, 1e-300)) + total
+        logw = np.log(np.maximum(s.weights, 1e-300)) + total + self._support_penalty(s, pts)
         logw -= logw.max()
         w = np.exp(logw)
         w /= w.sum()
-        s = _Particles(s.R, s.t, s.v, s.w, w, s.mean)
+        s = _Particles(s.R, s.t, s.v, s.w, w, s.mean, None, s.floor)
         return s, pts, self._mean_pose(s)
+
+    def _support_penalty(self, s: _Particles, pts: _Points) -> np.ndarray | float:
+        """(N,) log-weight penalty of hypotheses whose lowest model point lies under the track's ``floor``:
+        -0.5 (excess / ``support_sigma``)^2 (0 when ``support_margin`` is None)."""
+        if not np.isfinite(s.floor):
+            return 0.0
+        excess = np.maximum(s.floor - _lowest(pts, s.R, s.t), 0.0) / self.config.support_sigma
+        return -0.5 * excess * excess
 
     def _finish(self, s: _Particles, T: np.ndarray, T_ref: np.ndarray, score: float):
         """The cloud moved by the refinement ``T -> T_ref``, its velocity estimate, resampled when needed."""
@@ -856,14 +895,28 @@ class ParticleTracker(_Tracker):
         """The cloud moved by the correction ``T_from -> T_to`` (translation, and rotation about each
         particle's origin)."""
         d_R = T_to[:3, :3] @ T_from[:3, :3].T
-        return _Particles(d_R @ s.R, s.t + (T_to[:3, 3] - T_from[:3, 3]), s.v, s.w, s.weights, s.mean)
+        return _Particles(d_R @ s.R, s.t + (T_to[:3, 3] - T_from[:3, 3]), s.v, s.w, s.weights, s.mean, None,
+                          s.floor)
 
     def _resample(self, s: _Particles) -> _Particles:
         """Systematic resampling (one uniform draw)."""
         n = self.n
         positions = (self.rng.random() + np.arange(n)) / n
         idx = np.minimum(np.searchsorted(np.cumsum(s.weights), positions), n - 1)
-        return _Particles(s.R[idx], s.t[idx], s.v[idx], s.w[idx], np.full(n, 1.0 / n), s.mean)
+        return _Particles(s.R[idx], s.t[idx], s.v[idx], s.w[idx], np.full(n, 1.0 / n), s.mean, None, s.floor)
+
+
+def _supported(T: np.ndarray, pts: _Points, floor: float) -> np.ndarray:
+    """World pose ``T`` (4, 4) lifted straight up (world z) until its lowest model point is at ``floor`` (m) when
+    it lies below it; ``T`` itself otherwise (the support constraint, ``TrackerConfig.support_margin``)."""
+    if not np.isfinite(floor):
+        return T
+    excess = floor - float(_lowest(pts, T[None, :3, :3], T[None, :3, 3])[0])
+    if excess <= 0:
+        return T
+    T = T.copy()
+    T[2, 3] += excess
+    return T
 
 
 def _refine_pose(view: _View, pts: _Points, T: np.ndarray, cfg: TrackerConfig, others,
@@ -1064,7 +1117,7 @@ class GaussianTracker(_Tracker):
         self.pos_noise, self.rot_noise, self.vel_noise = pos_noise, rot_noise, vel_noise
         self.init_pos, self.init_rot = init_pos, init_rot
 
-    def _init_state(self, T_world):
+    def _init_state(self, T_world, floor):
         var = np.r_[[self.init_pos**2] * 3, [self.init_rot**2] * 3, [self.vel_noise**2] * 3,
                     [(self.vel_noise * 5) ** 2] * 3]
         return _Gaussian(T_world.copy(), np.zeros(6), np.diag(var))
