@@ -246,3 +246,38 @@ def test_track_demo_writes_an_mp4_that_opencv_reads(tmp_path):
     ok, frame = video.read()
     assert ok and frame.shape == (120, 160, 3)
     video.release()
+
+
+def test_a_brick_whose_depth_vanishes_is_not_followed_into_the_table(renderer):
+    """The flat-brick drift: a flat ``lego_toy`` seen from above, its top face level with the table once sunk by
+    its height, fits the table's depth. Its pixels turn to table (the brick taken away): with the support
+    constraint (``TrackerConfig.support_margin``, on by default) the track's lowest point stays within the
+    margin of where it started and the track is flagged lost; turned off, the same track sinks 3 cm into the
+    table scoring high (measured: -32 to -52 mm, score about 0.8, seeds 1-9)."""
+    import mujoco
+
+    from tablesim.perception.track import TrackerConfig
+
+    scene = _scene(1, num_objects=4, exact=True, random_arms=False, arm_in_view=0.0)
+    frame = renderer.render(scene, amodal=False)
+    ests = [PoseEstimate(o.label, o.category_id, o.T_cam_obj, 1.0, o.instance_id) for o in frame.objects]
+    k = [e.label for e in ests].index("lego_toy")
+    brick = next(o for o in scene.objects if o.instance_id == ests[k].detection)
+    scene.data.qpos[brick.qpos_adr + 2] -= 0.5  # under the table: its pixels show the table
+    mujoco.mj_forward(scene.model, scene.data)
+    gone = renderer.render(scene, amodal=False)
+    pts = CATALOG.get("lego_toy").model_points
+
+    def lowest(T):
+        return (pts @ T[:3, :3].T + T[:3, 3])[:, 2].min()
+
+    for margin in (0.01, None):
+        tr = ParticleTracker(TrackerConfig(support_margin=margin), seed=0)
+        tr.initialize(ests, frame.camera, frame.depth)
+        start = lowest(tr.tracks[k].T_world_obj)
+        for _ in range(10):
+            t = tr.update(gone.depth, gone.camera, 0.1)[k]
+        if margin is not None:
+            assert lowest(t.T_world_obj) > start - margin - 1e-3 and t.status == "lost", (lowest(t.T_world_obj) - start)
+        else:
+            assert lowest(t.T_world_obj) < start - 0.025 and t.score > 0.5, (lowest(t.T_world_obj) - start, t.score)

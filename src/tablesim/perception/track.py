@@ -57,7 +57,6 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-
 from scipy.spatial import ConvexHull, QhullError
 
 from tablesim import lens
