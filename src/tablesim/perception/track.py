@@ -23,7 +23,12 @@ of rendered images:
 velocity; each frame predicts with the damped constant-velocity model plus a mixture of small and large
 random perturbations, weighs, estimates the weighted mean pose, refines it by a few robust Gauss-Newton steps
 on point-to-plane residuals (as the Gaussian tracker's update) and moves the cloud by that correction, and
-resamples systematically when the effective sample size drops under ``resample_ess`` x N.
+resamples systematically when the effective sample size drops under ``resample_ess`` x N. Support constraint
+(``TrackerConfig.support_margin``, 1 cm; None turns it off): world z is up and the table horizontal, so a track
+records its lowest model point's height at (re-)initialisation; hypotheses whose lowest point lies more than the
+margin below it are penalised (``support_sigma``) and an estimate there is lifted straight up to it (objects may
+be lifted, never pushed into the table). It stops a flat box seen from above from sliding off and sinking by its
+height, its top face matching the table, with a high score.
 
 ``GaussianTracker`` (DBOT's robust Gaussian filter, as an iterated extended Kalman filter): a 12-D state
 (pose error, velocity) with a covariance; each frame predicts, then iterates Gauss-Newton updates on
