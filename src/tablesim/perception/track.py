@@ -610,6 +610,7 @@ class _Tracker:
         self._state: dict[int, object] = {}
         self._low: dict[int, int] = {}
         self._held: dict[int, int] = {}  # frames in a row each track has been held while occluded
+        self._floors: dict[int, float] = {}  # world z (m) each track's lowest model point may reach (:meth:`_floor`)
         self._next_id = 1
 
     def points(self, label: str) -> _Points:
@@ -622,7 +623,7 @@ class _Tracker:
     def initialize(self, estimates, camera, depth=None) -> list[Track]:
         """Start one track per pose estimate (``PoseEstimate``s in the camera frame; estimates without a
         rotation or with ``status == "too_few_points"`` are skipped). Replaces any existing tracks."""
-        self.tracks, self._state, self._low, self._held, self._next_id = [], {}, {}, {}, 1
+        self.tracks, self._state, self._low, self._held, self._floors, self._next_id = [], {}, {}, {}, {}, 1
         for est in estimates:
             self.add(est, camera)
         if depth is not None:
@@ -639,26 +640,32 @@ class _Tracker:
             track_id, self._next_id = self._next_id, self._next_id + 1
         track = Track(track_id, est.label, int(est.category_id), T_world, np.asarray(est.T_cam_obj, float),
                       np.zeros(6), float(getattr(est, "score", 1.0)))
-        self._state[track_id] = self._init_state(T_world, self._floor(est.label, T_world))
+        self._state[track_id] = self._init_state(T_world, self._floor(track_id, est.label, T_world))
         self._low[track_id] = 0
         self._held[track_id] = 0
         self.tracks = [t for t in self.tracks if t.track_id != track_id] + [track]
         self.tracks.sort(key=lambda t: t.track_id)
         return track
 
-    def _floor(self, label: str, T_world: np.ndarray) -> float:
-        """The lowest world height z (m) a track of class ``label`` starting at world pose ``T_world`` (4, 4) is
-        supported down to: its lowest model point there less ``support_margin`` (-inf when that is None)."""
+    def _floor(self, track_id: int, label: str, T_world: np.ndarray) -> float:
+        """The lowest world height z (m) track ``track_id`` of class ``label`` (re)starting at world pose
+        ``T_world`` (4, 4) is supported down to: its lowest model point where it first started less
+        ``support_margin`` (-inf when that is None). A restart keeps the floor (a re-detected pose may be the
+        one sunk into the table)."""
         margin = self.config.support_margin
         if margin is None:
             return -np.inf
-        return float(_lowest(self.points(label), T_world[None, :3, :3], T_world[None, :3, 3])[0]) - margin
+        if track_id not in self._floors:
+            low = _lowest(self.points(label), T_world[None, :3, :3], T_world[None, :3, 3])[0]
+            self._floors[track_id] = float(low) - margin
+        return self._floors[track_id]
 
     def remove(self, track_id: int) -> None:
         self.tracks = [t for t in self.tracks if t.track_id != track_id]
         self._state.pop(track_id, None)
         self._low.pop(track_id, None)
         self._held.pop(track_id, None)
+        self._floors.pop(track_id, None)
 
     def update(self, depth, camera, dt: float = 0.1) -> list[Track]:
         """Advance every tracking track by ``dt`` s and correct it with ``depth`` (H, W) m. A frame without
