@@ -184,11 +184,27 @@ class _Points:
 def _class_points(cls, n: int) -> _Points:
     pts, nrm = cls.model_points, cls.model_normals
     idx = np.linspace(0, len(pts) - 1, min(n, len(pts))).round().astype(int)
+    return _Points(pts[idx].copy(), nrm[idx].copy(), pts.copy(), _support_points(pts))
+
+
+SUPPORT_POINTS = 128  # hull vertices kept per class for the lowest point (:func:`_support_points`)
+
+
+def _support_points(pts: np.ndarray, n: int = SUPPORT_POINTS) -> np.ndarray:
+    """(<= n, 3) model points (m, model frame) whose lowest one, in any orientation, lies at most about 3 mm above
+    the lowest of all ``pts`` (q, 3) for the catalog's objects (measured over 3000 random rotations: 0-3.3 mm at
+    n = 128): the vertices of their convex hull, thinned by farthest-point sampling to ``n`` (a sphere's hull has
+    all 2048 points, too many to test 150 hypotheses a frame)."""
     try:
-        hull = pts[ConvexHull(pts).vertices].copy()
+        hull = pts[ConvexHull(pts).vertices]
     except QhullError:  # flat or degenerate: every point
-        hull = pts.copy()
-    return _Points(pts[idx].copy(), nrm[idx].copy(), pts.copy(), hull)
+        hull = pts
+    keep = [int(np.argmax(np.linalg.norm(hull - hull.mean(0), axis=1)))]
+    dist = np.linalg.norm(hull - hull[keep[0]], axis=1)
+    while len(keep) < min(n, len(hull)):
+        keep.append(int(np.argmax(dist)))
+        dist = np.minimum(dist, np.linalg.norm(hull - hull[keep[-1]], axis=1))
+    return hull[keep].copy()
 
 
 def _lowest(pts: _Points, R_w: np.ndarray, t_w: np.ndarray) -> np.ndarray:
