@@ -281,3 +281,29 @@ def test_a_brick_whose_depth_vanishes_is_not_followed_into_the_table(renderer):
             assert lowest(t.T_world_obj) > start - margin - 1e-3 and t.status == "lost", (lowest(t.T_world_obj) - start)
         else:
             assert lowest(t.T_world_obj) < start - 0.025 and t.score > 0.5, (lowest(t.T_world_obj) - start, t.score)
+
+
+def test_the_support_floor_is_left_out_where_the_world_has_no_up():
+    """A camera whose world frame is its own (``world_up`` False: a ROS camera without tf, a foreign BOP set)
+    gives no floor, so an object moving towards the camera (its world -z there) is never held back; a posed
+    camera of a tablesim scene gives one."""
+    from dataclasses import replace
+
+    from tablesim.geometry import Camera, CameraIntrinsics
+    from tablesim.perception.track import ParticleTracker
+    from tablesim.perception.types import PoseEstimate
+    from tablesim.ros.messages import camera_of_info
+
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 0.8]
+    est = PoseEstimate("cube", CATALOG.get("cube").category_id, T, 1.0, 0)
+    intr = CameraIntrinsics(160, 120, 107.4, 107.4, 79.5, 59.5)
+    posed = Camera(intr, np.eye(4))
+    floors = {}
+    for name, camera in {"posed": posed, "own frame": replace(posed, world_up=False)}.items():
+        tracker = ParticleTracker(seed=0)
+        track = tracker.add(est, camera)
+        floors[name] = tracker._state[track.track_id].floor
+    assert np.isfinite(floors["posed"]) and floors["own frame"] == -np.inf
+    info = {"width": 160, "height": 120, "k": list(intr.K.ravel()), "d": [0.0] * 5, "distortion_model": "plumb_bob"}
+    assert not camera_of_info(info).world_up and camera_of_info(info, T_world_cam=np.eye(4)).world_up

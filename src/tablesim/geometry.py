@@ -177,12 +177,16 @@ class CameraIntrinsics:
 
 @dataclass(frozen=True, eq=False)
 class Camera:
-    """A posed RGB-D camera: intrinsics, ``T_world_cam`` (OpenCV frame) and sensor range [near, far] in m."""
+    """A posed RGB-D camera: intrinsics, ``T_world_cam`` (OpenCV frame) and sensor range [near, far] in m.
+    ``world_up``: the world's z axis points up from a horizontal support (tablesim's scenes, a ROS world frame); False
+    where the world frame says nothing about up (a camera's own frame standing in for a missing world frame, a
+    foreign BOP dataset), so stages that assume it (the trackers' support constraint) leave it out."""
 
     intrinsics: CameraIntrinsics
     T_world_cam: np.ndarray = field(repr=False)
     near: float = 0.4
     far: float = 7.0
+    world_up: bool = True
 
     @property
     def K(self) -> np.ndarray:

@@ -706,10 +706,11 @@ def gt_pose(gt: dict) -> np.ndarray:
 
 def image_camera(cam: dict, shape: tuple[int, int], near: float, far: float) -> Camera:
     """The posed camera of one ``scene_camera.json`` entry for an image of ``shape`` (H, W); the world frame is
-    the camera's own when the entry has no ``cam_R_w2c`` / ``cam_t_w2c``."""
+    the camera's own when the entry has no ``cam_R_w2c`` / ``cam_t_w2c`` (then ``world_up`` is False)."""
     K, (H, W) = cam["cam_K"], shape
     T_cam_world = np.eye(4)
-    if "cam_R_w2c" in cam and "cam_t_w2c" in cam:
+    posed = "cam_R_w2c" in cam and "cam_t_w2c" in cam
+    if posed:
         T_cam_world = make_pose(cam["cam_R_w2c"], cam["cam_t_w2c"].ravel() * (1.0 / MM_PER_M))
     intr = CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], cam.get(DIST_FILE_KEY, ()))
-    return Camera(intr, invert(T_cam_world), near, far)
+    return Camera(intr, invert(T_cam_world), near, far, world_up=posed)

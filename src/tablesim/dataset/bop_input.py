@@ -19,6 +19,7 @@ tests/test_bop_input.py).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from pathlib import Path
 
@@ -189,7 +190,7 @@ class BopSplitReader(SampleSequence):
         if rgb.shape[:2] != depth.shape:
             raise DatasetError(f"{files.dir}: image {im_id}: expected rgb and depth of one size, found rgb "
                                f"{rgb.shape[:2]} and depth {depth.shape}")
-        camera = bop.image_camera(cam, depth.shape, NEAR, FAR)
+        camera = dataclasses.replace(bop.image_camera(cam, depth.shape, NEAR, FAR), world_up=False)  # no table
         wanted = self._targets[(scene_id, im_id)]
         gts = tuple(self._gt(files, im_id, g, gt) for g, gt in enumerate(files.gt[im_id])
                     if int(gt["obj_id"]) in wanted)

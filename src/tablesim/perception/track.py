@@ -656,20 +656,20 @@ class _Tracker:
             track_id, self._next_id = self._next_id, self._next_id + 1
         track = Track(track_id, est.label, int(est.category_id), T_world, np.asarray(est.T_cam_obj, float),
                       np.zeros(6), float(getattr(est, "score", 1.0)))
-        self._state[track_id] = self._init_state(T_world, self._floor(track_id, est.label, T_world))
+        self._state[track_id] = self._init_state(T_world, self._floor(track_id, est.label, T_world, camera))
         self._low[track_id] = 0
         self._held[track_id] = 0
         self.tracks = [t for t in self.tracks if t.track_id != track_id] + [track]
         self.tracks.sort(key=lambda t: t.track_id)
         return track
 
-    def _floor(self, track_id: int, label: str, T_world: np.ndarray) -> float:
+    def _floor(self, track_id: int, label: str, T_world: np.ndarray, camera) -> float:
         """The lowest world height z (m) track ``track_id`` of class ``label`` (re)starting at world pose
         ``T_world`` (4, 4) is supported down to: its lowest model point where it first started less
-        ``support_margin`` (-inf when that is None). A restart keeps the floor (a re-detected pose may be the
-        one sunk into the table)."""
+        ``support_margin`` (-inf when that is None, or when ``camera.world_up`` is False: no up direction). A
+        restart keeps the floor (a re-detected pose may be the one sunk into the table)."""
         margin = self.config.support_margin
-        if margin is None:
+        if margin is None or not getattr(camera, "world_up", True):
             return -np.inf
         if track_id not in self._floors:
             low = _lowest(self.points(label), T_world[None, :3, :3], T_world[None, :3, 3])[0]

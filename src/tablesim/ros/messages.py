@@ -463,12 +463,15 @@ def image_depth(msg) -> np.ndarray:
 
 def camera_of_info(msg, near: float = 0.4, far: float = 7.0, T_world_cam: np.ndarray | None = None) -> Camera:
     """The tablesim ``Camera`` of a ``CameraInfo``: K, size and lens (``plumb_bob`` ``d = [k1, k2, p1, p2, k3]``
-    into ``intrinsics.dist``; world = the camera frame unless ``T_world_cam``). A ConfigError for any other
+    into ``intrinsics.dist``; world = the camera frame, ``world_up`` False, unless ``T_world_cam``, a ROS world
+    frame: z up). A ConfigError for any other
     distortion model with non-zero ``d`` (rectify such images first, image_proc)."""
     K = np.asarray(_get(msg, "k"), dtype=np.float64).reshape(3, 3)
     intr = CameraIntrinsics(int(_get(msg, "width")), int(_get(msg, "height")), K[0, 0], K[1, 1], K[0, 2], K[1, 2],
                             info_distortion(msg))
-    return Camera(intr, np.eye(4) if T_world_cam is None else np.asarray(T_world_cam, float), near, far)
+    if T_world_cam is None:
+        return Camera(intr, np.eye(4), near, far, world_up=False)
+    return Camera(intr, np.asarray(T_world_cam, float), near, far)
 
 
 def info_distortion(msg) -> tuple[float, ...]:
