@@ -4,6 +4,12 @@ test scenes and on the ``shifted`` preset (another K, the head turned, warm lamp
 training preset draws that combination).
 
     python tools/randomization_gain.py [--train 300] [--test 100] [--epochs 12] [--size 320x240] [--out data/gain]
+        [--init assets/models/segmenter.pt --lr 0.001]
+
+With ``--init`` both trainings start from the same checkpoint (the shipped weights, trained on plain thesis and
+clutter scenes) and fine-tune on their own images, as the thesis fine-tuned from COCO weights: the plain model then
+starts converged, and the budget buys the randomized one its adaptation. That run writes its own section,
+"Randomized fine-tuning gain".
 
 Every step is a ``tablesim`` command (printed, and written into the section); a step whose output exists is
 skipped, so an interrupted run continues. Writes the section "Randomization gain" of docs/benchmarks.md.
@@ -20,9 +26,14 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_render import machine, publish  # noqa: E402
+from bench_render import command_line, machine, publish  # noqa: E402
 
 TABLESIM = str(Path(sys.executable).parent / "tablesim")
+#: what each shifted test preset changes (the section says it)
+SHIFTS = {"shifted": "another K, the head turned, warm lamp light, checker textures",
+          "shifted_far": "every randomized axis beyond both training presets' ranges: the head turned further, the "
+                         "camera tilted, rolled and shifted more, another K, dim very warm light, noise textures, "
+                         "glossier objects, 2-4 distractors"}
 
 
 def run(cmd: list[str], done: Path, log: list[str]) -> None:
@@ -45,6 +56,11 @@ def main() -> None:
     ap.add_argument("--size", default="320x240")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="data/gain")
+    ap.add_argument("--shifted", default="shifted", help="the preset of the shifted test set (e.g. shifted_far)")
+    ap.add_argument("--skip-check", action="store_true", help="evaluate the shifted set without `tablesim check` "
+                    "(its depth-coverage test refuses images an arm nearer than the sensor's range mostly covers)")
+    ap.add_argument("--init", default=None, metavar="CHECKPOINT", help="fine-tune both from this checkpoint")
+    ap.add_argument("--lr", type=float, default=None, help="learning rate of both trainings (train's default)")
     args = ap.parse_args()
     out = Path(args.out)
     w, h = args.size.split("x")
@@ -53,40 +69,44 @@ def main() -> None:
     sets = {"train_thesis": ("thesis", args.train, 201, "train=0.9,val=0.1"),
             "train_randomized": ("randomized", args.train, 201, "train=0.9,val=0.1"),
             "test_thesis": ("thesis", args.test, 202, "test=1"),
-            "test_shifted": ("shifted", args.test, 203, "test=1")}
+            f"test_{args.shifted}": (args.shifted, args.test, 203, "test=1")}
     for name, (preset, num, seed, split) in sets.items():
         run([TABLESIM, "generate", "--out", str(out / name), "--preset", preset, "--num", str(num), "--seed",
              str(seed), "--split", split, "--workers", str(args.workers), "--quiet", *size],
             out / name / "dataset.json", log)
+    start = (["--init", args.init] if args.init else []) + (["--lr", str(args.lr)] if args.lr is not None else [])
     for train in ("thesis", "randomized"):
         ckpt = out / f"seg_{train}.pt"
         # --resume: a run stopped mid-way continues from its last epoch; done once the classifier is written
         run([TABLESIM, "train", "--data", str(out / f"train_{train}"), "--out", str(ckpt), "--epochs",
              str(args.epochs), "--augment", "medium", "--resolution", args.size, "--classifier-epochs",
-             str(args.classifier_epochs), "--seed", "0", "--resume"], ckpt.with_name(ckpt.stem + "_classifier.csv"),
-            log)
+             str(args.classifier_epochs), "--seed", "0", "--resume", *start],
+            ckpt.with_name(ckpt.stem + "_classifier.csv"), log)
     cells = {}
     for train in ("thesis", "randomized"):
-        for test in ("thesis", "shifted"):
+        for test in ("thesis", args.shifted):
             report = out / f"eval_{train}_on_{test}"
             run([TABLESIM, "evaluate", "--data", str(out / f"test_{test}"), "--split", "test", "--segmenter",
                  "learned", "--checkpoint", str(out / f"seg_{train}.pt"), "--pose", "mask", "--quiet", "--out",
-                 str(report)], report / "report.json", log)
+                 str(report), *(["--skip-check"] if args.skip_check and test != "thesis" else [])],
+                report / "report.json", log)
             seg = json.loads((report / "report.json").read_text())["segmentation"]
             cells[(train, test)] = (seg["detection_rate"], seg["error_rate"], seg["mask_ap"]["mAP"])
-    lines = ["## Randomization gain", "",
-             f"`python tools/randomization_gain.py --train {args.train} --test {args.test} --epochs {args.epochs} "
-             f"--size {args.size} --out {args.out}`, on {machine()}. The learned segmenter trained twice the same "
-             f"way ({args.epochs} epochs, augment medium, {args.classifier_epochs} classifier epochs, seed 0) on "
+    how = (f"fine-tuned twice from `{args.init}`" + (f" (learning rate {args.lr:g})" if args.lr is not None else "")
+           + " the same way" if args.init else "trained twice the same way")
+    title = "## Randomized fine-tuning gain" if args.init else "## Randomization gain"
+    lines = [title + ("" if args.shifted == "shifted" else f", {args.shifted}"), "",
+             f"`{command_line(__file__, sys.argv[1:])}`, on {machine()}. The learned segmenter {how} "
+             f"({args.epochs} epochs, augment medium, {args.classifier_epochs} classifier epochs, seed 0) on "
              f"{args.train} images of {args.size} (90 % train): plain `thesis` scenes, or `randomized` ones "
              f"(head pan, camera tilt/roll/shift, 1-4 lights of random colour temperature, procedural textures, "
-             f"distractors); tested on {args.test} new plain thesis scenes and on {args.test} `shifted` scenes "
-             f"(another K, the head turned, warm lamp light, checker textures). Detection and error rate in %, "
-             f"mask mAP (COCO, 0..1):", "",
+             f"distractors); tested on {args.test} new plain thesis scenes and on {args.test} `{args.shifted}` "
+             f"scenes ({SHIFTS.get(args.shifted, 'scenes/presets/' + args.shifted + '.yaml')}). Detection and error "
+             f"rate in %, mask mAP (COCO, 0..1):", "",
              "| trained on | tested on | detected % | wrong class % | mask mAP |", "|---|---|---:|---:|---:|"]
     for (train, test), (det, err, ap_) in cells.items():
         lines.append(f"| {train} | {test} | {det:.1f} | {err:.1f} | {ap_:.3f} |")
-    drop = {t: cells[(t, "thesis")][0] - cells[(t, "shifted")][0] for t in ("thesis", "randomized")}
+    drop = {t: cells[(t, "thesis")][0] - cells[(t, args.shifted)][0] for t in ("thesis", "randomized")}
     lines += ["", f"Detection lost on the shifted set against the plain test set: trained on thesis "
               f"{drop['thesis']:+.1f} points, trained on randomized {drop['randomized']:+.1f} points (the goal: at "
               "most 2 for randomized, and less than plain training loses). Read it with the plain-scene rows: a model "
