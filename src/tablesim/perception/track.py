@@ -981,19 +981,12 @@ def _point_to_plane(view: _View, pr: _Projection, T: np.ndarray, cfg: TrackerCon
     if len(m) < 6:
         return None
     p, n = pr.p_cam[0].T[:, m], pr.n_cam[0][m].T  # (3, m) camera frame
-    z_pred, z_obs = pr.z_pred[0][m], pr.z_obs[0][m]
-    q = _rays(view, pr.u[0][m], pr.v[0][m]) * z_obs  # observed points (3, m)
-    r = ((q - p) * n).sum(0)  # point-to-plane residual (m)
-    z = np.maximum(z_pred, 0.1)
-    noise, foot = cfg.sigma0 + cfg.sigma_k * z_pred * z_pred, cfg.pixel_sigma / pr.f * z_pred
-    var = noise * noise + foot * foot
-    g = (1 - cfg.p_occluded - cfg.p_outlier) * np.exp(-0.5 * (r * r / var)) / np.sqrt(2 * np.pi * var)
-    wt = g / (g + cfg.p_outlier / cfg.depth_range + cfg.p_occluded / z)
+    r, w = _robust_residuals(view, pr, m, p, n, cfg)
     a = p - (view.R_cw @ T[:3, 3] + view.t_cw)[:, None]  # lever arm from the object's origin, camera frame
     axn = np.stack([a[1] * n[2] - a[2] * n[1], a[2] * n[0] - a[0] * n[2], a[0] * n[1] - a[1] * n[0]])
     Jt = np.empty((6, len(m)))
     Jt[:3], Jt[3:] = view.R_cw.T @ -n, view.R_cw.T @ -axn  # d r / d(translation, rotation), world frame
-    return Jt.T, r, wt / var
+    return Jt.T, r, w
 
 
 @dataclass(frozen=True, eq=False)
@@ -1093,12 +1086,11 @@ def _refine_poses(view: _View, st: _Stacked, T: np.ndarray, cfg: TrackerConfig, 
     return _apply_many(T, x)
 
 
-def _point_to_plane_stacked(view: _View, pr: _Projection, st: _Stacked, T: np.ndarray, cfg: TrackerConfig):
-    """:func:`_point_to_plane` of a stacked projection (track k at pose ``T[k]``) over all its measured points:
-    (m, 6) ``J``, (m,) ``r`` and ``W`` and (m,) ``k``, each point's track index."""
-    m = np.flatnonzero(pr.measured[0])
-    k = st.track[m]
-    p, n = pr.p_cam[0][m].T, pr.n_cam[0][m].T  # (3, m) camera frame
+def _robust_residuals(view: _View, pr: _Projection, m: np.ndarray, p: np.ndarray, n: np.ndarray,
+                      cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Point-to-plane residuals ``r`` (m,) m of the measured points ``m`` (indices into ``pr``'s one row) between
+    the model surface (points ``p`` and normals ``n``, (3, m) camera frame) and the observed depth back-projected
+    along each pixel's ray, and their weights (m,) 1/m^2 (posterior inlier probability / variance)."""
     z_pred, z_obs = pr.z_pred[0][m], pr.z_obs[0][m]
     q = _rays(view, pr.u[0][m], pr.v[0][m]) * z_obs  # observed points (3, m)
     r = ((q - p) * n).sum(0)  # point-to-plane residual (m)
@@ -1106,13 +1098,22 @@ def _point_to_plane_stacked(view: _View, pr: _Projection, st: _Stacked, T: np.nd
     noise, foot = cfg.sigma0 + cfg.sigma_k * z_pred * z_pred, cfg.pixel_sigma / pr.f * z_pred
     var = noise * noise + foot * foot
     g = (1 - cfg.p_occluded - cfg.p_outlier) * np.exp(-0.5 * (r * r / var)) / np.sqrt(2 * np.pi * var)
-    wt = g / (g + cfg.p_outlier / cfg.depth_range + cfg.p_occluded / z)
+    return r, g / (g + cfg.p_outlier / cfg.depth_range + cfg.p_occluded / z) / var
+
+
+def _point_to_plane_stacked(view: _View, pr: _Projection, st: _Stacked, T: np.ndarray, cfg: TrackerConfig):
+    """:func:`_point_to_plane` of a stacked projection (track k at pose ``T[k]``) over all its measured points:
+    (m, 6) ``J``, (m,) ``r`` and ``W`` and (m,) ``k``, each point's track index."""
+    m = np.flatnonzero(pr.measured[0])
+    k = st.track[m]
+    p, n = pr.p_cam[0][m].T, pr.n_cam[0][m].T  # (3, m) camera frame
+    r, w = _robust_residuals(view, pr, m, p, n, cfg)
     origin = T[:, :3, 3] @ view.R_cw.T + view.t_cw  # (n, 3) object origins, camera frame
     a = p - origin[k].T  # lever arms (3, m)
     axn = np.stack([a[1] * n[2] - a[2] * n[1], a[2] * n[0] - a[0] * n[2], a[0] * n[1] - a[1] * n[0]])
     Jt = np.empty((6, len(m)))
     Jt[:3], Jt[3:] = view.R_cw.T @ -n, view.R_cw.T @ -axn  # d r / d(translation, rotation), world frame
-    return Jt.T, r, wt / var, k
+    return Jt.T, r, w, k
 
 
 def _apply_many(T0: np.ndarray, x: np.ndarray) -> np.ndarray:
