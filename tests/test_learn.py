@@ -275,6 +275,68 @@ def test_instance_features_measure_metric_size():
     assert instance_features(rgb, np.zeros_like(depth), mask) is None  # no depth on the instance
 
 
+def test_the_context_channel_shows_what_stands_in_front_of_the_instance():
+    """A patch at 1 m with a nearer bar (0.9 m) touching its right edge and the table (1.1 m) elsewhere around it:
+    the context channel is the relief of the pixels around the mask (negative on the occluder, positive on the
+    table, zero on the mask); a 5-channel (legacy) window is the same without it."""
+    from tablesim.learn.classify import CHANNELS, LEGACY_CHANNELS, RELIEF, instance_features
+
+    H, W = 120, 160
+    depth = np.full((H, W), 1.1, np.float32)
+    depth[40:70, 90:100] = 0.9  # the occluder, right of the patch
+    mask = np.zeros((H, W), bool)
+    mask[45:65, 70:90] = True
+    depth[mask] = 1.0
+    rgb = np.full((H, W, 3), 128, np.uint8)
+    window, _ = instance_features(rgb, depth, mask)
+    ctx, on = window[5], window[0] > 0.99
+    assert CHANNELS == LEGACY_CHANNELS + 1 and np.abs(ctx[on]).max() == 0
+    cols = np.nonzero((window[0] > 0.5).any(0))[0]
+    right, left = ctx[:, cols.max() + 2], ctx[:, cols.min() - 2]  # just beside the mask
+    assert right.min() == pytest.approx(-0.1 / RELIEF, abs=1e-4)  # in front: 0.1 m nearer
+    assert left.max() == pytest.approx(0.1 / RELIEF, abs=1e-4) and left.min() >= 0  # the table behind
+    legacy, _ = instance_features(rgb, depth, mask, channels=LEGACY_CHANNELS)
+    np.testing.assert_array_equal(legacy, window[:LEGACY_CHANNELS])
+
+
+def test_a_classifier_saved_before_the_context_channel_still_loads_and_runs(tmp_path):
+    from tablesim.learn.checkpoint import build_classifier, save_checkpoint
+    from tablesim.learn.classify import LEGACY_CHANNELS, ClassifierConfig, InstanceClassifier, classify_instances
+
+    net = PanopticNet(ModelConfig(num_classes=2, width=RES[0], height=RES[1], **TINY))
+    old = InstanceClassifier(ClassifierConfig(num_classes=2, channels=LEGACY_CHANNELS))
+    save_checkpoint(tmp_path / "old.pt", net, ["cube", "sphere"], [1, 2], epoch=1, classifier=old)
+    data = load_checkpoint(tmp_path / "old.pt", check_classes=False)
+    del data["classifier_config"]["channels"]  # as written before the field existed
+    got = build_classifier(data, "old.pt")
+    assert got.config.channels == LEGACY_CHANNELS
+    depth = np.full((RES[1], RES[0]), 1.0, np.float32)
+    mask = np.zeros(depth.shape, bool)
+    mask[50:60, 70:90] = True
+    probs = classify_instances(got, np.full(depth.shape + (3,), 128, np.uint8), depth, [mask])
+    assert probs.shape == (1, 2) and np.isclose(probs.sum(), 1)
+    data["classifier_config"]["channels"] = 9
+    with pytest.raises(AssetError, match="input channels, found 9"):
+        build_classifier(data, "old.pt")
+
+
+def test_epochs_0_keeps_the_init_network_and_fits_a_new_classifier(dataset, tmp_path):
+    a = tmp_path / "a.pt"
+    train(_cfg(dataset, a, max_steps=2), log=lambda *_: None)  # calibrated on val, no classifier
+    before = load_checkpoint(a)
+    lines = []
+    train(_cfg(dataset, tmp_path / "b.pt", epochs=0, init=str(a), classifier_epochs=1), log=lines.append)
+    got = load_checkpoint(tmp_path / "b.pt")
+    assert all(torch.equal(got["model"][k], v) for k, v in before["model"].items())  # not even batch-norm stats
+    assert got["model_config"]["extra"]["calibration"] == before["model_config"]["extra"]["calibration"]
+    assert "classifier" in got and len(got["classifier_history"]) == 1
+    assert not any(t.startswith("epoch ") or t.startswith("grouping calibrated") for t in lines)
+    with pytest.raises(ConfigError, match="--epochs >= 1"):
+        _cfg(dataset, tmp_path / "c.pt", epochs=0)  # without --init there is no network to keep
+    with pytest.raises(ConfigError, match="--classifier-epochs >= 1 with --epochs 0"):
+        _cfg(dataset, tmp_path / "c.pt", epochs=0, init=str(a), classifier_epochs=0)
+
+
 def test_classifier_fits_the_training_instances(dataset):
     from tablesim.learn.classify import accuracy, collect_crops, train_classifier
 

@@ -124,7 +124,7 @@ def build_classifier(data: dict, path="checkpoint"):
     try:
         model = InstanceClassifier(ClassifierConfig.from_dict(data["classifier_config"]))
         model.load_state_dict(data["classifier"])
-    except (TypeError, KeyError, RuntimeError) as exc:
+    except (TypeError, KeyError, RuntimeError, ValueError) as exc:
         raise AssetError(f"{path}: the checkpoint's classifier weights do not fit its config ({exc})") from exc
     if model.config.num_classes != len(data["class_names"]):
         raise AssetError(f"{path}: classifier has {model.config.num_classes} classes but the checkpoint names "

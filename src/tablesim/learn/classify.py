@@ -8,6 +8,11 @@ plus a margin), scale-normalised, with channels
 - ``mask`` (the instance's pixels), ``relief`` (depth minus the instance's median depth, / ``RELIEF`` m, clipped
   to +-3), the two surface slopes of :func:`tablesim.learn.model.surface_slopes` and ``shade`` (grey level
   minus the instance's mean: shading shows shape, the hue is random per scene) -- all zero off the mask;
+- ``context`` (the relief of the pixels around the mask, same scale, zero on it and where depth is missing):
+  negative where something stands in front of the object, so the classifier can tell an edge cut by an occluder
+  (the object may go on behind it) from the object's own outline. Most wrong classes in clutter were objects
+  50-90 % visible (a cube cut to a box_small's face); checkpoints from before this channel
+  (``ClassifierConfig.channels`` 5) still load and run without it;
 
 and the instance's metric size as scalars (median depth, box width and height, the square root of the visible
 area and the three principal extents of its back-projected surface points, all in m, from the depth and the
@@ -42,7 +47,8 @@ from tablesim.seeding import stream
 CROP = 32  # px: the classifier's window
 MARGIN = 0.15  # share of the box size added on each side
 RELIEF = 0.05  # m: relief channel scale
-CHANNELS = 5  # mask, relief, slope x, slope y, shade
+CHANNELS = 6  # mask, relief, slope x, slope y, shade, context
+LEGACY_CHANNELS = 5  # classifiers saved before the context channel
 SCALARS = 7  # median depth, box width, box height, sqrt(area), 3 principal extents (m)
 AUGMENT = "flip"  # the preset the classifier's training images go through
 EXTENT_POINTS = 400  # surface points (at most) behind the principal extents
@@ -53,6 +59,7 @@ class ClassifierConfig:
     num_classes: int = 10
     crop: int = CROP
     widths: tuple[int, ...] = (16, 32, 64)
+    channels: int = CHANNELS  # LEGACY_CHANNELS: without the context channel
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -62,14 +69,19 @@ class ClassifierConfig:
     @classmethod
     def from_dict(cls, d: dict) -> ClassifierConfig:
         known = {k: v for k, v in d.items() if k in cls.__dataclass_fields__}
+        known.setdefault("channels", LEGACY_CHANNELS)  # saved before the field existed
+        if known["channels"] not in (LEGACY_CHANNELS, CHANNELS):
+            raise ValueError(f"expected a classifier of {LEGACY_CHANNELS} or {CHANNELS} input channels, "
+                             f"found {known['channels']}")
         if "widths" in known:
             known["widths"] = tuple(int(w) for w in known["widths"])
         return cls(**known)
 
 
 def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop: int = CROP,
-                      jitter: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray] | None:
-    """One instance -> (``(CHANNELS, crop, crop)`` float32 window, ``(SCALARS,)`` float32 sizes), or None when the
+                      jitter: np.random.Generator | None = None,
+                      channels: int = CHANNELS) -> tuple[np.ndarray, np.ndarray] | None:
+    """One instance -> (``(channels, crop, crop)`` float32 window, ``(SCALARS,)`` float32 sizes), or None when the
     mask has no pixel with depth.
 
     ``rgb`` (h, w, 3) uint8, ``depth`` (h, w) float32 m (0 = missing) and ``mask`` (h, w) bool, all at the
@@ -108,9 +120,12 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     z = np.where(valid, d, 0).astype(np.float32)
     z_med = float(np.median(d[valid]))
     grey = rgb[sub].astype(np.float32).mean(2) / 255.0
-    planes = np.zeros((CHANNELS,) + m.shape, np.float32)
+    planes = np.zeros((channels,) + m.shape, np.float32)
     planes[0] = m
     planes[1] = np.where(valid, np.clip((z - z_med) / RELIEF, -3, 3), 0)
+    if channels > LEGACY_CHANNELS:
+        around = ~m & (d > 0) & np.isfinite(d)
+        planes[5] = np.where(around, np.clip((np.where(around, d, z_med) - z_med) / RELIEF, -3, 3), 0)
     planes[2:4] = np.where(valid, surface_slopes(z, valid, f), 0)
     planes[4] = np.where(m, grey - grey[m].mean(), 0) * 4.0
     # the window as an affine warp: (cx - side/2, cy - side/2) .. + side  ->  0 .. crop
@@ -144,14 +159,14 @@ def principal_extents(depth: np.ndarray, valid: np.ndarray, f: float, centre=Non
 
 
 class InstanceClassifier(nn.Module):
-    """(B, CHANNELS, crop, crop) windows and (B, SCALARS) sizes -> (B, K) class logits."""
+    """(B, config.channels, crop, crop) windows and (B, SCALARS) sizes -> (B, K) class logits."""
 
     SCALAR_SCALE = (1.0,) + (10.0,) * (SCALARS - 1)  # depth in m, sizes in dm: inputs near unit scale
 
     def __init__(self, config: ClassifierConfig):
         super().__init__()
         self.config = config
-        layers, cin = [], CHANNELS
+        layers, cin = [], config.channels
         for c in config.widths:
             layers += [nn.Conv2d(cin, c, 3, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(True),
                        nn.Conv2d(c, c, 3, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(True), nn.MaxPool2d(2)]
@@ -168,7 +183,7 @@ class InstanceClassifier(nn.Module):
 
 
 def mirror(window: torch.Tensor) -> torch.Tensor:
-    """(B, CHANNELS, S, S) windows mirrored left-right (the x slope changes sign): a view of the mirrored scene."""
+    """(B, C, S, S) windows mirrored left-right (the x slope changes sign): a view of the mirrored scene."""
     out = torch.flip(window, dims=(-1,))
     out[:, 2] = -out[:, 2]
     return out
@@ -180,7 +195,7 @@ def classify_instances(model: InstanceClassifier, rgb: np.ndarray, depth: np.nda
     window and its mirror image (the catalog's objects have a mirror plane); a mask without depth gets a uniform
     row."""
     K = model.config.num_classes
-    feats = [instance_features(rgb, depth, m, model.config.crop) for m in masks]
+    feats = [instance_features(rgb, depth, m, model.config.crop, channels=model.config.channels) for m in masks]
     probs = np.full((len(feats), K), 1.0 / K, np.float32)
     ok = [i for i, f in enumerate(feats) if f is not None]
     if ok:
@@ -286,7 +301,8 @@ def network_instances(net, ds, device, iou_range: tuple[float, float] = MATCH_IO
     return out
 
 
-def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: int = 6, extra=()):
+def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: int = 6, extra=(),
+                  channels: int = CHANNELS):
     """Every ground-truth instance of a :class:`tablesim.learn.data.SegmentationDataset`, and the ``extra``
     (image index, mask, 0-based label) instances of :func:`network_instances` (mirrored at random), as
     classifier inputs: (windows (N, C, S, S), scalars (N, SCALARS), labels (N,) 0-based). Epoch ``epoch``'s
@@ -296,7 +312,7 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
     wins, scas, labels = [], [], []
 
     def add(rgb, depth, m, label, rng):
-        if m.sum() >= min_pixels and (f := instance_features(rgb, depth, m, jitter=rng)) is not None:
+        if m.sum() >= min_pixels and (f := instance_features(rgb, depth, m, jitter=rng, channels=channels)) is not None:
             wins.append(f[0])
             scas.append(f[1])
             labels.append(label)
@@ -319,7 +335,7 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
             rgb, depth, m = rgb[:, ::-1], depth[:, ::-1], m[:, ::-1]
         add(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), np.ascontiguousarray(m), label, rng)
     if not wins:
-        return (np.zeros((0, CHANNELS, CROP, CROP), np.float32), np.zeros((0, SCALARS), np.float32),
+        return (np.zeros((0, channels, CROP, CROP), np.float32), np.zeros((0, SCALARS), np.float32),
                 np.zeros(0, np.int64))
     return np.stack(wins), np.stack(scas), np.array(labels, np.int64)
 
@@ -342,7 +358,7 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
         model.load_state_dict(start.state_dict())
     model = model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
-    val = collect_crops(val_ds, 0, seed, jitter=False) if val_ds is not None else None
+    val = collect_crops(val_ds, 0, seed, jitter=False, channels=model.config.channels) if val_ds is not None else None
     extra = []
     if net is not None:
         t0 = time.perf_counter()
@@ -352,7 +368,7 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
     history, step = [], 0
     for epoch in range(epochs):
         t0 = time.perf_counter()
-        win, sca, lab = collect_crops(train_ds, epoch, seed, jitter=jitter, extra=extra)
+        win, sca, lab = collect_crops(train_ds, epoch, seed, jitter=jitter, extra=extra, channels=model.config.channels)
         order = stream(seed, epoch, purpose="crop_order").permutation(len(lab))
         total = epochs * math.ceil(len(lab) / batch_size)
         model.train()

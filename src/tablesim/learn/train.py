@@ -14,7 +14,9 @@ grouping version, so resuming a checkpoint calibrated for an older grouping cali
 second-stage instance classifier (:mod:`tablesim.learn.classify`) is fit on the training images' ground-truth
 instances and the network's own imperfect instances there for ``classifier_epochs`` and stored in the same
 checkpoint. ``init`` (``--init``) starts the network, and the classifier when the classes are the same, from
-another checkpoint's weights (fine-tuning: thesis Table 4.6's transfer). Resuming a finished network whose
+another checkpoint's weights (fine-tuning: thesis Table 4.6's transfer); with ``epochs`` 0 that network and its
+grouping calibration are kept as they are and only the classifier is fit (fresh when the ``init`` classifier
+takes an older input layout, :data:`tablesim.learn.classify.LEGACY_CHANNELS`). Resuming a finished network whose
 checkpoint lacks either step does just that step (a classifier fit for another number of epochs than asked for,
 or before the grouping was calibrated again, is fit again).
 """
@@ -85,8 +87,11 @@ class TrainConfig:
     init: str | None = None  # start from this checkpoint's weights (fine-tuning, e.g. the shipped segmenter)
 
     def __post_init__(self):
-        if self.epochs < 1 or self.batch_size < 1:
-            raise ConfigError(f"expected --epochs >= 1 and --batch-size >= 1, found {self.epochs}, {self.batch_size}")
+        if self.epochs < (0 if self.init else 1) or self.batch_size < 1:
+            raise ConfigError(f"expected --epochs >= 1 (0 only with --init: keep that network and fit the classifier "
+                              f"anew) and --batch-size >= 1, found {self.epochs}, {self.batch_size}")
+        if self.epochs == 0 and not self.classifier_epochs:
+            raise ConfigError("expected --classifier-epochs >= 1 with --epochs 0 (nothing would be trained), found 0")
         if self.augment not in AUGMENT_PRESETS:
             raise ConfigError(f"unknown augmentation preset {self.augment!r}; expected one of: "
                               f"{', '.join(AUGMENT_PRESETS)}")
@@ -267,12 +272,13 @@ def training_catalog(data) -> Catalog:
 
 def init_config(init: dict, cfg: TrainConfig, num_classes: int) -> ModelConfig:
     """The network config of a run started from checkpoint ``init`` (``--init``): its architecture and input
-    resolution, this run's class count; its grouping calibration is dropped (this run calibrates its own)."""
+    resolution, this run's class count; its grouping calibration is dropped (this run calibrates its own), unless
+    the run trains the network for no epoch (``--epochs 0``: that network as it is, a new classifier on it)."""
     base = ModelConfig.from_dict(init["model_config"])
     if (base.width, base.height) != (cfg.width, cfg.height):
         raise ConfigError(f"--init {cfg.init}: expected a checkpoint trained at the run's --resolution "
                           f"{cfg.width}x{cfg.height}, found one trained at {base.width}x{base.height}")
-    extra = {k: v for k, v in base.extra.items() if k != "calibration"}
+    extra = {k: v for k, v in base.extra.items() if k != "calibration" or cfg.epochs == 0}
     return replace(base, num_classes=num_classes, **cfg.model, extra={**extra, "init": str(cfg.init)})
 
 
@@ -296,9 +302,12 @@ def init_weights(model: PanopticNet, init: dict, names: list[str], path) -> str:
 def init_classifier(init: dict | None, names: list[str], path):
     """The instance classifier of the loaded checkpoint ``init`` (``--init`` ``path``) to fine-tune, when it has
     one for the classes ``names``; else None (a fresh one is fit)."""
-    if init is None:
+    from tablesim.learn.classify import CHANNELS
+
+    if init is None or list(init["class_names"]) != list(names):
         return None
-    return build_classifier(init, path) if list(init["class_names"]) == list(names) else None
+    start = build_classifier(init, path)
+    return start if start is not None and start.config.channels == CHANNELS else None  # older inputs: fit anew
 
 
 def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
