@@ -224,6 +224,25 @@ def test_missing_shipped_checkpoint_says_how_to_train(monkeypatch, tmp_path):
         learned.LearnedSegmenter()
 
 
+def test_the_learned_segmenter_reads_the_frame_with_its_camera():
+    """The shipped segmenter measures a frame with the camera it is given: the default camera (at any image size)
+    gives the same heads as no camera; another K gives other slopes; a camera of another size is refused."""
+    from tablesim.camera import DEFAULT_CAMERA
+    from tablesim.geometry import Camera, CameraIntrinsics
+    from tablesim.perception.learned import LearnedSegmenter
+
+    seg = LearnedSegmenter()
+    depth, _ = _box_frame(107.4, 107.4, 79.5, 59.5)
+    rgb = np.full(depth.shape + (3,), 128, np.uint8)
+    plain = seg.predict(rgb, depth)[0]
+    same = seg.predict(rgb, depth, DEFAULT_CAMERA.scaled(160, 120).intrinsics())[0]
+    other = seg.predict(rgb, depth, CameraIntrinsics(160, 120, 150.0, 120.0, 84.0, 55.0))[0]
+    assert torch.equal(plain, same) and not torch.equal(plain, other)
+    wrong = Camera(CameraIntrinsics(320, 240, 200.0, 200.0, 159.5, 119.5), np.eye(4))
+    with pytest.raises(ConfigError, match="camera of the image's size 160x120, found 320x240"):
+        seg(rgb, depth, wrong)
+
+
 def test_several_datasets_train_together(dataset):
     one = SegmentationDataset(dataset, "train", RES, "none")
     two = SegmentationDataset([dataset, dataset], "train", RES, "none")
@@ -273,6 +292,50 @@ def test_instance_features_measure_metric_size():
     ys, xs = np.nonzero(window[0] > 0.5)
     assert abs(ys.mean() - (CROP - 1) / 2) < 1 and abs(xs.mean() - (CROP - 1) / 2) < 1
     assert instance_features(rgb, np.zeros_like(depth), mask) is None  # no depth on the instance
+
+
+def cv2_erode(mask, r=2):
+    import cv2
+
+    return cv2.erode(mask.astype(np.uint8), np.ones((2 * r + 1,) * 2, np.uint8)) > 0
+
+
+def _box_frame(fx, fy, cx, cy, H=120, W=160):
+    """Depth of a tilted slab seen by the camera (fx, fy, cx, cy): the plane Z = 1 + 0.4 X + 0.2 Y (m) behind
+    a 6 x 4 cm window (X in [-0.02, 0.04], Y in [-0.01, 0.03] on the plane), the rest 0.3 m further back."""
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    a, b = (u - cx) / fx, (v - cy) / fy  # ray directions: X = a Z, Y = b Z
+    z = 1.0 / (1 - 0.4 * a - 0.2 * b)
+    X, Y = a * z, b * z
+    mask = (X >= -0.02) & (X < 0.04) & (Y >= -0.01) & (Y < 0.03)
+    return np.where(mask, z, z + 0.3).astype(np.float32), mask
+
+
+def test_features_are_measured_with_the_frame_s_own_camera():
+    """The same slab seen by two cameras of other focal lengths (fx != fy) and principal points: its slopes and
+    metric sizes read the same with each frame's intrinsics; read with the feature camera's they do not."""
+    from tablesim.learn.classify import instance_features
+    from tablesim.learn.model import feature_intrinsics
+
+    rgb = np.full((120, 160, 3), 128, np.uint8)
+    got = []
+    for fx, fy, cx, cy in ((150.0, 120.0, 84.0, 55.0), (230.0, 260.0, 75.0, 66.0)):
+        depth, mask = _box_frame(fx, fy, cx, cy)
+        valid = np.ones(mask.shape, bool)
+        sl = surface_slopes(depth, valid, (fx, fy))
+        inner = cv2_erode(mask)
+        # dZ/dX of the plane along a row is 0.4 / (1 - 0.2 Y/Z ...) ~ 0.4; down a column ~ 0.2
+        assert abs(np.median(sl[0][inner]) - 0.4) < 0.03 and abs(np.median(sl[1][inner]) - 0.2) < 0.03
+        _, sizes = instance_features(rgb, depth, mask, intrinsics=(fx, fy, cx, cy))
+        got.append(sizes)
+        _, blind = instance_features(rgb, depth, mask, intrinsics=feature_intrinsics(120, 160))
+        assert abs(blind[1] - sizes[1]) > 0.15 * sizes[1]  # the feature camera's K misreads this frame
+    a, b = got
+    # box width / height and sqrt(area) (pixels x median depth: the slab's 6 x 4 cm seen at a slant, so within
+    # 10 %), and the in-plane principal extents of its back-projected points (5 %)
+    np.testing.assert_allclose(a[1:4], b[1:4], rtol=0.1)
+    np.testing.assert_allclose(a[4:6], b[4:6], rtol=0.05)
+    assert 0.05 < a[4] < 0.075 and 0.03 < a[5] < 0.05
 
 
 def test_the_context_channel_shows_what_stands_in_front_of_the_instance():

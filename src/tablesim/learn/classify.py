@@ -16,7 +16,8 @@ plus a margin), scale-normalised, with channels
 
 and the instance's metric size as scalars (median depth, box width and height, the square root of the visible
 area and the three principal extents of its back-projected surface points, all in m, from the depth and the
-presets' focal length), which is what tells ``box`` from ``box_small`` and a cube from a small box.
+frame's own focal lengths and principal point -- the feature camera's when a frame comes without them,
+:func:`tablesim.learn.model.feature_intrinsics`), which is what tells ``box`` from ``box_small`` and a cube from a small box.
 
 Training crops come from the ground-truth visible masks of the training images and from the network's own
 imperfect instances there (:func:`network_instances`: cut by an occluder, split, grown into a neighbour,
@@ -41,7 +42,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from tablesim.augment import augmentation
-from tablesim.learn.model import feature_focal, surface_slopes
+from tablesim.learn.model import feature_intrinsics, surface_slopes
 from tablesim.seeding import stream
 
 CROP = 32  # px: the classifier's window
@@ -79,14 +80,15 @@ class ClassifierConfig:
 
 
 def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop: int = CROP,
-                      jitter: np.random.Generator | None = None,
-                      channels: int = CHANNELS) -> tuple[np.ndarray, np.ndarray] | None:
+                      jitter: np.random.Generator | None = None, channels: int = CHANNELS,
+                      intrinsics=None) -> tuple[np.ndarray, np.ndarray] | None:
     """One instance -> (``(channels, crop, crop)`` float32 window, ``(SCALARS,)`` float32 sizes), or None when the
     mask has no pixel with depth.
 
     ``rgb`` (h, w, 3) uint8, ``depth`` (h, w) float32 m (0 = missing) and ``mask`` (h, w) bool, all at the
-    network resolution; ``jitter`` (training only) perturbs the mask and the window. The work is done on a
-    sub-image around the instance.
+    network resolution; ``intrinsics`` their (fx, fy, cx, cy) px (:func:`tablesim.learn.model.feature_intrinsics`,
+    default the feature camera's); ``jitter`` (training only) perturbs the mask and the window. The work is done
+    on a sub-image around the instance.
     """
     mask = np.asarray(mask, bool)
     h, w = mask.shape
@@ -116,7 +118,7 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
         cy += float(jitter.normal(0, 0.05)) * side
         cx += float(jitter.normal(0, 0.05)) * side
     side = max(side, 4.0)
-    f = feature_focal(h, w)
+    fx, fy, cx0, cy0 = intrinsics if intrinsics is not None else feature_intrinsics(h, w)
     z = np.where(valid, d, 0).astype(np.float32)
     z_med = float(np.median(d[valid]))
     grey = rgb[sub].astype(np.float32).mean(2) / 255.0
@@ -126,22 +128,24 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     if channels > LEGACY_CHANNELS:
         around = ~m & (d > 0) & np.isfinite(d)
         planes[5] = np.where(around, np.clip((np.where(around, d, z_med) - z_med) / RELIEF, -3, 3), 0)
-    planes[2:4] = np.where(valid, surface_slopes(z, valid, f), 0)
+    planes[2:4] = np.where(valid, surface_slopes(z, valid, (fx, fy)), 0)
     planes[4] = np.where(m, grey - grey[m].mean(), 0) * 4.0
     # the window as an affine warp: (cx - side/2, cy - side/2) .. + side  ->  0 .. crop
     s = crop / side
     M = np.array([[s, 0, crop / 2 - s * cx], [0, s, crop / 2 - s * cy]], np.float32)
     window = np.stack([cv2.warpAffine(p, M, (crop, crop), flags=cv2.INTER_LINEAR, borderValue=0) for p in planes])
-    px_m = z_med / f  # metres per pixel at the instance's depth
-    sizes = [z_med, (x1 - x0) * px_m, (y1 - y0) * px_m, math.sqrt(m.sum()) * px_m]
-    extents = principal_extents(d, valid, f, centre=((h - 1) / 2 - oy, (w - 1) / 2 - ox))
+    px_x = z_med / fx  # metres per pixel at the instance's depth, across and down
+    px_y = px_x if fy == fx else z_med / fy
+    px_a = px_x if fy == fx else z_med / math.sqrt(fx * fy)
+    sizes = [z_med, (x1 - x0) * px_x, (y1 - y0) * px_y, math.sqrt(m.sum()) * px_a]
+    extents = principal_extents(d, valid, (fx, fy), centre=(cy0 - oy, cx0 - ox))
     return window, np.array(sizes + list(extents), np.float32)
 
 
-def principal_extents(depth: np.ndarray, valid: np.ndarray, f: float, centre=None) -> np.ndarray:
+def principal_extents(depth: np.ndarray, valid: np.ndarray, f, centre=None) -> np.ndarray:
     """(3,) the 5-95 % spreads (m) of the ``valid`` pixels' back-projected points along their principal axes,
-    largest first (focal length ``f`` px, principal point ``centre`` (row, col), default the image centre;
-    evenly subsampled points)."""
+    largest first (focal length ``f`` px, or ``(fx, fy)``; principal point ``centre`` (row, col), default the image
+    centre; evenly subsampled points)."""
     vs, us = np.nonzero(valid)
     step = max(1, len(vs) // EXTENT_POINTS)
     vs, us = vs[::step], us[::step]
@@ -150,7 +154,8 @@ def principal_extents(depth: np.ndarray, valid: np.ndarray, f: float, centre=Non
     h, w = depth.shape
     cy, cx = ((h - 1) / 2, (w - 1) / 2) if centre is None else centre
     z = depth[vs, us].astype(np.float64)
-    pts = np.stack([(us - cx) * z / f, (vs - cy) * z / f, z], 1)
+    fx, fy = (f, f) if np.isscalar(f) else (float(f[0]), float(f[1]))
+    pts = np.stack([(us - cx) * z / fx, (vs - cy) * z / fy, z], 1)
     pts -= pts.mean(0)
     _, _, vt = np.linalg.svd(pts, full_matrices=False)
     proj = pts @ vt.T
@@ -190,12 +195,14 @@ def mirror(window: torch.Tensor) -> torch.Tensor:
 
 
 @torch.no_grad()
-def classify_instances(model: InstanceClassifier, rgb: np.ndarray, depth: np.ndarray, masks) -> np.ndarray:
-    """(N, K) class probabilities of N instance masks of one frame (network resolution), the mean over each
-    window and its mirror image (the catalog's objects have a mirror plane); a mask without depth gets a uniform
-    row."""
+def classify_instances(model: InstanceClassifier, rgb: np.ndarray, depth: np.ndarray, masks,
+                       intrinsics=None) -> np.ndarray:
+    """(N, K) class probabilities of N instance masks of one frame (network resolution; ``intrinsics`` its
+    (fx, fy, cx, cy) px, default the feature camera's), the mean over each window and its mirror image (the
+    catalog's objects have a mirror plane); a mask without depth gets a uniform row."""
     K = model.config.num_classes
-    feats = [instance_features(rgb, depth, m, model.config.crop, channels=model.config.channels) for m in masks]
+    feats = [instance_features(rgb, depth, m, model.config.crop, channels=model.config.channels,
+                               intrinsics=intrinsics) for m in masks]
     probs = np.full((len(feats), K), 1.0 / K, np.float32)
     ok = [i for i, f in enumerate(feats) if f is not None]
     if ok:
@@ -229,13 +236,14 @@ def border_depth_step(depth: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
 
 
 def merge_splits(model: InstanceClassifier, rgb: np.ndarray, depth: np.ndarray, masks, probs: np.ndarray,
-                 min_confidence: float = MERGE_CONFIDENCE):
+                 min_confidence: float = MERGE_CONFIDENCE, intrinsics=None):
     """Join instances the grouping split in two (a large object can get two centre peaks).
 
     ``masks`` N (h, w) bool instance masks of one frame and ``probs`` their (N, K) class probabilities. Each
     touching pair whose surface runs on across the border (:func:`border_depth_step` under
     ``MERGE_DEPTH_STEP``) is scored by the classifier on its union; while some union is more certain than both
-    parts and at least ``min_confidence``, the surest one is merged. Returns (masks, probs, groups):
+    parts and at least ``min_confidence``, the surest one is merged (``intrinsics`` as for
+    :func:`classify_instances`). Returns (masks, probs, groups):
     the merged masks, their probabilities and, per mask, the indices of the input instances it joins.
     """
     masks = [np.asarray(m, bool) for m in masks]
@@ -249,8 +257,8 @@ def merge_splits(model: InstanceClassifier, rgb: np.ndarray, depth: np.ndarray, 
         if key not in union_probs:
             touching = (cv2.dilate(masks[a].astype(np.uint8), kernel) > 0)[masks[b]].any()
             same_surface = touching and border_depth_step(depth, masks[a], masks[b]) < MERGE_DEPTH_STEP
-            union_probs[key] = classify_instances(model, rgb, depth, [masks[a] | masks[b]])[0] if same_surface \
-                else None
+            union = [masks[a] | masks[b]]
+            union_probs[key] = classify_instances(model, rgb, depth, union, intrinsics)[0] if same_surface else None
         return union_probs[key]
 
     while len(masks) > 1:
@@ -291,7 +299,7 @@ def network_instances(net, ds, device, iou_range: tuple[float, float] = MATCH_IO
     out = []
     for k in range(len(ds)):
         rgb, depth, inst, classes = ds.load(k)
-        instances = group_instances(*image_heads(net, rgb, depth, device), net.config, depth=depth)
+        instances = group_instances(*image_heads(net, rgb, depth, device, ds.intrinsics(k)), net.config, depth=depth)
         areas = np.bincount(inst.ravel(), minlength=len(classes) + 1)
         for i in instances:
             hits = np.bincount(inst[i.mask], minlength=len(classes) + 1)
@@ -311,8 +319,9 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
     ds.set_epoch(epoch)
     wins, scas, labels = [], [], []
 
-    def add(rgb, depth, m, label, rng):
-        if m.sum() >= min_pixels and (f := instance_features(rgb, depth, m, jitter=rng, channels=channels)) is not None:
+    def add(rgb, depth, m, label, rng, intr):
+        if m.sum() >= min_pixels and (f := instance_features(rgb, depth, m, jitter=rng, channels=channels,
+                                                             intrinsics=intr)) is not None:
             wins.append(f[0])
             scas.append(f[1])
             labels.append(label)
@@ -324,16 +333,18 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
             rgb, depth, inst, classes = ds.load(k)
         rng = stream(seed, epoch, k, purpose="crop_jitter") if jitter else None
         for j, cls in enumerate(classes):
-            add(rgb, depth, inst == j + 1, cls - 1, rng)
+            add(rgb, depth, inst == j + 1, cls - 1, rng, ds.intrinsics(k))
     loaded = None  # (index, rgb, depth): the extra instances come image by image
     for n, (k, m, label) in enumerate(extra):
         if loaded is None or loaded[0] != k:
             loaded = (k, *ds.load(k)[:2])
         _, rgb, depth = loaded
         rng = stream(seed, epoch, k, n, purpose="network_crop_jitter") if jitter else None
-        if rng is not None and rng.random() < 0.5:
-            rgb, depth, m = rgb[:, ::-1], depth[:, ::-1], m[:, ::-1]
-        add(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), np.ascontiguousarray(m), label, rng)
+        fx, fy, cx, cy = ds.intrinsics(k)
+        if rng is not None and rng.random() < 0.5:  # mirrored: the principal point too
+            rgb, depth, m, cx = rgb[:, ::-1], depth[:, ::-1], m[:, ::-1], rgb.shape[1] - 1 - cx
+        add(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), np.ascontiguousarray(m), label, rng,
+            (fx, fy, cx, cy))
     if not wins:
         return (np.zeros((0, channels, CROP, CROP), np.float32), np.zeros((0, SCALARS), np.float32),
                 np.zeros(0, np.int64))

@@ -20,7 +20,7 @@ from torch.utils.data import Dataset
 from tablesim.augment import AUGMENT_PRESETS, augmentation
 from tablesim.dataset.reader import DatasetReader
 from tablesim.errors import ConfigError, DatasetError
-from tablesim.learn.model import prepare_input
+from tablesim.learn.model import feature_intrinsics, prepare_input
 from tablesim.seeding import stream
 
 SMALL_AREA = 0.003  # instances under this share of the image get SMALL_WEIGHT in the semantic loss
@@ -106,6 +106,8 @@ class SegmentationDataset(Dataset):
     ``classes`` are the class names in semantic-index order (index i + 1 = ``classes[i]``); default: the catalog.
     ``limit`` keeps the first N images (low-data experiments). ``cache`` keeps every decoded, resized image in
     memory (about 0.5 MB per 320x240 image) so later epochs skip the PNG decoding.
+    :meth:`intrinsics` gives an image's (fx, fy, cx, cy) at the network resolution (from its ``cam_K``), which
+    the input's slopes and the classifier's metric sizes are measured with.
     Items are dicts of tensors: ``input`` (7, h, w), ``semantic`` (h, w) long, ``centre`` (1, h, w),
     ``offset`` (2, h, w), ``offset_weight`` (h, w), ``semantic_weight`` (h, w).
     """
@@ -140,6 +142,7 @@ class SegmentationDataset(Dataset):
             raise DatasetError(f"{root}: split {split!r} has no images")
         self.epoch = 0
         self._cache: dict[int, tuple] | None = {} if cache else None
+        self._intrinsics: dict[int, tuple[float, float, float, float]] = {}  # filled by load
 
     def __len__(self) -> int:
         return self.n
@@ -160,6 +163,7 @@ class SegmentationDataset(Dataset):
             raise DatasetError(f"{split_reader.reader.root}: image {s.image_id} has classes {unknown} that the model "
                                f"does not know (expected {', '.join(self.classes)})")
         inst = instance_map([g.mask_visib for g in s.gts], s.depth.shape)
+        self._intrinsics[k] = feature_intrinsics(self.height, self.width, s.camera.intrinsics)
         rgb, depth, inst = resize_sample(s.rgb, s.depth, inst, self.width, self.height)
         classes = [self._index[g.label] for g in s.gts]
         if self._cache is not None:
@@ -167,6 +171,12 @@ class SegmentationDataset(Dataset):
             self._cache[k] = (rgb, depth_mm, inst, classes)
             depth = depth_mm.astype(np.float32) * 1e-3  # the same values whether cached or not
         return rgb, depth, inst, classes
+
+    def intrinsics(self, k: int) -> tuple[float, float, float, float]:
+        """(fx, fy, cx, cy) px of image ``k`` at the network resolution (:func:`feature_intrinsics` of its camera)."""
+        if k not in self._intrinsics:
+            self.load(k)
+        return self._intrinsics[k]
 
     def preload(self) -> None:
         """Fill the cache (before forking loader workers, so they share it)."""
@@ -195,7 +205,7 @@ class SegmentationDataset(Dataset):
             raise IndexError(k)
         rgb, depth, t = self.item(k)
         return {
-            "input": torch.from_numpy(prepare_input(rgb, depth)),
+            "input": torch.from_numpy(prepare_input(rgb, depth, self.intrinsics(k))),
             "semantic": torch.from_numpy(t.semantic),
             "centre": torch.from_numpy(t.centre)[None],
             "offset": torch.from_numpy(t.offset),

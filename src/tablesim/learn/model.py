@@ -41,8 +41,10 @@ from tablesim.errors import ConfigError
 RGB_MEAN, RGB_STD = 0.45, 0.25
 DEPTH_MEAN, DEPTH_STD = 1.0, 0.5  # metres: table scenes sit about 0.5-1.5 m from the head camera
 IN_CHANNELS = 7
-#: The camera whose field of view the slope and size features assume: the networks are trained on frames of the
-#: default head camera resized to the network resolution (see :func:`feature_focal`).
+#: The camera whose field of view the slope and size features assume when a frame comes without its intrinsics:
+#: the default head camera resized to the network resolution (see :func:`feature_intrinsics`). A frame with its
+#: camera (the segmenter's ``camera``, a dataset's ``cam_K``) is measured with its own focal lengths and
+#: principal point, so the metric features mean the same under any K.
 FEATURE_CAMERA = DEFAULT_CAMERA
 SLOPE_CLIP = 4.0
 GROUPING_VERSION = 4  # bumped when group_instances changes (2: largest connected component, 3: the peak's component
@@ -202,8 +204,10 @@ def count_parameters(model: nn.Module) -> int:
 # ------------------------------------------------------------------------------------------------ input
 
 
-def prepare_input(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    """(H, W, 3) uint8 rgb and (H, W) float32 depth in m (0 = missing) -> (7, H, W) float32 network input."""
+def prepare_input(rgb: np.ndarray, depth: np.ndarray, intrinsics=None) -> np.ndarray:
+    """(H, W, 3) uint8 rgb and (H, W) float32 depth in m (0 = missing) -> (7, H, W) float32 network input;
+    ``intrinsics`` the (fx, fy, cx, cy) px of this (resized) image (:func:`feature_intrinsics`; default the
+    feature camera's)."""
     rgb = np.asarray(rgb)
     depth = np.asarray(depth, dtype=np.float32)
     if rgb.ndim != 3 or rgb.shape[2] != 3 or depth.shape != rgb.shape[:2]:
@@ -214,15 +218,15 @@ def prepare_input(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
     z = np.where(valid, depth, 0.0).astype(np.float32)
     out[3] = np.where(valid, (z - DEPTH_MEAN) / DEPTH_STD, 0.0)
     out[4] = valid
-    out[5:] = surface_slopes(z, valid)
+    out[5:] = surface_slopes(z, valid, None if intrinsics is None else intrinsics[:2])
     return out
 
 
 @torch.no_grad()
-def image_heads(net: nn.Module, rgb: np.ndarray, depth: np.ndarray, device="cpu"):
+def image_heads(net: nn.Module, rgb: np.ndarray, depth: np.ndarray, device="cpu", intrinsics=None):
     """One image at the network resolution through ``net`` -> the inputs of :func:`group_instances` on the CPU:
-    (sem_prob (K+1, h, w) softmax, centre (h, w), offset (2, h, w))."""
-    out = net(torch.from_numpy(prepare_input(rgb, depth))[None].to(device))
+    (sem_prob (K+1, h, w) softmax, centre (h, w), offset (2, h, w)); ``intrinsics`` as for :func:`prepare_input`."""
+    out = net(torch.from_numpy(prepare_input(rgb, depth, intrinsics))[None].to(device))
     return torch.softmax(out["semantic"][0], 0).cpu(), out["centre"][0, 0].cpu(), out["offset"][0].cpu()
 
 
@@ -231,18 +235,33 @@ def feature_focal(height: int, width: int, camera: CameraConfig = FEATURE_CAMERA
     return camera.scaled(width, height).fy
 
 
-def surface_slopes(z: np.ndarray, valid: np.ndarray, f: float | None = None) -> np.ndarray:
+def feature_intrinsics(height: int, width: int, intrinsics=None) -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy) px of the features of an image resized to ``height`` x ``width`` px: ``intrinsics`` (a
+    :class:`tablesim.geometry.CameraIntrinsics` of the full-size frame, or None) resized with the pixel-centre
+    convention; None gives the feature camera's (:data:`FEATURE_CAMERA`, centred)."""
+    if intrinsics is None:
+        f = feature_focal(height, width)
+        return f, f, (width - 1) / 2.0, (height - 1) / 2.0
+    sx, sy = width / intrinsics.width, height / intrinsics.height
+    return (float(intrinsics.fx * sx), float(intrinsics.fy * sy), float((intrinsics.cx + 0.5) * sx - 0.5),
+            float((intrinsics.cy + 0.5) * sy - 0.5))
+
+
+def surface_slopes(z: np.ndarray, valid: np.ndarray, f=None) -> np.ndarray:
     """(2, H, W) dz/dx and dz/dy: central depth differences over the metres one pixel spans at that depth
-    (``z / f``, default ``f = feature_focal(H, W)``), clipped to +-``SLOPE_CLIP``; 0 where a neighbour has no
-    depth."""
+    (``z / fx`` across, ``z / fy`` down; ``f`` one focal length or ``(fx, fy)`` px, default
+    ``feature_focal(H, W)``), clipped to +-``SLOPE_CLIP``; 0 where a neighbour has no depth."""
     if f is None:
         f = feature_focal(*z.shape)
+    fx, fy = (f, f) if np.isscalar(f) else (float(f[0]), float(f[1]))
     out = np.zeros((2,) + z.shape, np.float32)
-    span = np.maximum(z, 1e-3) * 2.0 / f  # metres between the two neighbours
+    reach = np.maximum(z, 1e-3) * 2.0  # metres between the two neighbours: reach / f
+    span_x = reach / fx
+    span_y = span_x if fy == fx else reach / fy
     ok_x = valid[:, 2:] & valid[:, :-2] & valid[:, 1:-1]
     ok_y = valid[2:] & valid[:-2] & valid[1:-1]
-    out[0, :, 1:-1] = np.where(ok_x, (z[:, 2:] - z[:, :-2]) / span[:, 1:-1], 0.0)
-    out[1, 1:-1] = np.where(ok_y, (z[2:] - z[:-2]) / span[1:-1], 0.0)
+    out[0, :, 1:-1] = np.where(ok_x, (z[:, 2:] - z[:, :-2]) / span_x[:, 1:-1], 0.0)
+    out[1, 1:-1] = np.where(ok_y, (z[2:] - z[:-2]) / span_y[1:-1], 0.0)
     return np.clip(out, -SLOPE_CLIP, SLOPE_CLIP)
 
 

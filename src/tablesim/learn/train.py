@@ -240,7 +240,7 @@ def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limi
     for k in range(min(limit, len(ds))):
         rgb, depth, inst, classes = ds.load(k)
         gts = [m for m in (inst == j + 1 for j in range(len(classes))) if m.sum() >= MIN_GT_PIXELS]
-        frames.append((*image_heads(model, rgb, depth, device), depth, gts))
+        frames.append((*image_heads(model, rgb, depth, device, ds.intrinsics(k)), depth, gts))
     rows = []
     for kernel in GROUPING_GRID["nms_kernel"]:
         for thr in GROUPING_GRID["centre_threshold"]:

@@ -39,6 +39,8 @@ class LearnedSegmenter:
 
     ``threshold`` overrides the checkpoint's centre-peak threshold; ``min_score`` drops weaker detections.
     ``catalog``: the classes the checkpoint must have been trained for (default: the built-in catalog).
+    The ``camera``'s intrinsics (any K, any image size) measure the depth slopes and the classifier's metric
+    sizes; without a camera the feature camera (the default head camera) is assumed.
     """
 
     needs_truth = False
@@ -70,9 +72,11 @@ class LearnedSegmenter:
         self.category_ids = tuple(int(c) for c in data["category_ids"])
         self.threshold, self.min_score = threshold, float(min_score)
 
-    def predict(self, rgb: np.ndarray, depth: np.ndarray):
+    def predict(self, rgb: np.ndarray, depth: np.ndarray, intrinsics=None):
         """Raw heads at the network resolution: (sem_prob (K+1, h, w), centre (h, w), offset (2, h, w)) tensors,
-        and the frame's rgb and depth at that resolution."""
+        and the frame's rgb and depth at that resolution. ``intrinsics``: the frame's
+        :class:`tablesim.geometry.CameraIntrinsics` (the slopes are measured with its focal lengths; None: the
+        feature camera's)."""
         from tablesim.learn.data import resize_sample
         from tablesim.learn.model import image_heads
 
@@ -80,7 +84,13 @@ class LearnedSegmenter:
         inst = np.zeros(depth.shape, np.uint16)
         rgb_s, depth_s, _ = resize_sample(np.ascontiguousarray(rgb), np.ascontiguousarray(depth, np.float32),
                                           inst, c.width, c.height)
-        return (*image_heads(self.model, rgb_s, depth_s, self.device), rgb_s, depth_s)
+        return (*image_heads(self.model, rgb_s, depth_s, self.device, self._intrinsics(intrinsics)), rgb_s, depth_s)
+
+    def _intrinsics(self, intrinsics):
+        """(fx, fy, cx, cy) at the network resolution of a frame's intrinsics (None: the feature camera's)."""
+        from tablesim.learn.model import feature_intrinsics
+
+        return None if intrinsics is None else feature_intrinsics(self.config.height, self.config.width, intrinsics)
 
     def __call__(self, rgb, depth, camera=None, truth=None, rng=None) -> list[Detection]:
         from tablesim.learn.model import Instance, group_instances
@@ -92,14 +102,18 @@ class LearnedSegmenter:
         if depth.shape != rgb.shape[:2]:
             raise ConfigError(f"expected depth of the image's shape {rgb.shape[:2]}, found {depth.shape}")
         H, W = depth.shape
-        sem, centre, offset, rgb_s, depth_s = self.predict(rgb, depth)
+        intr = getattr(camera, "intrinsics", None)
+        if intr is not None and (intr.height, intr.width) != (H, W):
+            raise ConfigError(f"expected a camera of the image's size {W}x{H}, found {intr.width}x{intr.height}")
+        sem, centre, offset, rgb_s, depth_s = self.predict(rgb, depth, intr)
+        feat = self._intrinsics(intr)
         instances = group_instances(sem, centre, offset, self.config, self.threshold, depth=depth_s)
         if self.classifier is not None and instances:
             from tablesim.learn.classify import classify_instances, merge_splits
 
             masks = [i.mask for i in instances]
-            probs = classify_instances(self.classifier, rgb_s, depth_s, masks)
-            masks, probs, groups = merge_splits(self.classifier, rgb_s, depth_s, masks, probs)
+            probs = classify_instances(self.classifier, rgb_s, depth_s, masks, feat)
+            masks, probs, groups = merge_splits(self.classifier, rgb_s, depth_s, masks, probs, intrinsics=feat)
             peaks = [max(instances[j].peak for j in g) for g in groups]  # a joined instance keeps its best peak
             instances = [Instance(m, int(p.argmax()) + 1, peak * float(p.max()), peak)
                          for m, p, peak in zip(masks, probs, peaks)]
