@@ -156,8 +156,9 @@ def test_overfit_checkpoint_resume_and_segmenter(dataset, tmp_path):
     s = DatasetReader(dataset).split("train")[0]
     big_rgb = np.repeat(np.repeat(s.rgb, 2, 0), 2, 1)  # a 2x frame: masks must come back at its resolution
     big_depth = np.repeat(np.repeat(s.depth, 2, 0), 2, 1)
-    for rgb, depth in ((s.rgb, s.depth), (big_rgb, big_depth)):
-        dets = seg(rgb, depth, s.camera)
+    big_camera = replace(s.camera, intrinsics=s.camera.intrinsics.scaled(2))
+    for rgb, depth, camera in ((s.rgb, s.depth, s.camera), (big_rgb, big_depth, big_camera)):
+        dets = seg(rgb, depth, camera)
         for d in dets:
             assert d.mask.shape == depth.shape and d.mask.dtype == bool and d.mask.any()
             assert 0 <= d.score <= 1 and d.label in data["class_names"] and 1 <= d.category_id <= 10
@@ -555,7 +556,7 @@ def test_split_halves_of_one_surface_are_merged(monkeypatch):
     across their border; not when one stands in front of the other, nor when they do not touch."""
     import tablesim.learn.classify as C
 
-    def fake_classify(model, rgb, depth, masks):  # sure of anything of 200 px or more, unsure of less
+    def fake_classify(model, rgb, depth, masks, intrinsics=None):  # sure of anything of 200 px or more, unsure of less
         return np.array([[0.99, 0.01] if m.sum() >= 200 else [0.6, 0.4] for m in masks])
 
     monkeypatch.setattr(C, "classify_instances", fake_classify)
