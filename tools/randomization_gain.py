@@ -33,7 +33,9 @@ TABLESIM = str(Path(sys.executable).parent / "tablesim")
 SHIFTS = {"shifted": "another K, the head turned, warm lamp light, checker textures",
           "shifted_far": "every randomized axis beyond both training presets' ranges: the head turned further, the "
                          "camera tilted, rolled and shifted more, another K, dim very warm light, noise textures, "
-                         "glossier objects, 2-4 distractors"}
+                         "glossier objects, 2-4 distractors",
+          "shifted_sensor": "the `shifted` scenes seen through a real Kinect v1's K (TUM RGB-D Freiburg 1: fx 517.3, "
+                            "fy 516.5 px, a 20 % longer focal length than the thesis camera's)"}
 
 
 def run(cmd: list[str], done: Path, log: list[str]) -> None:
