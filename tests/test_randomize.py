@@ -58,6 +58,39 @@ def test_a_randomized_scene_renders_exact_ground_truth():
     _check_amodal_is_projection(f)
 
 
+@pytest.mark.parametrize("camera", [None, {"fx": 115.0, "fy": 101.0, "cx": 83.0, "cy": 57.5}])
+def test_a_drawn_focal_length_renders_exactly_with_the_image_s_own_k(camera):
+    """``focal`` scales the preset's fx and fy per view; the frame's K is the drawn one and the render follows it
+    (table depth along its rays, masks = the models projected through it), for a centred camera (MuJoCo's field
+    of view) and an off-centre one with fx != fy (MuJoCo's intrinsic camera)."""
+    from dataclasses import replace
+
+    p = _preset(camera={"focal": [0.8, 1.25]})
+    if camera is not None:
+        p = replace(p, camera=replace(p.camera, **camera))
+    base = p.intrinsics()
+    with Renderer(160, 120) as r:
+        for k in range(2):
+            scene = sample_scene(p, sample_rng(3, k))
+            factor = scene.view.focal
+            assert 0.8 <= factor <= 1.25 and factor != 1.0
+            f = r.render(scene)
+            np.testing.assert_allclose(f.camera.K[[0, 1], [0, 1]], [base.fx * factor, base.fy * factor])
+            np.testing.assert_allclose(f.camera.K[:2, 2], [base.cx, base.cy])
+            assert _table_depth_error(r, scene, f) < 1e-3
+            _check_amodal_is_projection(f)
+    plain = sample_scene(_preset(camera={"pan": [-0.1, 0.1]}), sample_rng(3, 0))
+    assert plain.view.focal == 1.0 and plain.intrinsics == _preset().intrinsics()  # no focal: nothing drawn
+
+
+def test_a_focal_draw_is_refused_with_a_distorted_camera(tmp_path):
+    (tmp_path / "p.yaml").write_text("scene: table\nclasses: [cube]\nnum_objects: 1\n"
+                                     "camera: {distortion: [-0.2, 0.0, 0.0, 0.0, 0.0]}\n"
+                                     "randomize: {camera: {focal: [0.9, 1.1]}}\n")
+    with pytest.raises(ConfigError, match="focal scales a pinhole K, but the camera has lens distortion"):
+        load_preset(str(tmp_path / "p.yaml"))
+
+
 def test_lights_and_materials_reach_the_model():
     p = _preset(lights={"count": [3, 3], "temperature": [2700, 2700], "shadows": 1.0}, materials={"table": "checker"})
     scene = sample_scene(p, sample_rng(1, 0))
@@ -87,6 +120,7 @@ def test_blackbody_colours():
 def test_bad_blocks_are_refused(tmp_path):
     for block, message in (({"camera": {"pan": [0.2, -0.2]}}, "low <= high"),
                            ({"camera": {"zoom": 1}}, "unknown keys"),
+                           ({"camera": {"focal": [0.2, 1.0]}}, "camera.focal"),
                            ({"lights": {"count": [0, 9]}}, "lights.count"),
                            ({"materials": {"table": ["marble"]}}, "texture kinds"),
                            ({"materials": {"textures": str(tmp_path)}}, "PNG images"),
@@ -109,6 +143,35 @@ def test_the_randomized_preset_gives_the_same_bytes_with_1_and_2_workers(tmp_pat
             h.update(f.relative_to(ds).as_posix().encode() + f.read_bytes())
         digests.append(h.hexdigest())
     assert digests[0] == digests[1]
+
+
+def test_a_dataset_of_drawn_focal_lengths_keeps_each_image_s_k(tmp_path):
+    """randomized_k: camera.json holds the preset's K, each image's cam_K (BOP and COCO) its own drawn one, the
+    dataset reader and `tablesim check` take them; a cam_K off the drawn form is a named problem."""
+    import json
+
+    from tablesim.dataset.check import check_dataset
+    from tablesim.dataset.generate import GenerateConfig, generate
+    from tablesim.dataset.reader import DatasetReader
+
+    ds = tmp_path / "ds"
+    generate(ds, GenerateConfig(camera=dict(SMALL_CAMERA), num=4, preset="randomized_k", seed=3,
+                                split="train=1"), workers=1, show_progress=False)
+    base = load_preset("randomized_k", camera=dict(SMALL_CAMERA)).intrinsics()
+    cam = json.loads((ds / "bop" / "camera.json").read_text())
+    assert (cam["fx"], cam["fy"], cam["cx"], cam["cy"]) == (base.fx, base.fy, base.cx, base.cy)
+    path = ds / "bop" / "train" / "000000" / "scene_camera.json"
+    scene_camera = json.loads(path.read_text())
+    fx = [v["cam_K"][0] / base.fx for v in scene_camera.values()]
+    assert len(set(fx)) == 4 and all(0.85 <= f <= 1.3 for f in fx)
+    coco = json.loads((ds / "coco" / "train.json").read_text())
+    assert sorted(im["cam_K"][0][0] for im in coco["images"]) == sorted(v["cam_K"][0] for v in scene_camera.values())
+    assert [s.camera.K[0, 0] for s in DatasetReader(ds).split("train")] == [v["cam_K"][0] for v in scene_camera.values()]
+    assert check_dataset(ds) == []
+    first = next(iter(scene_camera.values()))
+    first["cam_K"][2] += 3.0  # the principal point moved: no focal draw gives that
+    path.write_text(json.dumps(scene_camera))
+    assert any("scaled by one factor in [0.85, 1.3]" in p.message for p in check_dataset(ds))
 
 
 def test_presets_without_the_block_draw_nothing():

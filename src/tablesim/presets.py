@@ -134,7 +134,12 @@ def load_preset(name_or_path: str | Path, **overrides) -> Preset:
     raw["camera"] = _camera(path.stem, DEFAULT_CAMERA_BLOCK if block is None else block, overrides.pop("camera", {}))
     if raw.get("randomize") is not None:
         raw["randomize"] = Randomization.from_dict(raw["randomize"], f"preset {path.stem!r} randomize", path.parent)
-    return replace(Preset(name=path.stem, **raw), **overrides)
+    preset = replace(Preset(name=path.stem, **raw), **overrides)
+    jitter = preset.randomize.camera if preset.randomize is not None else None
+    if jitter is not None and jitter.focal is not None and preset.camera.distortion:
+        raise ConfigError(f"preset {path.stem!r}: randomize.camera.focal scales a pinhole K, but the camera has lens "
+                          f"distortion {list(preset.camera.distortion)}; drop one of them")
+    return preset
 
 
 def _preset_path(name_or_path: str | Path) -> Path:

@@ -1,7 +1,7 @@
 """Domain randomization of a scene: a preset's ``randomize:`` block, drawn per sample, applied to the MjSpec.
 
     randomize:
-      camera:    {pan: [-0.15, 0.15], tilt: [-0.06, 0.06], roll: [-0.03, 0.03], shift: 0.03}
+      camera:    {pan: [-0.15, 0.15], tilt: [-0.06, 0.06], roll: [-0.03, 0.03], shift: 0.03, focal: [0.85, 1.3]}
       lights:    {count: [1, 4], intensity: [0.3, 0.9], temperature: [2700, 7500], ambient: [0.05, 0.35],
                   shadows: 0.7}
       materials: {table: [checker, gradient, noise, flat], floor: [checker, noise, flat], textures: DIR,
@@ -16,8 +16,11 @@ the spec and ``tablesim.scene`` records beside the sample.
 
 - **camera** (radians, metres): ``pan`` turns the head (the robot's ``head_pan`` joint, so the camera moves as
   Baxter's does); ``tilt`` and ``roll`` turn the camera about its own x (down is positive) and z axes on its
-  mount; ``shift`` moves it up to that far along each axis of its mount frame (uniform). The K stays the
-  preset's (a camera of another K is a preset's ``camera:`` block).
+  mount; ``shift`` moves it up to that far along each axis of its mount frame (uniform). ``focal`` (optional)
+  scales both focal lengths of the preset's K by one factor drawn per view (uniform; the principal point and the
+  image size stay), as another sensor's lens would: each image's ``cam_K`` is the one it was drawn with. Without
+  ``focal`` the K stays the preset's (a camera of another fixed K is a preset's ``camera:`` block); a camera with
+  lens distortion takes no ``focal``.
 - **lights**: ``count`` lights (an int range), the first directional (casting a shadow with probability
   ``shadows``), the others point lights without shadows, each from a random direction 35-85 deg above the
   horizon (any azimuth), aimed at the scene centre, of diffuse ``intensity`` and a black-body colour of
@@ -41,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -92,6 +95,7 @@ class CameraJitter:
     tilt: tuple[float, float] = (0.0, 0.0)
     roll: tuple[float, float] = (0.0, 0.0)
     shift: float = 0.0
+    focal: tuple[float, float] | None = None  # scale of fx and fy; None: the preset's K (nothing drawn)
 
 
 @dataclass(frozen=True)
@@ -145,10 +149,10 @@ class Randomization:
 
 
 def _camera(d, where: str) -> CameraJitter:
-    d = _keys(d, ("pan", "tilt", "roll", "shift"), where)
+    d = _keys(d, ("pan", "tilt", "roll", "shift", "focal"), where)
     shift = _range(d, "shift", where, 0.0, 0.0, 0.2)
     return CameraJitter(_range(d, "pan", where, 0.0, -1.39, 1.39), _range(d, "tilt", where, 0.0, -0.5, 0.5),
-                        _range(d, "roll", where, 0.0, -0.5, 0.5), shift[1])
+                        _range(d, "roll", where, 0.0, -0.5, 0.5), shift[1], _range(d, "focal", where, None, 0.5, 2.0))
 
 
 def _lights(d, where: str) -> LightRandomization:
@@ -245,12 +249,14 @@ class Finish:
 @dataclass(frozen=True)
 class CameraView:
     """Where the camera looks in one image: head ``pan`` (rad, the ``head_pan`` joint), ``tilt`` and ``roll``
-    (rad, about the camera's own x and viewing axes on its mount) and ``shift`` (3,) m in the mount frame."""
+    (rad, about the camera's own x and viewing axes on its mount), ``shift`` (3,) m in the mount frame and
+    ``focal``, the factor on the preset's focal lengths."""
 
     pan: float = 0.0
     tilt: float = 0.0
     roll: float = 0.0
     shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    focal: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -338,10 +344,12 @@ def _draw_distractor(r: DistractorRandomization, rng: np.random.Generator) -> Di
 
 
 def draw_view(c: CameraJitter, rng: np.random.Generator) -> CameraView:
-    """One camera view within the jitter ranges ``c``."""
-    return CameraView(pan=float(rng.uniform(*c.pan)), tilt=float(rng.uniform(*c.tilt)),
+    """One camera view within the jitter ranges ``c`` (the focal factor drawn last, and only when asked, so the
+    other draws and the presets without it keep their streams)."""
+    view = CameraView(pan=float(rng.uniform(*c.pan)), tilt=float(rng.uniform(*c.tilt)),
                       roll=float(rng.uniform(*c.roll)),
                       shift=tuple(float(x) for x in rng.uniform(-c.shift, c.shift, size=3)))
+    return view if c.focal is None else replace(view, focal=float(rng.uniform(*c.focal)))
 
 
 def _draw_lights(r: LightRandomization, rng: np.random.Generator, centre: np.ndarray) -> dict:

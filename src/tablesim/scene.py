@@ -212,11 +212,25 @@ class Scene:
         R, pos = randomize.view_pose(*self._mount, view)
         self.model.cam_quat[self.camera_id] = mat_to_quat(R)
         self.model.cam_pos[self.camera_id] = pos
+        if view.focal != self.view.focal:
+            self._set_focal(view.focal)
         self.view = view
         if view.pan or forward:
             _pan_head(self, self.data.qpos, force=forward)
         if forward:
             mujoco.mj_forward(self.model, self.data)
+
+    def _set_focal(self, factor: float) -> None:
+        """Scale the preset's focal lengths by ``factor`` (a pinhole camera: the preset refuses a focal draw with
+        lens distortion): the image's intrinsics and the model's camera, as ``render.set_camera`` made it (the
+        field of view of a centred camera, else MuJoCo's intrinsic focal lengths in pixels)."""
+        base = self.preset.intrinsics()
+        intr = replace(base, fx=base.fx * factor, fy=base.fy * factor)
+        self.intrinsics = self.render_intrinsics = intr
+        if base.is_centred:
+            self.model.cam_fovy[self.camera_id] = float(np.degrees(intr.fovy))
+        else:
+            self.model.cam_intrinsic[self.camera_id, :2] = (intr.fx, intr.fy)
 
     def T_world_obj(self, obj: SceneObject) -> np.ndarray:
         return make_pose(self.data.xmat[obj.body_id].reshape(3, 3), self.data.xpos[obj.body_id])

@@ -311,9 +311,11 @@ def write_targets(bop_root: str | Path, split: str, records: list[dict]) -> list
 # ---------------------------------------------------------------------------------------- camera and scenes
 
 
-def write_camera(bop_root: str | Path, record: dict) -> Path:
-    """``camera.json`` of the dataset from one sample record (all samples share the camera)."""
-    K = np.asarray(_get(record, "cam_K", "the record"), dtype=np.float64).reshape(3, 3)
+def write_camera(bop_root: str | Path, record: dict, K: np.ndarray | None = None) -> Path:
+    """``camera.json`` of the dataset from one sample record (all samples share the camera); ``K`` (3, 3) the
+    dataset's camera matrix instead of the record's, where each image draws its own focal length from it
+    (``randomize.camera.focal``: the per-image ``cam_K`` of ``scene_camera.json`` holds what each image used)."""
+    K = np.asarray(_get(record, "cam_K", "the record") if K is None else K, dtype=np.float64).reshape(3, 3)
     camera = {
         "cx": float(K[0, 2]), "cy": float(K[1, 2]), "depth_scale": float(_get(record, "depth_scale", "the record")),
         "fx": float(K[0, 0]), "fy": float(K[1, 1]),

@@ -264,7 +264,9 @@ def merge(root: Path, cfg: GenerateConfig, records: list[dict], software: dict |
                 bop.write_targets(root / BOP_DIR, split, recs)
     if "bop" in cfg.formats:
         bop.write_models(root / BOP_DIR, catalog)
-        bop.write_camera(root / BOP_DIR, records[0])
+        preset = load_preset(cfg.preset, camera=dict(cfg.camera))
+        jitter = preset.randomize.camera if preset.randomize is not None else None
+        bop.write_camera(root / BOP_DIR, records[0], preset.intrinsics().K if jitter and jitter.focal else None)
     write_preview(root, records[:6])
     manifest = {
         "tablesim_version": __version__,

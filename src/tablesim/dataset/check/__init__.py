@@ -102,6 +102,8 @@ def _check_all(problems: Problems, tally: Tally) -> None:
     if plan.bop:
         camera = problems.guarded(f"{BOP_DIR}/camera.json", check_camera, problems, sensor)
         problems.guarded(f"{BOP_DIR}/models/models_info.json", check_models, problems, tally, catalog, models)
+    if camera is not None:
+        camera["focal"] = sensor.focal  # per-image cam_K may scale camera.json's focal lengths by this range
     ref = Reference(catalog, plan, camera, models, sensor.range_mm, sensor.noise)
     for split, n in plan.splits.items():
         coco = _split_coco(problems, tally, catalog, plan, split)

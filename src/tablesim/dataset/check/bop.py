@@ -223,6 +223,14 @@ def load_scene_gt_coco(problems: Problems, tally: Tally, catalog, sdir: str):
     return images, anns
 
 
+def scaled_focal(K: np.ndarray, base: np.ndarray, focal: tuple[float, float]) -> bool:
+    """Whether ``K`` is ``base`` with fx and fy scaled by one factor within ``focal`` (principal point kept)."""
+    factor = K[0, 0] / base[0, 0]
+    want = base.copy()
+    want[0, 0], want[1, 1] = base[0, 0] * factor, base[1, 1] * factor
+    return bool(focal[0] - 1e-9 <= factor <= focal[1] + 1e-9 and np.allclose(K, want, atol=TOL_K))
+
+
 def check_scene_camera(problems: Problems, rel: str, im: int, cam: dict, camera: dict | None):
     """Image ``im``'s ``scene_camera.json`` entry (against ``camera.json`` when it loaded): its (3, 3) cam_K,
     depth_scale (None when not sane) and lens coefficients (``()``: none)."""
@@ -236,8 +244,13 @@ def check_scene_camera(problems: Problems, rel: str, im: int, cam: dict, camera:
         problems.add(rel, f"image {im}: expected cam_R_w2c to be a rotation, found "
                           f"{cam['cam_R_w2c'].ravel().tolist()}")
     if camera is not None:
-        if not np.allclose(K, camera["K"], atol=TOL_K):
+        focal = camera.get("focal")
+        if focal is None and not np.allclose(K, camera["K"], atol=TOL_K):
             problems.add(rel, f"image {im}: expected cam_K equal to camera.json's {camera['K'].ravel().tolist()}, "
+                              f"found {K.ravel().tolist()}")
+        elif focal is not None and not scaled_focal(K, camera["K"], focal):
+            problems.add(rel, f"image {im}: expected cam_K to be camera.json's {camera['K'].ravel().tolist()} with fx "
+                              f"and fy scaled by one factor in {list(focal)} (the preset's randomize.camera.focal), "
                               f"found {K.ravel().tolist()}")
         if scale is not None and abs(scale - camera["depth_scale"]) > 1e-12:
             problems.add(rel, f"image {im}: expected depth_scale {camera['depth_scale']} (camera.json's), "

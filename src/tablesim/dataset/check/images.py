@@ -52,6 +52,7 @@ class Sensor:
     range_mm: tuple[float, float] = DEFAULT_SENSOR_RANGE_MM
     intrinsics: object | None = None
     noise: str | None = None  # the config's depth noise model (None: unknown, the largest tolerance)
+    focal: tuple[float, float] | None = None  # the preset's randomize.camera.focal: per-image fx, fy scale range
 
 
 def decode_once(problems: Problems, tally: Tally, rel: str, expect: str, cache: dict | None = None, shape=None):

@@ -141,6 +141,8 @@ def check_config(problems: Problems, sensor: Sensor, config, seed) -> GenerateCo
         near, far = preset.camera.near, preset.camera.far
         sensor.range_mm = (near * 1000.0, far * 1000.0)
         sensor.intrinsics = preset.intrinsics()
+        jitter = preset.randomize.camera if preset.randomize is not None else None
+        sensor.focal = jitter.focal if jitter is not None else None
     except Exception as exc:  # a preset that moved or changed: the dataset's own files are still checked
         problems.add(MANIFEST, f"expected config.preset {cfg.preset!r} with config.camera {cfg.camera!r} to load, "
                                f"found an error ({type(exc).__name__}: {exc}); the sensor range is taken as "
