@@ -38,14 +38,16 @@ def golden():
 
 def check(records: list[dict], kind: str, name: str, got) -> None:
     """``got`` equals the ``kind`` ("generate" / "evaluate") output ``name`` of one of ``records``; else fail with
-    the differences from this CPU kind's record, or skip when this CPU kind has none."""
-    if any(differences(r[kind][name], got) == [] for r in records):
+    the differences from this CPU kind's record, or skip when this CPU kind has none (a record may leave out
+    a case whose output changed on purpose where that CPU kind could not record it again)."""
+    if any(name in r[kind] and differences(r[kind][name], got) == [] for r in records):
         return
     cpu = cpu_signature()
-    mine = [r for r in records if r["cpu"] == cpu]
+    mine = [r for r in records if r["cpu"] == cpu and name in r[kind]]
     if not mine:
-        pytest.skip(f"no golden record for this CPU kind {cpu} (recorded: {[r['cpu'] for r in records]}), and the "
-                    f"outputs match no other kind's; record one with: python tests/golden.py --add")
+        pytest.skip(f"no golden record of {kind} {name!r} for this CPU kind {cpu} (recorded: "
+                    f"{[r['cpu'] for r in records if name in r[kind]]}), and the outputs match no other kind's; "
+                    f"record one with: python tests/golden.py --add")
     assert differences(mine[0][kind][name], got) == []
 
 

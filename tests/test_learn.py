@@ -244,6 +244,23 @@ def test_the_learned_segmenter_reads_the_frame_with_its_camera():
         seg(rgb, depth, wrong)
 
 
+def test_joining_split_instances_is_an_option_off_by_default(monkeypatch):
+    import tablesim.learn.classify as C
+    from tablesim.perception.learned import LearnedSegmenter
+
+    calls = []
+    real = C.merge_splits
+    monkeypatch.setattr(C, "merge_splits", lambda *a, **k: calls.append(1) or real(*a, **k))
+    depth, _ = _box_frame(107.4, 107.4, 79.5, 59.5)
+    rgb = np.full(depth.shape + (3,), 128, np.uint8)
+    plain = LearnedSegmenter()
+    found = plain(rgb, depth)
+    assert calls == [] and plain.join_splits is False
+    assert found  # the slab is an instance: so the joining step has something to run on when asked
+    LearnedSegmenter(join_splits=True)(rgb, depth)
+    assert calls == [1]
+
+
 def test_several_datasets_train_together(dataset):
     one = SegmentationDataset(dataset, "train", RES, "none")
     two = SegmentationDataset([dataset, dataset], "train", RES, "none")

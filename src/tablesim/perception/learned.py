@@ -2,12 +2,15 @@
 
 Runs the network of :mod:`tablesim.learn.model` at its training resolution (the frame is resized to it; the
 network was trained for the default camera's field of view, so a camera of another fov changes the apparent
-object sizes), groups instances there and upsamples every mask to the frame's full resolution (bilinear on
-the instance's mask, threshold 0.5). When the checkpoint holds the second-stage instance classifier
-(:mod:`tablesim.learn.classify`) it decides each instance's class, and the score is the centre peak x the
-classifier's probability, and touching instances whose union the classifier is surer of than of either part
-are joined (:func:`tablesim.learn.classify.merge_splits`: a large object can get two centre peaks); otherwise
-the network's per-pixel votes decide the class. It uses only rgb and depth:
+object sizes; the slopes and metric sizes are measured with the frame's own K), groups instances there and
+upsamples every mask to the frame's full resolution (bilinear on the instance's mask, threshold 0.5). When the
+checkpoint holds the second-stage instance classifier (:mod:`tablesim.learn.classify`) it decides each
+instance's class, and the score is the centre peak x the classifier's probability; with ``join_splits``,
+touching instances whose union the classifier is surer of than of either part are joined
+(:func:`tablesim.learn.classify.merge_splits`: a large object can get two centre peaks). Joining is off by
+default: on the clutter validation split it joined more pairs of touching objects than halves of one (1.6 points
+of detection lost, docs/benchmarks.md "Clutter segmentation"). Without the classifier the network's per-pixel
+votes decide the class. It uses only rgb and depth:
 ``needs_truth`` is False.
 """
 
@@ -37,7 +40,8 @@ def default_checkpoint() -> Path:
 class LearnedSegmenter:
     """``segmenter(rgb, depth, camera, truth=None, rng=None) -> list[Detection]`` from a trained checkpoint.
 
-    ``threshold`` overrides the checkpoint's centre-peak threshold; ``min_score`` drops weaker detections.
+    ``threshold`` overrides the checkpoint's centre-peak threshold; ``min_score`` drops weaker detections;
+    ``join_splits`` joins touching instances the classifier is surer of together (off by default).
     ``catalog``: the classes the checkpoint must have been trained for (default: the built-in catalog).
     The ``camera``'s intrinsics (any K, any image size) measure the depth slopes and the classifier's metric
     sizes; without a camera the feature camera (the default head camera) is assumed.
@@ -46,7 +50,7 @@ class LearnedSegmenter:
     needs_truth = False
 
     def __init__(self, checkpoint_path=None, device: str = "cpu", threshold: float | None = None,
-                 min_score: float = 0.0, catalog=None):
+                 min_score: float = 0.0, catalog=None, join_splits: bool = False):
         import torch
 
         from tablesim.learn.checkpoint import build_classifier, build_model, load_checkpoint
@@ -70,7 +74,7 @@ class LearnedSegmenter:
         self.config = self.model.config
         self.class_names = tuple(data["class_names"])
         self.category_ids = tuple(int(c) for c in data["category_ids"])
-        self.threshold, self.min_score = threshold, float(min_score)
+        self.threshold, self.min_score, self.join_splits = threshold, float(min_score), bool(join_splits)
 
     def predict(self, rgb: np.ndarray, depth: np.ndarray, intrinsics=None):
         """Raw heads at the network resolution: (sem_prob (K+1, h, w), centre (h, w), offset (2, h, w)) tensors,
@@ -113,7 +117,9 @@ class LearnedSegmenter:
 
             masks = [i.mask for i in instances]
             probs = classify_instances(self.classifier, rgb_s, depth_s, masks, feat)
-            masks, probs, groups = merge_splits(self.classifier, rgb_s, depth_s, masks, probs, intrinsics=feat)
+            groups = [[i] for i in range(len(masks))]
+            if self.join_splits:
+                masks, probs, groups = merge_splits(self.classifier, rgb_s, depth_s, masks, probs, intrinsics=feat)
             peaks = [max(instances[j].peak for j in g) for g in groups]  # a joined instance keeps its best peak
             instances = [Instance(m, int(p.argmax()) + 1, peak * float(p.max()), peak)
                          for m, p, peak in zip(masks, probs, peaks)]
