@@ -412,6 +412,18 @@ def test_epochs_0_keeps_the_init_network_and_fits_a_new_classifier(dataset, tmp_
     assert got["model_config"]["extra"]["calibration"] == before["model_config"]["extra"]["calibration"]
     assert "classifier" in got and len(got["classifier_history"]) == 1
     assert not any(t.startswith("epoch ") or t.startswith("grouping calibrated") for t in lines)
+    from tablesim.learn.checkpoint import build_classifier, save_checkpoint
+    from tablesim.learn.classify import CHANNELS, LEGACY_CHANNELS, ClassifierConfig, InstanceClassifier
+
+    assert build_classifier(got).config.channels == CHANNELS  # a new classifier: today's inputs
+    # fine-tuning (--init, epochs >= 1) keeps the init classifier's layout, a legacy one too, and starts from it
+    legacy = InstanceClassifier(ClassifierConfig(num_classes=10, channels=LEGACY_CHANNELS))
+    net = PanopticNet(ModelConfig.from_dict(before["model_config"]))
+    net.load_state_dict(before["model"])
+    save_checkpoint(tmp_path / "old.pt", net, before["class_names"], before["category_ids"], 1, classifier=legacy)
+    train(_cfg(dataset, tmp_path / "d.pt", max_steps=1, init=str(tmp_path / "old.pt"), classifier_epochs=1,
+               val_split=None), log=lambda *_: None)
+    assert build_classifier(load_checkpoint(tmp_path / "d.pt")).config.channels == LEGACY_CHANNELS
     with pytest.raises(ConfigError, match="--epochs >= 1"):
         _cfg(dataset, tmp_path / "c.pt", epochs=0)  # without --init there is no network to keep
     with pytest.raises(ConfigError, match="--classifier-epochs >= 1 with --epochs 0"):

@@ -13,7 +13,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="one or more datasets written by tablesim generate (with BOP files), used together")
     p.add_argument("--out", required=True, help="checkpoint path; <stem>_losses.csv and .png are written beside it")
     p.add_argument("--epochs", type=int, default=10,
-                   help="network epochs (0 with --init: keep that network, fit only the classifier)")
+                   help="network epochs (0 with --init: keep that network, fit a new classifier on it)")
     p.add_argument("--augment", default="flip", help="none, flip, medium, heavy (default: flip)")
     p.add_argument("--resolution", default="320x240", help="network input WIDTHxHEIGHT (default: 320x240)")
     p.add_argument("--device", default="auto", help="auto (GPU when there), cpu or cuda")

@@ -14,9 +14,9 @@ grouping version, so resuming a checkpoint calibrated for an older grouping cali
 second-stage instance classifier (:mod:`tablesim.learn.classify`) is fit on the training images' ground-truth
 instances and the network's own imperfect instances there for ``classifier_epochs`` and stored in the same
 checkpoint. ``init`` (``--init``) starts the network, and the classifier when the classes are the same, from
-another checkpoint's weights (fine-tuning: thesis Table 4.6's transfer); with ``epochs`` 0 that network and its
-grouping calibration are kept as they are and only the classifier is fit (fresh when the ``init`` classifier
-takes an older input layout, :data:`tablesim.learn.classify.LEGACY_CHANNELS`). Resuming a finished network whose
+another checkpoint's weights (fine-tuning: thesis Table 4.6's transfer; the classifier keeps its input layout,
+a legacy one without the context channel included); with ``epochs`` 0 that network and its grouping calibration
+are kept as they are and a new classifier (today's inputs) is fit on it. Resuming a finished network whose
 checkpoint lacks either step does just that step (a classifier fit for another number of epochs than asked for,
 or before the grouping was calibrated again, is fit again).
 """
@@ -299,15 +299,13 @@ def init_weights(model: PanopticNet, init: dict, names: list[str], path) -> str:
     return f"initialised {len(taken)} of {len(state)} tensors from {path} ({how})"
 
 
-def init_classifier(init: dict | None, names: list[str], path):
-    """The instance classifier of the loaded checkpoint ``init`` (``--init`` ``path``) to fine-tune, when it has
-    one for the classes ``names``; else None (a fresh one is fit)."""
-    from tablesim.learn.classify import CHANNELS
-
-    if init is None or list(init["class_names"]) != list(names):
+def init_classifier(init: dict | None, names: list[str], path, fresh: bool = False):
+    """The instance classifier of the loaded checkpoint ``init`` (``--init`` ``path``) to fine-tune, as it is
+    (its input layout kept, a legacy one included), when it has one for the classes ``names``; else, or with
+    ``fresh`` (``--epochs 0``: a new classifier on that network, today's inputs), None: a fresh one is fit."""
+    if init is None or fresh or list(init["class_names"]) != list(names):
         return None
-    start = build_classifier(init, path)
-    return start if start is not None and start.config.channels == CHANNELS else None  # older inputs: fit anew
+    return build_classifier(init, path)
 
 
 def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
@@ -428,7 +426,8 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     if cfg.classifier_epochs and (ran or regrouped or fitted != cfg.classifier_epochs):
         classifier, classifier_history = train_classifier(train_ds, val_ds, len(names), cfg.classifier_epochs,
                                                           cfg.seed, device, net=model, log=log,
-                                                          start=init_classifier(init, names, cfg.init))
+                                                          start=init_classifier(init, names, cfg.init,
+                                                                                fresh=cfg.epochs == 0))
         write_rows(out.with_name(out.stem + "_classifier.csv"), classifier_history,
                    ("epoch", "train_loss", "train_acc", "val_acc", "instances", "network_instances", "seconds"))
         save(classifier, classifier_history)
