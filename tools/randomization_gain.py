@@ -38,6 +38,12 @@ SHIFTS = {"shifted": "another K, the head turned, warm lamp light, checker textu
                             "fy 516.5 px, a 20 % longer focal length than the thesis camera's)"}
 
 
+#: what each randomized training preset draws (the section says it)
+RANDOMIZED = {"randomized": "head pan, camera tilt/roll/shift, 1-4 lights of random colour temperature, procedural "
+                            "textures, distractors",
+              "randomized_k": "as `randomized`, and a focal length 0.85-1.3x the thesis camera's per image"}
+
+
 def run(cmd: list[str], done: Path, log: list[str]) -> None:
     log.append(" ".join(shlex.quote(c) for c in ["tablesim", *cmd[1:]]))
     if done.exists():
@@ -59,6 +65,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="data/gain")
     ap.add_argument("--shifted", default="shifted", help="the preset of the shifted test set (e.g. shifted_far)")
+    ap.add_argument("--randomized", default="randomized",
+                    help="the randomized training preset (e.g. randomized_k: also a focal length per image)")
     ap.add_argument("--skip-check", action="store_true", help="evaluate the shifted set without `tablesim check` "
                     "(its depth-coverage test refuses images an arm nearer than the sensor's range mostly covers)")
     ap.add_argument("--init", default=None, metavar="CHECKPOINT", help="fine-tune both from this checkpoint")
@@ -69,7 +77,7 @@ def main() -> None:
     size = ["--width", w, "--height", h]
     log: list[str] = []
     sets = {"train_thesis": ("thesis", args.train, 201, "train=0.9,val=0.1"),
-            "train_randomized": ("randomized", args.train, 201, "train=0.9,val=0.1"),
+            f"train_{args.randomized}": (args.randomized, args.train, 201, "train=0.9,val=0.1"),
             "test_thesis": ("thesis", args.test, 202, "test=1"),
             f"test_{args.shifted}": (args.shifted, args.test, 203, "test=1")}
     for name, (preset, num, seed, split) in sets.items():
@@ -77,7 +85,8 @@ def main() -> None:
              str(seed), "--split", split, "--workers", str(args.workers), "--quiet", *size],
             out / name / "dataset.json", log)
     start = (["--init", args.init] if args.init else []) + (["--lr", str(args.lr)] if args.lr is not None else [])
-    for train in ("thesis", "randomized"):
+    trainings = ("thesis", args.randomized)
+    for train in trainings:
         ckpt = out / f"seg_{train}.pt"
         # --resume: a run stopped mid-way continues from its last epoch; done once the classifier is written
         run([TABLESIM, "train", "--data", str(out / f"train_{train}"), "--out", str(ckpt), "--epochs",
@@ -85,7 +94,7 @@ def main() -> None:
              str(args.classifier_epochs), "--seed", "0", "--resume", *start],
             ckpt.with_name(ckpt.stem + "_classifier.csv"), log)
     cells = {}
-    for train in ("thesis", "randomized"):
+    for train in trainings:
         for test in ("thesis", args.shifted):
             report = out / f"eval_{train}_on_{test}"
             run([TABLESIM, "evaluate", "--data", str(out / f"test_{test}"), "--split", "test", "--segmenter",
@@ -97,20 +106,20 @@ def main() -> None:
     how = (f"fine-tuned twice from `{args.init}`" + (f" (learning rate {args.lr:g})" if args.lr is not None else "")
            + " the same way" if args.init else "trained twice the same way")
     title = "## Randomized fine-tuning gain" if args.init else "## Randomization gain"
-    lines = [title + ("" if args.shifted == "shifted" else f", {args.shifted}"), "",
+    tail = [name for name, default in ((args.randomized, "randomized"), (args.shifted, "shifted")) if name != default]
+    lines = [title + "".join(f", {t}" for t in tail), "",
              f"`{command_line(__file__, sys.argv[1:])}`, on {machine()}. The learned segmenter {how} "
              f"({args.epochs} epochs, augment medium, {args.classifier_epochs} classifier epochs, seed 0) on "
-             f"{args.train} images of {args.size} (90 % train): plain `thesis` scenes, or `randomized` ones "
-             f"(head pan, camera tilt/roll/shift, 1-4 lights of random colour temperature, procedural textures, "
-             f"distractors); tested on {args.test} new plain thesis scenes and on {args.test} `{args.shifted}` "
+             f"{args.train} images of {args.size} (90 % train): plain `thesis` scenes, or `{args.randomized}` ones "
+             f"({RANDOMIZED.get(args.randomized, 'scenes/presets/' + args.randomized + '.yaml')}); tested on {args.test} new plain thesis scenes and on {args.test} `{args.shifted}` "
              f"scenes ({SHIFTS.get(args.shifted, 'scenes/presets/' + args.shifted + '.yaml')}). Detection and error "
              f"rate in %, mask mAP (COCO, 0..1):", "",
              "| trained on | tested on | detected % | wrong class % | mask mAP |", "|---|---|---:|---:|---:|"]
     for (train, test), (det, err, ap_) in cells.items():
         lines.append(f"| {train} | {test} | {det:.1f} | {err:.1f} | {ap_:.3f} |")
-    drop = {t: cells[(t, "thesis")][0] - cells[(t, args.shifted)][0] for t in ("thesis", "randomized")}
+    drop = {t: cells[(t, "thesis")][0] - cells[(t, args.shifted)][0] for t in trainings}
     lines += ["", f"Detection lost on the shifted set against the plain test set: trained on thesis "
-              f"{drop['thesis']:+.1f} points, trained on randomized {drop['randomized']:+.1f} points (the goal: at "
+              f"{drop['thesis']:+.1f} points, trained on {args.randomized} {drop[args.randomized]:+.1f} points (the goal: at "
               "most 2 for randomized, and less than plain training loses). Read it with the plain-scene rows: a model "
               "that finds little loses little, so the goal counts only where the randomized model is as good as the "
               "plain one on plain scenes.", "", "Commands:", "", "```bash",
