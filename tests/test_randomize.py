@@ -166,7 +166,8 @@ def test_a_dataset_of_drawn_focal_lengths_keeps_each_image_s_k(tmp_path):
     assert len(set(fx)) == 4 and all(0.85 <= f <= 1.3 for f in fx)
     coco = json.loads((ds / "coco" / "train.json").read_text())
     assert sorted(im["cam_K"][0][0] for im in coco["images"]) == sorted(v["cam_K"][0] for v in scene_camera.values())
-    assert [s.camera.K[0, 0] for s in DatasetReader(ds).split("train")] == [v["cam_K"][0] for v in scene_camera.values()]
+    read = [s.camera.K[0, 0] for s in DatasetReader(ds).split("train")]
+    assert read == [v["cam_K"][0] for v in scene_camera.values()]
     assert check_dataset(ds) == []
     first = next(iter(scene_camera.values()))
     first["cam_K"][2] += 3.0  # the principal point moved: no focal draw gives that

@@ -111,7 +111,8 @@ def main() -> None:
              f"`{command_line(__file__, sys.argv[1:])}`, on {machine()}. The learned segmenter {how} "
              f"({args.epochs} epochs, augment medium, {args.classifier_epochs} classifier epochs, seed 0) on "
              f"{args.train} images of {args.size} (90 % train): plain `thesis` scenes, or `{args.randomized}` ones "
-             f"({RANDOMIZED.get(args.randomized, 'scenes/presets/' + args.randomized + '.yaml')}); tested on {args.test} new plain thesis scenes and on {args.test} `{args.shifted}` "
+             f"({RANDOMIZED.get(args.randomized, 'scenes/presets/' + args.randomized + '.yaml')}); tested on "
+             f"{args.test} new plain thesis scenes and on {args.test} `{args.shifted}` "
              f"scenes ({SHIFTS.get(args.shifted, 'scenes/presets/' + args.shifted + '.yaml')}). Detection and error "
              f"rate in %, mask mAP (COCO, 0..1):", "",
              "| trained on | tested on | detected % | wrong class % | mask mAP |", "|---|---|---:|---:|---:|"]
@@ -119,7 +120,8 @@ def main() -> None:
         lines.append(f"| {train} | {test} | {det:.1f} | {err:.1f} | {ap_:.3f} |")
     drop = {t: cells[(t, "thesis")][0] - cells[(t, args.shifted)][0] for t in trainings}
     lines += ["", f"Detection lost on the shifted set against the plain test set: trained on thesis "
-              f"{drop['thesis']:+.1f} points, trained on {args.randomized} {drop[args.randomized]:+.1f} points (the goal: at "
+              f"{drop['thesis']:+.1f} points, trained on {args.randomized} {drop[args.randomized]:+.1f} points "
+              "(the goal: at "
               "most 2 for randomized, and less than plain training loses). Read it with the plain-scene rows: a model "
               "that finds little loses little, so the goal counts only where the randomized model is as good as the "
               "plain one on plain scenes.", "", "Commands:", "", "```bash",

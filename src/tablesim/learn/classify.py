@@ -17,7 +17,8 @@ plus a margin), scale-normalised, with channels
 and the instance's metric size as scalars (median depth, box width and height, the square root of the visible
 area and the three principal extents of its back-projected surface points, all in m, from the depth and the
 frame's own focal lengths and principal point -- the feature camera's when a frame comes without them,
-:func:`tablesim.learn.model.feature_intrinsics`), which is what tells ``box`` from ``box_small`` and a cube from a small box.
+:func:`tablesim.learn.model.feature_intrinsics`), which is what tells ``box`` from ``box_small`` and a cube from a
+small box.
 
 Training crops come from the ground-truth visible masks of the training images and from the network's own
 imperfect instances there (:func:`network_instances`: cut by an occluder, split, grown into a neighbour,
