@@ -347,7 +347,7 @@ def test_the_depth_sensor_reads_a_distorted_frame_through_its_lens(frames):
 
 def test_image_points_are_opencvs_projection_and_the_pinhole_keeps_k(frames):
     from tablesim.geometry import project
-    from tablesim.viz import image_points
+    from tablesim.lens import project_K as image_points
 
     intr = frames["lens"][1].camera.intrinsics
     P = np.random.default_rng(0).uniform([-0.3, -0.2, 0.6], [0.3, 0.2, 1.5], (50, 3))

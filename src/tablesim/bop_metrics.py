@@ -297,7 +297,7 @@ def distance_image(depth, K, dist=()) -> np.ndarray:
     K = _finite(K, "K", [(3, 3)])
     h, w = d.shape
     if dist_coefficients(dist):
-        rays = lens.lens_maps(CameraIntrinsics(w, h, K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist)).rays
+        rays = lens.lens_maps(CameraIntrinsics.from_K(K, w, h, dist)).rays
         return d * np.sqrt(rays[..., 0] ** 2 + rays[..., 1] ** 2 + 1.0)
     xs = (np.arange(w) - K[0, 2]) / K[0, 0]
     ys = (np.arange(h) - K[1, 2]) / K[1, 1]

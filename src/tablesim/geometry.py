@@ -144,6 +144,11 @@ class CameraIntrinsics:
         """Ideal camera with principal point at the image centre: ``cx = (W-1)/2, cy = (H-1)/2``."""
         return cls(width, height, fy if fx is None else fx, fy, (width - 1) / 2.0, (height - 1) / 2.0)
 
+    @classmethod
+    def from_K(cls, K, width: int, height: int, dist=()) -> CameraIntrinsics:
+        """The camera of a 3x3 matrix ``K`` (px) and an image of ``width`` x ``height`` px, lens ``dist``."""
+        return cls(width, height, K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist)
+
     @property
     def K(self) -> np.ndarray:
         """3x3 camera matrix."""

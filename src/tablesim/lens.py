@@ -72,11 +72,18 @@ def canvas_bounds(intr: CameraIntrinsics) -> tuple[float, float, float, float]:
 def project(intr: CameraIntrinsics, points_cam: np.ndarray) -> np.ndarray:
     """Pixel coordinates (n, 2) as (u, v) of camera-frame points (n, 3) with z > 0, through the lens of ``intr``
     (exactly ``geometry.project(intr.K, points)`` for a pinhole camera)."""
-    if not intr.dist:
-        return pinhole_project(intr.K, points_cam)
+    return project_K(intr.K, points_cam, intr.dist)
+
+
+def project_K(K: np.ndarray, points_cam: np.ndarray, dist=()) -> np.ndarray:
+    """:func:`project` for a 3x3 ``K`` (px) and lens coefficients ``dist`` (OpenCV's ``k1, k2, p1, p2, k3``;
+    ``()``: a pinhole camera, ``geometry.project``)."""
+    if not dist_coefficients(dist):
+        return pinhole_project(K, points_cam)
+    K = np.asarray(K, dtype=np.float64)
     P = np.asarray(points_cam, dtype=np.float64)
-    xy = distort_normalized(P[:, :2] / P[:, 2:3], intr.dist)
-    return np.stack([intr.fx * xy[:, 0] + intr.cx, intr.fy * xy[:, 1] + intr.cy], axis=1)
+    xy = distort_normalized(P[:, :2] / P[:, 2:3], dist)
+    return np.stack([K[0, 0] * xy[:, 0] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]], axis=1)
 
 
 def in_view(intr: CameraIntrinsics, points_cam: np.ndarray) -> np.ndarray:

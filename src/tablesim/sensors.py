@@ -85,7 +85,7 @@ def _pixel_rays(K, H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
     dist = getattr(K, "dist", ())
     K = _check_K(K)
     if dist:
-        rays = lens.lens_maps(CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist)).rays
+        rays = lens.lens_maps(CameraIntrinsics.from_K(K, W, H, dist)).rays
         return rays[..., 0].astype(np.float32), rays[..., 1].astype(np.float32)
     ru = ((np.arange(W, dtype=np.float32) - np.float32(K[0, 2])) / np.float32(K[0, 0]))[None, :]
     rv = ((np.arange(H, dtype=np.float32) - np.float32(K[1, 2])) / np.float32(K[1, 1]))[:, None]

@@ -13,7 +13,7 @@ from tablesim.errors import ConfigError
 from tablesim.frame import Frame
 from tablesim.geometry import mask_bbox, project, transform
 from tablesim.io import current_umask
-from tablesim.lens import distort_normalized
+from tablesim.lens import project_K
 
 AXIS_COLOURS = ((255, 40, 40), (40, 220, 40), (60, 110, 255))  # x red, y green, z blue (RGB)
 
@@ -191,25 +191,16 @@ def write_video(path, frames: list[np.ndarray], fps: float):
     return write_gif(path, frames, fps)
 
 
-def image_points(K: np.ndarray, points_cam: np.ndarray, dist=()) -> np.ndarray:
-    """(n, 2) pixel coordinates (u, v) of camera-frame points (n, 3) with z > 0 seen by ``K`` through the lens
-    ``dist`` (OpenCV's k1 k2 p1 p2 k3, ``tablesim.lens``; ``()``: a pinhole camera, ``geometry.project``)."""
-    if not dist:
-        return project(K, points_cam)
-    xy = distort_normalized(points_cam[:, :2] / points_cam[:, 2:3], dist)
-    return xy @ np.asarray(K, np.float64)[:2, :2].T + np.asarray(K, np.float64)[:2, 2]
-
-
 def model_silhouette(points: np.ndarray, T_cam_obj: np.ndarray, K: np.ndarray, shape: tuple[int, int],
                      dist=()) -> np.ndarray:
     """(H, W) bool silhouette of model points (n, 3) (m, model frame) at ``T_cam_obj``: the points splatted
-    (through the lens ``dist``, :func:`image_points`) and closed (a dense model point set fills the outline at
+    (through the lens ``dist``, ``lens.project_K``) and closed (a dense model point set fills the outline at
     table distances)."""
     P = transform(T_cam_obj, points)
     mask = np.zeros(shape, np.uint8)
     P = P[P[:, 2] > 1e-3]
     if len(P):
-        uv = np.rint(image_points(K, P, dist)).astype(np.int64)
+        uv = np.rint(project_K(K, P, dist)).astype(np.int64)
         ok = (uv[:, 0] >= 0) & (uv[:, 0] < shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < shape[0])
         mask[uv[ok, 1], uv[ok, 0]] = 1
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
@@ -245,7 +236,7 @@ def mesh_silhouette(vertices: np.ndarray, faces: np.ndarray, T_cam_obj: np.ndarr
     front of the camera filled on a ``SILHOUETTE_SUPERSAMPLE``-times finer grid over the model's box, and a pixel
     in the silhouette when at least half of it is covered (OpenCV's polygon fill alone takes every pixel an edge
     touches, half a pixel too wide all round). With a lens ``dist`` the vertices go through it
-    (:func:`image_points`) and each face is filled between them (straight edges: exact for the small faces of a
+    (``lens.project_K``) and each face is filled between them (straight edges: exact for the small faces of a
     model at table distances, to well under a pixel)."""
     P = transform(np.asarray(T_cam_obj, np.float64), np.asarray(vertices, np.float64))
     faces = np.asarray(faces)
@@ -254,7 +245,7 @@ def mesh_silhouette(vertices: np.ndarray, faces: np.ndarray, T_cam_obj: np.ndarr
     tri = faces[(P[faces][:, :, 2] > 1e-3).all(axis=1)]
     if len(tri) == 0:
         return out
-    uv = image_points(np.asarray(K, np.float64), np.where(P[:, 2:3] > 1e-3, P, 1.0), dist)[tri]  # (m, 3, 2)
+    uv = project_K(np.asarray(K, np.float64), np.where(P[:, 2:3] > 1e-3, P, 1.0), dist)[tri]  # (m, 3, 2)
     lo = np.maximum(np.floor(uv.reshape(-1, 2).min(axis=0)).astype(int) - 1, 0)
     hi = np.minimum(np.ceil(uv.reshape(-1, 2).max(axis=0)).astype(int) + 2, (W, H))
     if np.any(hi <= lo):

@@ -714,5 +714,5 @@ def image_camera(cam: dict, shape: tuple[int, int], near: float, far: float) -> 
     posed = "cam_R_w2c" in cam and "cam_t_w2c" in cam
     if posed:
         T_cam_world = make_pose(cam["cam_R_w2c"], cam["cam_t_w2c"].ravel() * (1.0 / MM_PER_M))
-    intr = CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], cam.get(DIST_FILE_KEY, ()))
+    intr = CameraIntrinsics.from_K(K, W, H, cam.get(DIST_FILE_KEY, ()))
     return Camera(intr, invert(T_cam_world), near, far, world_up=posed)

@@ -19,8 +19,9 @@ import numpy as np
 
 from tablesim.geometry import mask_bbox
 from tablesim.io import write_png
+from tablesim.lens import project_K
 from tablesim.perception import stages
-from tablesim.viz import image_points, mesh_silhouette, palette
+from tablesim.viz import mesh_silhouette, palette
 
 TRUTH_COLOUR = (0, 255, 0)  #: RGB of the ground-truth outlines (pure green)
 ESTIMATE_COLOUR = (255, 0, 255)  #: RGB of the estimated-pose outlines (magenta)
@@ -81,7 +82,7 @@ def draw_overlay(rgb: np.ndarray, detections, estimates, truths, K: np.ndarray, 
             _outline(img, mesh_silhouette(cls.vertices, cls.faces, e.T_cam_obj, K, (H, W), dist), ESTIMATE_COLOUR,
                      2, cv2.LINE_AA)
         elif e.T_cam_obj[2, 3] > 1e-3:
-            u, v = image_points(K, e.T_cam_obj[None, :3, 3], dist)[0]
+            u, v = project_K(K, e.T_cam_obj[None, :3, 3], dist)[0]
             if -1e4 < u < 1e4 and -1e4 < v < 1e4:
                 cv2.drawMarker(img, (int(round(u)), int(round(v))), ESTIMATE_COLOUR, cv2.MARKER_CROSS, 9, 2)
     for d, c in zip(detections, colours):

@@ -258,8 +258,8 @@ def merge_splits(model: InstanceClassifier, rgb: np.ndarray, depth: np.ndarray, 
         if key not in union_probs:
             touching = (cv2.dilate(masks[a].astype(np.uint8), kernel) > 0)[masks[b]].any()
             same_surface = touching and border_depth_step(depth, masks[a], masks[b]) < MERGE_DEPTH_STEP
-            union = [masks[a] | masks[b]]
-            union_probs[key] = classify_instances(model, rgb, depth, union, intrinsics)[0] if same_surface else None
+            union_probs[key] = (classify_instances(model, rgb, depth, [masks[a] | masks[b]], intrinsics)[0]
+                                if same_surface else None)
         return union_probs[key]
 
     while len(masks) > 1:

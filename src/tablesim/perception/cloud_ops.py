@@ -28,7 +28,7 @@ def organised_cloud(depth: np.ndarray, K: np.ndarray, dist=()) -> np.ndarray:
     out = np.empty((H, W, 3), dtype=np.float32)
     z = depth.astype(np.float32, copy=False)
     if dist_coefficients(dist):
-        rays = lens.lens_maps(CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist)).rays
+        rays = lens.lens_maps(CameraIntrinsics.from_K(K, W, H, dist)).rays
         np.multiply(rays[..., 0].astype(np.float32), z, out=out[..., 0])
         np.multiply(rays[..., 1].astype(np.float32), z, out=out[..., 1])
         out[..., 2] = z

@@ -35,7 +35,7 @@ def mask_points(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, dist=()) -> 
     r0, c0 = int(rows[0]), int(cols[0])
     if dist:  # the same pixels in the same (row-major) order, each through the lens
         H, W = depth.shape
-        return backproject(depth, CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], tuple(dist)), mask)
+        return backproject(depth, CameraIntrinsics.from_K(K, W, H, tuple(dist)), mask)
     Kc = np.array(K, dtype=np.float64, copy=True)
     Kc[0, 2] -= c0  # the same pixels, in the same order, from the mask's bounding box only
     Kc[1, 2] -= r0
@@ -78,7 +78,7 @@ def mask_points_without_outliers(depth: np.ndarray, K: np.ndarray, mask: np.ndar
     v, u = np.nonzero(valid)
     zz = z[v, u]
     if dist:
-        xy = undistort_normalized(CameraIntrinsics(c1, r1, K[0, 0], K[1, 1], K[0, 2], K[1, 2], tuple(dist)),
+        xy = undistort_normalized(CameraIntrinsics.from_K(K, c1, r1, tuple(dist)),
                                   np.stack([u + c0, v + r0], axis=1).astype(np.float64))
         pts = np.stack([xy[:, 0] * zz, xy[:, 1] * zz, zz], axis=1)
     else:

@@ -392,7 +392,7 @@ def fit_scores(bk: Backend, X, xw, Y, Yn, yw, R, t, depth, K, tau: float = 0.005
     xn, yn = Q[:, :, 0] / z, Q[:, :, 1] / z
     in_canvas = None
     if dist_coefficients(dist):
-        x0, x1, y0, y1 = lens.canvas_bounds(CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist))
+        x0, x1, y0, y1 = lens.canvas_bounds(CameraIntrinsics.from_K(K, W, H, dist))
         in_canvas = (xn >= x0) & (xn <= x1) & (yn >= y0) & (yn <= y1)
         xn, yn = lens.distort_xy(xn, yn, dist)
     u = xn * float(K[0, 0]) + float(K[0, 2])

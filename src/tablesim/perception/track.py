@@ -300,14 +300,13 @@ class _View:
 
 def _pixels(view: _View, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel (u, v) (each of the shape of ``x``) of camera-frame points (x, y, z) in metres with z > 0,
-    through the lens of ``view`` (OpenCV's model, ``lens.distort_normalized``) when it has one; a ray outside
+    through the lens of ``view`` (OpenCV's model, ``lens.project``) when it has one; a ray outside
     the lens's ideal canvas (where the model means nothing) lands far outside the image."""
     K = view.K
     if view.lens is None:
         return K[0, 0] * x / z + K[0, 2], K[1, 1] * y / z + K[1, 2]
     P = np.stack([x, y, z], -1).reshape(-1, 3)
-    xy = lens.distort_normalized(P[:, :2] / P[:, 2:3], view.lens.dist)
-    uv = np.where(lens.in_view(view.lens, P)[:, None], xy * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]], -1e6)
+    uv = np.where(lens.in_view(view.lens, P)[:, None], lens.project(view.lens, P), -1e6)
     return uv[:, 0].reshape(np.shape(x)), uv[:, 1].reshape(np.shape(x))
 
 

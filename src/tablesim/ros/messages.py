@@ -232,7 +232,7 @@ def point_cloud(depth: np.ndarray, K: np.ndarray, t_ns: int, rgb: np.ndarray | N
     if dist_coefficients(dist):
         K = np.asarray(K, np.float64)
         H, W = depth.shape
-        intr = CameraIntrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist)
+        intr = CameraIntrinsics.from_K(K, W, H, dist)
         xyz = lens.backproject(depth, intr).astype("<f4")
     else:
         z = depth[v, u].astype(np.float64)
@@ -467,8 +467,7 @@ def camera_of_info(msg, near: float = 0.4, far: float = 7.0, T_world_cam: np.nda
     frame: z up). A ConfigError for any other
     distortion model with non-zero ``d`` (rectify such images first, image_proc)."""
     K = np.asarray(_get(msg, "k"), dtype=np.float64).reshape(3, 3)
-    intr = CameraIntrinsics(int(_get(msg, "width")), int(_get(msg, "height")), K[0, 0], K[1, 1], K[0, 2], K[1, 2],
-                            info_distortion(msg))
+    intr = CameraIntrinsics.from_K(K, int(_get(msg, "width")), int(_get(msg, "height")), info_distortion(msg))
     if T_world_cam is None:
         return Camera(intr, np.eye(4), near, far, world_up=False)
     return Camera(intr, np.asarray(T_world_cam, float), near, far)

@@ -65,7 +65,7 @@ def image_points(P: np.ndarray, K: np.ndarray, dist, shape) -> tuple[np.ndarray,
     (n,) bool: which of them the lens can see at all (``lens.in_view``; all for a pinhole)."""
     if not dist:
         return (P @ np.asarray(K, np.float64).T)[:, :2] / P[:, 2:3], np.ones(len(P), bool)
-    intr = CameraIntrinsics(shape[1], shape[0], K[0, 0], K[1, 1], K[0, 2], K[1, 2], tuple(dist))
+    intr = CameraIntrinsics.from_K(K, shape[1], shape[0], tuple(dist))
     return lens.project(intr, P), lens.in_view(intr, P)
 
 
