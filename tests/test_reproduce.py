@@ -216,3 +216,65 @@ def test_table_41_reads_our_augmentation_presets():
     assert rp.cell(rows["flip horizontal"], ROOT) == "HorizontalFlip p 0.5 / HorizontalFlip p 0.5"
     medium, heavy = rp.cell(rows["elastic trans."], ROOT).split(" / ")
     assert medium == "–" and heavy.startswith("ElasticTransform")
+
+
+def _t43_report(root: Path, auc: float) -> None:
+    mesh = {"mean": _pose(auc, 99.0, 96.0, 94.0), "all": _pose(auc, 99.1), "per_class": {}}
+    _write_report(root / rp.STEPS["t43"].out, pose={"mesh_pose": mesh},
+                  segmentation={"detection_rate": 98.6, "error_rate": 0.13})
+
+
+def test_a_cell_outlives_its_output_in_the_cache_with_its_provenance(tmp_path):
+    _t43_report(tmp_path, 95.04)
+    row = next(r for r in rp.table_43().rows if r.label == "mesh · mean")
+    results = rp.Results(tmp_path)
+    assert results.cell(rp.table_43(), row) == "t / R 96.0 / 94.0 · AUC / <2cm 95.0 / 99.0"
+    assert "before runs were recorded" in results.provenance("t43")  # no provenance file: said so
+    results.save()
+    import shutil
+
+    shutil.rmtree(tmp_path / "data")
+    assert rp.cell(row, tmp_path) == rp.NOT_RUN  # the outputs alone: gone
+    again = rp.Results(tmp_path)
+    assert again.state("t43") == "cached"
+    text = "\n".join(rp.render_table(rp.table_43(), tmp_path, again))
+    assert "| t / R 96.0 / 94.0 · AUC / <2cm 95.0 / 99.0 |" in text
+    assert f"`t43` (cached in {rp.CACHE}" in text
+    assert "`thesis_test` (not run" in text  # a dataset never made is not cached
+    assert rp.to_run(["t43"], again) == []  # a cached step is not run again
+
+
+def test_a_cached_cell_lapses_when_its_command_or_checkpoint_changes(tmp_path, monkeypatch):
+    (tmp_path / "assets" / "models").mkdir(parents=True)
+    (tmp_path / rp.SHIPPED).write_bytes(b"weights 1")
+    _t43_report(tmp_path, 95.04)
+    t = rp.table_43()
+    row = next(r for r in t.rows if r.label == "mesh · mean")
+    results = rp.Results(tmp_path)
+    results.cell(t, row)
+    results.save()
+    import shutil
+
+    shutil.rmtree(tmp_path / "data")
+    assert rp.Results(tmp_path).cell(t, row) != rp.NOT_RUN
+    (tmp_path / rp.SHIPPED).write_bytes(b"weights 2")  # t43 runs the default (shipped) checkpoint
+    assert rp.Results(tmp_path).cell(t, row) == rp.NOT_RUN
+    (tmp_path / rp.SHIPPED).write_bytes(b"weights 1")
+    step = rp.STEPS["thesis_test"]  # a step t43 needs
+    monkeypatch.setitem(rp.STEPS, "thesis_test", rp.Step((*step.argv, "--noise", "kinect"), step.out, step.done, 1))
+    lapsed = rp.Results(tmp_path)
+    assert lapsed.cell(t, row) == rp.NOT_RUN
+    assert rp.to_run(["t43"], lapsed) == ["thesis_test", "t43"]
+    lapsed.save()
+    assert "t43" not in json.loads((tmp_path / rp.CACHE).read_text())["steps"]  # a lapsed entry is dropped
+
+
+def test_run_step_records_the_code_version_machine_and_time(tmp_path, monkeypatch):
+    monkeypatch.setitem(rp.STEPS, "toy", rp.Step(
+        ("python", "-c", "import pathlib; pathlib.Path('data/toy').mkdir(parents=True); "
+                         "pathlib.Path('data/toy/done').write_text('1')"), "data/toy", "data/toy/done", 0))
+    rp.run_step("toy", tmp_path)
+    prov = json.loads((tmp_path / rp.PROVENANCE / "toy.json").read_text())
+    assert prov["command"] == rp.STEPS["toy"].command and prov["code"] == "unknown"  # tmp_path is no git checkout
+    assert prov["seconds"] > 0 and "cores" in prov["machine"]
+    assert rp.Results(tmp_path).provenance("toy").startswith("code unknown, ")

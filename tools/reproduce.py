@@ -14,7 +14,11 @@ elsewhere.
 
 ``--run`` runs the missing steps (those of ``--only`` tables, else all) in order, skipping a step whose output
 exists (a training run is done when its ``<stem>_classifier.csv`` exists, written after the last epoch), so an
-interrupted run continues; ``--list`` prints the steps with their state and estimated time. The figures (Fig.
+interrupted run continues; ``--list`` prints the steps with their state and estimated time. What each step's
+output gave is kept in docs/reproduction_results.json (with the code version, machine and run time, from
+``data/repro/provenance``), so the document keeps its cells on a checkout without ``data/``; a cached step is not
+run again (``--no-cache`` ignores the file) until its command, a command it needs or the shipped checkpoint
+changes. The figures (Fig.
 4.4 curves, Fig. 8 per-sample IoU, Figs. 3 and 7 overlays) are PNGs written under docs/ from our outputs.
 """
 
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import math
 import shlex
@@ -35,6 +40,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))  # bench_render (machine), bench_refine (Hungarian matching)
 DOC = ROOT / "docs" / "reproduction.md"
+#: what each step's output gave (its cells, with the commands, inputs, code version and machine that made them):
+#: committed beside the document, so a cell stays ours on a checkout without data/ until its command changes
+CACHE = "docs/reproduction_results.json"
+PROVENANCE = "data/repro/provenance"  # per step: <name>.json, written by run_step when the command succeeds
 THESIS = "thesis (seed 001, Schaefer, *Advanced Object Localization Pipeline for Robot Manipulation*)"
 PAPER = "paper (seed 000, Hoang & Tran, Appl. Sci. 2021, 11, 4248)"
 NOT_RUN = "not run"
@@ -515,6 +524,7 @@ class Table:
     rows: list[Row]
     notes: tuple[str, ...] = ()
     figure: Callable[[Path], Path | None] | None = None  # writes a PNG from our outputs (repository root given)
+    figure_png: str = ""  # the PNG under docs/ that ``figure`` writes
     extra_steps: tuple[str, ...] = ()  # steps a figure reads besides the rows'
     misses: tuple[str, ...] = ()  # evaluate steps whose misses and wrong classes are summed up under the table
 
@@ -684,6 +694,9 @@ def table_47() -> Table:
                      "objects; ours are Table 4.3's run for the same classes. " + why + ".",))
 
 
+FIG44, FIG3, FIG7, FIG8 = "repro_fig4_4.png", "repro_fig3.png", "repro_fig7.png", "repro_fig8.png"
+
+
 def save_figure(fig, path: Path) -> Path:
     """Lay out, write and close a matplotlib figure; returns ``path``."""
     import matplotlib.pyplot as plt
@@ -722,7 +735,7 @@ def figure_44_curves(root: Path) -> Path | None:
            title="accuracy-threshold curve, all objects (thesis Fig. 4.4)")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
-    return save_figure(fig, root / "docs" / "repro_fig4_4.png")
+    return save_figure(fig, root / "docs" / FIG44)
 
 
 def table_fig44() -> Table:
@@ -733,7 +746,7 @@ def table_fig44() -> Table:
     return Table("fig4.4", "Accuracy-threshold curves", "thesis Fig. 4.4 and its caption (Section 4.3.1)",
                  "AUC of the curve up to 10 cm, %, all objects pooled (mask_pose: position-only ADD-S)", rows,
                  notes=("The seed's curves are not in the text (figures were not carried over): only its AUCs are "
-                        "compared; the plot is ours.",), figure=figure_44_curves)
+                        "compared; the plot is ours.",), figure=figure_44_curves, figure_png=FIG44)
 
 
 def _paper_rows(text: str, ours: dict[str, tuple[str | None, Callable | None]], map_: bool) -> list[Row]:
@@ -869,8 +882,8 @@ def table_fig3() -> Table:
                      "the picture shows the first scene (learned masks, GrabCut, DoN).",),
                  figure=lambda root: montage(root, [("p_learned_none", "learned"),
                                                     ("p_learned_grabcut", "learned + grabcut"),
-                                                    ("p_learned_don", "learned + don")], "repro_fig3.png",
-                                            images=1, height=300))
+                                                    ("p_learned_don", "learned + don")], FIG3,
+                                            images=1, height=300), figure_png=FIG3)
 
 
 def overlay_count(folder: Path) -> str:
@@ -885,7 +898,8 @@ def table_fig7() -> Table:
                  notes=("The seed's figure is qualitative (not carried over); ours: the first scene, learned masks "
                         "beside learned + DoN.",),
                  figure=lambda root: montage(root, [("p_learned_none", "learned (Fig. 7b)"),
-                                                    ("p_learned_don", "learned + don (Fig. 7c)")], "repro_fig7.png"))
+                                                    ("p_learned_don", "learned + don (Fig. 7c)")], FIG7),
+                 figure_png=FIG7)
 
 
 def figure_8(root: Path) -> Path | None:
@@ -905,7 +919,7 @@ def figure_8(root: Path) -> Path | None:
         ax.set(title=f"{paper} (our {ours}) IoU", xlabel="sample", ylim=(0, 1.02))
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
-    return save_figure(fig, root / "docs" / "repro_fig8.png")
+    return save_figure(fig, root / "docs" / FIG8)
 
 
 def table_fig8() -> Table:
@@ -920,7 +934,7 @@ def table_fig8() -> Table:
                  "over the first 50 objects of the class (0 where missed)", rows, notes=(
                      "The seed's counts are read from its text about Fig. 8 (the plots were not carried over); a "
                      "paper sample is one of 50 experiments, ours one visible object of the class in image order.",),
-                 figure=figure_8)
+                 figure=figure_8, figure_png=FIG8)
 
 
 def tables() -> list[Table]:
@@ -936,16 +950,133 @@ STEPS["augment"] = Step(("python", "-c", 'from tablesim.augment import augmentat
 # The document.
 
 
-def cell(row: Row, root: Path) -> str:
-    if row.step is None:
-        return "cannot be repeated here"
+def live_cell(row: Row, root: Path) -> str | None:
+    """Our cell read from the output of ``row``'s step under ``root``; None when that output does not exist."""
     step = STEPS[row.step]
     if not is_done(step, root):
-        return NOT_RUN
+        return None
     try:
         return row.value(root / step.out)
     except (OSError, KeyError, ValueError) as e:
         return f"unreadable output ({type(e).__name__}: {e})"
+
+
+def row_key(t: Table, row: Row) -> str:
+    return f"{t.key} | {row.label}"
+
+
+def code_version(root: Path) -> str:
+    """The last commit that changed the code or the assets (what decides a step's output), "+changes" where the
+    work tree differs from it there; "unknown" outside a git checkout."""
+    try:
+        head = subprocess.run(["git", "log", "-1", "--format=%h", "--", "src", "assets"], cwd=root, check=True,
+                              capture_output=True, text=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "src", "assets"], cwd=root, check=True,
+                               capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return (head or "unknown") + ("+changes" if dirty else "")
+
+
+def step_inputs(name: str, root: Path) -> dict[str, str]:
+    """sha256 (first 16 hex digits) of each committed file (``assets/...``) that ``name``'s chain of steps reads:
+    the files named in the commands, and the shipped checkpoint where the learned segmenter runs without
+    ``--checkpoint``."""
+    out = {}
+    for n in chain(name):
+        argv = STEPS[n].argv
+        named = [a for a in argv if a.startswith("assets/")]
+        if "learned" in argv and "--checkpoint" not in argv:
+            named.append(SHIPPED)
+        for a in named:
+            if (root / a).is_file():
+                out[a] = hashlib.sha256((root / a).read_bytes()).hexdigest()[:16]
+    return out
+
+
+class Results:
+    """Our cells per step, ``live`` (read from the step's output under ``root``) or ``cached`` (``CACHE``, what
+    an earlier run's output gave). A cached entry holds while the step's chain of commands and the committed files
+    it reads are those of now; its provenance (code version, machine, date, run time) is listed under its table."""
+
+    def __init__(self, root: Path, use_cache: bool = True):
+        self.root = root
+        path = root / CACHE
+        self.cache: dict = json.loads(path.read_text())["steps"] if use_cache and path.is_file() else {}
+        self.live: dict[str, dict] = {}
+
+    def _identity(self, name: str) -> dict:
+        return {"chain": [STEPS[n].command for n in chain(name)], "inputs": step_inputs(name, self.root)}
+
+    def cached(self, name: str) -> dict | None:
+        entry = self.cache.get(name)
+        if entry is None or {k: entry.get(k) for k in ("chain", "inputs")} != self._identity(name):
+            return None
+        return entry
+
+    def state(self, name: str) -> str | None:
+        if name == "augment" or is_done(STEPS[name], self.root):
+            return "live"
+        return "cached" if self.cached(name) is not None else None
+
+    def _live_entry(self, name: str) -> dict:
+        if name not in self.live:
+            prov = self.root / PROVENANCE / f"{name}.json"
+            if prov.is_file():
+                provenance = json.loads(prov.read_text())
+            else:
+                made = time.strftime("%Y-%m-%d", time.localtime((self.root / STEPS[name].done).stat().st_mtime))
+                provenance = {"run": f"made {made}, before runs were recorded"}
+            self.live[name] = {**self._identity(name), "provenance": provenance, "cells": {}}
+        return self.live[name]
+
+    def cell(self, t: Table, row: Row) -> str:
+        if row.step is None:
+            return "cannot be repeated here"
+        value = live_cell(row, self.root)
+        if value is not None:
+            if row.step != "augment" and not value.startswith("unreadable output"):
+                self._live_entry(row.step)["cells"][row_key(t, row)] = value
+            return value
+        entry = self.cached(row.step)
+        return entry["cells"].get(row_key(t, row), NOT_RUN) if entry else NOT_RUN
+
+    def misses(self, name: str) -> str | None:
+        """The step's misses and wrong classes (tools/report_segmenter.py's summary of its instances.csv)."""
+        folder = self.root / STEPS[name].out
+        if (folder / "instances.csv").is_file():
+            from report_segmenter import errors_summary
+
+            self._live_entry(name)["misses"] = text = errors_summary(str(folder))
+            return text
+        entry = self.cached(name)
+        return entry.get("misses") if entry else None
+
+    def provenance(self, name: str) -> str:
+        """Code version, date, run time and CPU of the run that made step ``name``'s output (live steps are
+        recorded in the cache from here)."""
+        entry = self._live_entry(name) if self.state(name) == "live" else self.cached(name)
+        p = entry["provenance"]
+        if "code" not in p:
+            return p.get("run", "")
+        cpu = p["machine"].split(", Python")[0]  # the software versions are in the cache file
+        return f"code {p['code']}, {p['finished'][:10]}, {p['seconds']:.0f} s on {cpu}"
+
+    def save(self) -> Path:
+        """Writes ``CACHE``: the entries read live in this run, and the cached ones that still hold."""
+        steps = {n: e for n, e in self.cache.items() if n not in self.live and self.cached(n) is not None}
+        steps.update(self.live)
+        path = self.root / CACHE
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"about": "written by tools/reproduce.py: per step, what its output gave",
+                                    "steps": dict(sorted(steps.items()))}, indent=1, ensure_ascii=False) + "\n")
+        return path
+
+
+def cell(row: Row, root: Path) -> str:
+    """Our cell of ``row`` from the outputs under ``root`` only (no cache)."""
+    t = Table("", "", "", "", [row])
+    return Results(root, use_cache=False).cell(t, row)
 
 
 def table_steps(t: Table) -> list[str]:
@@ -955,51 +1086,64 @@ def table_steps(t: Table) -> list[str]:
     return names
 
 
-def render_table(t: Table, root: Path) -> list[str]:
+def render_figure(t: Table, results: Results) -> list[str]:
+    root = results.root
+    path = t.figure(root)
+    if path is not None:
+        return ["", f"![{t.title}]({path.relative_to(root / 'docs')})"]
+    kept = root / "docs" / t.figure_png
+    if t.figure_png and kept.is_file() and all(results.state(n) for n in table_steps(t)):
+        return ["", f"![{t.title}]({t.figure_png}) (drawn from the cached runs' outputs)"]
+    return ["", "Figure: not run (made from the outputs of the steps below)."]
+
+
+def render_table(t: Table, root: Path, results: Results | None = None) -> list[str]:
+    results = results or Results(root, use_cache=False)
     lines = [f"## {t.source}: {t.title}", "", f"Cells: {t.cells}.", "", "| row | seed | tablesim | command |",
              "|---|---|---|---|"]
     for r in t.rows:
         cmd = f"`{r.step}`" if r.step else "—"  # the reason is listed under Commands
-        lines.append(f"| {r.label} | {r.seed or '—'} | {cell(r, root)} | {cmd} |")
+        lines.append(f"| {r.label} | {r.seed or '—'} | {results.cell(t, r)} | {cmd} |")
     if t.figure is not None:
-        path = t.figure(root)
-        if path is None:
-            lines += ["", "Figure: not run (made from the outputs of the steps below)."]
-        else:
-            lines += ["", f"![{t.title}]({path.relative_to(root / 'docs')})"]
+        lines += render_figure(t, results)
     lines += ["", "Differences that matter:", ""] + [f"- {n}" for n in t.notes]
-    done = [n for n in t.misses if (root / STEPS[n].out / "instances.csv").is_file()]
-    if done:
-        from report_segmenter import errors_summary
-
+    misses = [(n, results.misses(n)) for n in t.misses]
+    if any(text for _, text in misses):
         lines += ["", "Misses and wrong classes (instances.csv):", ""]
-        lines += [f"- `{n}`: {errors_summary(str(root / STEPS[n].out))}" for n in done]
+        lines += [f"- `{n}`: {text}" for n, text in misses if text]
     lines += ["", "Commands:", ""]
     for name in table_steps(t):
-        s = STEPS[name]
-        state = "done" if is_done(s, root) else f"not run, about {s.minutes:g} min here"
-        lines.append(f"- `{name}` ({state}): `{s.command}`")
+        s, state = STEPS[name], results.state(name)
+        if state is None:
+            note = f"not run, about {s.minutes:g} min here"
+        elif name == "augment":
+            note = "read from the code"
+        else:
+            note = ("done" if state == "live" else f"cached in {CACHE}") + f"; {results.provenance(name)}"
+        lines.append(f"- `{name}` ({note}): `{s.command}`")
     missing = [r.why_not for r in t.rows if r.step is None]
     for why in dict.fromkeys(missing):
         lines.append(f"- cannot be repeated here: {why}.")
     return lines + [""]
 
 
-def document(root: Path = ROOT) -> str:
-    from bench_render import machine
-
+def document(root: Path = ROOT, results: Results | None = None) -> str:
+    results = results or Results(root)
     lines = ["# Reproduction: the seeds' tables beside tablesim's", "",
-             f"Written by `python tools/reproduce.py` from the outputs of the commands listed under each table (run "
-             f"the missing ones with `--run`), on {machine()}. Seeds: the {THESIS} and the {PAPER}; their numbers "
-             "are transcribed in tools/reproduce.py (`THESIS_TABLES`, `PAPER_TABLES`, `SEED_TEXT`). A cell is "
-             f"ours only when its command's output exists; otherwise it reads \"{NOT_RUN}\". Each table ends with "
-             "the differences in method or data that matter when reading the two columns side by side.", ""]
-    todo = [n for n in STEPS if not is_done(STEPS[n], root)]
+             "Written by `python tools/reproduce.py` from the outputs of the commands listed under each table (run "
+             f"the missing ones with `--run`). Seeds: the {THESIS} and the {PAPER}; their numbers are transcribed in "
+             "tools/reproduce.py (`THESIS_TABLES`, `PAPER_TABLES`, `SEED_TEXT`). A cell is ours only when its "
+             f"command's output exists, or when `{CACHE}` holds what that output gave (the same commands, the same "
+             f"committed checkpoint); otherwise it reads \"{NOT_RUN}\". Under each table every step names the code "
+             "version (the last commit that changed src/ or assets/), the machine, the date and the run time that "
+             "made it. Each table ends with the differences in method or data that matter when reading the two "
+             "columns side by side.", ""]
+    todo = [n for n in STEPS if results.state(n) is None]
     if todo:
         lines += [f"Not run yet: {len(todo)} steps, about {sum(STEPS[n].minutes for n in todo):.0f} min here "
                   "(`python tools/reproduce.py --list`).", ""]
     for t in tables():
-        lines += render_table(t, root)
+        lines += render_table(t, root, results)
     return "\n".join(lines).rstrip() + "\n"
 
 
@@ -1008,6 +1152,9 @@ def document(root: Path = ROOT) -> str:
 
 
 def run_step(name: str, root: Path = ROOT) -> None:
+    """Runs step ``name`` unless its output exists; on success writes its provenance (``PROVENANCE``)."""
+    from bench_render import machine
+
     step = STEPS[name]
     if is_done(step, root):
         print(f"skip (exists): {step.command}")
@@ -1015,9 +1162,24 @@ def run_step(name: str, root: Path = ROOT) -> None:
     argv = list(step.argv)
     argv[0] = str(Path(sys.executable).parent / "tablesim") if argv[0] == "tablesim" else sys.executable
     print(f"run: {step.command}", flush=True)
-    t0 = time.perf_counter()
+    code, t0 = code_version(root), time.perf_counter()
     subprocess.run(argv, check=True, cwd=root)
-    print(f"  {time.perf_counter() - t0:.0f} s", flush=True)
+    seconds = time.perf_counter() - t0
+    prov = root / PROVENANCE / f"{name}.json"
+    prov.parent.mkdir(parents=True, exist_ok=True)
+    prov.write_text(json.dumps({"command": step.command, "code": code, "machine": machine(), "seconds": seconds,
+                                "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, indent=1) + "\n")
+    print(f"  {seconds:.0f} s", flush=True)
+
+
+def to_run(names: list[str], results: Results) -> list[str]:
+    """The steps among ``names`` that neither an output nor the cache answers, each after the steps it needs
+    (whose outputs must exist to run it, cached or not)."""
+    out: list[str] = []
+    for n in names:
+        if results.state(n) is None:
+            out += [m for m in chain(n) if m not in out and not is_done(STEPS[m], results.root)]
+    return out
 
 
 def unlabelled(data: str, split: str, out: str) -> Path:
@@ -1057,6 +1219,8 @@ def main(argv=None) -> int:
     ap.add_argument("--run", action="store_true", help="run the missing steps first (skip existing outputs)")
     ap.add_argument("--only", default=None, help="comma-separated table keys for --run/--list, e.g. 4.3,T1")
     ap.add_argument("--list", action="store_true", help="print the steps, their state and estimated minutes")
+    ap.add_argument("--no-cache", action="store_true", help=f"ignore {CACHE}: run (with --run) and show only "
+                    "what the outputs under data/ give")
     ap.add_argument("--unlabelled", metavar="DATA", help="(a step) the paper's DoN / Euclidean rows on DATA")
     ap.add_argument("--split", default="test")
     ap.add_argument("--out", default=None)
@@ -1076,16 +1240,17 @@ def main(argv=None) -> int:
     names: list[str] = []
     for t in chosen:
         names += [n for n in table_steps(t) if n not in names]
+    known = Results(ROOT, use_cache=not args.no_cache)
     if args.list:
         for n in names:
-            s = STEPS[n]
-            print(f"{'done' if is_done(s) else f'{s.minutes:g} min':>8}  {n}: {s.command}")
+            print(f"{known.state(n) or f'{STEPS[n].minutes:g} min':>8}  {n}: {STEPS[n].command}")
         return 0
     if args.run:
-        for n in names:
+        for n in to_run(names, known):
             run_step(n)
-    DOC.write_text(document())
-    print(f"wrote {DOC}")
+    results = Results(ROOT, use_cache=not args.no_cache)
+    DOC.write_text(document(ROOT, results))
+    print(f"wrote {DOC} and {results.save()}")
     return 0
 
 
