@@ -29,6 +29,7 @@ import csv
 import hashlib
 import json
 import math
+import os
 import shlex
 import subprocess
 import sys
@@ -572,7 +573,8 @@ def table_42() -> Table:
                      "heavy` and training4 has no counterpart.",
                      "The thesis does not say which AP it reports; matterport Mask R-CNN's `compute_ap` is AP at IoU "
                      "0.5, so ours is COCO AP50.",
-                     "The medium row is the shipped checkpoint; the flip and heavy rows need two 70-minute trainings."))
+                     "The medium row is the shipped checkpoint; the flip and heavy rows are trainings of their own "
+                     "(the same data, seed and epochs, about 70 minutes each here)."))
 
 
 T43_STAGES = {"mask_pose": ("mask", 0), "mesh_pose": ("mesh", 1), "particle@1s": ("particle 1s", 3),
@@ -815,10 +817,10 @@ def table_timing() -> Table:
             Row("whole per image (segment + refine + mask pose)", seed["total"][0], "p_learned_don", total_time),
             Row("(tablesim only) GrabCut refinement per image", "", "p_learned_grabcut", timing("refine"))]
     return Table("timing", "Time per image", "paper Section 5 (Discussion)", "mean time per 640x480 image", rows,
-                 notes=("Paper: Intel i5 9th gen + GTX 1650 GPU; ours: the CPU named at the top (no GPU), torch with "
-                        "2 threads; report.json `timing` (`mean_s`, the first image's model loading included). A "
-                        "run that shared the CPU (the first filling of this file did: load average 10-16 on 2 "
-                        "cores) gives upper bounds; docs/benchmarks.md times the same stages on a quieter machine.",))
+                 notes=("Paper: Intel i5 9th gen + GTX 1650 GPU; ours: the CPU named under Commands (no GPU), torch "
+                        "with 2 threads; report.json `timing` (`mean_s`, the first image's model loading included). "
+                        "A run that shared the CPU gives upper bounds: the load average before and after each run "
+                        f"is in {CACHE}; docs/benchmarks.md times the same stages on a quiet machine.",))
 
 
 def object_box(root: Path, data: str, split: str, image_id: int, pad: int = 30,
@@ -1162,13 +1164,14 @@ def run_step(name: str, root: Path = ROOT) -> None:
     argv = list(step.argv)
     argv[0] = str(Path(sys.executable).parent / "tablesim") if argv[0] == "tablesim" else sys.executable
     print(f"run: {step.command}", flush=True)
-    code, t0 = code_version(root), time.perf_counter()
+    code, load, t0 = code_version(root), os.getloadavg()[0], time.perf_counter()
     subprocess.run(argv, check=True, cwd=root)
     seconds = time.perf_counter() - t0
     prov = root / PROVENANCE / f"{name}.json"
     prov.parent.mkdir(parents=True, exist_ok=True)
     prov.write_text(json.dumps({"command": step.command, "code": code, "machine": machine(), "seconds": seconds,
-                                "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, indent=1) + "\n")
+                                "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                                "load_average": [round(load, 2), round(os.getloadavg()[0], 2)]}, indent=1) + "\n")
     print(f"  {seconds:.0f} s", flush=True)
 
 
