@@ -278,3 +278,18 @@ def test_run_step_records_the_code_version_machine_and_time(tmp_path, monkeypatc
     assert prov["command"] == rp.STEPS["toy"].command and prov["code"] == "unknown"  # tmp_path is no git checkout
     assert prov["seconds"] > 0 and "cores" in prov["machine"]
     assert rp.Results(tmp_path).provenance("toy").startswith("code unknown, ")
+
+
+def test_the_visibility_breakdown_counts_misses_and_wrong_classes_per_bin(tmp_path):
+    from report_segmenter import by_visibility, errors_summary
+
+    rows = [("cube", "cube", True, 1.0), ("cube", "box_small", True, 1.0), ("cube", "", False, 0.95),
+            ("cup", "", False, 0.2), ("cup", "cup", True, 0.5), ("jug", "cup", True, 2 / 3)]
+    with open(tmp_path / "instances.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, ["stage", "label", "predicted", "detected", "visib_fract"])
+        w.writeheader()
+        w.writerows([{"stage": "segmentation", "label": a, "predicted": b, "detected": d, "visib_fract": v}
+                     for a, b, d, v in rows])
+        w.writerow({"stage": "mask_pose", "label": "cube", "predicted": "cube", "detected": False, "visib_fract": 1})
+    assert by_visibility(str(tmp_path)) == [(1, 1, 0), (1, 0, 0), (1, 0, 1), (3, 1, 1)]
+    assert errors_summary(str(tmp_path)).startswith("2 missed (1 of them under 67% visible); 2 wrong")

@@ -61,6 +61,11 @@ def main(argv=None) -> int:
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
     lines += ["", "Misses and wrong classes (from each run's instances.csv):", ""]
     lines += [f"- {name}: {errors_summary(folder)}" for name, folder, _ in runs]
+    lines += ["", "By visible fraction of the object (objects / missed / wrong class):", "",
+              "| run | " + " | ".join(f"{a:.2f}-{b:.2f}" for a, b in VISIBILITY_BINS) + " |",
+              "|---|" + "---:|" * len(VISIBILITY_BINS)]
+    lines += [f"| {name} | " + " | ".join(f"{n} / {m} / {w}" for n, m, w in by_visibility(folder)) + " |"
+              for name, folder, _ in runs]
     lines += ["", "Commands:", ""] + [f"- {name}: `{evaluate_command(r, folder)}`" for name, folder, r in runs]
     for note in args.note:
         lines += ["", note]
@@ -68,10 +73,31 @@ def main(argv=None) -> int:
     return publish(text, args.write)
 
 
+#: visible-fraction bins (BOP's visib_fract) of the breakdown; the last one closed at 1
+VISIBILITY_BINS = ((0.0, 0.3), (0.3, 2 / 3), (2 / 3, 0.9), (0.9, 1.0))
+
+
+def segmentation_rows(folder: str) -> list[dict]:
+    return [r for r in csv.DictReader(open(Path(folder) / "instances.csv")) if r["stage"] == "segmentation"]
+
+
+def by_visibility(folder: str) -> list[tuple[int, int, int]]:
+    """Per ``VISIBILITY_BINS`` bin: (visible objects, missed, detected with the wrong class) of a run."""
+    out = []
+    rows = segmentation_rows(folder)
+    for k, (lo, hi) in enumerate(VISIBILITY_BINS):
+        last = k == len(VISIBILITY_BINS) - 1
+        sel = [r for r in rows if lo <= float(r["visib_fract"]) < hi or (last and float(r["visib_fract"]) == hi)]
+        missed = sum(r["detected"] != "True" for r in sel)
+        wrong = sum(r["detected"] == "True" and r.get("predicted") not in ("", None, r["label"]) for r in sel)
+        out.append((len(sel), missed, wrong))
+    return out
+
+
 def errors_summary(folder: str, top: int = 4, visible: float = 2 / 3) -> str:
     """One line on a run's segmentation rows: the misses (and how many of them are under ``visible`` of their
     area visible) and the most frequent wrong classes (true -> predicted)."""
-    rows = [r for r in csv.DictReader(open(Path(folder) / "instances.csv")) if r["stage"] == "segmentation"]
+    rows = segmentation_rows(folder)
     if not rows or "predicted" not in rows[0]:
         return "instances.csv has no predicted classes (written by an older tablesim); evaluate again"
     missed = [r for r in rows if r["detected"] != "True"]
