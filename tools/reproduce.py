@@ -611,7 +611,11 @@ def table_43() -> Table:
                      "`t_auc` / `r_auc` of report.json, the same definition.",
                      "The thesis' sphere R is 97 where it should be 100 (its sampled point clouds); ours scores the "
                      "sphere's rotation as fully symmetric.",
-                     "Objects do not move in the first 3 s in both (the static protocol)."), misses=("t43",))
+                     "Objects do not move in the first 3 s in both (the static protocol).",
+                     "Our trackers start from `mesh_pose`; with the objects still they can hold that pose but "
+                     "hardly better it, so their rows sit at or just under the mesh rows. The thesis' DBOT trackers "
+                     "started from a weaker CPD pose and improved on it (mesh mean 88.5, particle 92.9 / 93.6 "
+                     "after 1 / 3 s)."), misses=("t43",))
 
 
 def table_44() -> Table:
@@ -881,7 +885,11 @@ def table_fig3() -> Table:
                      "Paper: GrabCut (the Mask R-CNN + GrabCut method of its ref. 13) is limited by the low "
                      "resolution and contrast of the Kinect image and denies regions near the border. Ours: "
                      "`--refine grabcut` (cv2.grabCut from each mask's bands) beside `--refine don` on the same masks; "
-                     "the picture shows the first scene (learned masks, GrabCut, DoN).",),
+                     "the picture shows the first scene (learned masks, GrabCut, DoN).",
+                     "Here GrabCut scores above DoN on both kinds of masks, the opposite of the paper's reading: "
+                     "our images are rendered with sharp colour edges between unique hues, which is what GrabCut's "
+                     "colour model needs, where the paper's Kinect V1 images had low resolution and contrast; DoN "
+                     "reads the depth, which `--noise kinect` gives a Kinect V1's noise model.",),
                  figure=lambda root: montage(root, [("p_learned_none", "learned"),
                                                     ("p_learned_grabcut", "learned + grabcut"),
                                                     ("p_learned_don", "learned + don")], FIG3,
