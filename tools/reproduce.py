@@ -574,7 +574,11 @@ def table_42() -> Table:
                      "The thesis does not say which AP it reports; matterport Mask R-CNN's `compute_ap` is AP at IoU "
                      "0.5, so ours is COCO AP50.",
                      "The medium row is the shipped checkpoint; the flip and heavy rows are trainings of their own "
-                     "(the same data, seed and epochs, about 70 minutes each here)."))
+                     "(the same data, seed and epochs, about 70 minutes each here).",
+                     "Test-time augmentation also reaches our second stage, the instance classifier, which reads an "
+                     "object's pixel size against its depth: the geometric warps of medium and heavy break that "
+                     "relation (Table 4.1's note), so ours loses more to medium test images than the thesis' "
+                     "Mask R-CNN, which reads the RGB image alone (Section 3.3)."))
 
 
 T43_STAGES = {"mask_pose": ("mask", 0), "mesh_pose": ("mesh", 1), "particle@1s": ("particle 1s", 3),
@@ -633,7 +637,9 @@ def table_44() -> Table:
                      "ray (the same for objects near the image centre). `mask` here is the plain centroid (`--pose "
                      "mask`, no class bias), as in the thesis; `mesh_pose` fits the whole model, so its bias is small "
                      "to begin with and the offset mostly moves it off.",
-                     "Blank seed cells: the thesis did not run them; ours are measured anyway."))
+                     "Blank seed cells: the thesis did not run them; ours are measured anyway.",
+                 "The plain centroid of the visible surface lies in front of the object's centre by up to its "
+                 "radius, so in both the mask rows gain from a positive offset of about 1.5-2 cm."))
 
 
 T45_NETWORKS = (("40 epochs", "shipped", "ours: shipped segmenter (15 epochs, 1890 images)"),
