@@ -293,3 +293,15 @@ def test_the_visibility_breakdown_counts_misses_and_wrong_classes_per_bin(tmp_pa
         w.writerow({"stage": "mask_pose", "label": "cube", "predicted": "cube", "detected": False, "visib_fract": 1})
     assert by_visibility(str(tmp_path)) == [(1, 1, 0), (1, 0, 0), (1, 0, 1), (3, 1, 1)]
     assert errors_summary(str(tmp_path)).startswith("2 missed (1 of them under 67% visible); 2 wrong")
+
+
+def test_an_interrupted_training_step_resumes(tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr(rp.subprocess, "run", lambda argv, **kw: calls.append(argv))
+    monkeypatch.setattr(rp, "code_version", lambda root: "abc1234")
+    step = rp.STEPS["seg_ld20"]
+    (tmp_path / step.out).parent.mkdir(parents=True)
+    (tmp_path / step.out).write_bytes(b"epoch 3")  # the checkpoint of an unfinished run, no classifier record
+    rp.run_step("seg_ld20", tmp_path)
+    assert calls[0][-1] == "--resume" and calls[0][1:-1] == list(step.argv[1:])
+    assert json.loads((tmp_path / rp.PROVENANCE / "seg_ld20.json").read_text())["resumed"] is True

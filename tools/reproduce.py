@@ -1168,7 +1168,9 @@ def document(root: Path = ROOT, results: Results | None = None) -> str:
 
 
 def run_step(name: str, root: Path = ROOT) -> None:
-    """Runs step ``name`` unless its output exists; on success writes its provenance (``PROVENANCE``)."""
+    """Runs step ``name`` unless its output exists (a training whose checkpoint exists without its classifier
+    record was interrupted: it goes on with ``--resume`` from its last saved epoch); on success writes its
+    provenance (``PROVENANCE``; ``seconds`` then counts this run only)."""
     from bench_render import machine
 
     step = STEPS[name]
@@ -1177,7 +1179,10 @@ def run_step(name: str, root: Path = ROOT) -> None:
         return
     argv = list(step.argv)
     argv[0] = str(Path(sys.executable).parent / "tablesim") if argv[0] == "tablesim" else sys.executable
-    print(f"run: {step.command}", flush=True)
+    resumed = argv[1] == "train" and (root / step.out).exists()  # an interrupted training: its last epoch saved
+    if resumed:
+        argv.append("--resume")
+    print(f"run: {step.command}{' --resume' if resumed else ''}", flush=True)
     code, load, t0 = code_version(root), os.getloadavg()[0], time.perf_counter()
     subprocess.run(argv, check=True, cwd=root)
     seconds = time.perf_counter() - t0
@@ -1185,7 +1190,8 @@ def run_step(name: str, root: Path = ROOT) -> None:
     prov.parent.mkdir(parents=True, exist_ok=True)
     prov.write_text(json.dumps({"command": step.command, "code": code, "machine": machine(), "seconds": seconds,
                                 "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                                "load_average": [round(load, 2), round(os.getloadavg()[0], 2)]}, indent=1) + "\n")
+                                "load_average": [round(load, 2), round(os.getloadavg()[0], 2)],
+                                "resumed": resumed}, indent=1) + "\n")
     print(f"  {seconds:.0f} s", flush=True)
 
 
