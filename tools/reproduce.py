@@ -203,7 +203,8 @@ def seed_rates() -> list[tuple[str, str]]:
 class Step:
     """One command: ``argv`` (starting with ``tablesim`` or ``python``), the folder or file it writes (``out``),
     the path whose existence marks it done (``done``), and a rough guess of its run time on the benchmarks'
-    2-core CPU (``minutes``: trainings from the README's times, evaluations from runs on that CPU under load)."""
+    2-core CPU (``minutes``: the full trainings from the README's times, the rest as measured on an AMD EPYC
+    2-core machine on 2026-12-16)."""
 
     argv: tuple[str, ...]
     out: str
@@ -239,8 +240,8 @@ LEARNED = ("--segmenter", "learned")
 
 STEPS: dict[str, Step] = {
     # datasets
-    "thesis_test": generate(THESIS_TEST, "thesis", 200, 202, "test=1", minutes=1.5),
-    "lowdata_train": generate(LOWDATA_TRAIN, "thesis", 107, 103, "train=0.85,val=0.15", minutes=1),
+    "thesis_test": generate(THESIS_TEST, "thesis", 200, 202, "test=1", minutes=1),
+    "lowdata_train": generate(LOWDATA_TRAIN, "thesis", 107, 103, "train=0.85,val=0.15", minutes=0.5),
     "segA": generate("data/segA", "clutter", 1400, 101, "train=0.9,val=0.1", minutes=8),
     "segB": generate("data/segB", "thesis", 700, 102, "train=0.9,val=0.1", "--noise", "kinect", minutes=3),
     "grasp4_test": generate(GRASP4_TEST, "grasp4", 50, 204, "test=1", "--noise", "kinect", minutes=0.5),
@@ -252,37 +253,37 @@ STEPS: dict[str, Step] = {
     "seg_30ep": train("data/repro/seg_30ep.pt", SEG_DATA, "--epochs", "30", "--augment", "medium", "--seed", "0",
                       "--classifier-epochs", "24", minutes=125),
     "seg_ld20": train("data/lowdata/seg_finetune.pt", (LOWDATA_TRAIN,), "--epochs", "8", "--augment", "medium",
-                      "--classifier-epochs", "12", "--seed", "0", "--init", SHIPPED, "--lr", "0.001", minutes=15),
+                      "--classifier-epochs", "12", "--seed", "0", "--init", SHIPPED, "--lr", "0.001", minutes=3),
     "seg_ld40": train("data/repro/seg_ld40.pt", (LOWDATA_TRAIN,), "--epochs", "40", "--augment", "medium",
-                      "--classifier-epochs", "12", "--seed", "0", "--init", SHIPPED, "--lr", "0.001", minutes=25),
+                      "--classifier-epochs", "12", "--seed", "0", "--init", SHIPPED, "--lr", "0.001", minutes=12),
     # thesis evaluations on the 200 thesis test scenes
     "t43": evaluate("data/repro/t43", THESIS_TEST, *LEARNED, "--pose", "mask,mesh", "--tracker", "particle,gaussian",
-                    "--limit", "100", minutes=15),
+                    "--limit", "100", minutes=10),
     "t44": evaluate("data/repro/t44", THESIS_TEST, *LEARNED, "--pose", "mask,mesh",
-                    "--offset=-0.01,-0.005,0,0.015,0.02,0.03", minutes=15),  # "=": the value starts with "-"
+                    "--offset=-0.01,-0.005,0,0.015,0.02,0.03", minutes=18),  # "=": the value starts with "-"
     "shipped": evaluate("data/lowdata/eval_init", THESIS_TEST, *LEARNED, "--checkpoint", SHIPPED, "--pose",
-                        "mask,mesh", minutes=8),
+                        "mask,mesh", minutes=4),
     "e30ep": evaluate("data/repro/t45_30ep", THESIS_TEST, *LEARNED, "--checkpoint", "data/repro/seg_30ep.pt",
-                      "--pose", "mask,mesh", minutes=8),
+                      "--pose", "mask,mesh", minutes=4),
     "ld20": evaluate("data/lowdata/eval_finetune", THESIS_TEST, *LEARNED, "--checkpoint",
-                     "data/lowdata/seg_finetune.pt", "--pose", "mask,mesh", minutes=8),
+                     "data/lowdata/seg_finetune.pt", "--pose", "mask,mesh", minutes=4),
     "ld40": evaluate("data/repro/t45_ld40", THESIS_TEST, *LEARNED, "--checkpoint", "data/repro/seg_ld40.pt",
-                     "--pose", "mask,mesh", minutes=8),
+                     "--pose", "mask,mesh", minutes=4),
     "noise": evaluate("data/repro/t45_noise", THESIS_TEST, *LEARNED, "--pose", "mask,mesh", "--noise", "thesis",
-                      minutes=8),
+                      minutes=5),
     "noise_heavy": evaluate("data/repro/t45_noise_heavy", THESIS_TEST, *LEARNED, "--pose", "mask,mesh", "--noise",
-                            "heavy", minutes=8),
+                            "heavy", minutes=5),
     **{f"t42_{tr}_{te}": evaluate(f"data/repro/t42_{tr}_{te}", THESIS_TEST, *LEARNED, "--checkpoint", ckpt,
-                                  "--augment", te, minutes=3)
+                                  "--augment", te, minutes=1)
        for tr, ckpt in (("flip", "data/repro/seg_flip.pt"), ("medium", SHIPPED), ("heavy", "data/repro/seg_heavy.pt"))
        for te in ("none", "medium", "heavy") if (tr, te) != ("medium", "none")},  # that one is "shipped"
     # paper evaluations on 50 scenes of its four classes, close together (Kinect-like depth noise)
     **{f"p_{seg}_{ref}": evaluate(f"data/repro/p_{seg}_{ref}", GRASP4_TEST, "--segmenter", seg, "--refine", ref,
-                                  "--pose", "mask", "--overlays", "4", minutes=2 if seg == "learned" else 1)
+                                  "--pose", "mask", "--overlays", "4", minutes=0.5)
        for seg in ("learned", "degraded") for ref in ("none", "don", "grabcut")},
     "p_unlabelled": Step(("python", "tools/reproduce.py", "--unlabelled", GRASP4_TEST, "--out",
                           "data/repro/p_unlabelled"), "data/repro/p_unlabelled", "data/repro/p_unlabelled/report.json",
-                         1),
+                         0.5),
 }
 
 #: the steps each step needs first (datasets, checkpoints)
@@ -829,8 +830,9 @@ def table_timing() -> Table:
     return Table("timing", "Time per image", "paper Section 5 (Discussion)", "mean time per 640x480 image", rows,
                  notes=("Paper: Intel i5 9th gen + GTX 1650 GPU; ours: the CPU named under Commands (no GPU), torch "
                         "with 2 threads; report.json `timing` (`mean_s`, the first image's model loading included). "
-                        "A run that shared the CPU gives upper bounds: the load average before and after each run "
-                        f"is in {CACHE}; docs/benchmarks.md times the same stages on a quiet machine.",))
+                        "A run that shared the CPU gives upper bounds (the load average before and after a run is in "
+                        f"{CACHE} where it was recorded); docs/benchmarks.md times the same stages on a quiet "
+                        "machine.",))
 
 
 def object_box(root: Path, data: str, split: str, image_id: int, pad: int = 30,
