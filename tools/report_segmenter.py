@@ -78,7 +78,14 @@ VISIBILITY_BINS = ((0.0, 0.3), (0.3, 2 / 3), (2 / 3, 0.9), (0.9, 1.0))
 
 
 def segmentation_rows(folder: str) -> list[dict]:
-    return [r for r in csv.DictReader(open(Path(folder) / "instances.csv")) if r["stage"] == "segmentation"]
+    """The segmentation rows of a run's instances.csv (one per visible object)."""
+    with open(Path(folder) / "instances.csv") as f:
+        return [r for r in csv.DictReader(f) if r["stage"] == "segmentation"]
+
+
+def wrong_class(row: dict) -> bool:
+    """A matched object given another class (``predicted`` is empty where nothing matched it)."""
+    return row.get("predicted") not in ("", None, row["label"])
 
 
 def by_visibility(folder: str) -> list[tuple[int, int, int]]:
@@ -89,7 +96,7 @@ def by_visibility(folder: str) -> list[tuple[int, int, int]]:
         last = k == len(VISIBILITY_BINS) - 1
         sel = [r for r in rows if lo <= float(r["visib_fract"]) < hi or (last and float(r["visib_fract"]) == hi)]
         missed = sum(r["detected"] != "True" for r in sel)
-        wrong = sum(r["detected"] == "True" and r.get("predicted") not in ("", None, r["label"]) for r in sel)
+        wrong = sum(map(wrong_class, sel))
         out.append((len(sel), missed, wrong))
     return out
 
@@ -102,7 +109,7 @@ def errors_summary(folder: str, top: int = 4, visible: float = 2 / 3) -> str:
         return "instances.csv has no predicted classes (written by an older tablesim); evaluate again"
     missed = [r for r in rows if r["detected"] != "True"]
     hidden = sum(float(r["visib_fract"]) < visible for r in missed)
-    wrong = Counter((r["label"], r["predicted"]) for r in rows if r["predicted"] not in ("", r["label"]))
+    wrong = Counter((r["label"], r["predicted"]) for r in rows if wrong_class(r))
     pairs = ", ".join(f"{a} -> {b} x{n}" for (a, b), n in wrong.most_common(top))
     return (f"{len(missed)} missed ({hidden} of them under {visible:.0%} visible); {sum(wrong.values())} wrong"
             + (f", most often {pairs}" if pairs else ""))

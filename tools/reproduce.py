@@ -48,6 +48,7 @@ PROVENANCE = "data/repro/provenance"  # per step: <name>.json, written by run_st
 THESIS = "thesis (seed 001, Schaefer, *Advanced Object Localization Pipeline for Robot Manipulation*)"
 PAPER = "paper (seed 000, Hoang & Tran, Appl. Sci. 2021, 11, 4248)"
 NOT_RUN = "not run"
+CANNOT = "cannot be repeated here"
 CLASSES = ("cube", "sphere", "lego_toy", "teapot", "cup", "jug", "bowl")
 #: the paper's four classes and ours that stand for them (our boxes differ in size; colours are random per scene)
 PAPER_CLASSES = {"cup": "cup", "blue box": "box", "cylinder": "cylinder", "white box": "box_small"}
@@ -405,9 +406,9 @@ def lowdata_counts(cls: str) -> Callable[[Path], str]:
 
 def instance_ious(folder: Path, cls: str, n: int = 50) -> list[float]:
     """The segmentation IoU of the first ``n`` visible objects of class ``cls`` (0 where missed), image order."""
-    with open(folder / "instances.csv") as f:
-        rows = [r for r in csv.DictReader(f) if r["stage"] == "segmentation" and r["label"] == cls]
-    return [float(r["iou"] or 0.0) for r in rows][:n]
+    from report_segmenter import segmentation_rows
+
+    return [float(r["iou"] or 0.0) for r in segmentation_rows(str(folder)) if r["label"] == cls][:n]
 
 
 def above(cls: str, threshold: float = 0.9) -> Callable[[Path], str]:
@@ -1022,9 +1023,13 @@ class Results:
         path = root / CACHE
         self.cache: dict = json.loads(path.read_text())["steps"] if use_cache and path.is_file() else {}
         self.live: dict[str, dict] = {}
+        self._identities: dict[str, dict] = {}  # per step, computed once (it hashes the checkpoint)
 
     def _identity(self, name: str) -> dict:
-        return {"chain": [STEPS[n].command for n in chain(name)], "inputs": step_inputs(name, self.root)}
+        if name not in self._identities:
+            self._identities[name] = {"chain": [STEPS[n].command for n in chain(name)],
+                                      "inputs": step_inputs(name, self.root)}
+        return self._identities[name]
 
     def cached(self, name: str) -> dict | None:
         entry = self.cache.get(name)
@@ -1033,7 +1038,7 @@ class Results:
         return entry
 
     def state(self, name: str) -> str | None:
-        if name == "augment" or is_done(STEPS[name], self.root):
+        if is_done(STEPS[name], self.root):  # "augment" too: its output is the code
             return "live"
         return "cached" if self.cached(name) is not None else None
 
@@ -1050,7 +1055,7 @@ class Results:
 
     def cell(self, t: Table, row: Row) -> str:
         if row.step is None:
-            return "cannot be repeated here"
+            return CANNOT
         value = live_cell(row, self.root)
         if value is not None:
             if row.step != "augment" and not value.startswith("unreadable output"):
@@ -1093,8 +1098,10 @@ class Results:
 
 def cell(row: Row, root: Path) -> str:
     """Our cell of ``row`` from the outputs under ``root`` only (no cache)."""
-    t = Table("", "", "", "", [row])
-    return Results(root, use_cache=False).cell(t, row)
+    if row.step is None:
+        return CANNOT
+    value = live_cell(row, root)
+    return NOT_RUN if value is None else value
 
 
 def table_steps(t: Table) -> list[str]:
