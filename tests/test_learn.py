@@ -616,3 +616,78 @@ def test_training_catalog_of_one_or_several_datasets(tmp_path):
     builtin = load_catalog()
     assert training_catalog(str(a)) is builtin  # no manifest: the built-in catalog
     assert training_catalog([str(a), str(b)]) is builtin  # the CLI passes --data as a list
+
+
+def test_a_zoom_dataset_reads_each_image_around_its_objects(dataset):
+    """Zoom views: the objects' window at up to ``fine_scale`` (2 network px per frame px here), each object's
+    pose projected with the view's intrinsics onto its own pixels, and training windows at seeded random scales."""
+    from tablesim.dataset.reader import DatasetReader
+
+    zoom = ModelConfig(width=RES[0], height=RES[1], zoom=True, fine_scale=2.0, view_margin=4, train_scales=(0.5, 2.0))
+    ds = SegmentationDataset(dataset, "train", RES, "none", zoom=zoom)
+    plain = SegmentationDataset(dataset, "train", RES, "none")
+    split = DatasetReader(dataset).split("train")
+    checked = 0
+    for k in range(len(ds)):
+        rgb, depth, inst, classes = ds.load(k)
+        assert rgb.shape == (RES[1], RES[0], 3) and inst.shape == (RES[1], RES[0])
+        view = ds.view(k)
+        _, _, frame_inst, _ = plain.load(k)
+        assert view.scale >= 1.0 - 1e-9  # never coarser than the whole frame: the objects fit at 1:1 or more
+        fx, fy, cx, cy = ds.intrinsics(k)
+        for g in split[k].gts:
+            n_frame = int((frame_inst == g.instance_id).sum())
+            if g.visib_fract < 0.8 or n_frame < 20:
+                continue
+            X, Y, Z = g.T_cam_obj[:3, 3]
+            u, v = fx * X / Z + cx, fy * Y / Z + cy
+            ys, xs = np.nonzero(inst == g.instance_id)
+            assert xs.min() - 2 <= u <= xs.max() + 2 and ys.min() - 2 <= v <= ys.max() + 2
+            assert len(ys) == pytest.approx(n_frame * view.scale**2, rel=0.35)  # area grows with the scale
+            checked += 1
+    assert checked >= 5
+    ds.set_epoch(0)
+    first = [ds.view(k, np.random.default_rng(k)) for k in range(len(ds))]
+    x, y = ds[1], SegmentationDataset(dataset, "train", RES, "none", zoom=zoom)[1]
+    assert all(torch.equal(x[k], y[k]) for k in x)
+    assert len({round(v.scale, 3) for v in first}) > 1
+
+
+def test_a_zoom_segmenter_finds_the_objects_coarsely_and_reads_them_magnified(dataset, tmp_path, monkeypatch):
+    """Two passes: the coarse one over the whole frame, the fine one over the found objects' window at the
+    checkpoint's fine scale; masks come back at the frame's resolution where the object is; no object, no pass 2."""
+    import tablesim.learn.model as M
+    from tablesim.perception.learned import LearnedSegmenter
+
+    out = tmp_path / "zoom.pt"
+    train(_cfg(dataset, out, limit=4, val_limit=2, max_steps=1,
+               model={**TINY, "zoom": True, "fine_scale": 2.0, "view_margin": 4}), log=lambda *_: None)
+    seg = LearnedSegmenter(out)
+    assert seg.config.zoom and seg.config.fine_scale == 2.0
+    calls = []
+
+    def red_square_heads(net, rgb, depth, device="cpu", intrinsics=None):  # a perfect network for red squares
+        calls.append(rgb.shape[:2])
+        h, w = depth.shape
+        red = torch.from_numpy((rgb[..., 0] > 200) & (rgb[..., 1] < 60))
+        sem = torch.zeros(seg.config.num_classes + 1, h, w)
+        sem[0], sem[3] = (~red).float(), red.float()
+        centre, offset = torch.zeros(h, w), torch.zeros(2, h, w)
+        if red.any():
+            ys, xs = torch.nonzero(red, as_tuple=True)
+            cy, cx = int(ys.float().mean().round()), int(xs.float().mean().round())
+            centre[cy, cx] = 1.0
+            offset[0, ys, xs], offset[1, ys, xs] = (cy - ys).float(), (cx - xs).float()
+        return sem, centre, offset
+
+    monkeypatch.setattr(M, "image_heads", red_square_heads)
+    rgb = np.full((120, 160, 3), 128, np.uint8)
+    depth = np.full((120, 160), 1.0, np.float32)
+    assert seg(rgb, depth) == [] and len(calls) == 1  # nothing in the coarse pass: no fine pass
+    rgb[70:82, 100:114] = (255, 0, 0)
+    calls.clear()
+    found = seg(rgb, depth)
+    truth = np.zeros((120, 160), bool)
+    truth[70:82, 100:114] = True
+    assert len(calls) == 2 and calls[0][0] < 120 / 2 and calls[1][0] >= 2 * (12 + 8)  # coarse, then magnified
+    assert len(found) == 1 and found[0].mask.shape == (120, 160) and _iou(found[0].mask, truth) > 0.9

@@ -24,6 +24,7 @@ purpose                  salt  ids                         draws
 ``network_crop_jitter``  13    epoch, image, instance      the jitter of one of the network's own instances
 ``camera_view``          19    sample index                the camera of one view of a multi-view layout
 ``env_points``           17    (the env's scene seed)      the pixels of an episode's point-cloud observations
+``train_view``           23    epoch, image                the window and scale a zoom network is trained on
 =======================  ====  ==========================  ===============================================
 
 Purposes without a salt share the layout ``[seed, *ids]``: ``evaluation`` of image id ``i + 1`` is the same
@@ -50,6 +51,7 @@ STREAMS: dict[str, int | None] = {
     "network_crop_jitter": 13,
     "camera_view": 19,
     "env_points": 17,
+    "train_view": 23,
 }
 
 

@@ -29,6 +29,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--init", default=None, metavar="CHECKPOINT",
                    help="start from this checkpoint's weights (fine-tune, e.g. assets/models/segmenter.pt; "
                         "class-sized layers start afresh when its classes differ); same --resolution")
+    p.add_argument("--zoom", action="store_true",
+                   help="a zoom network: trained on windows at random scales (0.25-1.1 network px per frame px); "
+                        "it segments in two passes, the whole frame coarsely, then the objects' window at up to 1:1")
     return p
 
 
@@ -41,7 +44,8 @@ def main_train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(data=args.data, out=args.out, epochs=args.epochs, augment=args.augment, width=width,
                       height=height, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
                       workers=args.workers, limit=args.limit, cache=not args.no_cache,
-                      classifier_epochs=args.classifier_epochs, init=args.init)
+                      classifier_epochs=args.classifier_epochs, init=args.init,
+                      model={"zoom": True} if args.zoom else {})
     result = train(cfg, resume=args.resume)
     print(f"wrote {result['out']} (epoch {result['epoch']}), {result['csv']}, {result['png']}")
     return 0

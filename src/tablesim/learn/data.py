@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
@@ -21,6 +20,7 @@ from tablesim.augment import AUGMENT_PRESETS, augmentation
 from tablesim.dataset.reader import DatasetReader
 from tablesim.errors import ConfigError, DatasetError
 from tablesim.learn.model import feature_intrinsics, prepare_input
+from tablesim.learn.views import box_of, fixed_view, frame_view, random_view, resize_sample
 from tablesim.seeding import stream
 
 SMALL_AREA = 0.003  # instances under this share of the image get SMALL_WEIGHT in the semantic loss
@@ -86,17 +86,6 @@ def build_targets(inst: np.ndarray, classes, sigma: float = 2.0) -> Targets:
                    np.array(centres, np.int64).reshape(-1, 2), np.array(ids, np.int64))
 
 
-def resize_sample(rgb: np.ndarray, depth: np.ndarray, inst: np.ndarray, width: int, height: int):
-    """Resize rgb (area / linear), depth and the instance map (nearest) to (height, width)."""
-    if rgb.shape[:2] == (height, width):
-        return rgb, depth, inst
-    interp = cv2.INTER_AREA if rgb.shape[1] > width else cv2.INTER_LINEAR
-    rgb = cv2.resize(rgb, (width, height), interpolation=interp)
-    depth = cv2.resize(depth, (width, height), interpolation=cv2.INTER_NEAREST)
-    inst = cv2.resize(inst, (width, height), interpolation=cv2.INTER_NEAREST)
-    return rgb, depth, inst
-
-
 class SegmentationDataset(Dataset):
     """One split of one or more datasets written by ``tablesim generate``, as network inputs and targets.
 
@@ -108,12 +97,18 @@ class SegmentationDataset(Dataset):
     memory (about 0.5 MB per 320x240 image) so later epochs skip the PNG decoding.
     :meth:`intrinsics` gives an image's (fx, fy, cx, cy) at the network resolution (from its ``cam_K``), which
     the input's slopes and the classifier's metric sizes are measured with.
+    ``zoom`` (a zoom network's :class:`tablesim.learn.model.ModelConfig`; :mod:`tablesim.learn.views`): each
+    image is read as the window around its objects at up to ``zoom.fine_scale`` (what the fine pass reads;
+    :meth:`load`, validation, the classifier), and a training item as a window at a random scale of
+    ``zoom.train_scales`` near the objects (seeded by ``(seed, epoch, index)`` as the augmentation); the cache
+    then keeps the full-size frames.
     Items are dicts of tensors: ``input`` (7, h, w), ``semantic`` (h, w) long, ``centre`` (1, h, w),
     ``offset`` (2, h, w), ``offset_weight`` (h, w), ``semantic_weight`` (h, w).
     """
 
     def __init__(self, root, split: str = "train", resolution: tuple[int, int] = (320, 240), augment: str = "none",
-                 seed: int = 0, classes=None, sigma: float = 2.0, limit: int | None = None, cache: bool = False):
+                 seed: int = 0, classes=None, sigma: float = 2.0, limit: int | None = None, cache: bool = False,
+                 zoom=None):
 
         if augment not in AUGMENT_PRESETS:
             raise ConfigError(f"unknown augmentation preset {augment!r}; expected one of: {', '.join(AUGMENT_PRESETS)}")
@@ -143,6 +138,7 @@ class SegmentationDataset(Dataset):
         self.epoch = 0
         self._cache: dict[int, tuple] | None = {} if cache else None
         self._intrinsics: dict[int, tuple[float, float, float, float]] = {}  # filled by load
+        self.zoom = zoom if zoom is not None and zoom.zoom else None
 
     def __len__(self) -> int:
         return self.n
@@ -151,11 +147,12 @@ class SegmentationDataset(Dataset):
         """Augmentations are drawn from (seed, epoch, index): call before each epoch's loader is built."""
         self.epoch = int(epoch)
 
-    def load(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
-        """Image ``k`` at the network resolution: rgb, depth (m), instance map, semantic index per instance."""
+    def _frame(self, k: int):
+        """Image ``k`` as stored (zoom) or at the network resolution: rgb, depth (m; in mm steps when cached),
+        instance map, semantic index per instance, the frame's CameraIntrinsics."""
         if self._cache is not None and k in self._cache:
-            rgb, depth_mm, inst, classes = self._cache[k]
-            return rgb, depth_mm.astype(np.float32) * 1e-3, inst, classes
+            rgb, depth_mm, inst, classes, intr = self._cache[k]
+            return rgb, depth_mm.astype(np.float32) * 1e-3, inst, classes, intr
         split_reader, i = self.samples[k]
         s = split_reader[i]
         unknown = [g.label for g in s.gts if g.label not in self._index]
@@ -163,14 +160,40 @@ class SegmentationDataset(Dataset):
             raise DatasetError(f"{split_reader.reader.root}: image {s.image_id} has classes {unknown} that the model "
                                f"does not know (expected {', '.join(self.classes)})")
         inst = instance_map([g.mask_visib for g in s.gts], s.depth.shape)
-        self._intrinsics[k] = feature_intrinsics(self.height, self.width, s.camera.intrinsics)
-        rgb, depth, inst = resize_sample(s.rgb, s.depth, inst, self.width, self.height)
+        rgb, depth, intr = s.rgb, s.depth, s.camera.intrinsics
+        if self.zoom is None:
+            rgb, depth, inst = resize_sample(rgb, depth, inst, self.width, self.height)
         classes = [self._index[g.label] for g in s.gts]
         if self._cache is not None:
             depth_mm = np.round(np.clip(depth, 0, 65.535) * 1e3).astype(np.uint16)
-            self._cache[k] = (rgb, depth_mm, inst, classes)
+            self._cache[k] = (rgb, depth_mm, inst, classes, intr)
             depth = depth_mm.astype(np.float32) * 1e-3  # the same values whether cached or not
-        return rgb, depth, inst, classes
+        return rgb, depth, inst, classes, intr
+
+    def view(self, k: int, rng: np.random.Generator | None = None):
+        """The :class:`tablesim.learn.views.View` image ``k`` is read through (zoom only): around its objects at
+        the fine pass' scale, or with ``rng`` at a random training scale."""
+        rgb, depth, inst, classes, intr = self._frame(k)
+        H, W = depth.shape
+        z = self.zoom
+        box = box_of(inst > 0)
+        if rng is not None:
+            return random_view(rng, box, W, H, self.width, self.height, z.train_scales)
+        if box is None:
+            return frame_view(W, H, self.width, self.height)
+        return fixed_view(box, W, H, self.width, self.height, z.fine_scale, z.view_margin)
+
+    def load(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
+        """Image ``k`` at the network resolution: rgb, depth (m), instance map, semantic index per instance
+        (zoom: read through :meth:`view`)."""
+        rgb, depth, inst, classes, intr = self._frame(k)
+        if self.zoom is None:
+            if k not in self._intrinsics:
+                self._intrinsics[k] = feature_intrinsics(self.height, self.width, intr)
+            return rgb, depth, inst, classes
+        v = self.view(k)
+        self._intrinsics[k] = v.intrinsics(intr)
+        return (*v.read(rgb, depth, inst), classes)
 
     def intrinsics(self, k: int) -> tuple[float, float, float, float]:
         """(fx, fy, cx, cy) px of image ``k`` at the network resolution (:func:`feature_intrinsics` of its camera)."""
@@ -186,7 +209,9 @@ class SegmentationDataset(Dataset):
 
     def augmented(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
         """:meth:`load` of image ``k`` through the augmentation preset of the current epoch."""
-        rgb, depth, inst, classes = self.load(k)
+        return self._augment(k, *self.load(k))
+
+    def _augment(self, k: int, rgb, depth, inst, classes):
         if self.augment != "none":
             n = len(classes)
             masks = np.stack([inst == j + 1 for j in range(n)]) if n else np.zeros((0,) + inst.shape, bool)
@@ -197,15 +222,25 @@ class SegmentationDataset(Dataset):
 
     def item(self, k: int) -> tuple[np.ndarray, np.ndarray, Targets]:
         """Augmented (rgb, depth, targets) of image ``k`` for the current epoch."""
-        rgb, depth, inst, classes = self.augmented(k)
-        return rgb, depth, build_targets(inst, classes, self.sigma)
+        return self._item(k)[:3]
+
+    def _item(self, k: int):
+        """(rgb, depth, targets, intrinsics) of training item ``k`` (zoom: through a random view)."""
+        if self.zoom is None:
+            rgb, depth, inst, classes = self.augmented(k)
+            return rgb, depth, build_targets(inst, classes, self.sigma), self.intrinsics(k)
+        frame_rgb, frame_depth, frame_inst, classes, intr = self._frame(k)
+        v = self.view(k, stream(self.seed, self.epoch, k, purpose="train_view"))
+        rgb, depth, inst = v.read(frame_rgb, frame_depth, frame_inst)
+        rgb, depth, inst, classes = self._augment(k, rgb, depth, inst, classes)
+        return rgb, depth, build_targets(inst, classes, self.sigma), v.intrinsics(intr)
 
     def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
         if not 0 <= k < self.n:
             raise IndexError(k)
-        rgb, depth, t = self.item(k)
+        rgb, depth, t, intr = self._item(k)
         return {
-            "input": torch.from_numpy(prepare_input(rgb, depth, self.intrinsics(k))),
+            "input": torch.from_numpy(prepare_input(rgb, depth, intr)),
             "semantic": torch.from_numpy(t.semantic),
             "centre": torch.from_numpy(t.centre)[None],
             "offset": torch.from_numpy(t.offset),

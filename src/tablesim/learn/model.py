@@ -70,11 +70,25 @@ class ModelConfig:
     # and the smaller parts of an object an occluder cuts in two)
     orphan_pixels: int = 24  # left-over foreground components at least this large become instances (0 = never)
     depth_step: float = 0.04  # m: an instance is cut where neighbouring pixels' depths jump by more (0 = never)
+    # zoom (two passes, tablesim.learn.views): a coarse pass over the whole frame finds the objects, a fine pass
+    # reads their window at up to fine_scale network px per frame px (the plain network reads 640x480 at 0.5)
+    zoom: bool = False
+    coarse_scale: float = 0.25
+    fine_scale: float = 1.0
+    fine_pixels: int = 76800  # at most this many network px in the fine pass (the cost of one 320x240 pass)
+    view_margin: int = 16  # frame px around the objects' box in the fine pass
+    train_scales: tuple[float, float] = (0.25, 1.1)  # the scales a zoom network is trained at (log-uniform)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.channels = tuple(int(c) for c in self.channels)
         self.decoder = tuple(int(c) for c in self.decoder)
+        self.train_scales = tuple(float(v) for v in self.train_scales)
+        if len(self.train_scales) != 2 or not 0 < self.train_scales[0] <= self.train_scales[1]:
+            raise ConfigError(f"expected train_scales (low, high) with 0 < low <= high, found {self.train_scales}")
+        if self.zoom and not (0 < self.coarse_scale <= self.fine_scale and self.fine_pixels >= 256):
+            raise ConfigError(f"expected 0 < coarse_scale <= fine_scale and fine_pixels >= 256 for a zoom network, "
+                              f"found {self.coarse_scale}, {self.fine_scale}, {self.fine_pixels}")
         if self.num_classes < 1 or len(self.channels) != 4 or len(self.decoder) != 3:
             raise ConfigError(f"expected >= 1 class, 4 encoder and 3 decoder widths, found {self.num_classes}, "
                               f"{self.channels}, {self.decoder}")
@@ -87,6 +101,7 @@ class ModelConfig:
     def as_dict(self) -> dict:
         d = asdict(self)
         d["channels"], d["decoder"] = list(self.channels), list(self.decoder)
+        d["train_scales"] = list(self.train_scales)
         return d
 
     @classmethod

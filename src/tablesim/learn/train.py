@@ -350,11 +350,11 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
 
     res = (model_cfg.width, model_cfg.height)
     train_ds = SegmentationDataset(cfg.data, cfg.train_split, res, cfg.augment, cfg.seed, names,
-                                   model_cfg.centre_sigma, cfg.limit, cfg.cache)
+                                   model_cfg.centre_sigma, cfg.limit, cfg.cache, zoom=model_cfg)
     val_ds = None
     if cfg.val_split and any(cfg.val_split in r.splits for r in train_ds.readers):
         val_ds = SegmentationDataset(cfg.data, cfg.val_split, res, "none", cfg.seed, names, model_cfg.centre_sigma,
-                                     cfg.val_limit, cfg.cache)
+                                     cfg.val_limit, cfg.cache, zoom=model_cfg)
     t0 = time.perf_counter()
     train_ds.preload()
     if val_ds is not None:

@@ -31,6 +31,9 @@ TRAIN_HINT = ("tablesim generate --out data/seg_train --num 2000 --preset clutte
               "model's commands)")
 
 
+COARSE_MIN_PIXELS = 2  # a zoom checkpoint's coarse pass ignores foreground specks smaller than this (its px)
+
+
 def default_checkpoint() -> Path:
     """The shipped checkpoint: ``assets/models/segmenter.pt``."""
 
@@ -96,8 +99,35 @@ class LearnedSegmenter:
 
         return None if intrinsics is None else feature_intrinsics(self.config.height, self.config.width, intrinsics)
 
+    def view(self, rgb: np.ndarray, depth: np.ndarray, intrinsics=None):
+        """The window of the frame the network reads (:class:`tablesim.learn.views.View`): the whole frame at
+        the network resolution; for a zoom checkpoint (``config.zoom``) the objects' window, found by a coarse
+        pass over the whole frame at ``config.coarse_scale`` (its foreground pixels' box, grown by
+        ``config.view_margin`` px), read at up to ``config.fine_scale`` with at most ``config.fine_pixels``
+        network px; None when the coarse pass finds no object."""
+        from tablesim.learn.model import image_heads
+        from tablesim.learn.views import MULTIPLE, box_of, fit_view, frame_view
+
+        c = self.config
+        H, W = depth.shape
+        if not c.zoom:
+            return frame_view(W, H, c.width, c.height)
+        side = [max(MULTIPLE, MULTIPLE * round(n * c.coarse_scale / MULTIPLE)) for n in (W, H)]
+        coarse = frame_view(W, H, *side)
+        rgb_c, depth_c, _ = coarse.read(np.ascontiguousarray(rgb), depth)
+        sem = image_heads(self.model, rgb_c, depth_c, self.device, coarse.intrinsics(intrinsics))[0]
+        fg = (sem[0] < 0.5).numpy().astype(np.uint8)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
+        fg = np.isin(labels, 1 + np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] >= COARSE_MIN_PIXELS))
+        box = box_of(fg)
+        if box is None:
+            return None
+        sx, sy = W / side[0], H / side[1]
+        frame_box = (int(box[0] * sx), int(box[1] * sy), int(np.ceil(box[2] * sx)), int(np.ceil(box[3] * sy)))
+        return fit_view(frame_box, W, H, c.fine_scale, c.fine_pixels, c.view_margin)
+
     def __call__(self, rgb, depth, camera=None, truth=None, rng=None) -> list[Detection]:
-        from tablesim.learn.model import Instance, group_instances
+        from tablesim.learn.model import Instance, group_instances, image_heads
 
         rgb = np.asarray(rgb)
         depth = np.asarray(depth, dtype=np.float32)
@@ -109,8 +139,12 @@ class LearnedSegmenter:
         intr = getattr(camera, "intrinsics", None)
         if intr is not None and (intr.height, intr.width) != (H, W):
             raise ConfigError(f"expected a camera of the image's size {W}x{H}, found {intr.width}x{intr.height}")
-        sem, centre, offset, rgb_s, depth_s = self.predict(rgb, depth, intr)
-        feat = self._intrinsics(intr)
+        view = self.view(rgb, depth, intr)
+        if view is None:
+            return []
+        rgb_s, depth_s, _ = view.read(np.ascontiguousarray(rgb), depth)
+        feat = view.intrinsics(intr)
+        sem, centre, offset = image_heads(self.model, rgb_s, depth_s, self.device, feat)
         instances = group_instances(sem, centre, offset, self.config, self.threshold, depth=depth_s)
         if self.classifier is not None and instances:
             from tablesim.learn.classify import classify_instances, merge_splits
@@ -128,9 +162,7 @@ class LearnedSegmenter:
         for inst in instances:
             if inst.score < self.min_score:
                 continue
-            small = inst.mask.astype(np.float32)
-            mask = small > 0.5 if small.shape == (H, W) else \
-                cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR) > 0.5
+            mask = view.paste(inst.mask, H, W)
             if not mask.any():
                 continue
             k = inst.class_index - 1
