@@ -3,10 +3,10 @@
     .venv/bin/python tools/bench_segmenter.py --frames 20 --write
 
 Frames are rendered from the thesis and clutter presets (seeded); each is segmented by the shipped checkpoint
-(or ``--checkpoint``): the network on the resized frame (``predict``), then grouping and upsampling every mask
-to full resolution. The bare ``mujoco.Renderer`` rgb pass of the same scenes is timed in the same run, so the
-ratio is comparable across machines. The checkpoint's own training record (command, data, epochs, seconds) is
-printed beside. Writes "## Learned segmenter" into docs/benchmarks.md with ``--write``.
+(or each ``--checkpoint``, on the same frames): the network passes (timed inside the call), then grouping, the
+classifier and every mask at full resolution. The bare ``mujoco.Renderer`` rgb pass of the same scenes is timed
+in the same run, so the ratio is comparable across machines. Each checkpoint's own training record (command, data,
+epochs, seconds) is printed beside. Writes "## Learned segmenter" into docs/benchmarks.md with ``--write``.
 """
 
 from __future__ import annotations
@@ -83,17 +83,46 @@ def classifier_record(data: dict) -> str:
     return out
 
 
+def timed_calls(seg: LearnedSegmenter, frames) -> tuple[np.ndarray, np.ndarray]:
+    """(call ms, network ms) per frame: the whole segmenter call, and the network passes inside it (``image_heads``:
+    input preparation + forward; one pass for a plain checkpoint, the coarse and the fine pass for a zoom one)."""
+    import tablesim.learn.model as model
+
+    real, spent = model.image_heads, []
+
+    def timed(*a, **k):
+        t0 = time.perf_counter()
+        out = real(*a, **k)
+        spent.append(time.perf_counter() - t0)
+        return out
+
+    model.image_heads = timed
+    try:
+        seg(frames[0].rgb, frames[0].depth)  # warm-up
+        total, net = [], []
+        for f in frames:
+            spent.clear()
+            t0 = time.perf_counter()
+            seg(f.rgb, f.depth)
+            total.append(time.perf_counter() - t0)
+            net.append(sum(spent))
+    finally:
+        model.image_heads = real
+    return np.array(total) * 1000, np.array(net) * 1000
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=20)
-    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--checkpoint", nargs="+", default=[None],
+                    help="one or more checkpoints, timed on the same frames (default: the shipped one)")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--write", action="store_true")
     args = ap.parse_args(argv)
 
     import torch
 
-    seg = LearnedSegmenter(args.checkpoint)
+    segs = [LearnedSegmenter(c) for c in args.checkpoint]
     frames, bare = [], []
     with Renderer(640, 480) as r:
         for k in range(args.frames):
@@ -101,29 +130,27 @@ def main(argv=None) -> int:
             frames.append(r.render(scene, amodal=False))
             if k < 4:
                 bare.append(bare_rgb_ms(scene, 640, 480))
-    seg(frames[0].rgb, frames[0].depth)  # warm-up
-    total, net = [], []
-    for f in frames:
-        t0 = time.perf_counter()
-        seg.predict(f.rgb, f.depth)
-        t1 = time.perf_counter()
-        seg(f.rgb, f.depth)
-        t2 = time.perf_counter()
-        net.append(t1 - t0)
-        total.append(t2 - t1)
-    ms, net_ms, bare_ms = np.array(total) * 1000, np.array(net) * 1000, float(np.median(bare))
+    bare_ms = float(np.median(bare))
+    ckpts = " ".join(str(c) for c in args.checkpoint if c)
     lines = [SECTION, "",
-             f"`python tools/bench_segmenter.py --frames {args.frames}` on {machine()}, torch {torch.__version__} "
-             f"({torch.get_num_threads()} threads), network input {seg.config.width}x{seg.config.height}:", "",
-             "| per 640x480 frame | median ms | p90 ms | x bare rgb render |", "|---|---:|---:|---:|",
-             f"| network (resize + forward) | {np.median(net_ms):.1f} | {np.percentile(net_ms, 90):.1f} | "
-             f"{np.median(net_ms) / bare_ms:.2f} |",
-             f"| segmenter call (+ grouping, instance classifier, full-resolution masks) | {np.median(ms):.1f} | "
-             f"{np.percentile(ms, 90):.1f} | {np.median(ms) / bare_ms:.2f} |", "",
-             f"Bare `mujoco.Renderer` rgb pass of the same scenes: {bare_ms:.1f} ms.", ""]
-    rec = training_record(seg)
-    if rec:
-        lines += rec + [""]
+             f"`python tools/bench_segmenter.py --frames {args.frames}" + (f" --checkpoint {ckpts}" if ckpts else "")
+             + f"` on {machine()}, torch {torch.__version__} ({torch.get_num_threads()} threads); frames alternate "
+             "clutter and thesis scenes:", "",
+             "| checkpoint | network input | per 640x480 frame | median ms | p90 ms | x bare rgb render |",
+             "|---|---|---|---:|---:|---:|"]
+    for seg in segs:
+        ms, net_ms = timed_calls(seg, frames)
+        c = seg.config
+        reads = (f"{c.coarse_scale:g}x coarse + objects' window at <= {c.fine_scale:g}x (<= {c.fine_pixels} px)"
+                 if c.zoom else f"{c.width}x{c.height}")
+        for what, t in (("network passes", net_ms), ("segmenter call (all stages, full-resolution masks)", ms)):
+            lines.append(f"| `{seg.path.name}` | {reads} | {what} | {np.median(t):.1f} | {np.percentile(t, 90):.1f} "
+                         f"| {np.median(t) / bare_ms:.2f} |")
+    lines += ["", f"Bare `mujoco.Renderer` rgb pass of the same scenes: {bare_ms:.1f} ms.", ""]
+    for seg in segs:
+        rec = training_record(seg)
+        if rec:
+            lines += rec + [""]
     text = "\n".join(lines)
     return publish(text, args.write)
 

@@ -3,7 +3,11 @@
 Runs the network of :mod:`tablesim.learn.model` at its training resolution (the frame is resized to it; the
 network was trained for the default camera's field of view, so a camera of another fov changes the apparent
 object sizes; the slopes and metric sizes are measured with the frame's own K), groups instances there and
-upsamples every mask to the frame's full resolution (bilinear on the instance's mask, threshold 0.5). When the
+upsamples every mask to the frame's full resolution (bilinear on the instance's mask, threshold 0.5). A zoom
+checkpoint (``tablesim train --zoom``, ``config.zoom``) reads the frame twice (:meth:`LearnedSegmenter.view`,
+:mod:`tablesim.learn.views`): the whole frame coarsely to find where the objects are, then their window at up
+to 1:1 (objects a few pixels across at 320x240 are read at their full size), for about the cost of one plain
+pass. When the
 checkpoint holds the second-stage instance classifier (:mod:`tablesim.learn.classify`) it decides each
 instance's class, and the score is the centre peak x the classifier's probability; with ``join_splits``,
 touching instances whose union the classifier is surer of than of either part are joined
