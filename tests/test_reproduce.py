@@ -305,3 +305,23 @@ def test_an_interrupted_training_step_resumes(tmp_path, monkeypatch):
     rp.run_step("seg_ld20", tmp_path)
     assert calls[0][-1] == "--resume" and calls[0][1:-1] == list(step.argv[1:])
     assert json.loads((tmp_path / rp.PROVENANCE / "seg_ld20.json").read_text())["resumed"] is True
+
+
+def test_segmenter_misses_sorts_a_miss_by_its_best_prediction():
+    import numpy as np
+
+    spec = importlib.util.spec_from_file_location("segmenter_misses", ROOT / "tools" / "segmenter_misses.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    miss_kind = module.miss_kind
+    a, b = np.zeros((20, 20), bool), np.zeros((20, 20), bool)
+    a[2:10, 2:10], b[2:10, 10:18] = True, True
+    both = a | b
+    left_half = np.zeros((20, 20), bool)
+    left_half[2:10, 2:5] = True
+    assert miss_kind(a, [b], [both]) == "merged"
+    assert miss_kind(a, [b], [left_half, b]) == "split"
+    grown = np.zeros((20, 20), bool)
+    grown[0:12, 0:11] = True  # covers all of a (IoU 64 / 132 < 0.5) and 8 of b's 64 pixels
+    assert miss_kind(a, [b], [grown]) == "poor"
+    assert miss_kind(a, [b], [b]) == "absent" and miss_kind(a, [b], []) == "absent"

@@ -55,6 +55,9 @@ def training_record(seg: LearnedSegmenter) -> list[str]:
     cfg, hist = data.get("train_config") or {}, data.get("history") or []
     if not cfg:
         return []
+    if not hist:  # --epochs 0: the network of --init as it was, a new classifier on it
+        return [f"Checkpoint `{seg.path.name}`: the network of `{cfg.get('init')}` (no epoch of its own)."
+                + classifier_record(data)]
     seconds = sum(float(r.get("seconds", 0)) for r in hist)
     data_dirs = cfg["data"] if isinstance(cfg["data"], list) else [cfg["data"]]
     return [f"Checkpoint `{seg.path.name}`: trained {len(hist)} epochs, augment `{cfg.get('augment')}`, seed "
