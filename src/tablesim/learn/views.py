@@ -25,6 +25,8 @@ import cv2
 import numpy as np
 
 from tablesim.errors import ConfigError
+from tablesim.geometry import CameraIntrinsics
+from tablesim.learn.model import feature_intrinsics
 
 MULTIPLE = 16  # the network's input sides are multiples of its deepest stride
 
@@ -83,9 +85,6 @@ class View:
     def intrinsics(self, intrinsics):
         """The (fx, fy, cx, cy) network px of this view of a frame of ``intrinsics`` (a CameraIntrinsics of the
         full-size frame; None: the feature camera's at the frame size ``w`` x ``h``, i.e. a whole-frame view)."""
-        from tablesim.geometry import CameraIntrinsics
-        from tablesim.learn.model import feature_intrinsics
-
         if intrinsics is None:
             return feature_intrinsics(self.out_h, self.out_w, None)
         window = CameraIntrinsics(self.w, self.h, intrinsics.fx, intrinsics.fy, intrinsics.cx - self.x0,
