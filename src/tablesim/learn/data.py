@@ -173,8 +173,11 @@ class SegmentationDataset(Dataset):
     def view(self, k: int, rng: np.random.Generator | None = None):
         """The :class:`tablesim.learn.views.View` image ``k`` is read through (zoom only): around its objects at
         the fine pass' scale, or with ``rng`` at a random training scale."""
-        rgb, depth, inst, classes, intr = self._frame(k)
-        H, W = depth.shape
+        return self._view_of(self._frame(k)[2], rng)
+
+    def _view_of(self, inst: np.ndarray, rng: np.random.Generator | None = None):
+        """:meth:`view` of a frame's instance map (the frame read once by its caller)."""
+        H, W = inst.shape
         z = self.zoom
         box = box_of(inst > 0)
         if rng is not None:
@@ -191,7 +194,7 @@ class SegmentationDataset(Dataset):
             if k not in self._intrinsics:
                 self._intrinsics[k] = feature_intrinsics(self.height, self.width, intr)
             return rgb, depth, inst, classes
-        v = self.view(k)
+        v = self._view_of(inst)
         self._intrinsics[k] = v.intrinsics(intr)
         return (*v.read(rgb, depth, inst), classes)
 
@@ -230,7 +233,7 @@ class SegmentationDataset(Dataset):
             rgb, depth, inst, classes = self.augmented(k)
             return rgb, depth, build_targets(inst, classes, self.sigma), self.intrinsics(k)
         frame_rgb, frame_depth, frame_inst, classes, intr = self._frame(k)
-        v = self.view(k, stream(self.seed, self.epoch, k, purpose="train_view"))
+        v = self._view_of(frame_inst, stream(self.seed, self.epoch, k, purpose="train_view"))
         rgb, depth, inst = v.read(frame_rgb, frame_depth, frame_inst)
         rgb, depth, inst, classes = self._augment(k, rgb, depth, inst, classes)
         return rgb, depth, build_targets(inst, classes, self.sigma), v.intrinsics(intr)

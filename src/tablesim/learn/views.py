@@ -63,16 +63,22 @@ class View:
         """Network px per frame px (horizontal)."""
         return self.out_w / self.w
 
+    def _overlap(self, height: int, width: int):
+        """(window slices, frame slices) of the part of the window inside a height x width frame (None: none)."""
+        ax, ay = max(0, self.x0), max(0, self.y0)
+        bx, by = min(width, self.x0 + self.w), min(height, self.y0 + self.h)
+        if ax >= bx or ay >= by:
+            return None
+        return (np.s_[ay - self.y0:by - self.y0, ax - self.x0:bx - self.x0], np.s_[ay:by, ax:bx])
+
     def crop(self, image: np.ndarray) -> np.ndarray:
         """The window of ``image`` (H, W[, C]) at frame resolution, zeros where it lies outside the frame."""
         H, W = image.shape[:2]
         if (self.x0, self.y0, self.w, self.h) == (0, 0, W, H):
             return image
         out = np.zeros((self.h, self.w) + image.shape[2:], image.dtype)
-        ax, ay = max(0, self.x0), max(0, self.y0)
-        bx, by = min(W, self.x0 + self.w), min(H, self.y0 + self.h)
-        if ax < bx and ay < by:
-            out[ay - self.y0:by - self.y0, ax - self.x0:bx - self.x0] = image[ay:by, ax:bx]
+        if (part := self._overlap(H, W)) is not None:
+            out[part[0]] = image[part[1]]
         return out
 
     def read(self, rgb: np.ndarray, depth: np.ndarray, inst: np.ndarray | None = None):
@@ -98,10 +104,8 @@ class View:
             return small > 0.5
         big = cv2.resize(small, (self.w, self.h), interpolation=cv2.INTER_LINEAR) > 0.5
         out = np.zeros((height, width), bool)
-        ax, ay = max(0, self.x0), max(0, self.y0)
-        bx, by = min(width, self.x0 + self.w), min(height, self.y0 + self.h)
-        if ax < bx and ay < by:
-            out[ay:by, ax:bx] = big[ay - self.y0:by - self.y0, ax - self.x0:bx - self.x0]
+        if (part := self._overlap(height, width)) is not None:
+            out[part[1]] = big[part[0]]
         return out
 
 
@@ -135,13 +139,14 @@ def fit_view(box, width: int, height: int, scale: float, max_pixels: int, margin
     ``scale`` network px per frame px, or smaller so that it has at most ``max_pixels`` network pixels; its
     sides rounded up to multiples of 16 (the window grows to match, staying inside the frame where it fits)."""
     bw, bh = box[2] - box[0] + 2 * margin, box[3] - box[1] + 2 * margin
+    def sides(s: float) -> tuple[int, int]:
+        return tuple(max(MULTIPLE, MULTIPLE * math.ceil(n * s / MULTIPLE)) for n in (bw, bh))
+
     s = min(float(scale), math.sqrt(max_pixels / max(1, bw * bh)))
-    out_w = max(MULTIPLE, MULTIPLE * math.ceil(bw * s / MULTIPLE))
-    out_h = max(MULTIPLE, MULTIPLE * math.ceil(bh * s / MULTIPLE))
+    out_w, out_h = sides(s)
     while out_w * out_h > max_pixels and max(out_w, out_h) > MULTIPLE:  # the rounding up may pass the budget
         s *= 0.97
-        out_w = max(MULTIPLE, MULTIPLE * math.ceil(bw * s / MULTIPLE))
-        out_h = max(MULTIPLE, MULTIPLE * math.ceil(bh * s / MULTIPLE))
+        out_w, out_h = sides(s)
     return _window(box, width, height, out_w, out_h, s)
 
 

@@ -88,20 +88,20 @@ class LearnedSegmenter:
         and the frame's rgb and depth at that resolution. ``intrinsics``: the frame's
         :class:`tablesim.geometry.CameraIntrinsics` (the slopes are measured with its focal lengths; None: the
         feature camera's)."""
-        from tablesim.learn.data import resize_sample
-        from tablesim.learn.model import image_heads
+        from tablesim.learn.views import frame_view
 
         c = self.config
-        inst = np.zeros(depth.shape, np.uint16)
-        rgb_s, depth_s, _ = resize_sample(np.ascontiguousarray(rgb), np.ascontiguousarray(depth, np.float32),
-                                          inst, c.width, c.height)
-        return (*image_heads(self.model, rgb_s, depth_s, self.device, self._intrinsics(intrinsics)), rgb_s, depth_s)
+        view = frame_view(depth.shape[1], depth.shape[0], c.width, c.height)
+        return self._read(view, rgb, np.asarray(depth, np.float32), intrinsics)[:5]
 
-    def _intrinsics(self, intrinsics):
-        """(fx, fy, cx, cy) at the network resolution of a frame's intrinsics (None: the feature camera's)."""
-        from tablesim.learn.model import feature_intrinsics
+    def _read(self, view, rgb: np.ndarray, depth: np.ndarray, intrinsics):
+        """One network pass over ``view`` of the frame: (sem_prob, centre, offset, rgb, depth at the view's
+        resolution, the view's (fx, fy, cx, cy))."""
+        from tablesim.learn.model import image_heads
 
-        return None if intrinsics is None else feature_intrinsics(self.config.height, self.config.width, intrinsics)
+        rgb_s, depth_s, _ = view.read(np.ascontiguousarray(rgb), np.ascontiguousarray(depth))
+        feat = view.intrinsics(intrinsics)
+        return (*image_heads(self.model, rgb_s, depth_s, self.device, feat), rgb_s, depth_s, feat)
 
     def view(self, rgb: np.ndarray, depth: np.ndarray, intrinsics=None):
         """The window of the frame the network reads (:class:`tablesim.learn.views.View`): the whole frame at
@@ -109,7 +109,6 @@ class LearnedSegmenter:
         pass over the whole frame at ``config.coarse_scale`` (its foreground pixels' box, grown by
         ``config.view_margin`` px), read at up to ``config.fine_scale`` with at most ``config.fine_pixels``
         network px; None when the coarse pass finds no object."""
-        from tablesim.learn.model import image_heads
         from tablesim.learn.views import MULTIPLE, box_of, fit_view, frame_view
 
         c = self.config
@@ -118,8 +117,7 @@ class LearnedSegmenter:
             return frame_view(W, H, c.width, c.height)
         side = [max(MULTIPLE, MULTIPLE * round(n * c.coarse_scale / MULTIPLE)) for n in (W, H)]
         coarse = frame_view(W, H, *side)
-        rgb_c, depth_c, _ = coarse.read(np.ascontiguousarray(rgb), depth)
-        sem = image_heads(self.model, rgb_c, depth_c, self.device, coarse.intrinsics(intrinsics))[0]
+        sem = self._read(coarse, rgb, depth, intrinsics)[0]
         fg = (sem[0] < 0.5).numpy().astype(np.uint8)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
         fg = np.isin(labels, 1 + np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] >= COARSE_MIN_PIXELS))
@@ -131,7 +129,7 @@ class LearnedSegmenter:
         return fit_view(frame_box, W, H, c.fine_scale, c.fine_pixels, c.view_margin)
 
     def __call__(self, rgb, depth, camera=None, truth=None, rng=None) -> list[Detection]:
-        from tablesim.learn.model import Instance, group_instances, image_heads
+        from tablesim.learn.model import Instance, group_instances
 
         rgb = np.asarray(rgb)
         depth = np.asarray(depth, dtype=np.float32)
@@ -146,9 +144,7 @@ class LearnedSegmenter:
         view = self.view(rgb, depth, intr)
         if view is None:
             return []
-        rgb_s, depth_s, _ = view.read(np.ascontiguousarray(rgb), depth)
-        feat = view.intrinsics(intr)
-        sem, centre, offset = image_heads(self.model, rgb_s, depth_s, self.device, feat)
+        sem, centre, offset, rgb_s, depth_s, feat = self._read(view, rgb, depth, intr)
         instances = group_instances(sem, centre, offset, self.config, self.threshold, depth=depth_s)
         if self.classifier is not None and instances:
             from tablesim.learn.classify import classify_instances, merge_splits
