@@ -580,7 +580,12 @@ def table_42() -> Table:
                      "Test-time augmentation also reaches our second stage, the instance classifier, which reads an "
                      "object's pixel size against its depth: the geometric warps of medium and heavy break that "
                      "relation (Table 4.1's note), so ours loses more to medium test images than the thesis' "
-                     "Mask R-CNN, which reads the RGB image alone (Section 3.3)."))
+                     "Mask R-CNN, which reads the RGB image alone (Section 3.3).",
+                     "Training on heavy augmentation buys the thesis' network 6 points on heavy test images (93.8 "
+                     "against 87.7); ours gains on medium test images but not on heavy ones (compare the heavy and "
+                     "medium rows' last cells): its second stage, the instance classifier, is trained on flip-only "
+                     "images whatever the network's `--augment` (`tablesim.learn.classify.AUGMENT`), so heavy "
+                     "training leaves it as unused to warped images as the medium one."))
 
 
 T43_STAGES = {"mask_pose": ("mask", 0), "mesh_pose": ("mesh", 1), "particle@1s": ("particle 1s", 3),
