@@ -116,6 +116,7 @@ def test_overfit_checkpoint_resume_and_segmenter(dataset, tmp_path):
     assert [int(r["epoch"]) for r in clf_rows] == [1, 2] and 0 <= float(clf_rows[-1]["val_acc"]) <= 1
     cal = data["model_config"]["extra"]["calibration"]  # chosen on the val split, stored in the config
     assert data["model_config"]["nms_kernel"] == cal["nms_kernel"] and 0 <= cal["detection_rate"] <= 1
+    assert data["model_config"]["vote_radius"] == cal["vote_radius"]
 
     with pytest.raises(ConfigError, match="--resume"):
         train(cfg, log=lambda *_: None)
@@ -578,6 +579,89 @@ def test_grouping_keeps_the_peaks_part_and_recovers_left_over_objects():
     no_peaks = group_instances(sem, torch.zeros(h, w), offset, cfg)  # every object is left over
     assert sorted(int(f.mask.sum()) for f in no_peaks) == [36, 36, 100, 400]
     assert all(f.peak == 0.0 for f in no_peaks)
+
+
+def _touching_pair(weak_peak: float = 0.05):
+    """Heads of two touching squares of one class (A 40x40 at rows 10-49, cols 0-39; B 30x30 at rows 15-44,
+    cols 40-69) whose pixels vote for their own centres; A's peak 1.0, B's ``weak_peak``. -> sem, centre,
+    offset, (A, B) masks."""
+    h, w = 64, 80
+    a, b = np.zeros((h, w), bool), np.zeros((h, w), bool)
+    a[10:50, 0:40], b[15:45, 40:70] = True, True
+    sem = torch.zeros(2, h, w)
+    sem[0] = 1.0
+    centre, offset = torch.zeros(h, w), torch.zeros(2, h, w)
+    yy, xx = torch.meshgrid(torch.arange(h).float(), torch.arange(w).float(), indexing="ij")
+    for m, (cy, cx), peak in ((a, (29, 19), 1.0), (b, (29, 54), weak_peak)):
+        t = torch.from_numpy(m)
+        sem[0][t], sem[1][t] = 0.0, 1.0
+        offset[0][t], offset[1][t] = cy - yy[t], cx - xx[t]
+        centre[cy, cx] = peak
+    return sem, centre, offset, (a, b)
+
+
+def test_pixels_voting_for_another_centre_leave_the_instance():
+    """Two touching objects whose second peak is too weak: without the vote radius the first instance takes
+    both; with it, the second object's pixels (voting 35 px away) leave and come back as an instance of their
+    own. Left-over foreground whose votes disagree is dropped, not made an object."""
+    from tablesim.learn.model import votes_agree
+
+    sem, centre, offset, (a, b) = _touching_pair()
+    cfg = ModelConfig(num_classes=1, width=80, height=64, centre_threshold=0.1, orphan_pixels=24)
+    merged = group_instances(sem, centre, offset, cfg)
+    assert len(merged) == 1 and np.array_equal(merged[0].mask, a | b)
+    found = group_instances(sem, centre, offset, replace(cfg, vote_radius=12.0))
+    assert len(found) == 2
+    np.testing.assert_array_equal(found[0].mask, a)
+    np.testing.assert_array_equal(found[1].mask, b)
+    assert found[0].peak == pytest.approx(1.0) and found[1].peak == pytest.approx(0.05)
+    # a radius above the two centres' distance (or the instance's own size, x vote_radius_rel) keeps them one
+    assert len(group_instances(sem, centre, offset, replace(cfg, vote_radius=40.0))) == 1
+    assert len(group_instances(sem, centre, offset, replace(cfg, vote_radius=12.0, vote_radius_rel=1.5))) == 1
+
+    # B's votes scattered over the frame: it leaves A (most vote far away) but is no object of its own
+    rng = np.random.default_rng(0)
+    t = torch.from_numpy(b)
+    offset[0][t] = torch.from_numpy(rng.uniform(-60, 60, int(b.sum())).astype(np.float32))
+    offset[1][t] = torch.from_numpy(rng.uniform(-60, 60, int(b.sum())).astype(np.float32))
+    scattered = group_instances(sem, centre, offset, replace(cfg, vote_radius=12.0))
+    assert len(scattered) == 1 and not (scattered[0].mask & b).sum() > 0.5 * b.sum()
+    assert votes_agree(np.array([[10.0, 10.0]] * 50 + [[40.0, 40.0]] * 10), 0.1)
+    assert not votes_agree(rng.uniform(0, 100, (60, 2)), 0.6) and not votes_agree(np.zeros((0, 2)), 0.6)
+    with pytest.raises(ConfigError, match="vote_radius"):
+        ModelConfig(vote_radius=-1.0)
+
+
+def test_calibration_takes_a_vote_radius_only_where_it_finds_more(monkeypatch):
+    """The grid's NMS kernel and threshold first; then a vote radius when it finds more objects at no lower F1
+    (two touching objects, one weak peak), none where it changes nothing (the pair apart)."""
+    from tablesim.learn import train as train_module
+
+    class Frames:  # the SegmentationDataset calls calibrate_grouping makes
+        def __init__(self, heads):
+            self.heads = heads
+
+        def __len__(self):
+            return len(self.heads)
+
+        def load(self, k):
+            sem, _, _, (a, b) = self.heads[k]
+            inst = a.astype(np.uint16) + 2 * b.astype(np.uint16)
+            return np.zeros(a.shape + (3,), np.uint8), np.ones(a.shape, np.float32), inst, [1, 1]
+
+        def intrinsics(self, k):
+            return k  # the frame's index: the stub network below reads it
+
+    heads = [_touching_pair()]
+    monkeypatch.setattr(train_module, "image_heads", lambda net, rgb, depth, device, k: heads[k][:3])
+    net = PanopticNet(ModelConfig(num_classes=1, width=80, height=64, orphan_pixels=24))
+    cal = train_module.calibrate_grouping(net, Frames(heads), "cpu")
+    assert cal["vote_radius"] == net.config.vote_radius > 0 and cal["detection_rate"] == 1.0
+    assert len(cal["grid"]) == 8 + 4 and min(r["detection_rate"] for r in cal["grid"][:8]) == 0.5
+
+    heads[0] = _touching_pair(weak_peak=0.5)  # both peaks found: the vote radius has nothing to add
+    cal = train_module.calibrate_grouping(net, Frames(heads), "cpu")
+    assert cal["vote_radius"] == net.config.vote_radius == 0.0 and cal["detection_rate"] == 1.0
 
 
 def test_split_halves_of_one_surface_are_merged(monkeypatch):

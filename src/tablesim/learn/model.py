@@ -17,9 +17,14 @@ between neighbours, :func:`depth_continuous_part` -- a mask grown onto the gripp
 is cut there) and then the connected component that holds its peak (``largest_component``; the largest one
 when the peak lies outside); foreground left over (an object whose peak was suppressed or too weak, whose pixels
 went to a neighbour's peak and were cut off there) becomes instances of its own, one per connected component
-of at least ``orphan_pixels``. The class is the majority of the object-class votes inside the instance; the
-score is peak height x the mean probability of that class inside (a checkpoint with the second-stage
-classifier of :mod:`tablesim.learn.classify` replaces class and confidence). Hues are random per scene, so the
+of at least ``orphan_pixels``. With ``vote_radius`` > 0 a pixel whose vote (``pixel + offset``) lands farther
+than ``max(vote_radius, vote_radius_rel x the instance's radius)`` from its peak leaves the instance (it
+believes in another centre: that of a touching object whose own peak was too weak or suppressed, the commonest
+miss in clutter), and a left-over component becomes an instance only when its votes agree on one centre (their
+median distance from their median under ``vote_spread`` x its radius; radius = sqrt(pixels / pi)). The class
+is the majority of the object-class votes inside the instance; the score is peak height x the mean probability
+of that class inside (a checkpoint with the second-stage classifier of :mod:`tablesim.learn.classify` replaces
+class and confidence). Hues are random per scene, so the
 classes must be told apart by shape (and size through depth).
 """
 
@@ -47,8 +52,9 @@ IN_CHANNELS = 7
 #: principal point, so the metric features mean the same under any K.
 FEATURE_CAMERA = DEFAULT_CAMERA
 SLOPE_CLIP = 4.0
-GROUPING_VERSION = 4  # bumped when group_instances changes (2: largest connected component, 3: the peak's component
-# and left-over foreground as instances, 4: instances cut at depth jumps); see calibration
+GROUPING_VERSION = 5  # bumped when group_instances changes (2: largest connected component, 3: the peak's component
+# and left-over foreground as instances, 4: instances cut at depth jumps, 5: votes far from the peak leave the
+# instance, calibrated); see calibration
 
 
 @dataclass
@@ -70,6 +76,9 @@ class ModelConfig:
     # and the smaller parts of an object an occluder cuts in two)
     orphan_pixels: int = 24  # left-over foreground components at least this large become instances (0 = never)
     depth_step: float = 0.04  # m: an instance is cut where neighbouring pixels' depths jump by more (0 = never)
+    vote_radius: float = 0.0  # px: pixels voting farther from their peak leave its instance (0 = never; calibrated)
+    vote_radius_rel: float = 0.7  # ... or farther than this x the instance's radius, when that is more
+    vote_spread: float = 0.6  # with vote_radius: left-over foreground needs votes this consistent (x its radius)
     # zoom (two passes, tablesim.learn.views): a coarse pass over the whole frame finds the objects, a fine pass
     # reads their window at up to fine_scale network px per frame px (the plain network reads 640x480 at 0.5)
     zoom: bool = False
@@ -97,6 +106,9 @@ class ModelConfig:
                               f"found {self.width}x{self.height}")
         if self.nms_kernel < 1 or self.nms_kernel % 2 == 0:
             raise ConfigError(f"expected an odd NMS kernel, found {self.nms_kernel}")
+        if min(self.vote_radius, self.vote_radius_rel, self.vote_spread) < 0:
+            raise ConfigError(f"expected vote_radius, vote_radius_rel and vote_spread >= 0, found {self.vote_radius}, "
+                              f"{self.vote_radius_rel}, {self.vote_spread}")
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -355,6 +367,15 @@ def depth_continuous_part(mask: np.ndarray, depth: np.ndarray, step: float,
     return out
 
 
+def votes_agree(votes: np.ndarray, spread: float) -> bool:
+    """(N, 2) votes (row, col) of one region's N pixels -> whether they agree on one centre: their median
+    distance from their median is at most ``spread`` x the region's radius sqrt(N / pi)."""
+    if len(votes) == 0:
+        return False
+    d = np.linalg.norm(votes - np.median(votes, 0), axis=1)
+    return float(np.median(d)) <= spread * np.sqrt(len(votes) / np.pi)
+
+
 def leftover_components(rest: np.ndarray, min_pixels: int) -> list[np.ndarray]:
     """(h, w) bool foreground no instance holds -> its 8-connected components of at least ``min_pixels``."""
 
@@ -384,11 +405,11 @@ def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.
         return []
     ys, xs = torch.nonzero(fg, as_tuple=True)
     out = []
+    target = torch.stack([ys.float() + offset[0, ys, xs], xs.float() + offset[1, ys, xs]], 1)  # (P, 2) votes
     if len(peaks):
-        target = torch.stack([ys.float() + offset[0, ys, xs], xs.float() + offset[1, ys, xs]], 1)  # (P, 2)
-        assign = torch.cdist(target, peaks.float()).argmin(1)  # (P,)
+        dist, assign = torch.cdist(target, peaks.float()).min(1)  # (P,) each pixel's nearest peak to its vote
     else:
-        assign = torch.zeros(0, dtype=torch.long)
+        dist, assign = torch.zeros(0), torch.zeros(0, dtype=torch.long)
     counts = torch.bincount(assign, minlength=len(peaks))
     peak_val = centre[peaks[:, 0], peaks[:, 1]]
     taken = np.zeros((h, w), bool)
@@ -396,6 +417,9 @@ def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.
         if int(counts[j]) < config.min_pixels:
             continue
         sel = assign == j
+        if config.vote_radius > 0:  # pixels voting for another centre (a touching object's) leave
+            radius = max(config.vote_radius, config.vote_radius_rel * float(np.sqrt(int(counts[j]) / np.pi)))
+            sel &= dist <= radius
         mask = np.zeros((h, w), bool)
         mask[ys[sel].numpy(), xs[sel].numpy()] = True
         at = (int(peaks[j, 0]), int(peaks[j, 1]))
@@ -405,8 +429,13 @@ def group_instances(sem_prob: torch.Tensor, centre: torch.Tensor, offset: torch.
             mask = largest_component(mask, at)
         taken |= mask
         out.append(_instance(mask, sem, sem_prob, float(peak_val[j])))
+    votes = None
+    if config.vote_radius > 0:
+        votes = np.zeros((h, w, 2), np.float32)
+        votes[ys.numpy(), xs.numpy()] = target.numpy()
     for mask in leftover_components(fg.numpy() & ~taken, config.orphan_pixels):
-        out.append(_instance(mask, sem, sem_prob, float(centre.numpy()[mask].max())))
+        if votes is None or votes_agree(votes[mask], config.vote_spread):
+            out.append(_instance(mask, sem, sem_prob, float(centre.numpy()[mask].max())))
     out.sort(key=lambda i: -i.score)
     return out
 

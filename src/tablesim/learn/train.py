@@ -8,9 +8,9 @@ epoch appends a row to ``<out stem>_losses.csv``, redraws ``<out stem>_losses.pn
 ``out`` (model, optimizer, epoch, configs, class names, history); ``resume=True`` continues from it. Seeded:
 model init, shuffling (per epoch) and augmentation (per epoch and image) all come from ``seed``.
 
-After the network's last epoch, :func:`calibrate_grouping` picks the grouping's NMS kernel and centre threshold
-on the validation split (stored in the model config, ``extra["calibration"]`` records the choice and the
-grouping version, so resuming a checkpoint calibrated for an older grouping calibrates again), then the
+After the network's last epoch, :func:`calibrate_grouping` picks the grouping's NMS kernel, centre threshold and
+vote radius on the validation split (stored in the model config, ``extra["calibration"]`` records the choice and
+the grouping version, so resuming a checkpoint calibrated for an older grouping calibrates again), then the
 second-stage instance classifier (:mod:`tablesim.learn.classify`) is fit on the training images' ground-truth
 instances and the network's own imperfect instances there for ``classifier_epochs`` and stored in the same
 checkpoint. ``init`` (``--init``) starts the network, and the classifier when the classes are the same, from
@@ -224,6 +224,7 @@ def plot_losses(path: Path, history: list[dict]) -> None:
 
 
 GROUPING_GRID = {"nms_kernel": (5, 9, 13, 17), "centre_threshold": (0.1, 0.2)}
+VOTE_RADII = (12.0, 16.0, 20.0, 24.0)  # network px: the vote radii tried after the grid (0 = off, the grid's own)
 MIN_GT_PIXELS = 12  # ground-truth instances smaller than this (network resolution) are not counted
 
 
@@ -232,8 +233,10 @@ def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limi
     """Choose the grouping's NMS kernel and centre threshold on a validation split: the pair of
     ``GROUPING_GRID`` with the best F1 of class-agnostic IoU >= 0.5 matches (``2 m / (ground truth +
     detections)``: a split object costs a miss and a false positive, two merged objects a miss), on the first
-    ``limit`` images at the network resolution. Sets them in ``model.config`` and returns
-    {"nms_kernel", "centre_threshold", "f1", "detection_rate", "images", "grid": [rows]}."""
+    ``limit`` images at the network resolution; then, with that pair, the ``vote_radius`` of ``VOTE_RADII`` with
+    the best F1 among those that find more objects at no lower F1, or as many at a higher F1, than without (else
+    none: 0). Sets them in ``model.config`` and returns {"nms_kernel", "centre_threshold", "vote_radius", "f1",
+    "detection_rate", "images", "grid": [rows]}."""
 
     model.eval()
     frames = []
@@ -241,21 +244,31 @@ def calibrate_grouping(model: PanopticNet, ds: SegmentationDataset, device, limi
         rgb, depth, inst, classes = ds.load(k)
         gts = [m for m in (inst == j + 1 for j in range(len(classes))) if m.sum() >= MIN_GT_PIXELS]
         frames.append((*image_heads(model, rgb, depth, device, ds.intrinsics(k)), depth, gts))
-    rows = []
-    for kernel in GROUPING_GRID["nms_kernel"]:
-        for thr in GROUPING_GRID["centre_threshold"]:
-            c = replace(model.config, nms_kernel=kernel, centre_threshold=thr)
-            n_gt = n_det = n_match = 0
-            for sem, centre, offset, depth, gts in frames:
-                found = group_instances(sem, centre, offset, c, depth=depth)
-                m = match_detections(gts, [0] * len(gts), [f.mask for f in found], [0] * len(found),
-                                     [f.score for f in found])
-                n_gt, n_det, n_match = n_gt + len(gts), n_det + len(found), n_match + m.n_matched
-            rows.append({"nms_kernel": kernel, "centre_threshold": thr, "f1": 2 * n_match / max(1, n_gt + n_det),
-                         "detection_rate": n_match / max(1, n_gt), "detections": n_det, "ground_truth": n_gt})
+    rows = [_grouping_scores(frames, replace(model.config, nms_kernel=kernel, centre_threshold=thr, vote_radius=0.0))
+            for kernel in GROUPING_GRID["nms_kernel"] for thr in GROUPING_GRID["centre_threshold"]]
     best = max(rows, key=lambda r: (round(r["f1"], 6), r["detection_rate"]))
+    pair = {k: best[k] for k in ("nms_kernel", "centre_threshold")}
+    voted = [_grouping_scores(frames, replace(model.config, **pair, vote_radius=r)) for r in VOTE_RADII]
+    better = [r for r in voted if r["detection_rate"] >= best["detection_rate"] and r["f1"] >= best["f1"]
+              and (r["detection_rate"], r["f1"]) != (best["detection_rate"], best["f1"])]
+    if better:
+        best = max(better, key=lambda r: (round(r["f1"], 6), r["detection_rate"]))
     model.config.nms_kernel, model.config.centre_threshold = best["nms_kernel"], best["centre_threshold"]
-    return {**best, "images": len(frames), "grid": rows}
+    model.config.vote_radius = best["vote_radius"]
+    return {**best, "images": len(frames), "grid": rows + voted}
+
+
+def _grouping_scores(frames, config: ModelConfig) -> dict:
+    """Class-agnostic IoU >= 0.5 matching of ``group_instances`` under ``config`` over cached heads
+    ``frames`` [(sem, centre, offset, depth, ground-truth masks)] -> the grouping's row of the calibration."""
+    n_gt = n_det = n_match = 0
+    for sem, centre, offset, depth, gts in frames:
+        found = group_instances(sem, centre, offset, config, depth=depth)
+        m = match_detections(gts, [0] * len(gts), [f.mask for f in found], [0] * len(found), [f.score for f in found])
+        n_gt, n_det, n_match = n_gt + len(gts), n_det + len(found), n_match + m.n_matched
+    return {"nms_kernel": config.nms_kernel, "centre_threshold": config.centre_threshold,
+            "vote_radius": config.vote_radius, "f1": 2 * n_match / max(1, n_gt + n_det),
+            "detection_rate": n_match / max(1, n_gt), "detections": n_det, "ground_truth": n_gt}
 
 
 def training_catalog(data) -> Catalog:
@@ -417,7 +430,8 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
         record = {**{k: v for k, v in cal.items() if k != "grid"}, "grouping": GROUPING_VERSION}
         model.config.extra = {**model.config.extra, "calibration": record}
         log(f"grouping calibrated on {cal['images']} {cfg.val_split} images: NMS kernel {cal['nms_kernel']}, centre "
-            f"threshold {cal['centre_threshold']} (F1 {cal['f1']:.3f}, detection rate {cal['detection_rate']:.3f})")
+            f"threshold {cal['centre_threshold']}, vote radius {cal['vote_radius']:g} (F1 {cal['f1']:.3f}, "
+            f"detection rate {cal['detection_rate']:.3f})")
         # an earlier classifier still fits an unchanged network, unless it is to be fit again on the new grouping
         refit = regrouped and cfg.classifier_epochs
         kept = build_classifier(ckpt, out) if ckpt is not None and not ran and not refit else None
