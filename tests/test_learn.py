@@ -9,6 +9,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from tablesim.errors import AssetError, ConfigError  # noqa: E402
+from tablesim.learn import train as train_module  # noqa: E402
 from tablesim.learn.checkpoint import load_checkpoint  # noqa: E402
 from tablesim.learn.data import SegmentationDataset, build_targets, instance_map  # noqa: E402
 from tablesim.learn.model import (  # noqa: E402
@@ -20,6 +21,7 @@ from tablesim.learn.model import (  # noqa: E402
     group_instances,
     prepare_input,
     surface_slopes,
+    votes_agree,
 )
 from tablesim.learn.train import TrainConfig, train  # noqa: E402
 
@@ -604,8 +606,6 @@ def test_pixels_voting_for_another_centre_leave_the_instance():
     """Two touching objects whose second peak is too weak: without the vote radius the first instance takes
     both; with it, the second object's pixels (voting 35 px away) leave and come back as an instance of their
     own. Left-over foreground whose votes disagree is dropped, not made an object."""
-    from tablesim.learn.model import votes_agree
-
     sem, centre, offset, (a, b) = _touching_pair()
     cfg = ModelConfig(num_classes=1, width=80, height=64, centre_threshold=0.1, orphan_pixels=24)
     merged = group_instances(sem, centre, offset, cfg)
@@ -634,9 +634,8 @@ def test_pixels_voting_for_another_centre_leave_the_instance():
 
 def test_calibration_takes_a_vote_radius_only_where_it_finds_more(monkeypatch):
     """The grid's NMS kernel and threshold first; then a vote radius when it finds more objects at no lower F1
-    (two touching objects, one weak peak), none where it changes nothing (the pair apart)."""
-    from tablesim.learn import train as train_module
-
+    (two touching objects, one weak peak), none where it changes nothing (both peaks found; the radius taken
+    by the first call is reset)."""
     class Frames:  # the SegmentationDataset calls calibrate_grouping makes
         def __init__(self, heads):
             self.heads = heads
