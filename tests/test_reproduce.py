@@ -325,3 +325,13 @@ def test_segmenter_misses_sorts_a_miss_by_its_best_prediction():
     grown[0:12, 0:11] = True  # covers all of a (IoU 64 / 132 < 0.5) and 8 of b's 64 pixels
     assert miss_kind(a, [b], [grown]) == "poor"
     assert miss_kind(a, [b], [b]) == "absent" and miss_kind(a, [b], []) == "absent"
+
+    # where a merged object's pixels vote: a's pixels at its own centre (5.5, 5.5), 8 px from b's kept peak
+    yy, xx = np.mgrid[0:20, 0:20].astype(float)
+    offset = np.stack([5.5 - yy, 5.5 - xx])
+    centre = np.zeros((20, 20))
+    centre[5, 5], centre[5, 13] = 0.15, 1.0
+    own, kept, peak = module.vote_evidence(a, both, centre, offset, np.array([[5, 13]]))
+    assert own == pytest.approx(0.0) and kept == pytest.approx(np.hypot(0.5, 7.5)) and peak == 0.15
+    assert module.vote_evidence(a, np.zeros_like(a), centre, offset, np.array([[5, 13]])) is None
+    assert module.vote_evidence(a, both, centre, offset, np.zeros((0, 2)))[1] == float("inf")
