@@ -315,6 +315,27 @@ def test_instance_features_measure_metric_size():
     assert instance_features(rgb, np.zeros_like(depth), mask) is None  # no depth on the instance
 
 
+def test_training_jitter_moves_the_window_not_the_sizes():
+    """The training jitter (a 0-2 px erosion or dilation, a shifted window) perturbs the window the classifier
+    sees; the metric sizes stay those of the mask as given: a 2 px dilation onto a background 0.3 m behind would
+    stretch the principal extents by centimetres (the gap between a 5 cm cube and a 7 cm box)."""
+    import cv2
+
+    from tablesim.learn.classify import instance_features
+
+    depth, mask = _box_frame(150.0, 150.0, 79.5, 59.5)
+    rgb = np.full(mask.shape + (3,), 128, np.uint8)
+    window, sizes = instance_features(rgb, depth, mask)
+    windows = set()
+    for seed in range(8):
+        w, s = instance_features(rgb, depth, mask, jitter=np.random.default_rng(seed))
+        np.testing.assert_array_equal(s, sizes)
+        windows.add(w[0].tobytes())
+    assert len(windows) > 1  # the windows did move
+    grown = cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    assert instance_features(rgb, depth, grown)[1][4] > sizes[4] + 0.01  # what the jitter would have measured
+
+
 def cv2_erode(mask, r=2):
     import cv2
 
@@ -447,6 +468,37 @@ def test_classifier_fits_the_training_instances(dataset):
     tuned, _ = train_classifier(ds, None, len(ds.classes), start=model, **kw)  # --init: it starts from `model`
     fresh, _ = train_classifier(ds, None, len(ds.classes), **kw)
     assert accuracy(tuned, *crops) >= 0.9 > accuracy(fresh, *crops)
+    # a fresh classifier reads the sizes standardised by its training instances' mean and spread; a tuned one
+    # keeps its start's
+    np.testing.assert_allclose(model.config.scalar_mean, crops[1].mean(0), rtol=1e-5)
+    np.testing.assert_allclose(model.config.scalar_std, np.maximum(crops[1].std(0), 1e-4), rtol=1e-5)
+    assert tuned.config.scalar_mean == model.config.scalar_mean
+
+
+def test_classifier_sizes_standardised_round_trip_and_legacy_scale(tmp_path):
+    """The standardisation is saved with the classifier (same outputs after loading); a classifier saved before
+    it reads depth in m and sizes in dm, as it was trained."""
+    from tablesim.learn.checkpoint import build_classifier, save_checkpoint
+    from tablesim.learn.classify import SCALARS, ClassifierConfig, InstanceClassifier
+
+    torch.manual_seed(0)
+    clf = InstanceClassifier(ClassifierConfig(num_classes=2))
+    clf.standardise(np.linspace(0.1, 0.7, SCALARS), np.linspace(0.01, 0.07, SCALARS))
+    net = PanopticNet(ModelConfig(num_classes=2, width=RES[0], height=RES[1], **TINY))
+    save_checkpoint(tmp_path / "c.pt", net, ["cube", "sphere"], [1, 2], epoch=1, classifier=clf)
+    data = load_checkpoint(tmp_path / "c.pt", check_classes=False)
+    got = build_classifier(data, "c.pt")
+    win, sca = torch.randn(3, clf.config.channels, clf.config.crop, clf.config.crop), torch.rand(3, SCALARS)
+    clf.eval()
+    torch.testing.assert_close(got(win, sca), clf(win, sca))
+    for k in ("scalar_mean", "scalar_std"):
+        del data["classifier_config"][k]  # as written before the fields existed
+    legacy = build_classifier(data, "c.pt")
+    np.testing.assert_allclose(legacy.scalar_scale.numpy(), InstanceClassifier.SCALAR_SCALE)
+    assert legacy.scalar_shift.abs().max() == 0 and not torch.allclose(legacy(win, sca), clf(win, sca))
+    data["classifier_config"]["scalar_mean"] = [0.0] * (SCALARS - 1)
+    with pytest.raises(AssetError, match=f"expected {SCALARS} values of scalar_mean, found {SCALARS - 1}"):
+        build_classifier(data, "c.pt")
 
 
 class _TruthNet(torch.nn.Module):

@@ -62,10 +62,16 @@ class ClassifierConfig:
     crop: int = CROP
     widths: tuple[int, ...] = (16, 32, 64)
     channels: int = CHANNELS  # LEGACY_CHANNELS: without the context channel
+    #: the sizes' mean and spread over the training instances (SCALARS each, m): the classifier reads them
+    #: standardised; None (classifiers saved before): depth in m and sizes in dm as they are
+    scalar_mean: tuple[float, ...] | None = None
+    scalar_std: tuple[float, ...] | None = None
 
     def as_dict(self) -> dict:
         d = asdict(self)
         d["widths"] = list(self.widths)
+        for k in ("scalar_mean", "scalar_std"):
+            d[k] = None if d[k] is None else [float(v) for v in d[k]]
         return d
 
     @classmethod
@@ -77,6 +83,11 @@ class ClassifierConfig:
                              f"found {known['channels']}")
         if "widths" in known:
             known["widths"] = tuple(int(w) for w in known["widths"])
+        for k in ("scalar_mean", "scalar_std"):
+            if known.get(k) is not None:
+                known[k] = tuple(float(v) for v in known[k])
+                if len(known[k]) != SCALARS:
+                    raise ValueError(f"expected {SCALARS} values of {k}, found {len(known[k])}")
         return cls(**known)
 
 
@@ -100,6 +111,7 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     oy, ox = max(0, ys.min() - pad), max(0, xs.min() - pad)
     sub = (slice(oy, min(h, ys.max() + 1 + pad)), slice(ox, min(w, xs.max() + 1 + pad)))
     m, d = mask[sub], np.asarray(depth[sub], np.float32)
+    m_size = m  # the sizes are measured on the mask as given (the jitter below is the window's)
     if jitter is not None:
         r = int(jitter.integers(-2, 3))
         if r:
@@ -135,12 +147,26 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     s = crop / side
     M = np.array([[s, 0, crop / 2 - s * cx], [0, s, crop / 2 - s * cy]], np.float32)
     window = np.stack([cv2.warpAffine(p, M, (crop, crop), flags=cv2.INTER_LINEAR, borderValue=0) for p in planes])
+    return window, instance_sizes(d, m_size, (fx, fy), (cy0 - oy, cx0 - ox))
+
+
+def instance_sizes(depth: np.ndarray, mask: np.ndarray, f, centre) -> np.ndarray:
+    """(SCALARS,) float32 metric sizes of one instance (``mask`` (h, w) bool with depth ``depth`` (h, w) m,
+    focal lengths ``f`` (fx, fy) px, principal point ``centre`` (row, col)): median depth, box width and height,
+    square root of the visible area and the :func:`principal_extents`, all m; zeros past the depth when no mask
+    pixel has depth."""
+    fx, fy = f
+    valid = mask & (depth > 0) & np.isfinite(depth)
+    if not valid.any():
+        return np.zeros(SCALARS, np.float32)
+    ys, xs = np.nonzero(mask)
+    z_med = float(np.median(depth[valid]))
     px_x = z_med / fx  # metres per pixel at the instance's depth, across and down
     px_y = px_x if fy == fx else z_med / fy
     px_a = px_x if fy == fx else z_med / math.sqrt(fx * fy)
-    sizes = [z_med, (x1 - x0) * px_x, (y1 - y0) * px_y, math.sqrt(m.sum()) * px_a]
-    extents = principal_extents(d, valid, (fx, fy), centre=(cy0 - oy, cx0 - ox))
-    return window, np.array(sizes + list(extents), np.float32)
+    sizes = [z_med, (xs.max() + 1 - xs.min()) * px_x, (ys.max() + 1 - ys.min()) * px_y, math.sqrt(mask.sum()) * px_a]
+    extents = principal_extents(depth, valid, (fx, fy), centre=centre)
+    return np.array(sizes + list(extents), np.float32)
 
 
 def principal_extents(depth: np.ndarray, valid: np.ndarray, f, centre=None) -> np.ndarray:
@@ -178,13 +204,24 @@ class InstanceClassifier(nn.Module):
                        nn.Conv2d(c, c, 3, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(True), nn.MaxPool2d(2)]
             cin = c
         self.features = nn.Sequential(*layers)
+        self.register_buffer("scalar_shift", torch.zeros(SCALARS), persistent=False)
         self.register_buffer("scalar_scale", torch.tensor(self.SCALAR_SCALE), persistent=False)
+        if config.scalar_mean is not None:
+            self.standardise(config.scalar_mean, config.scalar_std)
         self.mlp = nn.Sequential(nn.Linear(cin + SCALARS, 96), nn.ReLU(True), nn.Dropout(0.1),
                                  nn.Linear(96, config.num_classes))
 
+    def standardise(self, mean, std) -> None:
+        """Read the sizes as (sizes - ``mean``) / ``std`` (SCALARS each, m; kept in the config, so saved)."""
+        std = np.maximum(np.asarray(std, np.float64), 1e-4)
+        self.config.scalar_mean = tuple(float(v) for v in mean)
+        self.config.scalar_std = tuple(float(v) for v in std)
+        self.scalar_shift.copy_(torch.tensor(self.config.scalar_mean))
+        self.scalar_scale.copy_(torch.tensor(1.0 / std, dtype=torch.float32))
+
     def forward(self, window: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
         x = self.features(window)
-        x = torch.cat([F.adaptive_avg_pool2d(x, 1).flatten(1), scalars * self.scalar_scale], 1)
+        x = torch.cat([F.adaptive_avg_pool2d(x, 1).flatten(1), (scalars - self.scalar_shift) * self.scalar_scale], 1)
         return self.mlp(x)
 
 
@@ -381,6 +418,8 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
     for epoch in range(epochs):
         t0 = time.perf_counter()
         win, sca, lab = collect_crops(train_ds, epoch, seed, jitter=jitter, extra=extra, channels=model.config.channels)
+        if epoch == 0 and start is None and len(lab):  # a fresh classifier reads the sizes standardised
+            model.standardise(sca.mean(0), sca.std(0))
         order = stream(seed, epoch, purpose="crop_order").permutation(len(lab))
         total = epochs * math.ceil(len(lab) / batch_size)
         model.train()
