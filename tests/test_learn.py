@@ -141,6 +141,12 @@ def test_overfit_checkpoint_resume_and_segmenter(dataset, tmp_path):
         assert any(t.startswith("classifier epoch") for t in lines) == refit
         assert len(load_checkpoint(out)["classifier_history"]) == n
     assert "network_instances" in res["classifier_history"][-1]  # fit on the network's own masks as well
+    lines = []  # --refit-classifier: fit again although it was fit for as many epochs
+    train(_cfg(dataset, out, epochs=7, limit=8, batch_size=8, val_limit=3, classifier_epochs=2), resume=True,
+          log=lines.append, refit_classifier=True)
+    assert any(t.startswith("classifier epoch") for t in lines) and not any(t.startswith("epoch ") for t in lines)
+    with pytest.raises(ConfigError, match="--refit-classifier with --resume"):
+        train(_cfg(dataset, tmp_path / "new.pt", epochs=1, classifier_epochs=1), refit_classifier=True)
     stale = load_checkpoint(out)  # calibrated for an older grouping: calibrated and fit again on its masks
     stale["model_config"]["extra"]["calibration"]["grouping"] -= 1
     torch.save(stale, out)
@@ -384,7 +390,7 @@ def test_the_context_channel_shows_what_stands_in_front_of_the_instance():
     """A patch at 1 m with a nearer bar (0.9 m) touching its right edge and the table (1.1 m) elsewhere around it:
     the context channel is the relief of the pixels around the mask (negative on the occluder, positive on the
     table, zero on the mask); a 5-channel (legacy) window is the same without it."""
-    from tablesim.learn.classify import CHANNELS, LEGACY_CHANNELS, RELIEF, instance_features
+    from tablesim.learn.classify import CONTEXT_CHANNELS, LEGACY_CHANNELS, RELIEF, instance_features
 
     H, W = 120, 160
     depth = np.full((H, W), 1.1, np.float32)
@@ -395,13 +401,33 @@ def test_the_context_channel_shows_what_stands_in_front_of_the_instance():
     rgb = np.full((H, W, 3), 128, np.uint8)
     window, _ = instance_features(rgb, depth, mask)
     ctx, on = window[5], window[0] > 0.99
-    assert CHANNELS == LEGACY_CHANNELS + 1 and np.abs(ctx[on]).max() == 0
+    assert np.abs(ctx[on]).max() == 0
     cols = np.nonzero((window[0] > 0.5).any(0))[0]
     right, left = ctx[:, cols.max() + 2], ctx[:, cols.min() - 2]  # just beside the mask
     assert right.min() == pytest.approx(-0.1 / RELIEF, abs=1e-4)  # in front: 0.1 m nearer
     assert left.max() == pytest.approx(0.1 / RELIEF, abs=1e-4) and left.min() >= 0  # the table behind
     legacy, _ = instance_features(rgb, depth, mask, channels=LEGACY_CHANNELS)
     np.testing.assert_array_equal(legacy, window[:LEGACY_CHANNELS])
+    context, _ = instance_features(rgb, depth, mask, channels=CONTEXT_CHANNELS)
+    np.testing.assert_array_equal(context, window[:CONTEXT_CHANNELS])
+
+
+def test_the_metric_mask_keeps_the_size_the_window_normalises_away():
+    """One pixel mask seen at 1 m and at 2 m (an object twice as large): the scale-normalised windows are the
+    same, the metric mask (a window of METRIC_SIDE m at the instance's depth) covers four times the area."""
+    from tablesim.learn.classify import CHANNELS, CROP, METRIC_SIDE, instance_features
+
+    H, W = 120, 160
+    mask = np.zeros((H, W), bool)
+    mask[50:55, 70:78] = True
+    rgb = np.full((H, W, 3), 128, np.uint8)
+    near, _ = instance_features(rgb, np.full((H, W), 1.0, np.float32), mask)
+    far, _ = instance_features(rgb, np.full((H, W), 2.0, np.float32), mask)
+    assert near.shape[0] == CHANNELS
+    np.testing.assert_allclose(near[0], far[0], atol=1e-6)
+    side = METRIC_SIDE * feature_focal(H, W)  # px of the 1 m window
+    assert near[6].sum() == pytest.approx(5 * 8 * (CROP / side) ** 2, rel=0.05)  # 5 x 8 px, magnified
+    assert far[6].sum() == pytest.approx(4 * near[6].sum(), rel=0.1)
 
 
 def test_a_classifier_saved_before_the_context_channel_still_loads_and_runs(tmp_path):

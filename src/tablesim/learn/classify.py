@@ -49,8 +49,10 @@ from tablesim.seeding import stream
 CROP = 32  # px: the classifier's window
 MARGIN = 0.15  # share of the box size added on each side
 RELIEF = 0.05  # m: relief channel scale
-CHANNELS = 6  # mask, relief, slope x, slope y, shade, context
+CHANNELS = 7  # mask, relief, slope x, slope y, shade, context, metric mask
 LEGACY_CHANNELS = 5  # classifiers saved before the context channel
+CONTEXT_CHANNELS = 6  # ... and before the metric mask
+METRIC_SIDE = 0.16  # m: the metric mask's window side at the instance's depth
 SCALARS = 7  # median depth, box width, box height, sqrt(area), 3 principal extents (m)
 AUGMENT = "flip"  # the preset the classifier's training images go through
 EXTENT_POINTS = 400  # surface points (at most) behind the principal extents
@@ -78,8 +80,8 @@ class ClassifierConfig:
     def from_dict(cls, d: dict) -> ClassifierConfig:
         known = {k: v for k, v in d.items() if k in cls.__dataclass_fields__}
         known.setdefault("channels", LEGACY_CHANNELS)  # saved before the field existed
-        if known["channels"] not in (LEGACY_CHANNELS, CHANNELS):
-            raise ValueError(f"expected a classifier of {LEGACY_CHANNELS} or {CHANNELS} input channels, "
+        if known["channels"] not in (LEGACY_CHANNELS, CONTEXT_CHANNELS, CHANNELS):
+            raise ValueError(f"expected a classifier of {LEGACY_CHANNELS} to {CHANNELS} input channels, "
                              f"found {known['channels']}")
         if "widths" in known:
             known["widths"] = tuple(int(w) for w in known["widths"])
@@ -135,7 +137,7 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     z = np.where(valid, d, 0).astype(np.float32)
     z_med = float(np.median(d[valid]))
     grey = rgb[sub].astype(np.float32).mean(2) / 255.0
-    planes = np.zeros((channels,) + m.shape, np.float32)
+    planes = np.zeros((min(channels, CONTEXT_CHANNELS),) + m.shape, np.float32)
     planes[0] = m
     planes[1] = np.where(valid, np.clip((z - z_med) / RELIEF, -3, 3), 0)
     if channels > LEGACY_CHANNELS:
@@ -147,6 +149,11 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     s = crop / side
     M = np.array([[s, 0, crop / 2 - s * cx], [0, s, crop / 2 - s * cy]], np.float32)
     window = np.stack([cv2.warpAffine(p, M, (crop, crop), flags=cv2.INTER_LINEAR, borderValue=0) for p in planes])
+    if channels > CONTEXT_CHANNELS:  # the mask at a fixed metric scale: the window the CNN sees keeps the size
+        sm = crop / max(4.0, METRIC_SIDE * fx / z_med)
+        Mm = np.array([[sm, 0, crop / 2 - sm * cx], [0, sm, crop / 2 - sm * cy]], np.float32)
+        metric = cv2.warpAffine(m.astype(np.float32), Mm, (crop, crop), flags=cv2.INTER_LINEAR, borderValue=0)
+        window = np.concatenate([window, metric[None]])
     return window, instance_sizes(d, m_size, (fx, fy), (cy0 - oy, cx0 - ox))
 
 

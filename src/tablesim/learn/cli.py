@@ -26,6 +26,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--classifier-epochs", type=int, default=12,
                    help="epochs of the second-stage instance classifier, fit after the network (0: none)")
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    p.add_argument("--refit-classifier", action="store_true",
+                   help="with --resume: fit the classifier of the finished run again (as it would be fit after the "
+                        "network's last epoch, from --init's classifier when it has one)")
     p.add_argument("--init", default=None, metavar="CHECKPOINT",
                    help="start from this checkpoint's weights (fine-tune, e.g. assets/models/segmenter.pt; "
                         "class-sized layers start afresh when its classes differ); same --resolution")
@@ -46,6 +49,6 @@ def main_train(args: argparse.Namespace) -> int:
                       workers=args.workers, limit=args.limit, cache=not args.no_cache,
                       classifier_epochs=args.classifier_epochs, init=args.init,
                       model={"zoom": True} if args.zoom else {})
-    result = train(cfg, resume=args.resume)
+    result = train(cfg, resume=args.resume, refit_classifier=args.refit_classifier)
     print(f"wrote {result['out']} (epoch {result['epoch']}), {result['csv']}, {result['png']}")
     return 0

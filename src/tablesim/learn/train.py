@@ -321,11 +321,15 @@ def init_classifier(init: dict | None, names: list[str], path, fresh: bool = Fal
     return build_classifier(init, path)
 
 
-def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
-    """Train (or continue) a segmenter; returns {"out", "epoch", "history", "params", ...}."""
+def train(cfg: TrainConfig, resume: bool = False, log=print, refit_classifier: bool = False) -> dict:
+    """Train (or continue) a segmenter; returns {"out", "epoch", "history", "params", ...}. ``refit_classifier``
+    (with ``resume``): fit the classifier again even when the run's one is finished."""
 
     out = Path(cfg.out)
     ckpt = None
+    if refit_classifier and not (resume and cfg.classifier_epochs):
+        raise ConfigError("expected --refit-classifier with --resume and --classifier-epochs >= 1 (a new run fits "
+                          f"its classifier anyway), found resume={resume}, --classifier-epochs {cfg.classifier_epochs}")
     if out.exists() and not resume:
         raise ConfigError(f"{out} exists; pass --resume to continue that run, or choose another --out")
     if resume and out.exists():
@@ -437,7 +441,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
         kept = build_classifier(ckpt, out) if ckpt is not None and not ran and not refit else None
         save(kept, ckpt.get("classifier_history") if kept is not None else None)
     fitted = len(ckpt.get("classifier_history", [])) if ckpt is not None and "classifier" in ckpt else None
-    if cfg.classifier_epochs and (ran or regrouped or fitted != cfg.classifier_epochs):
+    if cfg.classifier_epochs and (ran or regrouped or refit_classifier or fitted != cfg.classifier_epochs):
         classifier, classifier_history = train_classifier(train_ds, val_ds, len(names), cfg.classifier_epochs,
                                                           cfg.seed, device, net=model, log=log,
                                                           start=init_classifier(init, names, cfg.init,
