@@ -390,7 +390,7 @@ def test_the_context_channel_shows_what_stands_in_front_of_the_instance():
     """A patch at 1 m with a nearer bar (0.9 m) touching its right edge and the table (1.1 m) elsewhere around it:
     the context channel is the relief of the pixels around the mask (negative on the occluder, positive on the
     table, zero on the mask); a 5-channel (legacy) window is the same without it."""
-    from tablesim.learn.classify import CONTEXT_CHANNELS, LEGACY_CHANNELS, RELIEF, instance_features
+    from tablesim.learn.classify import CHANNELS, LEGACY_CHANNELS, RELIEF, instance_features
 
     H, W = 120, 160
     depth = np.full((H, W), 1.1, np.float32)
@@ -401,33 +401,13 @@ def test_the_context_channel_shows_what_stands_in_front_of_the_instance():
     rgb = np.full((H, W, 3), 128, np.uint8)
     window, _ = instance_features(rgb, depth, mask)
     ctx, on = window[5], window[0] > 0.99
-    assert np.abs(ctx[on]).max() == 0
+    assert CHANNELS == LEGACY_CHANNELS + 1 and np.abs(ctx[on]).max() == 0
     cols = np.nonzero((window[0] > 0.5).any(0))[0]
     right, left = ctx[:, cols.max() + 2], ctx[:, cols.min() - 2]  # just beside the mask
     assert right.min() == pytest.approx(-0.1 / RELIEF, abs=1e-4)  # in front: 0.1 m nearer
     assert left.max() == pytest.approx(0.1 / RELIEF, abs=1e-4) and left.min() >= 0  # the table behind
     legacy, _ = instance_features(rgb, depth, mask, channels=LEGACY_CHANNELS)
     np.testing.assert_array_equal(legacy, window[:LEGACY_CHANNELS])
-    context, _ = instance_features(rgb, depth, mask, channels=CONTEXT_CHANNELS)
-    np.testing.assert_array_equal(context, window[:CONTEXT_CHANNELS])
-
-
-def test_the_metric_mask_keeps_the_size_the_window_normalises_away():
-    """One pixel mask seen at 1 m and at 2 m (an object twice as large): the scale-normalised windows are the
-    same, the metric mask (a window of METRIC_SIDE m at the instance's depth) covers four times the area."""
-    from tablesim.learn.classify import CHANNELS, CROP, METRIC_SIDE, instance_features
-
-    H, W = 120, 160
-    mask = np.zeros((H, W), bool)
-    mask[50:55, 70:78] = True
-    rgb = np.full((H, W, 3), 128, np.uint8)
-    near, _ = instance_features(rgb, np.full((H, W), 1.0, np.float32), mask)
-    far, _ = instance_features(rgb, np.full((H, W), 2.0, np.float32), mask)
-    assert near.shape[0] == CHANNELS
-    np.testing.assert_allclose(near[0], far[0], atol=1e-6)
-    side = METRIC_SIDE * feature_focal(H, W)  # px of the 1 m window
-    assert near[6].sum() == pytest.approx(5 * 8 * (CROP / side) ** 2, rel=0.05)  # 5 x 8 px, magnified
-    assert far[6].sum() == pytest.approx(4 * near[6].sum(), rel=0.1)
 
 
 def test_a_classifier_saved_before_the_context_channel_still_loads_and_runs(tmp_path):
@@ -494,37 +474,6 @@ def test_classifier_fits_the_training_instances(dataset):
     tuned, _ = train_classifier(ds, None, len(ds.classes), start=model, **kw)  # --init: it starts from `model`
     fresh, _ = train_classifier(ds, None, len(ds.classes), **kw)
     assert accuracy(tuned, *crops) >= 0.9 > accuracy(fresh, *crops)
-    # a fresh classifier reads the sizes standardised by its training instances' mean and spread; a tuned one
-    # keeps its start's
-    np.testing.assert_allclose(model.config.scalar_mean, crops[1].mean(0), rtol=1e-5)
-    np.testing.assert_allclose(model.config.scalar_std, np.maximum(crops[1].std(0), 1e-4), rtol=1e-5)
-    assert tuned.config.scalar_mean == model.config.scalar_mean
-
-
-def test_classifier_sizes_standardised_round_trip_and_legacy_scale(tmp_path):
-    """The standardisation is saved with the classifier (same outputs after loading); a classifier saved before
-    it reads depth in m and sizes in dm, as it was trained."""
-    from tablesim.learn.checkpoint import build_classifier, save_checkpoint
-    from tablesim.learn.classify import SCALARS, ClassifierConfig, InstanceClassifier
-
-    torch.manual_seed(0)
-    clf = InstanceClassifier(ClassifierConfig(num_classes=2))
-    clf.standardise(np.linspace(0.1, 0.7, SCALARS), np.linspace(0.01, 0.07, SCALARS))
-    net = PanopticNet(ModelConfig(num_classes=2, width=RES[0], height=RES[1], **TINY))
-    save_checkpoint(tmp_path / "c.pt", net, ["cube", "sphere"], [1, 2], epoch=1, classifier=clf)
-    data = load_checkpoint(tmp_path / "c.pt", check_classes=False)
-    got = build_classifier(data, "c.pt")
-    win, sca = torch.randn(3, clf.config.channels, clf.config.crop, clf.config.crop), torch.rand(3, SCALARS)
-    clf.eval()
-    torch.testing.assert_close(got(win, sca), clf(win, sca))
-    for k in ("scalar_mean", "scalar_std"):
-        del data["classifier_config"][k]  # as written before the fields existed
-    legacy = build_classifier(data, "c.pt")
-    np.testing.assert_allclose(legacy.scalar_scale.numpy(), InstanceClassifier.SCALAR_SCALE)
-    assert legacy.scalar_shift.abs().max() == 0 and not torch.allclose(legacy(win, sca), clf(win, sca))
-    data["classifier_config"]["scalar_mean"] = [0.0] * (SCALARS - 1)
-    with pytest.raises(AssetError, match=f"expected {SCALARS} values of scalar_mean, found {SCALARS - 1}"):
-        build_classifier(data, "c.pt")
 
 
 class _TruthNet(torch.nn.Module):

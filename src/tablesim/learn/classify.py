@@ -26,7 +26,10 @@ labelled by the object they overlap most), mirrored at random
 (``AUGMENT``: the geometric warps of the medium and heavy presets -- scale, shear, rotation -- would break the
 relation between an object's pixel size, its depth and its shape that this stage relies on), each jittered
 (a random 0-2 px erosion or dilation of the mask, a shifted and rescaled window) so the classifier also accepts
-the slightly imperfect masks the grouping produces.
+the slightly imperfect masks the grouping produces. The jitter moves the window only: the sizes are measured on
+the mask as given (a 1-2 px dilation onto the background behind stretches the principal extents by more than
+the 5 cm cube and the 7 cm box_small differ; the network's own imperfect instances carry the errors the grouping
+really makes).
 """
 
 from __future__ import annotations
@@ -49,10 +52,8 @@ from tablesim.seeding import stream
 CROP = 32  # px: the classifier's window
 MARGIN = 0.15  # share of the box size added on each side
 RELIEF = 0.05  # m: relief channel scale
-CHANNELS = 7  # mask, relief, slope x, slope y, shade, context, metric mask
+CHANNELS = 6  # mask, relief, slope x, slope y, shade, context
 LEGACY_CHANNELS = 5  # classifiers saved before the context channel
-CONTEXT_CHANNELS = 6  # ... and before the metric mask
-METRIC_SIDE = 0.16  # m: the metric mask's window side at the instance's depth
 SCALARS = 7  # median depth, box width, box height, sqrt(area), 3 principal extents (m)
 AUGMENT = "flip"  # the preset the classifier's training images go through
 EXTENT_POINTS = 400  # surface points (at most) behind the principal extents
@@ -64,32 +65,21 @@ class ClassifierConfig:
     crop: int = CROP
     widths: tuple[int, ...] = (16, 32, 64)
     channels: int = CHANNELS  # LEGACY_CHANNELS: without the context channel
-    #: the sizes' mean and spread over the training instances (SCALARS each, m): the classifier reads them
-    #: standardised; None (classifiers saved before): depth in m and sizes in dm as they are
-    scalar_mean: tuple[float, ...] | None = None
-    scalar_std: tuple[float, ...] | None = None
 
     def as_dict(self) -> dict:
         d = asdict(self)
         d["widths"] = list(self.widths)
-        for k in ("scalar_mean", "scalar_std"):
-            d[k] = None if d[k] is None else [float(v) for v in d[k]]
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> ClassifierConfig:
         known = {k: v for k, v in d.items() if k in cls.__dataclass_fields__}
         known.setdefault("channels", LEGACY_CHANNELS)  # saved before the field existed
-        if known["channels"] not in (LEGACY_CHANNELS, CONTEXT_CHANNELS, CHANNELS):
-            raise ValueError(f"expected a classifier of {LEGACY_CHANNELS} to {CHANNELS} input channels, "
+        if known["channels"] not in (LEGACY_CHANNELS, CHANNELS):
+            raise ValueError(f"expected a classifier of {LEGACY_CHANNELS} or {CHANNELS} input channels, "
                              f"found {known['channels']}")
         if "widths" in known:
             known["widths"] = tuple(int(w) for w in known["widths"])
-        for k in ("scalar_mean", "scalar_std"):
-            if known.get(k) is not None:
-                known[k] = tuple(float(v) for v in known[k])
-                if len(known[k]) != SCALARS:
-                    raise ValueError(f"expected {SCALARS} values of {k}, found {len(known[k])}")
         return cls(**known)
 
 
@@ -113,7 +103,7 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     oy, ox = max(0, ys.min() - pad), max(0, xs.min() - pad)
     sub = (slice(oy, min(h, ys.max() + 1 + pad)), slice(ox, min(w, xs.max() + 1 + pad)))
     m, d = mask[sub], np.asarray(depth[sub], np.float32)
-    m_size = m  # the sizes are measured on the mask as given (the jitter below is the window's)
+    m_size = m  # the sizes are measured on the mask as given: the jitter below moves the window only
     if jitter is not None:
         r = int(jitter.integers(-2, 3))
         if r:
@@ -137,7 +127,7 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     z = np.where(valid, d, 0).astype(np.float32)
     z_med = float(np.median(d[valid]))
     grey = rgb[sub].astype(np.float32).mean(2) / 255.0
-    planes = np.zeros((min(channels, CONTEXT_CHANNELS),) + m.shape, np.float32)
+    planes = np.zeros((channels,) + m.shape, np.float32)
     planes[0] = m
     planes[1] = np.where(valid, np.clip((z - z_med) / RELIEF, -3, 3), 0)
     if channels > LEGACY_CHANNELS:
@@ -149,19 +139,13 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     s = crop / side
     M = np.array([[s, 0, crop / 2 - s * cx], [0, s, crop / 2 - s * cy]], np.float32)
     window = np.stack([cv2.warpAffine(p, M, (crop, crop), flags=cv2.INTER_LINEAR, borderValue=0) for p in planes])
-    if channels > CONTEXT_CHANNELS:  # the mask at a fixed metric scale: the window the CNN sees keeps the size
-        sm = crop / max(4.0, METRIC_SIDE * fx / z_med)
-        Mm = np.array([[sm, 0, crop / 2 - sm * cx], [0, sm, crop / 2 - sm * cy]], np.float32)
-        metric = cv2.warpAffine(m.astype(np.float32), Mm, (crop, crop), flags=cv2.INTER_LINEAR, borderValue=0)
-        window = np.concatenate([window, metric[None]])
     return window, instance_sizes(d, m_size, (fx, fy), (cy0 - oy, cx0 - ox))
 
 
 def instance_sizes(depth: np.ndarray, mask: np.ndarray, f, centre) -> np.ndarray:
-    """(SCALARS,) float32 metric sizes of one instance (``mask`` (h, w) bool with depth ``depth`` (h, w) m,
-    focal lengths ``f`` (fx, fy) px, principal point ``centre`` (row, col)): median depth, box width and height,
-    square root of the visible area and the :func:`principal_extents`, all m; zeros past the depth when no mask
-    pixel has depth."""
+    """(SCALARS,) float32 metric sizes of one instance: median depth, box width and height, square root of the
+    visible area and the :func:`principal_extents`, all m (``mask`` (h, w) bool, ``depth`` (h, w) m, focal
+    lengths ``f`` (fx, fy) px, principal point ``centre`` (row, col)); zeros when no mask pixel has depth."""
     fx, fy = f
     valid = mask & (depth > 0) & np.isfinite(depth)
     if not valid.any():
@@ -172,8 +156,7 @@ def instance_sizes(depth: np.ndarray, mask: np.ndarray, f, centre) -> np.ndarray
     px_y = px_x if fy == fx else z_med / fy
     px_a = px_x if fy == fx else z_med / math.sqrt(fx * fy)
     sizes = [z_med, (xs.max() + 1 - xs.min()) * px_x, (ys.max() + 1 - ys.min()) * px_y, math.sqrt(mask.sum()) * px_a]
-    extents = principal_extents(depth, valid, (fx, fy), centre=centre)
-    return np.array(sizes + list(extents), np.float32)
+    return np.array(sizes + list(principal_extents(depth, valid, (fx, fy), centre=centre)), np.float32)
 
 
 def principal_extents(depth: np.ndarray, valid: np.ndarray, f, centre=None) -> np.ndarray:
@@ -211,24 +194,13 @@ class InstanceClassifier(nn.Module):
                        nn.Conv2d(c, c, 3, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(True), nn.MaxPool2d(2)]
             cin = c
         self.features = nn.Sequential(*layers)
-        self.register_buffer("scalar_shift", torch.zeros(SCALARS), persistent=False)
         self.register_buffer("scalar_scale", torch.tensor(self.SCALAR_SCALE), persistent=False)
-        if config.scalar_mean is not None:
-            self.standardise(config.scalar_mean, config.scalar_std)
         self.mlp = nn.Sequential(nn.Linear(cin + SCALARS, 96), nn.ReLU(True), nn.Dropout(0.1),
                                  nn.Linear(96, config.num_classes))
 
-    def standardise(self, mean, std) -> None:
-        """Read the sizes as (sizes - ``mean``) / ``std`` (SCALARS each, m; kept in the config, so saved)."""
-        std = np.maximum(np.asarray(std, np.float64), 1e-4)
-        self.config.scalar_mean = tuple(float(v) for v in mean)
-        self.config.scalar_std = tuple(float(v) for v in std)
-        self.scalar_shift.copy_(torch.tensor(self.config.scalar_mean))
-        self.scalar_scale.copy_(torch.tensor(1.0 / std, dtype=torch.float32))
-
     def forward(self, window: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
         x = self.features(window)
-        x = torch.cat([F.adaptive_avg_pool2d(x, 1).flatten(1), (scalars - self.scalar_shift) * self.scalar_scale], 1)
+        x = torch.cat([F.adaptive_avg_pool2d(x, 1).flatten(1), scalars * self.scalar_scale], 1)
         return self.mlp(x)
 
 
@@ -425,8 +397,6 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
     for epoch in range(epochs):
         t0 = time.perf_counter()
         win, sca, lab = collect_crops(train_ds, epoch, seed, jitter=jitter, extra=extra, channels=model.config.channels)
-        if epoch == 0 and start is None and len(lab):  # a fresh classifier reads the sizes standardised
-            model.standardise(sca.mean(0), sca.std(0))
         order = stream(seed, epoch, purpose="crop_order").permutation(len(lab))
         total = epochs * math.ceil(len(lab) / batch_size)
         model.train()
