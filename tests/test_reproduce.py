@@ -335,3 +335,27 @@ def test_segmenter_misses_sorts_a_miss_by_its_best_prediction():
     assert own == pytest.approx(0.0) and kept == pytest.approx(np.hypot(0.5, 7.5)) and peak == 0.15
     assert module.vote_evidence(a, np.zeros_like(a), centre, offset, np.array([[5, 13]])) is None
     assert module.vote_evidence(a, both, centre, offset, np.zeros((0, 2)))[1] == float("inf")
+
+
+def test_classifier_sizes_measures_how_much_a_classifier_reads_the_size():
+    import numpy as np
+    import torch
+
+    spec = importlib.util.spec_from_file_location("classifier_sizes", ROOT / "tools" / "classifier_sizes.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+
+    class BySize(torch.nn.Module):  # class 0 below 6.4 cm of largest extent, class 1 above
+        def forward(self, window, sizes):
+            e = sizes[:, module.EXTENT] - 0.064
+            return torch.stack([-500 * e, 500 * e], 1)
+
+    class ByWindow(torch.nn.Module):  # reads the window only
+        def forward(self, window, sizes):
+            m = window[:, 0].mean((1, 2))
+            return torch.stack([m, -m], 1)
+
+    wins, sizes = np.random.default_rng(0).random((5, 6, 8, 8), np.float32), np.full((5, 7), 0.05, np.float32)
+    assert module.size_gain(BySize(), wins, sizes, 1, 0.068, 0.060) > 0.9
+    assert module.size_gain(BySize(), wins, sizes, 0, 0.060, 0.068) > 0.9
+    assert module.size_gain(ByWindow(), wins, sizes, 1, 0.068, 0.060) == 0.0
