@@ -141,6 +141,12 @@ def test_overfit_checkpoint_resume_and_segmenter(dataset, tmp_path):
         assert any(t.startswith("classifier epoch") for t in lines) == refit
         assert len(load_checkpoint(out)["classifier_history"]) == n
     assert "network_instances" in res["classifier_history"][-1]  # fit on the network's own masks as well
+    lines = []  # --refit-classifier: fit again although it was fit for as many epochs
+    train(_cfg(dataset, out, epochs=7, limit=8, batch_size=8, val_limit=3, classifier_epochs=2), resume=True,
+          log=lines.append, refit_classifier=True)
+    assert any(t.startswith("classifier epoch") for t in lines) and not any(t.startswith("epoch ") for t in lines)
+    with pytest.raises(ConfigError, match="--refit-classifier with --resume"):
+        train(_cfg(dataset, tmp_path / "new.pt", epochs=1, classifier_epochs=1), refit_classifier=True)
     stale = load_checkpoint(out)  # calibrated for an older grouping: calibrated and fit again on its masks
     stale["model_config"]["extra"]["calibration"]["grouping"] -= 1
     torch.save(stale, out)
@@ -313,6 +319,27 @@ def test_instance_features_measure_metric_size():
     ys, xs = np.nonzero(window[0] > 0.5)
     assert abs(ys.mean() - (CROP - 1) / 2) < 1 and abs(xs.mean() - (CROP - 1) / 2) < 1
     assert instance_features(rgb, np.zeros_like(depth), mask) is None  # no depth on the instance
+
+
+def test_training_jitter_moves_the_window_not_the_sizes():
+    """The training jitter (a 0-2 px erosion or dilation, a shifted window) perturbs the window the classifier
+    sees; the metric sizes stay those of the mask as given: a 2 px dilation onto a background 0.3 m behind would
+    stretch the principal extents by centimetres (the gap between a 5 cm cube and a 7 cm box)."""
+    import cv2
+
+    from tablesim.learn.classify import instance_features
+
+    depth, mask = _box_frame(150.0, 150.0, 79.5, 59.5)
+    rgb = np.full(mask.shape + (3,), 128, np.uint8)
+    window, sizes = instance_features(rgb, depth, mask)
+    windows = set()
+    for seed in range(8):
+        w, s = instance_features(rgb, depth, mask, jitter=np.random.default_rng(seed))
+        np.testing.assert_array_equal(s, sizes)
+        windows.add(w[0].tobytes())
+    assert len(windows) > 1  # the windows did move
+    grown = cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    assert instance_features(rgb, depth, grown)[1][4] > sizes[4] + 0.01  # what the jitter would have measured
 
 
 def cv2_erode(mask, r=2):

@@ -26,7 +26,10 @@ labelled by the object they overlap most), mirrored at random
 (``AUGMENT``: the geometric warps of the medium and heavy presets -- scale, shear, rotation -- would break the
 relation between an object's pixel size, its depth and its shape that this stage relies on), each jittered
 (a random 0-2 px erosion or dilation of the mask, a shifted and rescaled window) so the classifier also accepts
-the slightly imperfect masks the grouping produces.
+the slightly imperfect masks the grouping produces. The jitter moves the window only: the sizes are measured on
+the mask as given (a 1-2 px dilation onto the background behind stretches the principal extents by more than
+the 5 cm cube and the 7 cm box_small differ; the network's own imperfect instances carry the errors the grouping
+really makes).
 """
 
 from __future__ import annotations
@@ -100,6 +103,7 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     oy, ox = max(0, ys.min() - pad), max(0, xs.min() - pad)
     sub = (slice(oy, min(h, ys.max() + 1 + pad)), slice(ox, min(w, xs.max() + 1 + pad)))
     m, d = mask[sub], np.asarray(depth[sub], np.float32)
+    m_size = m  # the sizes are measured on the mask as given: the jitter below moves the window only
     if jitter is not None:
         r = int(jitter.integers(-2, 3))
         if r:
@@ -135,12 +139,24 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     s = crop / side
     M = np.array([[s, 0, crop / 2 - s * cx], [0, s, crop / 2 - s * cy]], np.float32)
     window = np.stack([cv2.warpAffine(p, M, (crop, crop), flags=cv2.INTER_LINEAR, borderValue=0) for p in planes])
+    return window, instance_sizes(d, m_size, (fx, fy), (cy0 - oy, cx0 - ox))
+
+
+def instance_sizes(depth: np.ndarray, mask: np.ndarray, f, centre) -> np.ndarray:
+    """(SCALARS,) float32 metric sizes of one instance: median depth, box width and height, square root of the
+    visible area and the :func:`principal_extents`, all m (``mask`` (h, w) bool, ``depth`` (h, w) m, focal
+    lengths ``f`` (fx, fy) px, principal point ``centre`` (row, col)); zeros when no mask pixel has depth."""
+    fx, fy = f
+    valid = mask & (depth > 0) & np.isfinite(depth)
+    if not valid.any():
+        return np.zeros(SCALARS, np.float32)
+    ys, xs = np.nonzero(mask)
+    z_med = float(np.median(depth[valid]))
     px_x = z_med / fx  # metres per pixel at the instance's depth, across and down
     px_y = px_x if fy == fx else z_med / fy
     px_a = px_x if fy == fx else z_med / math.sqrt(fx * fy)
-    sizes = [z_med, (x1 - x0) * px_x, (y1 - y0) * px_y, math.sqrt(m.sum()) * px_a]
-    extents = principal_extents(d, valid, (fx, fy), centre=(cy0 - oy, cx0 - ox))
-    return window, np.array(sizes + list(extents), np.float32)
+    sizes = [z_med, (xs.max() + 1 - xs.min()) * px_x, (ys.max() + 1 - ys.min()) * px_y, math.sqrt(mask.sum()) * px_a]
+    return np.array(sizes + list(principal_extents(depth, valid, (fx, fy), centre=centre)), np.float32)
 
 
 def principal_extents(depth: np.ndarray, valid: np.ndarray, f, centre=None) -> np.ndarray:
