@@ -8,9 +8,9 @@ For the ground-truth visible masks of the two ``--classes`` (at least ``--visibl
 the resolution the segmenter reads the frame (its view), prints per class the 10/50/90 % points of the largest
 principal extent (``tablesim.learn.classify.principal_extents``, cm) measured on the mask as given and on the mask
 grown by 1 px (what a dilation in the training jitter did to the sizes before they were measured on the mask as
-given), how often the classifier names each class on these masks, and its sensitivity to size: the change of its
-probability of the true class when that extent alone is set from the other class' median to its own (0: the
-classifier does not read the size).
+given), how often the classifier names each class on these masks (as the segmenter does: the mean over each
+window and its mirror image), and its sensitivity to size: the change of its probability of the true class when
+that extent alone is set from the other class' median to its own (0: the classifier does not read the size).
 """
 
 from __future__ import annotations
@@ -22,10 +22,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
-import torch  # noqa: E402
 
 from tablesim.dataset.reader import DatasetReader  # noqa: E402
-from tablesim.learn.classify import instance_features  # noqa: E402
+from tablesim.learn.classify import instance_features, instance_sizes, window_probabilities  # noqa: E402
 from tablesim.perception.learned import LearnedSegmenter  # noqa: E402
 
 EXTENT = 4  # index of the largest principal extent among the classifier's sizes
@@ -38,6 +37,8 @@ def class_masks(seg: LearnedSegmenter, sample, classes, visible: float):
     view = seg.view(sample.rgb, sample.depth, intr)
     if view is None:
         return []
+    fx, fy, cx, cy = feat = view.intrinsics(intr)
+    c = seg.classifier.config
     out = []
     for g in sample.gts:
         if g.label not in classes or g.visib_fract < visible:
@@ -45,22 +46,11 @@ def class_masks(seg: LearnedSegmenter, sample, classes, visible: float):
         inst = (g.mask_visib > 0).astype(np.uint16)
         rgb, depth, m = view.read(sample.rgb, np.asarray(sample.depth, np.float32), inst)
         m = m > 0
-        if m.sum() < 6:
+        if m.sum() < 6 or (f := instance_features(rgb, depth, m, c.crop, channels=c.channels, intrinsics=feat)) is None:
             continue
-        c = seg.classifier.config
-        f = instance_features(rgb, depth, m, c.crop, channels=c.channels, intrinsics=view.intrinsics(intr))
         grown = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-        g1 = instance_features(rgb, depth, grown, c.crop, channels=c.channels, intrinsics=view.intrinsics(intr))
-        if f is not None and g1 is not None:
-            out.append((g.label, f[0], f[1], g1[1]))
+        out.append((g.label, f[0], f[1], instance_sizes(depth, grown, (fx, fy), (cy, cx))))
     return out
-
-
-@torch.no_grad()
-def probabilities(model, windows: np.ndarray, sizes: np.ndarray) -> np.ndarray:
-    """(N, K) class probabilities of N windows with the given (N, SCALARS) sizes (the classifier in eval mode)."""
-    model.eval()
-    return torch.softmax(model(torch.from_numpy(windows), torch.from_numpy(sizes)), 1).numpy()
 
 
 def size_gain(model, windows: np.ndarray, sizes: np.ndarray, k: int, own: float, other: float) -> float:
@@ -68,7 +58,7 @@ def size_gain(model, windows: np.ndarray, sizes: np.ndarray, k: int, own: float,
     set to ``own`` instead of ``other`` (m); 0 for a classifier that does not read it."""
     a, b = sizes.copy(), sizes.copy()
     a[:, EXTENT], b[:, EXTENT] = own, other
-    return float((probabilities(model, windows, a)[:, k] - probabilities(model, windows, b)[:, k]).mean())
+    return float((window_probabilities(model, windows, a)[:, k] - window_probabilities(model, windows, b)[:, k]).mean())
 
 
 def main(argv=None) -> int:
@@ -90,7 +80,7 @@ def main(argv=None) -> int:
     labels = np.array([r[0] for r in rows])
     wins, sizes, grown = (np.stack([r[k] for r in rows]) for k in (1, 2, 3))
     medians = {c: float(np.median(sizes[labels == c, EXTENT])) for c in classes}
-    probs = probabilities(seg.classifier, wins, sizes)
+    probs = window_probabilities(seg.classifier, wins, sizes)
     print(f"{args.checkpoint or 'shipped'} on {args.data} {args.split}, objects >= {args.visible:g} visible:")
     for c, other in (classes, classes[::-1]):
         sel = labels == c

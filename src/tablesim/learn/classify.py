@@ -223,13 +223,20 @@ def classify_instances(model: InstanceClassifier, rgb: np.ndarray, depth: np.nda
     probs = np.full((len(feats), K), 1.0 / K, np.float32)
     ok = [i for i, f in enumerate(feats) if f is not None]
     if ok:
-        dev = next(model.parameters()).device
-        win = torch.from_numpy(np.stack([feats[i][0] for i in ok])).to(dev)
-        sca = torch.from_numpy(np.stack([feats[i][1] for i in ok])).to(dev)
-        model.eval()
-        p = torch.softmax(model(torch.cat([win, mirror(win)]), torch.cat([sca, sca])), 1)
-        probs[ok] = (0.5 * (p[:len(ok)] + p[len(ok):])).cpu().numpy()
+        windows, sizes = (np.stack([feats[i][j] for i in ok]) for j in (0, 1))
+        probs[ok] = window_probabilities(model, windows, sizes)
     return probs
+
+
+@torch.no_grad()
+def window_probabilities(model: nn.Module, windows: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """(N, K) class probabilities of N windows (N, C, S, S) with their sizes (N, SCALARS): the mean over each
+    window and its mirror image (the model in eval mode)."""
+    dev = next(model.parameters(), torch.zeros(0)).device
+    win, sca = torch.from_numpy(windows).to(dev), torch.from_numpy(sizes).to(dev)
+    model.eval()
+    p = torch.softmax(model(torch.cat([win, mirror(win)]), torch.cat([sca, sca])), 1)
+    return (0.5 * (p[:len(win)] + p[len(win):])).cpu().numpy()
 
 
 MERGE_CONFIDENCE = 0.97  # a union of two touching instances is one object when the classifier is this sure
