@@ -70,7 +70,7 @@ def merged_votes(seg: LearnedSegmenter, s, gt: np.ndarray) -> tuple[float, float
     view = seg.view(s.rgb, depth, intr)
     if view is None:
         return None
-    sem, centre, offset = seg._read(view, s.rgb, depth, intr)[:3]
+    sem, centre, offset = seg.read_view(view, s.rgb, depth, intr)[:3]
     c = seg.config
     peaks = find_centres(centre, c.centre_threshold if seg.threshold is None else seg.threshold, c.nms_kernel,
                          c.top_k).numpy()

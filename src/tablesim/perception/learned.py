@@ -92,11 +92,13 @@ class LearnedSegmenter:
 
         c = self.config
         view = frame_view(depth.shape[1], depth.shape[0], c.width, c.height)
-        return self._read(view, rgb, np.asarray(depth, np.float32), intrinsics)[:5]
+        return self.read_view(view, rgb, np.asarray(depth, np.float32), intrinsics)[:5]
 
-    def _read(self, view, rgb: np.ndarray, depth: np.ndarray, intrinsics):
-        """One network pass over ``view`` of the frame: (sem_prob, centre, offset, rgb, depth at the view's
-        resolution, the view's (fx, fy, cx, cy))."""
+    def read_view(self, view, rgb: np.ndarray, depth: np.ndarray, intrinsics):
+        """One network pass over ``view`` (:class:`tablesim.learn.views.View`, e.g. :meth:`view`'s) of the frame:
+        (sem_prob (K+1, h, w), centre (h, w), offset (2, h, w) tensors, rgb and depth at the view's resolution,
+        the view's (fx, fy, cx, cy) px); ``depth`` float32 m, ``intrinsics`` the frame's (None: the feature
+        camera's)."""
         from tablesim.learn.model import image_heads
 
         rgb_s, depth_s, _ = view.read(np.ascontiguousarray(rgb), np.ascontiguousarray(depth))
@@ -117,7 +119,7 @@ class LearnedSegmenter:
             return frame_view(W, H, c.width, c.height)
         side = [max(MULTIPLE, MULTIPLE * round(n * c.coarse_scale / MULTIPLE)) for n in (W, H)]
         coarse = frame_view(W, H, *side)
-        sem = self._read(coarse, rgb, depth, intrinsics)[0]
+        sem = self.read_view(coarse, rgb, depth, intrinsics)[0]
         fg = (sem[0] < 0.5).numpy().astype(np.uint8)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
         fg = np.isin(labels, 1 + np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] >= COARSE_MIN_PIXELS))
@@ -144,7 +146,7 @@ class LearnedSegmenter:
         view = self.view(rgb, depth, intr)
         if view is None:
             return []
-        sem, centre, offset, rgb_s, depth_s, feat = self._read(view, rgb, depth, intr)
+        sem, centre, offset, rgb_s, depth_s, feat = self.read_view(view, rgb, depth, intr)
         instances = group_instances(sem, centre, offset, self.config, self.threshold, depth=depth_s)
         if self.classifier is not None and instances:
             from tablesim.learn.classify import classify_instances, merge_splits
