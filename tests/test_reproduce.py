@@ -278,6 +278,9 @@ def test_run_step_records_the_code_version_machine_and_time(tmp_path, monkeypatc
     assert prov["command"] == rp.STEPS["toy"].command and prov["code"] == "unknown"  # tmp_path is no git checkout
     assert prov["seconds"] > 0 and "cores" in prov["machine"]
     assert rp.Results(tmp_path).provenance("toy").startswith("code unknown, ")
+    assert "resumed" not in rp.Results(tmp_path).provenance("toy")
+    (tmp_path / rp.PROVENANCE / "toy.json").write_text(json.dumps({**prov, "resumed": True}))
+    assert "for its last part (resumed)" in rp.Results(tmp_path).provenance("toy")  # its time: the last part
 
 
 def test_the_visibility_breakdown_counts_misses_and_wrong_classes_per_bin(tmp_path):

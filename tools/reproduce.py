@@ -674,6 +674,12 @@ def table_45() -> Table:
                      "The thesis' networks are Mask R-CNN from COCO weights, 40 or 80 epochs on ~42,500 images; "
                      "ours is trained from scratch on 1890 images (15 epochs shipped, 30 for the longer row), so "
                      "'twice the epochs' is the comparison, not the epoch count.",
+                     "Twice the epochs bought the thesis 1.6 points of detection (92.73 -> 94.33 %) and little "
+                     "pose accuracy; ours is at the same level either way (98.60 / 98.47 % detected, the same 0.13 % "
+                     "wrong, mesh pose means within 0.2): on thesis scenes our network is already saturated at 15 "
+                     "epochs. The 30-epoch run's classifier was fit by newer code than the shipped one's (the sizes "
+                     "measured on the mask as given, docs/benchmarks.md \"Classifier sizes\"); its network was "
+                     "trained over three sessions, resumed from its saved epochs.",
                      "Low data: the thesis fine-tuned from COCO, ours from the shipped weights "
                      "(tools/lowdata_finetune.py's recipe), a nearer start; Table 4.5's caption says 10 epochs for "
                      "the fourth column, its header and Section 4.3.3 say 20.",
@@ -1082,13 +1088,14 @@ class Results:
 
     def provenance(self, name: str) -> str:
         """Code version, date, run time and CPU of the run that made step ``name``'s output (live steps are
-        recorded in the cache from here)."""
+        recorded in the cache from here); a resumed training's time and code are those of its last part."""
         entry = self._live_entry(name) if self.state(name) == "live" else self.cached(name)
         p = entry["provenance"]
         if "code" not in p:
             return p.get("run", "")
         cpu = p["machine"].split(", Python")[0]  # the software versions are in the cache file
-        return f"code {p['code']}, {p['finished'][:10]}, {p['seconds']:.0f} s on {cpu}"
+        part = " for its last part (resumed)" if p.get("resumed") else ""
+        return f"code {p['code']}, {p['finished'][:10]}, {p['seconds']:.0f} s{part} on {cpu}"
 
     def save(self) -> Path:
         """Writes ``CACHE``: the entries read live in this run, and the cached ones that still hold."""
