@@ -676,10 +676,11 @@ def table_45() -> Table:
                      "'twice the epochs' is the comparison, not the epoch count.",
                      "Twice the epochs bought the thesis 1.6 points of detection (92.73 -> 94.33 %) and little "
                      "pose accuracy; ours is at the same level either way (98.60 / 98.47 % detected, the same 0.13 % "
-                     "wrong, mesh pose means within 0.2): on thesis scenes our network is already saturated at 15 "
-                     "epochs. The 30-epoch run's classifier was fit by newer code than the shipped one's (the sizes "
-                     "measured on the mask as given, docs/benchmarks.md \"Classifier sizes\"); its network was "
-                     "trained over three sessions, resumed from its saved epochs.",
+                     "wrong, mesh pose means within 0.2): on thesis scenes our detection and pose are saturated at 15 "
+                     "epochs (its masks still improve, and clutter gains much: docs/benchmarks.md \"Longer "
+                     "training\"). The 30-epoch run's classifier was fit by newer code than the shipped one's "
+                     "(the sizes measured on the mask as given, docs/benchmarks.md \"Classifier sizes\"); its "
+                     "network was trained over three sessions, resumed from its saved epochs.",
                      "Low data: the thesis fine-tuned from COCO, ours from the shipped weights "
                      "(tools/lowdata_finetune.py's recipe), a nearer start; Table 4.5's caption says 10 epochs for "
                      "the fourth column, its header and Section 4.3.3 say 20.",
