@@ -33,19 +33,20 @@ EXTENT = 4  # index of the largest principal extent among the classifier's sizes
 def class_masks(seg: LearnedSegmenter, sample, classes, visible: float):
     """(label, window, sizes, sizes of the mask grown by 1 px) of the sample's objects of ``classes`` that are at
     least ``visible`` in view, at the segmenter's view of the frame."""
+    kept = [g for g in sample.gts if g.label in classes and g.visib_fract >= visible]
     intr = getattr(sample.camera, "intrinsics", None)
-    view = seg.view(sample.rgb, sample.depth, intr)
+    view = seg.view(sample.rgb, sample.depth, intr) if kept else None
     if view is None:
         return []
     fx, fy, cx, cy = feat = view.intrinsics(intr)
     c = seg.classifier.config
+    ids = np.zeros(sample.depth.shape, np.uint16)  # the visible masks do not overlap: one read of the frame
+    for k, g in enumerate(kept, 1):
+        ids[g.mask_visib > 0] = k
+    rgb, depth, ids = view.read(sample.rgb, np.asarray(sample.depth, np.float32), ids)
     out = []
-    for g in sample.gts:
-        if g.label not in classes or g.visib_fract < visible:
-            continue
-        inst = (g.mask_visib > 0).astype(np.uint16)
-        rgb, depth, m = view.read(sample.rgb, np.asarray(sample.depth, np.float32), inst)
-        m = m > 0
+    for k, g in enumerate(kept, 1):
+        m = ids == k
         if m.sum() < 6 or (f := instance_features(rgb, depth, m, c.crop, channels=c.channels, intrinsics=feat)) is None:
             continue
         grown = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
