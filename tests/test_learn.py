@@ -460,6 +460,42 @@ def test_epochs_0_keeps_the_init_network_and_fits_a_new_classifier(dataset, tmp_
         _cfg(dataset, tmp_path / "c.pt", epochs=0, init=str(a), classifier_epochs=0)
 
 
+def test_the_classifier_s_window_and_widths_are_options(dataset, tmp_path, monkeypatch):
+    from tablesim.learn import classify
+    from tablesim.learn.checkpoint import build_classifier
+
+    out = tmp_path / "a.pt"
+    train(_cfg(dataset, out, max_steps=1, val_split=None, classifier_epochs=1), log=lambda *_: None)
+    assert (build_classifier(load_checkpoint(out)).config.crop, build_classifier(load_checkpoint(out)).config.widths) \
+        == (32, (16, 32, 64))  # the defaults
+    lines, crops = [], []  # --resume with another shape: the network is kept, its classifier fit again in that shape
+    collect = classify.collect_crops
+    monkeypatch.setattr(classify, "collect_crops", lambda *a, **k: crops.append(k.get("crop")) or collect(*a, **k))
+    train(_cfg(dataset, out, max_steps=1, val_split=None, classifier_epochs=1,
+               classifier={"crop": 24, "widths": (8, 16)}), resume=True, log=lines.append)
+    got = build_classifier(load_checkpoint(out))
+    assert (got.config.crop, got.config.widths) == (24, (8, 16)) and not any(t.startswith("epoch ") for t in lines)
+    assert [m.out_channels for m in got.features if isinstance(m, torch.nn.Conv2d)] == [8, 8, 16, 16]
+    assert crops and set(crops) == {24}  # its training crops are cut at its window
+    ds = SegmentationDataset(dataset, "train", RES, "none", cache=True)
+    rgb, depth, inst, _ = ds.load(0)
+    window, _ = classify.instance_features(rgb, depth, inst == 1, got.config.crop)
+    assert window.shape[1:] == (24, 24)
+    lines.clear()  # the same shape again: nothing to do
+    train(_cfg(dataset, out, max_steps=1, val_split=None, classifier_epochs=1,
+               classifier={"crop": 24, "widths": (8, 16)}), resume=True, log=lines.append)
+    assert not any(t.startswith("classifier epoch") for t in lines)
+    with pytest.raises(ConfigError, match="--classifier-crop >= 8 px"):
+        _cfg(dataset, out, classifier={"crop": 4})
+    with pytest.raises(ConfigError, match="--classifier-widths of positive"):
+        _cfg(dataset, out, classifier={"widths": ()})
+    from tablesim.learn.cli import parse_widths
+
+    assert parse_widths("32,64,128") == (32, 64, 128)
+    with pytest.raises(ConfigError, match="comma-separated integers"):
+        parse_widths("32;64")
+
+
 def test_classifier_fits_the_training_instances(dataset):
     from tablesim.learn.classify import accuracy, collect_crops, train_classifier
 

@@ -334,17 +334,17 @@ def network_instances(net, ds, device, iou_range: tuple[float, float] = MATCH_IO
 
 
 def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: int = 6, extra=(),
-                  channels: int = CHANNELS):
+                  channels: int = CHANNELS, crop: int = CROP):
     """Every ground-truth instance of a :class:`tablesim.learn.data.SegmentationDataset`, and the ``extra``
     (image index, mask, 0-based label) instances of :func:`network_instances` (mirrored at random), as
-    classifier inputs: (windows (N, C, S, S), scalars (N, SCALARS), labels (N,) 0-based). Epoch ``epoch``'s
-    augmentation and jitter are drawn from ``(seed, epoch, image)``, so a run's crops do not depend on anything
-    else."""
+    classifier inputs: (windows (N, C, S, S), scalars (N, SCALARS), labels (N,) 0-based; S = ``crop`` px).
+    Epoch ``epoch``'s augmentation and jitter are drawn from ``(seed, epoch, image)``, so a run's crops do not
+    depend on anything else."""
     ds.set_epoch(epoch)
     wins, scas, labels = [], [], []
 
     def add(rgb, depth, m, label, rng, intr):
-        if m.sum() >= min_pixels and (f := instance_features(rgb, depth, m, jitter=rng, channels=channels,
+        if m.sum() >= min_pixels and (f := instance_features(rgb, depth, m, crop, jitter=rng, channels=channels,
                                                              intrinsics=intr)) is not None:
             wins.append(f[0])
             scas.append(f[1])
@@ -370,30 +370,36 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
         add(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), np.ascontiguousarray(m), label, rng,
             (fx, fy, cx, cy))
     if not wins:
-        return (np.zeros((0, channels, CROP, CROP), np.float32), np.zeros((0, SCALARS), np.float32),
+        return (np.zeros((0, channels, crop, crop), np.float32), np.zeros((0, SCALARS), np.float32),
                 np.zeros(0, np.int64))
     return np.stack(wins), np.stack(scas), np.array(labels, np.int64)
 
 
 def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int, device, lr: float = 2e-3,
                      batch_size: int = 128, jitter: bool = True, net=None, start=None,
-                     log=print) -> tuple[InstanceClassifier, list[dict]]:
+                     config: ClassifierConfig | None = None, log=print) -> tuple[InstanceClassifier, list[dict]]:
     """Fit an :class:`InstanceClassifier` on the ground-truth instances of ``train_ds`` and, given the network
     ``net``, its imperfect instances there (:func:`network_instances`) (fresh ``AUGMENT`` and jitter every epoch;
     ``jitter=False``: the plain crops); returns it (eval mode) and per-epoch rows
     {epoch, train_loss, train_acc, instances, network_instances, seconds, val_acc}. ``start``: a classifier of
-    the same classes to fine-tune instead of a fresh one (``tablesim train --init``)."""
+    the same classes to fine-tune instead of a fresh one (``tablesim train --init``); ``config``: the fresh one's
+    shape (default :class:`ClassifierConfig` of ``num_classes``)."""
 
 
     train_ds = copy.copy(train_ds)  # shares the image cache; only the augmentation differs
     train_ds.augment, train_ds.augmenter = AUGMENT, augmentation(AUGMENT, train_ds.seed)
     torch.manual_seed(seed + 17)
-    model = InstanceClassifier(start.config if start is not None else ClassifierConfig(num_classes=num_classes))
+    if config is not None and config.num_classes != num_classes:
+        raise ValueError(f"expected a classifier config of {num_classes} classes, found {config.num_classes}")
+    fresh = config if config is not None else ClassifierConfig(num_classes=num_classes)
+    model = InstanceClassifier(start.config if start is not None else fresh)
     if start is not None:
         model.load_state_dict(start.state_dict())
     model = model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
-    val = collect_crops(val_ds, 0, seed, jitter=False, channels=model.config.channels) if val_ds is not None else None
+    cfg = model.config
+    val = None if val_ds is None else collect_crops(val_ds, 0, seed, jitter=False, channels=cfg.channels,
+                                                    crop=cfg.crop)
     extra = []
     if net is not None:
         t0 = time.perf_counter()
@@ -403,7 +409,8 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
     history, step = [], 0
     for epoch in range(epochs):
         t0 = time.perf_counter()
-        win, sca, lab = collect_crops(train_ds, epoch, seed, jitter=jitter, extra=extra, channels=model.config.channels)
+        win, sca, lab = collect_crops(train_ds, epoch, seed, jitter=jitter, extra=extra, channels=cfg.channels,
+                                      crop=cfg.crop)
         order = stream(seed, epoch, purpose="crop_order").permutation(len(lab))
         total = epochs * math.ceil(len(lab) / batch_size)
         model.train()

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 
+from tablesim.errors import ConfigError
+
 
 def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, nargs="+",
@@ -25,6 +27,11 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--no-cache", action="store_true", help="decode images every epoch instead of keeping them")
     p.add_argument("--classifier-epochs", type=int, default=12,
                    help="epochs of the second-stage instance classifier, fit after the network (0: none)")
+    p.add_argument("--classifier-crop", type=int, default=None, metavar="PX",
+                   help="the classifier's square window in px (default 32; a finished run's classifier of another "
+                        "window is fit again on --resume)")
+    p.add_argument("--classifier-widths", default=None, metavar="C,C,...",
+                   help="the classifier's channels per conv stage, one 2x pooling each (default 16,32,64)")
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     p.add_argument("--refit-classifier", action="store_true",
                    help="with --resume: fit the classifier of the finished run again (as it would be fit after the "
@@ -38,16 +45,28 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     return p
 
 
+def parse_widths(text: str) -> tuple[int, ...]:
+    """``"16,32,64"`` -> (16, 32, 64); raises :class:`tablesim.errors.ConfigError` naming what it found."""
+    try:
+        return tuple(int(w) for w in text.split(","))
+    except ValueError:
+        raise ConfigError(f"expected --classifier-widths as comma-separated integers (e.g. 16,32,64), "
+                          f"found {text!r}") from None
+
+
 def main_train(args: argparse.Namespace) -> int:
     """Entry of ``tablesim train``: returns the exit status."""
     from tablesim.learn.model import parse_resolution
     from tablesim.learn.train import TrainConfig, train
 
     width, height = parse_resolution(args.resolution)
+    shape = {} if args.classifier_crop is None else {"crop": args.classifier_crop}
+    if args.classifier_widths is not None:
+        shape["widths"] = parse_widths(args.classifier_widths)
     cfg = TrainConfig(data=args.data, out=args.out, epochs=args.epochs, augment=args.augment, width=width,
                       height=height, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
                       workers=args.workers, limit=args.limit, cache=not args.no_cache,
-                      classifier_epochs=args.classifier_epochs, init=args.init,
+                      classifier_epochs=args.classifier_epochs, classifier=shape, init=args.init,
                       model={"zoom": True} if args.zoom else {})
     result = train(cfg, resume=args.resume, refit_classifier=args.refit_classifier)
     print(f"wrote {result['out']} (epoch {result['epoch']}), {result['csv']}, {result['png']}")

@@ -18,7 +18,8 @@ another checkpoint's weights (fine-tuning: thesis Table 4.6's transfer; the clas
 a legacy one without the context channel included); with ``epochs`` 0 that network and its grouping calibration
 are kept as they are and a new classifier (today's inputs) is fit on it. Resuming a finished network whose
 checkpoint lacks either step does just that step (a classifier fit for another number of epochs than asked for,
-or before the grouping was calibrated again, is fit again).
+or before the grouping was calibrated again, or of another window or widths than ``classifier`` asks for, is fit
+again).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from tablesim.catalog import Catalog
 from tablesim.dataset.files import dataset_catalog
 from tablesim.errors import ConfigError
 from tablesim.learn.checkpoint import build_classifier, load_checkpoint, save_checkpoint
-from tablesim.learn.classify import train_classifier
+from tablesim.learn.classify import ClassifierConfig, train_classifier
 from tablesim.learn.data import SegmentationDataset
 from tablesim.learn.model import (
     GROUPING_VERSION,
@@ -83,6 +84,7 @@ class TrainConfig:
     offset_weight: float = 0.02
     ohem: float = 0.2  # share of the hardest pixels the semantic loss averages over (1 = all)
     classifier_epochs: int = 12  # the second-stage instance classifier, fit after the network (0 = none)
+    classifier: dict = field(default_factory=dict)  # overrides of its ClassifierConfig shape: crop, widths
     model: dict = field(default_factory=dict)  # overrides of ModelConfig fields
     init: str | None = None  # start from this checkpoint's weights (fine-tuning, e.g. the shipped segmenter)
 
@@ -101,6 +103,33 @@ class TrainConfig:
             raise ConfigError(f"expected --classifier-epochs >= 0, found {self.classifier_epochs}")
         if not 0 < self.ohem <= 1:
             raise ConfigError(f"expected ohem in (0, 1], found {self.ohem}")
+        classifier_shape(self.classifier)  # raises on a bad --classifier-crop / --classifier-widths
+
+    def classifier_config(self, num_classes: int) -> ClassifierConfig:
+        """The shape of a classifier fit from scratch by this run."""
+        return ClassifierConfig(num_classes=num_classes, **classifier_shape(self.classifier))
+
+
+def classifier_shape(overrides: dict) -> dict:
+    """``overrides`` ({"crop": px, "widths": (c, ...)}, either may be missing) checked -> {"crop", "widths"}
+    (the defaults filled in); raises :class:`ConfigError` naming the bad value."""
+    unknown = set(overrides) - {"crop", "widths"}
+    if unknown:
+        raise ConfigError(f"expected classifier overrides crop and widths only, found {sorted(unknown)}")
+    base = ClassifierConfig()
+    widths = tuple(int(w) for w in overrides.get("widths", base.widths))
+    crop = int(overrides.get("crop", base.crop))
+    if not widths or min(widths) < 1:
+        raise ConfigError(f"expected --classifier-widths of positive channel counts (e.g. 16,32,64), found {widths}")
+    if crop < 2 ** len(widths):
+        raise ConfigError(f"expected --classifier-crop >= {2 ** len(widths)} px for {len(widths)} pooling stages, "
+                          f"found {crop}")
+    return {"crop": crop, "widths": widths}
+
+
+def same_shape(classifier, shape: dict) -> bool:
+    """Whether ``classifier`` (an InstanceClassifier) has the window and widths of ``shape``."""
+    return (classifier.config.crop, tuple(classifier.config.widths)) == (shape["crop"], shape["widths"])
 
 
 def resolve_device(name: str) -> torch.device:
@@ -312,13 +341,15 @@ def init_weights(model: PanopticNet, init: dict, names: list[str], path) -> str:
     return f"initialised {len(taken)} of {len(state)} tensors from {path} ({how})"
 
 
-def init_classifier(init: dict | None, names: list[str], path, fresh: bool = False):
+def init_classifier(init: dict | None, names: list[str], path, fresh: bool = False, shape: dict | None = None):
     """The instance classifier of the loaded checkpoint ``init`` (``--init`` ``path``) to fine-tune, as it is
-    (its input layout kept, a legacy one included), when it has one for the classes ``names``; else, or with
-    ``fresh`` (``--epochs 0``: a new classifier on that network, today's inputs), None: a fresh one is fit."""
+    (its input layout kept, a legacy one included), when it has one for the classes ``names`` (and, given a
+    ``shape`` asked for, of that window and widths); else, or with ``fresh`` (``--epochs 0``: a new classifier
+    on that network, today's inputs), None: a fresh one is fit."""
     if init is None or fresh or list(init["class_names"]) != list(names):
         return None
-    return build_classifier(init, path)
+    start = build_classifier(init, path)
+    return None if start is not None and shape is not None and not same_shape(start, shape) else start
 
 
 def train(cfg: TrainConfig, resume: bool = False, log=print, refit_classifier: bool = False) -> dict:
@@ -441,11 +472,13 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, refit_classifier: b
         kept = build_classifier(ckpt, out) if ckpt is not None and not ran and not refit else None
         save(kept, ckpt.get("classifier_history") if kept is not None else None)
     fitted = len(ckpt.get("classifier_history", [])) if ckpt is not None and "classifier" in ckpt else None
-    if cfg.classifier_epochs and (ran or regrouped or refit_classifier or fitted != cfg.classifier_epochs):
+    shape = classifier_shape(cfg.classifier) if cfg.classifier else None  # asked for: a classifier of another is fit
+    reshaped = shape is not None and fitted is not None and not same_shape(build_classifier(ckpt, out), shape)
+    if cfg.classifier_epochs and (ran or regrouped or refit_classifier or reshaped or fitted != cfg.classifier_epochs):
+        start = init_classifier(init, names, cfg.init, fresh=cfg.epochs == 0, shape=shape)
         classifier, classifier_history = train_classifier(train_ds, val_ds, len(names), cfg.classifier_epochs,
-                                                          cfg.seed, device, net=model, log=log,
-                                                          start=init_classifier(init, names, cfg.init,
-                                                                                fresh=cfg.epochs == 0))
+                                                          cfg.seed, device, net=model, log=log, start=start,
+                                                          config=cfg.classifier_config(len(names)))
         write_rows(out.with_name(out.stem + "_classifier.csv"), classifier_history,
                    ("epoch", "train_loss", "train_acc", "val_acc", "instances", "network_instances", "seconds"))
         save(classifier, classifier_history)
