@@ -466,8 +466,8 @@ def test_the_classifier_s_window_and_widths_are_options(dataset, tmp_path, monke
 
     out = tmp_path / "a.pt"
     train(_cfg(dataset, out, max_steps=1, val_split=None, classifier_epochs=1), log=lambda *_: None)
-    assert (build_classifier(load_checkpoint(out)).config.crop, build_classifier(load_checkpoint(out)).config.widths) \
-        == (32, (16, 32, 64))  # the defaults
+    first = build_classifier(load_checkpoint(out)).config
+    assert (first.crop, first.widths) == (32, (16, 32, 64))  # the defaults
     lines, crops = [], []  # --resume with another shape: the network is kept, its classifier fit again in that shape
     collect = classify.collect_crops
     monkeypatch.setattr(classify, "collect_crops", lambda *a, **k: crops.append(k.get("crop")) or collect(*a, **k))

@@ -127,9 +127,9 @@ def classifier_shape(overrides: dict) -> dict:
     return {"crop": crop, "widths": widths}
 
 
-def same_shape(classifier, shape: dict) -> bool:
-    """Whether ``classifier`` (an InstanceClassifier) has the window and widths of ``shape``."""
-    return (classifier.config.crop, tuple(classifier.config.widths)) == (shape["crop"], shape["widths"])
+def same_shape(config: ClassifierConfig, shape: dict) -> bool:
+    """Whether a classifier of ``config`` has the window and widths of ``shape``."""
+    return (config.crop, tuple(config.widths)) == (shape["crop"], shape["widths"])
 
 
 def resolve_device(name: str) -> torch.device:
@@ -349,7 +349,7 @@ def init_classifier(init: dict | None, names: list[str], path, fresh: bool = Fal
     if init is None or fresh or list(init["class_names"]) != list(names):
         return None
     start = build_classifier(init, path)
-    return None if start is not None and shape is not None and not same_shape(start, shape) else start
+    return None if start is not None and shape is not None and not same_shape(start.config, shape) else start
 
 
 def train(cfg: TrainConfig, resume: bool = False, log=print, refit_classifier: bool = False) -> dict:
@@ -473,7 +473,8 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, refit_classifier: b
         save(kept, ckpt.get("classifier_history") if kept is not None else None)
     fitted = len(ckpt.get("classifier_history", [])) if ckpt is not None and "classifier" in ckpt else None
     shape = classifier_shape(cfg.classifier) if cfg.classifier else None  # asked for: a classifier of another is fit
-    reshaped = shape is not None and fitted is not None and not same_shape(build_classifier(ckpt, out), shape)
+    reshaped = (shape is not None and fitted is not None
+                and not same_shape(ClassifierConfig.from_dict(ckpt["classifier_config"]), shape))
     if cfg.classifier_epochs and (ran or regrouped or refit_classifier or reshaped or fitted != cfg.classifier_epochs):
         start = init_classifier(init, names, cfg.init, fresh=cfg.epochs == 0, shape=shape)
         classifier, classifier_history = train_classifier(train_ds, val_ds, len(names), cfg.classifier_epochs,
