@@ -496,6 +496,93 @@ def test_the_classifier_s_window_and_widths_are_options(dataset, tmp_path, monke
         parse_widths("32;64")
 
 
+def _size_crops(n: int, seed: int):
+    """``n`` synthetic classifier crops of two classes whose windows are alike (noise on one square mask) and
+    whose largest principal extent differs by 8 mm, as the 5 cm cube's (6.0 cm) and the box_small's (6.8 cm)."""
+    from tablesim.learn.classify import CHANNELS, CROP, SCALARS
+
+    rng = np.random.default_rng(seed)
+    win = rng.normal(0, 0.3, (n, CHANNELS, CROP, CROP)).astype(np.float32)
+    win[:, 0] = 0
+    win[:, 0, 6:26, 6:26] = 1
+    lab = rng.integers(0, 2, n)
+    sca = np.tile(np.array([1.0, 0.07, 0.07, 0.06, 0.06, 0.05, 0.03, 0.0], np.float32), (n, 1))  # seen whole
+    sca[:, 4] = np.where(lab == 1, 0.068, 0.060)
+    sca[:, 1:SCALARS] += rng.normal(0, 0.0012, (n, SCALARS - 1))
+    sca = np.concatenate([sca, sca[:, 4:7]], 1)  # the eroded-mask extents: here the plain ones
+    return win, sca.astype(np.float32), lab.astype(np.int64)
+
+
+def test_the_cut_share_of_an_outline_counts_occluders_and_the_frame_edge_only():
+    from tablesim.learn.classify import SCALAR_INPUTS, SCALARS, instance_features
+
+    rgb = np.full((60, 80, 3), 128, np.uint8)
+    depth = np.full((60, 80), 1.0, np.float32)
+    mask = np.zeros(depth.shape, bool)
+    mask[20:40, 20:40] = True
+
+    def share(d, m):
+        sizes = instance_features(rgb, d, m, extended=True)[1]
+        assert sizes.shape == (SCALAR_INPUTS,)
+        return float(sizes[SCALARS])  # after the plain sizes
+
+    assert share(depth, mask) == 0  # seen whole on a plane
+    behind = depth.copy()
+    behind[15:45, 40:50] = 1.2  # something farther beside it: the outline there is its own
+    assert share(behind, mask) == 0
+    front = depth.copy()
+    front[15:45, 40:50] = 0.9  # 10 cm nearer on its right: one side of four is hidden
+    assert 0.2 < share(front, mask) < 0.35
+    top = np.zeros(depth.shape, bool)
+    top[0:20, 20:40] = True  # cut by the frame's top edge
+    assert 0.2 < share(depth, top) < 0.35
+    corner = np.zeros(depth.shape, bool)
+    corner[40:60, 60:80] = True  # by two edges
+    assert 0.45 < share(depth, corner) < 0.6
+
+
+def test_the_eroded_extents_do_not_see_a_mask_grown_onto_the_background():
+    import cv2
+
+    from tablesim.learn.classify import eroded_extents, principal_extents
+
+    depth = np.full((120, 160), 1.5, np.float32)  # the background, 50 cm behind
+    depth[53:68, 68:93] = 1.0  # a 5 x 3 cm face at 1 m (500 px focal length: 25 x 15 px)
+    true = depth < 1.2
+    grown = cv2.dilate(true.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0  # 1 px onto the background
+    f, centre = (500.0, 500.0), (60.0, 80.0)
+    plain, plain_grown = principal_extents(depth, true, f, centre), principal_extents(depth, grown, f, centre)
+    eroded = eroded_extents(depth, grown, f, centre)
+    assert plain_grown[0] > plain[0] + 0.05  # the background's pixels stretch the plain extents
+    np.testing.assert_allclose(eroded[:2], plain[:2], atol=0.006)  # the eroded ones: within the grown outline
+    np.testing.assert_allclose(eroded_extents(depth, true, f, centre)[:2], plain[:2], atol=0.004)
+
+
+def test_the_size_branch_tells_classes_apart_by_size_alone(monkeypatch):
+    from types import SimpleNamespace
+
+    from tablesim.learn import classify
+    from tablesim.learn.classify import ClassifierConfig, InstanceClassifier, accuracy, train_classifier
+
+    monkeypatch.setattr(classify, "collect_crops", lambda ds, epoch, seed, **k: _size_crops(256, 100 + epoch))
+    test = _size_crops(400, 7)
+    got = {}
+    for sizes in ("concat", "branch"):
+        model, _ = train_classifier(SimpleNamespace(seed=0), None, 2, epochs=12, seed=0, device="cpu", batch_size=32,
+                                    config=ClassifierConfig(num_classes=2, sizes=sizes), log=lambda *_: None)
+        got[sizes] = accuracy(model, *test)
+    assert got["branch"] >= 0.95, got  # 8 mm apart, 1.2 mm noise: the sizes alone say which
+    model = InstanceClassifier(ClassifierConfig(num_classes=2, sizes="branch")).eval()
+    w, s = torch.from_numpy(test[0][:5]), torch.from_numpy(test[1][:5])
+    joint, by_size = model.parts(w, s)
+    torch.testing.assert_close(model(w, s), joint + by_size)  # the output: the sum of the two experts
+    assert ClassifierConfig.from_dict({"num_classes": 2}).sizes == "concat"  # saved before the field: as then
+    with pytest.raises(ValueError, match="sizes concat or branch"):
+        ClassifierConfig.from_dict({"num_classes": 2, "sizes": "both"})
+    with pytest.raises(ConfigError, match="--classifier-sizes concat or branch"):
+        _cfg("data", "x.pt", classifier={"sizes": "both"})
+
+
 def test_classifier_fits_the_training_instances(dataset):
     from tablesim.learn.classify import accuracy, collect_crops, train_classifier
 

@@ -11,6 +11,8 @@ grown by 1 px (what a dilation in the training jitter did to the sizes before th
 given), how often the classifier names each class on these masks (as the segmenter does: the mean over each
 window and its mirror image), and its sensitivity to size: the change of its probability of the true class when
 that extent alone is set from the other class' median to its own (0: the classifier does not read the size).
+For a "branch" classifier (``--classifier-sizes branch``) the extent is the one it reads, of the eroded mask
+(``tablesim.learn.classify.eroded_extents``).
 """
 
 from __future__ import annotations
@@ -24,10 +26,17 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from tablesim.dataset.reader import DatasetReader  # noqa: E402
-from tablesim.learn.classify import instance_features, instance_sizes, window_probabilities  # noqa: E402
+from tablesim.learn.classify import (  # noqa: E402
+    SCALARS,
+    eroded_extents,
+    instance_features,
+    instance_sizes,
+    window_probabilities,
+)
 from tablesim.perception.learned import LearnedSegmenter  # noqa: E402
 
-EXTENT = 4  # index of the largest principal extent among the classifier's sizes
+PLAIN_EXTENT = 4  # index of the largest principal extent among the classifier's sizes
+ERODED_EXTENT = SCALARS + 1  # ... of the eroded mask's, among a "branch" classifier's
 
 
 def class_masks(seg: LearnedSegmenter, sample, classes, visible: float):
@@ -47,18 +56,27 @@ def class_masks(seg: LearnedSegmenter, sample, classes, visible: float):
     out = []
     for k, g in enumerate(kept, 1):
         m = ids == k
-        if m.sum() < 6 or (f := instance_features(rgb, depth, m, c.crop, channels=c.channels, intrinsics=feat)) is None:
+        branch = c.sizes == "branch"
+        if m.sum() < 6 or (f := instance_features(rgb, depth, m, c.crop, channels=c.channels, intrinsics=feat,
+                                                  extended=branch)) is None:
             continue
         grown = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-        out.append((g.label, f[0], f[1], instance_sizes(depth, grown, (fx, fy), (cy, cx))))
+        measure = eroded_extents if branch else lambda *a: instance_sizes(*a)[PLAIN_EXTENT:]
+        out.append((g.label, f[0], f[1], measure(depth, grown, (fx, fy), (cy, cx))))
     return out
 
 
+def extent_index(model) -> int:
+    """Where the largest extent the classifier ``model`` reads sits among its sizes."""
+    return ERODED_EXTENT if model.config.sizes == "branch" else PLAIN_EXTENT
+
+
 def size_gain(model, windows: np.ndarray, sizes: np.ndarray, k: int, own: float, other: float) -> float:
-    """Mean change of the probability of class ``k`` over N instances when only their largest principal extent is
-    set to ``own`` instead of ``other`` (m); 0 for a classifier that does not read it."""
+    """Mean change of the probability of class ``k`` over N instances when only the largest principal extent it
+    reads is set to ``own`` instead of ``other`` (m); 0 for a classifier that does not read it."""
     a, b = sizes.copy(), sizes.copy()
-    a[:, EXTENT], b[:, EXTENT] = own, other
+    e = extent_index(model)
+    a[:, e], b[:, e] = own, other
     return float((window_probabilities(model, windows, a)[:, k] - window_probabilities(model, windows, b)[:, k]).mean())
 
 
@@ -80,7 +98,8 @@ def main(argv=None) -> int:
     rows = [r for s in DatasetReader(args.data).split(args.split) for r in class_masks(seg, s, classes, args.visible)]
     labels = np.array([r[0] for r in rows])
     wins, sizes, grown = (np.stack([r[k] for r in rows]) for k in (1, 2, 3))
-    medians = {c: float(np.median(sizes[labels == c, EXTENT])) for c in classes}
+    ext = extent_index(seg.classifier)
+    medians = {c: float(np.median(sizes[labels == c, ext])) for c in classes}
     probs = window_probabilities(seg.classifier, wins, sizes)
     print(f"{args.checkpoint or 'shipped'} on {args.data} {args.split}, objects >= {args.visible:g} visible:")
     for c, other in (classes, classes[::-1]):
@@ -88,7 +107,7 @@ def main(argv=None) -> int:
         if not sel.any():
             print(f"  {c}: none")
             continue
-        e, e1 = sizes[sel, EXTENT] * 100, grown[sel, EXTENT] * 100
+        e, e1 = sizes[sel, ext] * 100, grown[sel, 0] * 100
         named = np.array(names)[probs[sel].argmax(1)]
         k = names.index(c)
         gain = size_gain(seg.classifier, wins[sel], sizes[sel], k, medians[c], medians[other])

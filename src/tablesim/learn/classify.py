@@ -19,6 +19,10 @@ area and the three principal extents of its back-projected surface points, all i
 frame's own focal lengths and principal point -- the feature camera's when a frame comes without them,
 :func:`tablesim.learn.model.feature_intrinsics`), which is what tells ``box`` from ``box_small`` and a cube from a
 small box.
+A "branch" classifier (``ClassifierConfig.sizes``, :class:`InstanceClassifier`) reads the sizes through layers and
+logits of their own, with the extents measured on the mask eroded by 2 px (:func:`eroded_extents`: a mask grown by
+1 px onto the background behind stretches the plain ones by up to tens of cm) and the share of the outline that an
+occluder or the frame's edge cuts (:func:`outline_cut_share`).
 
 Training crops come from the ground-truth visible masks of the training images and from the network's own
 imperfect instances there (:func:`network_instances`: cut by an occluder, split, grown into a neighbour,
@@ -55,8 +59,15 @@ RELIEF = 0.05  # m: relief channel scale
 CHANNELS = 6  # mask, relief, slope x, slope y, shade, context
 LEGACY_CHANNELS = 5  # classifiers saved before the context channel
 SCALARS = 7  # median depth, box width, box height, sqrt(area), 3 principal extents (m)
+SCALAR_INPUTS = SCALARS + 4  # ... the outline's cut share and the 3 eroded-mask extents: "branch" only
+BRANCH_INPUTS = (0, 1, 2, 3, 8, 9, 10, 7)  # what the size branch reads: depth, box, area, eroded extents, cut share
+EXTENT_EROSION = 2  # px: the eroded-mask extents' erosion (added back), under which a mask's bleed is not seen
+OCCLUDER_STEP = 0.01  # m: a pixel beside the mask this much nearer than the object there hides part of it
 AUGMENT = "flip"  # the preset the classifier's training images go through
 EXTENT_POINTS = 400  # surface points (at most) behind the principal extents
+SIZE_MODES = ("concat", "branch")  # how the classifier reads the sizes (ClassifierConfig.sizes)
+SIZE_FEATURES = 32  # width of the size branch's embedding
+SIZE_LOSS = 0.5  # weight of the size branch's own loss (its logits alone against the label)
 
 
 @dataclass
@@ -65,6 +76,7 @@ class ClassifierConfig:
     crop: int = CROP
     widths: tuple[int, ...] = (16, 32, 64)
     channels: int = CHANNELS  # LEGACY_CHANNELS: without the context channel
+    sizes: str = "concat"  # "branch": normalised sizes through their own layers and logits (InstanceClassifier)
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -75,6 +87,9 @@ class ClassifierConfig:
     def from_dict(cls, d: dict) -> ClassifierConfig:
         known = {k: v for k, v in d.items() if k in cls.__dataclass_fields__}
         known.setdefault("channels", LEGACY_CHANNELS)  # saved before the field existed
+        known.setdefault("sizes", "concat")  # the same
+        if known["sizes"] not in SIZE_MODES:
+            raise ValueError(f"expected classifier sizes {' or '.join(SIZE_MODES)}, found {known['sizes']!r}")
         if known["channels"] not in (LEGACY_CHANNELS, CHANNELS):
             raise ValueError(f"expected a classifier of {LEGACY_CHANNELS} or {CHANNELS} input channels, "
                              f"found {known['channels']}")
@@ -85,9 +100,11 @@ class ClassifierConfig:
 
 def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop: int = CROP,
                       jitter: np.random.Generator | None = None, channels: int = CHANNELS,
-                      intrinsics=None) -> tuple[np.ndarray, np.ndarray] | None:
-    """One instance -> (``(channels, crop, crop)`` float32 window, ``(SCALARS,)`` float32 sizes), or None when the
-    mask has no pixel with depth.
+                      intrinsics=None, extended: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
+    """One instance -> (``(channels, crop, crop)`` float32 window, ``(SCALARS,)`` float32 sizes of
+    :func:`instance_sizes`), or None when the mask has no pixel with depth. ``extended`` (a "branch"
+    classifier's inputs): ``(SCALAR_INPUTS,)`` sizes, those followed by the outline's cut share
+    (:func:`outline_cut_share`) and the :func:`eroded_extents`.
 
     ``rgb`` (h, w, 3) uint8, ``depth`` (h, w) float32 m (0 = missing) and ``mask`` (h, w) bool, all at the
     network resolution; ``intrinsics`` their (fx, fy, cx, cy) px (:func:`tablesim.learn.model.feature_intrinsics`,
@@ -139,7 +156,46 @@ def instance_features(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop
     s = crop / side
     M = np.array([[s, 0, crop / 2 - s * cx], [0, s, crop / 2 - s * cy]], np.float32)
     window = np.stack([cv2.warpAffine(p, M, (crop, crop), flags=cv2.INTER_LINEAR, borderValue=0) for p in planes])
-    return window, instance_sizes(d, m_size, (fx, fy), (cy0 - oy, cx0 - ox))
+    sizes = instance_sizes(d, m_size, (fx, fy), (cy0 - oy, cx0 - ox))
+    if not extended:
+        return window, sizes
+    edge = np.zeros(m.shape, bool)  # the frame's own border, where it falls inside the sub-image
+    edge[:, [0, -1]] |= np.array([ox == 0, sub[1].stop >= w])
+    edge[[0, -1], :] |= np.array([oy == 0, sub[0].stop >= h])[:, None]
+    cut = np.float32(outline_cut_share(d, m_size, edge))
+    return window, np.concatenate([sizes, [cut], eroded_extents(d, m_size, (fx, fy), (cy0 - oy, cx0 - ox))])
+
+
+def eroded_extents(depth: np.ndarray, mask: np.ndarray, f, centre) -> np.ndarray:
+    """(3,) float32 :func:`principal_extents` (m) of ``mask`` eroded by ``EXTENT_EROSION`` px, the two largest
+    grown back by that many pixels each side at the instance's depth: a mask grown 1-2 px onto the background
+    behind stretches the plain extents by up to tens of cm (those pixels are far), this measure by the few mm its
+    outline grew (the whole mask when erosion leaves under 10 pixels)."""
+    k = np.ones((2 * EXTENT_EROSION + 1,) * 2, np.uint8)
+    valid = mask & (depth > 0) & np.isfinite(depth)
+    inner = (cv2.erode(mask.astype(np.uint8), k) > 0) & valid
+    if inner.sum() < 10:
+        return principal_extents(depth, valid, f, centre=centre)
+    grow = 2 * EXTENT_EROSION * float(np.median(depth[inner])) / float(f[0])
+    return principal_extents(depth, inner, f, centre=centre) + np.array([grow, grow, 0], np.float32)
+
+
+def outline_cut_share(depth: np.ndarray, mask: np.ndarray, frame_edge: np.ndarray) -> float:
+    """Share (0-1) of the outline pixels of ``mask`` (h, w) bool where the object may go on unseen: beside a pixel
+    within 2 px outside it that is ``OCCLUDER_STEP`` nearer than the nearest object pixels around it (something in
+    front), or on the frame's border (``frame_edge`` (h, w) bool). 0 for an object seen whole: then its sizes are
+    the whole object's, otherwise only bounds (``depth`` (h, w) m, 0 = missing)."""
+    m8 = mask.astype(np.uint8)
+    k5 = np.ones((5, 5), np.uint8)
+    outline = mask & (cv2.erode(m8, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0) == 0)
+    if not outline.any():
+        return 0.0
+    ring = (cv2.dilate(m8, k5) > 0) & ~mask & (depth > 0) & np.isfinite(depth)
+    inside = np.where(mask & (depth > 0), depth, np.float32(1e3)).astype(np.float32)
+    nearest = cv2.erode(inside, k5, borderType=cv2.BORDER_REPLICATE)  # the nearest object depth within 2 px
+    occluder = ring & (depth < nearest - OCCLUDER_STEP)
+    cut = outline & ((cv2.dilate(occluder.astype(np.uint8), k5) > 0) | frame_edge)
+    return float(cut.sum()) / float(outline.sum())
 
 
 def instance_sizes(depth: np.ndarray, mask: np.ndarray, f, centre) -> np.ndarray:
@@ -181,7 +237,21 @@ def principal_extents(depth: np.ndarray, valid: np.ndarray, f, centre=None) -> n
 
 
 class InstanceClassifier(nn.Module):
-    """(B, config.channels, crop, crop) windows and (B, SCALARS) sizes -> (B, K) class logits."""
+    """(B, config.channels, crop, crop) windows and (B, SCALARS) sizes -- (B, SCALAR_INPUTS) for "branch" -- -> (B, K)
+    class logits.
+
+    ``config.sizes`` "concat": the sizes (dm) join the pooled window features before the last layers. Their
+    differences that matter are small there (the 5 cm cube and the 7 cm box_small differ by 0.1-0.2 dm against
+    pooled features near 1), and such a classifier was seen naming fully visible box_smalls (principal extent
+    6.4-7.1 cm; no fully visible cube's exceeds 6.3) and a 9.6 cm lying cylinder cubes. "branch": the sizes are
+    batch-normalised and go through their own two layers; that embedding joins the window features, and its own
+    linear logits are added to the joint ones (a product of the two experts), trained with their own loss
+    (``SIZE_LOSS``) so they classify by size alone: a size no instance of a class had in training speaks against
+    that class whatever the window looks like. The branch reads the extents of the eroded mask
+    (:func:`eroded_extents`, not the plain ones a 1-px bleed onto the background stretches by up to tens of cm) and
+    the outline's cut share (:func:`outline_cut_share`): an object seen whole has its class's sizes, a cut one only
+    smaller ones. "concat" reads the ``SCALARS`` plain sizes only (its checkpoints predate the others).
+    """
 
     SCALAR_SCALE = (1.0,) + (10.0,) * (SCALARS - 1)  # depth in m, sizes in dm: inputs near unit scale
 
@@ -195,13 +265,28 @@ class InstanceClassifier(nn.Module):
             cin = c
         self.features = nn.Sequential(*layers)
         self.register_buffer("scalar_scale", torch.tensor(self.SCALAR_SCALE), persistent=False)
-        self.mlp = nn.Sequential(nn.Linear(cin + SCALARS, 96), nn.ReLU(True), nn.Dropout(0.1),
+        n_sizes = SCALARS
+        if config.sizes == "branch":
+            self.size_norm = nn.BatchNorm1d(len(BRANCH_INPUTS))
+            self.size_net = nn.Sequential(nn.Linear(len(BRANCH_INPUTS), 64), nn.ReLU(True),
+                                          nn.Linear(64, SIZE_FEATURES), nn.ReLU(True))
+            self.size_head = nn.Linear(SIZE_FEATURES, config.num_classes)
+            n_sizes = SIZE_FEATURES
+        self.mlp = nn.Sequential(nn.Linear(cin + n_sizes, 96), nn.ReLU(True), nn.Dropout(0.1),
                                  nn.Linear(96, config.num_classes))
 
+    def parts(self, window: torch.Tensor, scalars: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(joint logits (B, K), the size branch's own logits (B, K) or None for "concat"); their sum is the
+        output."""
+        x = F.adaptive_avg_pool2d(self.features(window), 1).flatten(1)
+        if self.config.sizes == "concat":
+            return self.mlp(torch.cat([x, scalars[:, :SCALARS] * self.scalar_scale], 1)), None
+        e = self.size_net(self.size_norm(scalars[:, list(BRANCH_INPUTS)]))
+        return self.mlp(torch.cat([x, e], 1)), self.size_head(e)
+
     def forward(self, window: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
-        x = self.features(window)
-        x = torch.cat([F.adaptive_avg_pool2d(x, 1).flatten(1), scalars * self.scalar_scale], 1)
-        return self.mlp(x)
+        joint, by_size = self.parts(window, scalars)
+        return joint if by_size is None else joint + by_size
 
 
 def mirror(window: torch.Tensor) -> torch.Tensor:
@@ -218,8 +303,9 @@ def classify_instances(model: InstanceClassifier, rgb: np.ndarray, depth: np.nda
     (fx, fy, cx, cy) px, default the feature camera's), the mean over each window and its mirror image (the
     catalog's objects have a mirror plane); a mask without depth gets a uniform row."""
     K = model.config.num_classes
-    feats = [instance_features(rgb, depth, m, model.config.crop, channels=model.config.channels,
-                               intrinsics=intrinsics) for m in masks]
+    c = model.config
+    feats = [instance_features(rgb, depth, m, c.crop, channels=c.channels, intrinsics=intrinsics,
+                               extended=c.sizes == "branch") for m in masks]
     probs = np.full((len(feats), K), 1.0 / K, np.float32)
     ok = [i for i, f in enumerate(feats) if f is not None]
     if ok:
@@ -230,8 +316,8 @@ def classify_instances(model: InstanceClassifier, rgb: np.ndarray, depth: np.nda
 
 @torch.no_grad()
 def window_probabilities(model: nn.Module, windows: np.ndarray, sizes: np.ndarray) -> np.ndarray:
-    """(N, K) class probabilities of N windows (N, C, S, S) with their sizes (N, SCALARS): the mean over each
-    window and its mirror image (the model in eval mode)."""
+    """(N, K) class probabilities of N windows (N, C, S, S) with their sizes (N, SCALARS or SCALAR_INPUTS): the mean
+    over each window and its mirror image (the model in eval mode)."""
     dev = next(model.parameters(), torch.zeros(0)).device
     win, sca = torch.from_numpy(windows).to(dev), torch.from_numpy(sizes).to(dev)
     model.eval()
@@ -334,10 +420,11 @@ def network_instances(net, ds, device, iou_range: tuple[float, float] = MATCH_IO
 
 
 def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: int = 6, extra=(),
-                  channels: int = CHANNELS, crop: int = CROP):
+                  channels: int = CHANNELS, crop: int = CROP, extended: bool = False):
     """Every ground-truth instance of a :class:`tablesim.learn.data.SegmentationDataset`, and the ``extra``
     (image index, mask, 0-based label) instances of :func:`network_instances` (mirrored at random), as
-    classifier inputs: (windows (N, C, S, S), scalars (N, SCALARS), labels (N,) 0-based; S = ``crop`` px).
+    classifier inputs: (windows (N, C, S, S), scalars (N, SCALARS) -- (N, SCALAR_INPUTS) ``extended`` (a "branch"
+    classifier's, :func:`instance_features`) --, labels (N,) 0-based; S = ``crop`` px).
     Epoch ``epoch``'s augmentation and jitter are drawn from ``(seed, epoch, image)``, so a run's crops do not
     depend on anything else."""
     ds.set_epoch(epoch)
@@ -345,7 +432,7 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
 
     def add(rgb, depth, m, label, rng, intr):
         if m.sum() >= min_pixels and (f := instance_features(rgb, depth, m, crop, jitter=rng, channels=channels,
-                                                             intrinsics=intr)) is not None:
+                                                             intrinsics=intr, extended=extended)) is not None:
             wins.append(f[0])
             scas.append(f[1])
             labels.append(label)
@@ -370,7 +457,8 @@ def collect_crops(ds, epoch: int, seed: int, jitter: bool = True, min_pixels: in
         add(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), np.ascontiguousarray(m), label, rng,
             (fx, fy, cx, cy))
     if not wins:
-        return (np.zeros((0, channels, crop, crop), np.float32), np.zeros((0, SCALARS), np.float32),
+        n_sizes = SCALAR_INPUTS if extended else SCALARS
+        return (np.zeros((0, channels, crop, crop), np.float32), np.zeros((0, n_sizes), np.float32),
                 np.zeros(0, np.int64))
     return np.stack(wins), np.stack(scas), np.array(labels, np.int64)
 
@@ -398,8 +486,9 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
     model = model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     cfg = model.config
+    extended = cfg.sizes == "branch"
     val = None if val_ds is None else collect_crops(val_ds, 0, seed, jitter=False, channels=cfg.channels,
-                                                    crop=cfg.crop)
+                                                    crop=cfg.crop, extended=extended)
     extra = []
     if net is not None:
         t0 = time.perf_counter()
@@ -410,18 +499,23 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
     for epoch in range(epochs):
         t0 = time.perf_counter()
         win, sca, lab = collect_crops(train_ds, epoch, seed, jitter=jitter, extra=extra, channels=cfg.channels,
-                                      crop=cfg.crop)
+                                      crop=cfg.crop, extended=extended)
         order = stream(seed, epoch, purpose="crop_order").permutation(len(lab))
         total = epochs * math.ceil(len(lab) / batch_size)
         model.train()
         loss_sum, correct = 0.0, 0
         for b0 in range(0, len(order), batch_size):
             idx = order[b0:b0 + batch_size]
+            if len(idx) < 2 and extended:  # the size branch's batch norm needs two
+                continue
             for g in opt.param_groups:
                 g["lr"] = lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(1.0, step / max(1, total)))))
             w, s, y = (torch.from_numpy(a[idx]).to(device) for a in (win, sca, lab))
-            logits = model(w, s)
+            joint, by_size = model.parts(w, s)
+            logits = joint if by_size is None else joint + by_size
             loss = F.cross_entropy(logits, y, label_smoothing=0.05)
+            if by_size is not None:
+                loss = loss + SIZE_LOSS * F.cross_entropy(by_size, y, label_smoothing=0.05)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -32,6 +32,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         "window is fit again on --resume)")
     p.add_argument("--classifier-widths", default=None, metavar="C,C,...",
                    help="the classifier's channels per conv stage, one 2x pooling each (default 16,32,64)")
+    p.add_argument("--classifier-sizes", choices=("concat", "branch"), default=None,
+                   help="how the classifier reads the instance's metric sizes: joined to the window features "
+                        "(concat, the default) or normalised through their own layers and logits (branch)")
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     p.add_argument("--refit-classifier", action="store_true",
                    help="with --resume: fit the classifier of the finished run again (as it would be fit after the "
@@ -63,6 +66,8 @@ def main_train(args: argparse.Namespace) -> int:
     shape = {} if args.classifier_crop is None else {"crop": args.classifier_crop}
     if args.classifier_widths is not None:
         shape["widths"] = parse_widths(args.classifier_widths)
+    if args.classifier_sizes is not None:
+        shape["sizes"] = args.classifier_sizes
     cfg = TrainConfig(data=args.data, out=args.out, epochs=args.epochs, augment=args.augment, width=width,
                       height=height, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
                       workers=args.workers, limit=args.limit, cache=not args.no_cache,

@@ -41,7 +41,7 @@ from tablesim.catalog import Catalog
 from tablesim.dataset.files import dataset_catalog
 from tablesim.errors import ConfigError
 from tablesim.learn.checkpoint import build_classifier, load_checkpoint, save_checkpoint
-from tablesim.learn.classify import ClassifierConfig, train_classifier
+from tablesim.learn.classify import SIZE_MODES, ClassifierConfig, train_classifier
 from tablesim.learn.data import SegmentationDataset
 from tablesim.learn.model import (
     GROUPING_VERSION,
@@ -84,7 +84,7 @@ class TrainConfig:
     offset_weight: float = 0.02
     ohem: float = 0.2  # share of the hardest pixels the semantic loss averages over (1 = all)
     classifier_epochs: int = 12  # the second-stage instance classifier, fit after the network (0 = none)
-    classifier: dict = field(default_factory=dict)  # overrides of its ClassifierConfig shape: crop, widths
+    classifier: dict = field(default_factory=dict)  # overrides of its ClassifierConfig shape: crop, widths, sizes
     model: dict = field(default_factory=dict)  # overrides of ModelConfig fields
     init: str | None = None  # start from this checkpoint's weights (fine-tuning, e.g. the shipped segmenter)
 
@@ -111,12 +111,15 @@ class TrainConfig:
 
 
 def classifier_shape(overrides: dict) -> dict:
-    """``overrides`` ({"crop": px, "widths": (c, ...)}, either may be missing) checked -> {"crop", "widths"}
-    (the defaults filled in); raises :class:`ConfigError` naming the bad value."""
-    unknown = set(overrides) - {"crop", "widths"}
+    """``overrides`` ({"crop": px, "widths": (c, ...), "sizes": "concat" | "branch"}, any may be missing) checked
+    -> {"crop", "widths", "sizes"} (the defaults filled in); raises :class:`ConfigError` naming the bad value."""
+    unknown = set(overrides) - {"crop", "widths", "sizes"}
     if unknown:
-        raise ConfigError(f"expected classifier overrides crop and widths only, found {sorted(unknown)}")
+        raise ConfigError(f"expected classifier overrides crop, widths and sizes only, found {sorted(unknown)}")
     base = ClassifierConfig()
+    sizes = str(overrides.get("sizes", base.sizes))
+    if sizes not in SIZE_MODES:
+        raise ConfigError(f"expected --classifier-sizes {' or '.join(SIZE_MODES)}, found {sizes!r}")
     widths = tuple(int(w) for w in overrides.get("widths", base.widths))
     crop = int(overrides.get("crop", base.crop))
     if not widths or min(widths) < 1:
@@ -124,12 +127,12 @@ def classifier_shape(overrides: dict) -> dict:
     if crop < 2 ** len(widths):
         raise ConfigError(f"expected --classifier-crop >= {2 ** len(widths)} px for {len(widths)} pooling stages, "
                           f"found {crop}")
-    return {"crop": crop, "widths": widths}
+    return {"crop": crop, "widths": widths, "sizes": sizes}
 
 
 def same_shape(config: ClassifierConfig, shape: dict) -> bool:
-    """Whether a classifier of ``config`` has the window and widths of ``shape``."""
-    return (config.crop, tuple(config.widths)) == (shape["crop"], shape["widths"])
+    """Whether a classifier of ``config`` has the window, widths and size input of ``shape``."""
+    return (config.crop, tuple(config.widths), config.sizes) == (shape["crop"], shape["widths"], shape["sizes"])
 
 
 def resolve_device(name: str) -> torch.device:
