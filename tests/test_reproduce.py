@@ -348,17 +348,25 @@ def test_classifier_sizes_measures_how_much_a_classifier_reads_the_size():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
 
-    class BySize(torch.nn.Module):  # class 0 below 6.4 cm of largest extent, class 1 above
+    from types import SimpleNamespace
+
+    class BySize(torch.nn.Module):  # class 0 below 6.4 cm of the largest extent it reads, class 1 above
+        def __init__(self, sizes="concat"):
+            super().__init__()
+            self.config = SimpleNamespace(sizes=sizes)
+            self.index = module.ERODED_EXTENT if sizes == "branch" else module.PLAIN_EXTENT
+
         def forward(self, window, sizes):
-            e = sizes[:, module.EXTENT] - 0.064
+            e = sizes[:, self.index] - 0.064
             return torch.stack([-500 * e, 500 * e], 1)
 
-    class ByWindow(torch.nn.Module):  # reads the window only
+    class ByWindow(BySize):  # reads the window only
         def forward(self, window, sizes):
             m = window[:, 0].mean((1, 2))
             return torch.stack([m, -m], 1)
 
-    wins, sizes = np.random.default_rng(0).random((5, 6, 8, 8), np.float32), np.full((5, 7), 0.05, np.float32)
+    wins, sizes = np.random.default_rng(0).random((5, 6, 8, 8), np.float32), np.full((5, 11), 0.05, np.float32)
     assert module.size_gain(BySize(), wins, sizes, 1, 0.068, 0.060) > 0.9
     assert module.size_gain(BySize(), wins, sizes, 0, 0.060, 0.068) > 0.9
+    assert module.size_gain(BySize("branch"), wins, sizes, 1, 0.068, 0.060) > 0.9  # the eroded extent it reads
     assert module.size_gain(ByWindow(), wins, sizes, 1, 0.068, 0.060) == 0.0
