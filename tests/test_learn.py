@@ -566,12 +566,10 @@ def test_the_size_branch_tells_classes_apart_by_size_alone(monkeypatch):
 
     monkeypatch.setattr(classify, "collect_crops", lambda ds, epoch, seed, **k: _size_crops(256, 100 + epoch))
     test = _size_crops(400, 7)
-    got = {}
-    for sizes in ("concat", "branch"):
-        model, _ = train_classifier(SimpleNamespace(seed=0), None, 2, epochs=12, seed=0, device="cpu", batch_size=32,
-                                    config=ClassifierConfig(num_classes=2, sizes=sizes), log=lambda *_: None)
-        got[sizes] = accuracy(model, *test)
-    assert got["branch"] >= 0.95, got  # 8 mm apart, 1.2 mm noise: the sizes alone say which
+    model, _ = train_classifier(SimpleNamespace(seed=0), None, 2, epochs=12, seed=0, device="cpu", batch_size=32,
+                                config=ClassifierConfig(num_classes=2, sizes="branch"), log=lambda *_: None)
+    got = accuracy(model, *test)
+    assert got >= 0.95, got  # 8 mm apart, 1.2 mm noise: the sizes alone say which
     model = InstanceClassifier(ClassifierConfig(num_classes=2, sizes="branch")).eval()
     w, s = torch.from_numpy(test[0][:5]), torch.from_numpy(test[1][:5])
     joint, by_size = model.parts(w, s)

@@ -353,8 +353,8 @@ def test_classifier_sizes_measures_how_much_a_classifier_reads_the_size():
     class BySize(torch.nn.Module):  # class 0 below 6.4 cm of the largest extent it reads, class 1 above
         def __init__(self, sizes="concat"):
             super().__init__()
-            self.config = SimpleNamespace(sizes=sizes)
-            self.index = module.ERODED_EXTENT if sizes == "branch" else module.PLAIN_EXTENT
+            self.config = SimpleNamespace(extended=sizes == "branch")
+            self.index = module.ERODED_EXTENTS if sizes == "branch" else module.PLAIN_EXTENTS
 
         def forward(self, window, sizes):
             e = sizes[:, self.index] - 0.064

@@ -27,16 +27,14 @@ import numpy as np  # noqa: E402
 
 from tablesim.dataset.reader import DatasetReader  # noqa: E402
 from tablesim.learn.classify import (  # noqa: E402
-    SCALARS,
+    ERODED_EXTENTS,
+    PLAIN_EXTENTS,
     eroded_extents,
     instance_features,
     instance_sizes,
     window_probabilities,
 )
 from tablesim.perception.learned import LearnedSegmenter  # noqa: E402
-
-PLAIN_EXTENT = 4  # index of the largest principal extent among the classifier's sizes
-ERODED_EXTENT = SCALARS + 1  # ... of the eroded mask's, among a "branch" classifier's
 
 
 def class_masks(seg: LearnedSegmenter, sample, classes, visible: float):
@@ -56,19 +54,18 @@ def class_masks(seg: LearnedSegmenter, sample, classes, visible: float):
     out = []
     for k, g in enumerate(kept, 1):
         m = ids == k
-        branch = c.sizes == "branch"
         if m.sum() < 6 or (f := instance_features(rgb, depth, m, c.crop, channels=c.channels, intrinsics=feat,
-                                                  extended=branch)) is None:
+                                                  extended=c.extended)) is None:
             continue
         grown = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-        measure = eroded_extents if branch else lambda *a: instance_sizes(*a)[PLAIN_EXTENT:]
+        measure = eroded_extents if c.extended else lambda *a: instance_sizes(*a)[PLAIN_EXTENTS:]
         out.append((g.label, f[0], f[1], measure(depth, grown, (fx, fy), (cy, cx))))
     return out
 
 
 def extent_index(model) -> int:
     """Where the largest extent the classifier ``model`` reads sits among its sizes."""
-    return ERODED_EXTENT if model.config.sizes == "branch" else PLAIN_EXTENT
+    return ERODED_EXTENTS if model.config.extended else PLAIN_EXTENTS
 
 
 def size_gain(model, windows: np.ndarray, sizes: np.ndarray, k: int, own: float, other: float) -> float:

@@ -59,8 +59,11 @@ RELIEF = 0.05  # m: relief channel scale
 CHANNELS = 6  # mask, relief, slope x, slope y, shade, context
 LEGACY_CHANNELS = 5  # classifiers saved before the context channel
 SCALARS = 7  # median depth, box width, box height, sqrt(area), 3 principal extents (m)
-SCALAR_INPUTS = SCALARS + 4  # ... the outline's cut share and the 3 eroded-mask extents: "branch" only
-BRANCH_INPUTS = (0, 1, 2, 3, 8, 9, 10, 7)  # what the size branch reads: depth, box, area, eroded extents, cut share
+PLAIN_EXTENTS = 4  # index of the first (largest) plain principal extent among the sizes
+CUT_SHARE = SCALARS  # extended sizes ("branch" only): the outline's cut share, then ...
+ERODED_EXTENTS = SCALARS + 1  # ... the 3 eroded-mask extents, largest first
+SCALAR_INPUTS = SCALARS + 4
+BRANCH_INPUTS = (0, 1, 2, 3, ERODED_EXTENTS, ERODED_EXTENTS + 1, ERODED_EXTENTS + 2, CUT_SHARE)  # depth, box, area
 EXTENT_EROSION = 2  # px: the eroded-mask extents' erosion (added back), under which a mask's bleed is not seen
 OCCLUDER_STEP = 0.01  # m: a pixel beside the mask this much nearer than the object there hides part of it
 AUGMENT = "flip"  # the preset the classifier's training images go through
@@ -77,6 +80,11 @@ class ClassifierConfig:
     widths: tuple[int, ...] = (16, 32, 64)
     channels: int = CHANNELS  # LEGACY_CHANNELS: without the context channel
     sizes: str = "concat"  # "branch": normalised sizes through their own layers and logits (InstanceClassifier)
+
+    @property
+    def extended(self) -> bool:
+        """Whether the classifier reads the extended sizes (:func:`instance_features`): a "branch" one."""
+        return self.sizes == "branch"
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -242,12 +250,12 @@ class InstanceClassifier(nn.Module):
 
     ``config.sizes`` "concat": the sizes (dm) join the pooled window features before the last layers. Their
     differences that matter are small there (the 5 cm cube and the 7 cm box_small differ by 0.1-0.2 dm against
-    pooled features near 1), and such a classifier was seen naming fully visible box_smalls (principal extent
-    6.4-7.1 cm; no fully visible cube's exceeds 6.3) and a 9.6 cm lying cylinder cubes. "branch": the sizes are
-    batch-normalised and go through their own two layers; that embedding joins the window features, and its own
-    linear logits are added to the joint ones (a product of the two experts), trained with their own loss
-    (``SIZE_LOSS``) so they classify by size alone: a size no instance of a class had in training speaks against
-    that class whatever the window looks like. The branch reads the extents of the eroded mask
+    pooled features near 1), and such a classifier names box_smalls cubes on their true masks though nine in ten
+    cubes' largest extent is under 6.15 cm and the box_smalls' median 6.79 cm (``tools/classifier_sizes.py``).
+    "branch": the sizes are batch-normalised and go through their own two layers; that embedding joins the window
+    features, and its own linear logits are added to the joint ones (a product of the two experts), trained with
+    their own loss (``SIZE_LOSS``) so they classify by size alone: a size no instance of a class had in training
+    speaks against that class whatever the window looks like. The branch reads the extents of the eroded mask
     (:func:`eroded_extents`, not the plain ones a 1-px bleed onto the background stretches by up to tens of cm) and
     the outline's cut share (:func:`outline_cut_share`): an object seen whole has its class's sizes, a cut one only
     smaller ones. "concat" reads the ``SCALARS`` plain sizes only (its checkpoints predate the others).
@@ -266,7 +274,7 @@ class InstanceClassifier(nn.Module):
         self.features = nn.Sequential(*layers)
         self.register_buffer("scalar_scale", torch.tensor(self.SCALAR_SCALE), persistent=False)
         n_sizes = SCALARS
-        if config.sizes == "branch":
+        if config.extended:
             self.size_norm = nn.BatchNorm1d(len(BRANCH_INPUTS))
             self.size_net = nn.Sequential(nn.Linear(len(BRANCH_INPUTS), 64), nn.ReLU(True),
                                           nn.Linear(64, SIZE_FEATURES), nn.ReLU(True))
@@ -279,7 +287,7 @@ class InstanceClassifier(nn.Module):
         """(joint logits (B, K), the size branch's own logits (B, K) or None for "concat"); their sum is the
         output."""
         x = F.adaptive_avg_pool2d(self.features(window), 1).flatten(1)
-        if self.config.sizes == "concat":
+        if not self.config.extended:
             return self.mlp(torch.cat([x, scalars[:, :SCALARS] * self.scalar_scale], 1)), None
         e = self.size_net(self.size_norm(scalars[:, list(BRANCH_INPUTS)]))
         return self.mlp(torch.cat([x, e], 1)), self.size_head(e)
@@ -305,7 +313,7 @@ def classify_instances(model: InstanceClassifier, rgb: np.ndarray, depth: np.nda
     K = model.config.num_classes
     c = model.config
     feats = [instance_features(rgb, depth, m, c.crop, channels=c.channels, intrinsics=intrinsics,
-                               extended=c.sizes == "branch") for m in masks]
+                               extended=c.extended) for m in masks]
     probs = np.full((len(feats), K), 1.0 / K, np.float32)
     ok = [i for i, f in enumerate(feats) if f is not None]
     if ok:
@@ -486,7 +494,7 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
     model = model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     cfg = model.config
-    extended = cfg.sizes == "branch"
+    extended = cfg.extended
     val = None if val_ds is None else collect_crops(val_ds, 0, seed, jitter=False, channels=cfg.channels,
                                                     crop=cfg.crop, extended=extended)
     extra = []
