@@ -60,3 +60,16 @@ def test_shipped_model_is_small_and_knows_the_catalog(segmenter):
 
     assert default_checkpoint().stat().st_size < 20e6
     assert segmenter.class_names == load_catalog().names
+
+
+def test_last_probs_are_the_classifier_rows_of_the_returned_detections(segmenter, frames):
+    f = frames[1]
+    dets = segmenter(f.rgb, f.depth, f.camera)
+    assert dets and len(segmenter.last_probs) == len(dets)
+    for d, p in zip(dets, segmenter.last_probs):
+        assert p.shape == (len(segmenter.class_names),)
+        assert abs(float(p.sum()) - 1.0) < 1e-4
+        assert segmenter.class_names[int(p.argmax())] == d.label
+        assert d.score <= float(p.max()) + 1e-6  # score = centre peak (<= 1) x the class probability
+    empty = segmenter(np.zeros_like(f.rgb), np.zeros_like(f.depth), f.camera)  # a call resets them
+    assert len(segmenter.last_probs) == len(empty)

@@ -82,6 +82,9 @@ class LearnedSegmenter:
         self.class_names = tuple(data["class_names"])
         self.category_ids = tuple(int(c) for c in data["category_ids"])
         self.threshold, self.min_score, self.join_splits = threshold, float(min_score), bool(join_splits)
+        #: after each call: the classifier's (K,) class probabilities of each returned detection, in their order
+        #: (empty without a classifier)
+        self.last_probs: list[np.ndarray] = []
 
     def predict(self, rgb: np.ndarray, depth: np.ndarray, intrinsics=None):
         """Raw heads at the network resolution: (sem_prob (K+1, h, w), centre (h, w), offset (2, h, w)) tensors,
@@ -143,6 +146,7 @@ class LearnedSegmenter:
         intr = getattr(camera, "intrinsics", None)
         if intr is not None and (intr.height, intr.width) != (H, W):
             raise ConfigError(f"expected a camera of the image's size {W}x{H}, found {intr.width}x{intr.height}")
+        self.last_probs = []
         view = self.view(rgb, depth, intr)
         if view is None:
             return []
@@ -159,9 +163,10 @@ class LearnedSegmenter:
             peaks = [max(instances[j].peak for j in g) for g in groups]  # a joined instance keeps its best peak
             instances = [Instance(m, int(p.argmax()) + 1, peak * float(p.max()), peak)
                          for m, p, peak in zip(masks, probs, peaks)]
-            instances.sort(key=lambda i: -i.score)
+            order = sorted(range(len(instances)), key=lambda i: -instances[i].score)
+            instances, probs = [instances[i] for i in order], [probs[i] for i in order]
         out = []
-        for inst in instances:
+        for n, inst in enumerate(instances):
             if inst.score < self.min_score:
                 continue
             mask = view.paste(inst.mask, H, W)
@@ -169,4 +174,6 @@ class LearnedSegmenter:
                 continue
             k = inst.class_index - 1
             out.append(Detection(self.class_names[k], self.category_ids[k], float(inst.score), mask))
+            if self.classifier is not None:
+                self.last_probs.append(np.asarray(probs[n], np.float32))
         return out
