@@ -370,3 +370,26 @@ def test_classifier_sizes_measures_how_much_a_classifier_reads_the_size():
     assert module.size_gain(BySize(), wins, sizes, 0, 0.060, 0.068) > 0.9
     assert module.size_gain(BySize("branch"), wins, sizes, 1, 0.068, 0.060) > 0.9  # the eroded extent it reads
     assert module.size_gain(ByWindow(), wins, sizes, 1, 0.068, 0.060) == 0.0
+
+
+def test_class_fit_rules_count_what_they_mend_and_break():
+    spec = importlib.util.spec_from_file_location("class_fit", ROOT / "tools" / "class_fit.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+
+    def row(truth, p1, p2, fit1, fit2, status1="ok"):
+        return {"truth": truth, "first": "cube", "second": "box_small", "p1": p1, "p2": p2, "fit1": fit1,
+                "fit2": fit2, "status1": status1, "status2": "ok"}
+
+    rows = [row("box_small", 0.6, 0.4, 0.70, 0.95),  # wrong, the second class fits much better: mended
+            row("cube", 0.6, 0.3, 0.90, 0.93),  # right, the second fits a little better: broken at delta 0
+            row("cube", 0.9, 0.05, 0.50, 0.99, status1="did_not_converge"),  # right, hardly in doubt
+            row("lego_toy", 0.5, 0.4, 0.50, 0.90)]  # wrong, and the second class is wrong too
+    assert module.rule_outcome(rows, 0.5, 0.0) == (3, 1, 1)
+    assert module.rule_outcome(rows, 0.5, 0.1) == (3, 1, 0)
+    assert module.rule_outcome(rows, 0.02, 0.1) == (4, 1, 1)  # the third row is checked now
+    # log p + lam x fit: at lam 1 the classifier's odds win everywhere (first row: log 0.6 + 0.70 > log 0.4 +
+    # 0.95); at lam 8 the fits decide the first row (mended) and the third (broken: 8 x 0.49 > log 18)
+    assert module.combined_outcome(rows, 1.0, False) == (0, 0)
+    assert module.combined_outcome(rows, 8.0, False) == (1, 1)
+    assert module.combined_outcome(rows, 8.0, True) == (1, 0)  # the unconverged fit is not trusted
