@@ -485,6 +485,15 @@ def test_the_classifier_s_window_and_widths_are_options(dataset, tmp_path, monke
     train(_cfg(dataset, out, max_steps=1, val_split=None, classifier_epochs=1,
                classifier={"crop": 24, "widths": (8, 16)}), resume=True, log=lines.append)
     assert not any(t.startswith("classifier epoch") for t in lines)
+    # one field asked for on --resume: the others stay as the run's classifier had them, not the defaults
+    train(_cfg(dataset, out, max_steps=1, val_split=None, classifier_epochs=1, classifier={"sizes": "branch"}),
+          resume=True, log=lambda *_: None)
+    got = build_classifier(load_checkpoint(out)).config
+    assert (got.crop, got.widths, got.sizes) == (24, (8, 16), "branch")
+    train(_cfg(dataset, out, max_steps=1, val_split=None, classifier_epochs=1, classifier={"crop": 20}),
+          resume=True, log=lambda *_: None)
+    got = build_classifier(load_checkpoint(out)).config
+    assert (got.crop, got.widths, got.sizes) == (20, (8, 16), "branch")
     with pytest.raises(ConfigError, match="--classifier-crop >= 8 px"):
         _cfg(dataset, out, classifier={"crop": 4})
     with pytest.raises(ConfigError, match="--classifier-widths of positive"):

@@ -368,6 +368,10 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, refit_classifier: b
         raise ConfigError(f"{out} exists; pass --resume to continue that run, or choose another --out")
     if resume and out.exists():
         ckpt = load_checkpoint(out)
+        if cfg.classifier and "classifier_config" in ckpt:  # what is not asked for again stays as the run had it
+            had = ClassifierConfig.from_dict(ckpt["classifier_config"])
+            had = {"crop": had.crop, "widths": tuple(had.widths), "sizes": had.sizes}
+            cfg = replace(cfg, classifier={**had, **cfg.classifier})
     elif resume:
         log(f"no checkpoint at {out} yet: starting a new run")
 
