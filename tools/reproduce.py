@@ -675,8 +675,8 @@ def table_45() -> Table:
                      "ours is trained from scratch on 1890 images (15 epochs shipped, 30 for the longer row), so "
                      "'twice the epochs' is the comparison, not the epoch count.",
                      "Twice the epochs bought the thesis 1.6 points of detection (92.73 -> 94.33 %) and little "
-                     "pose accuracy; ours is at the same level either way (98.60 / 98.47 % detected, the same 0.13 % "
-                     "wrong, mesh pose means within 0.2): on thesis scenes our detection and pose are saturated at 15 "
+                     "pose accuracy; ours is at the same level either way (the two networks' detection / error rate "
+                     "rows and mean rows above): on thesis scenes our detection and pose are saturated at 15 "
                      "epochs (its masks still improve, and clutter gains much: docs/benchmarks.md \"Longer "
                      "training\"). The 30-epoch run's classifier was fit by newer code than the shipped one's "
                      "(the sizes measured on the mask as given, docs/benchmarks.md \"Classifier sizes\"); its "
