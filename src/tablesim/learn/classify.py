@@ -292,9 +292,13 @@ class InstanceClassifier(nn.Module):
         e = self.size_net(self.size_norm(scalars[:, list(BRANCH_INPUTS)]))
         return self.mlp(torch.cat([x, e], 1)), self.size_head(e)
 
-    def forward(self, window: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
-        joint, by_size = self.parts(window, scalars)
+    @staticmethod
+    def output(joint: torch.Tensor, by_size: torch.Tensor | None) -> torch.Tensor:
+        """The class logits from :meth:`parts`: their sum (the joint logits alone for "concat")."""
         return joint if by_size is None else joint + by_size
+
+    def forward(self, window: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
+        return self.output(*self.parts(window, scalars))
 
 
 def mirror(window: torch.Tensor) -> torch.Tensor:
@@ -520,7 +524,7 @@ def train_classifier(train_ds, val_ds, num_classes: int, epochs: int, seed: int,
                 g["lr"] = lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(1.0, step / max(1, total)))))
             w, s, y = (torch.from_numpy(a[idx]).to(device) for a in (win, sca, lab))
             joint, by_size = model.parts(w, s)
-            logits = joint if by_size is None else joint + by_size
+            logits = model.output(joint, by_size)
             loss = F.cross_entropy(logits, y, label_smoothing=0.05)
             if by_size is not None:
                 loss = loss + SIZE_LOSS * F.cross_entropy(by_size, y, label_smoothing=0.05)
