@@ -1,4 +1,5 @@
-"""Does the mesh fit tell the classifier's top two classes apart? The data for the segmenter's class check.
+"""Does the mesh fit tell the classifier's top two classes apart? (A class check by fitting; measured, not built
+into the segmenter: docs/benchmarks.md "A mesh-fit check of the classifier's top two classes".)
 
     python tools/class_fit.py --checkpoint assets/models/segmenter.pt --data data/segA --split val
 
@@ -149,6 +150,9 @@ def main(argv=None) -> int:
         print(f"all: own model better for {sum(a > b for _, a, b in fits)} / {len(fits)}")
         return 0
     seg = LearnedSegmenter(args.checkpoint)
+    if seg.classifier is None:
+        raise SystemExit(f"expected a checkpoint with an instance classifier (its class probabilities are checked), "
+                         f"found none in {seg.path}")
     rows, wrong, matched, seconds, fitted, ious = rows_of(seg, pose, args.data, args.split, args.floor, args.limit)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with open(args.out, "w", newline="") as f:
