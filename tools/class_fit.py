@@ -29,6 +29,7 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from tablesim import metrics  # noqa: E402
@@ -41,7 +42,8 @@ FIELDS = ("image", "truth", "first", "second", "p1", "p2", "fit1", "fit2", "stat
 PARTNER = {"cube": "box_small", "box_small": "cube", "cylinder": "cup", "cup": "cylinder", "lego_toy": "box_small"}
 
 
-def rows_of(seg: LearnedSegmenter, pose: MeshPose, data: str, split: str, floor: float, limit: int | None):
+def rows_of(seg: LearnedSegmenter, pose: MeshPose, data: str, split: str, floor: float, limit: int | None,
+            erode: int = 0):
     """(rows, wrong classes among all matched detections, matched detections, fit seconds, fitted detections,
     mask IoU of each matched detection with its object and whether its class is right)."""
     rows, wrong, matched, seconds, fitted, ious = [], 0, 0, 0.0, 0, []
@@ -67,8 +69,13 @@ def rows_of(seg: LearnedSegmenter, pose: MeshPose, data: str, split: str, floor:
             continue
         alts = []
         for d, _, first, second in checks:
+            mask = found[d].mask
+            if erode:
+                kernel = np.ones((2 * erode + 1,) * 2, np.uint8)
+                core = cv2.erode(mask.astype(np.uint8), kernel) > 0
+                mask = core if core.sum() >= 50 else mask
             for k in (first, second):
-                alts.append(replace(found[d], label=seg.class_names[k], category_id=seg.category_ids[k]))
+                alts.append(replace(found[d], label=seg.class_names[k], category_id=seg.category_ids[k], mask=mask))
         t0 = time.perf_counter()
         est = pose(alts, s.depth, s.camera)
         seconds += time.perf_counter() - t0
@@ -136,6 +143,7 @@ def main(argv=None) -> int:
     ap.add_argument("--floor", type=float, default=0.01, help="record detections whose second class has this p")
     ap.add_argument("--limit", type=int, default=None, help="only the first N images")
     ap.add_argument("--out", type=Path, default=Path("data/class_fit.csv"))
+    ap.add_argument("--erode", type=int, default=0, help="fit to the mask eroded by this many px (its core)")
     ap.add_argument("--truth", action="store_true", help="fit on ground-truth masks (no segmenter)")
     args = ap.parse_args(argv)
     pose = MeshPose()
@@ -153,7 +161,8 @@ def main(argv=None) -> int:
     if seg.classifier is None:
         raise SystemExit(f"expected a checkpoint with an instance classifier (its class probabilities are checked), "
                          f"found none in {seg.path}")
-    rows, wrong, matched, seconds, fitted, ious = rows_of(seg, pose, args.data, args.split, args.floor, args.limit)
+    rows, wrong, matched, seconds, fitted, ious = rows_of(seg, pose, args.data, args.split, args.floor, args.limit,
+                                                          args.erode)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with open(args.out, "w", newline="") as f:
         w = csv.DictWriter(f, FIELDS)
