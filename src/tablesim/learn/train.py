@@ -130,9 +130,14 @@ def classifier_shape(overrides: dict) -> dict:
     return {"crop": crop, "widths": widths, "sizes": sizes}
 
 
+def config_shape(config: ClassifierConfig) -> dict:
+    """The {"crop", "widths", "sizes"} of a classifier of ``config``, as :func:`classifier_shape` gives them."""
+    return {"crop": config.crop, "widths": tuple(config.widths), "sizes": config.sizes}
+
+
 def same_shape(config: ClassifierConfig, shape: dict) -> bool:
     """Whether a classifier of ``config`` has the window, widths and size input of ``shape``."""
-    return (config.crop, tuple(config.widths), config.sizes) == (shape["crop"], shape["widths"], shape["sizes"])
+    return config_shape(config) == shape
 
 
 def resolve_device(name: str) -> torch.device:
@@ -369,8 +374,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, refit_classifier: b
     if resume and out.exists():
         ckpt = load_checkpoint(out)
         if cfg.classifier and "classifier_config" in ckpt:  # what is not asked for again stays as the run had it
-            had = ClassifierConfig.from_dict(ckpt["classifier_config"])
-            had = {"crop": had.crop, "widths": tuple(had.widths), "sizes": had.sizes}
+            had = config_shape(ClassifierConfig.from_dict(ckpt["classifier_config"]))
             cfg = replace(cfg, classifier={**had, **cfg.classifier})
     elif resume:
         log(f"no checkpoint at {out} yet: starting a new run")
